@@ -14,18 +14,19 @@ The only module on the offboard side that spells MAVLink message and field names
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from . import frames
-from .errors import CodecError
-from .link import mavlink
+from slung_load_model import frames
 
-LOAD_VECTOR_NAME = "LOAD"
+from .dialect import mavlink
+from .errors import CodecError
+from .flight_log import FlightLog, decoded_topic
+from .wire import LOAD_VECTOR_NAME, decode_text, param_from_wire
+
 # type_mask: ignore the three body rates; use the attitude and the thrust.
 ATTITUDE_TARGET_IGNORE_RATES = (
     mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
@@ -232,7 +233,7 @@ class TelemetryDecoder:
                 msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (msg.x, msg.z, msg.vx, msg.vz)
             )
         elif kind == "DEBUG_VECT":
-            name = _text(msg.name)
+            name = decode_text(msg.name)
             if name != LOAD_VECTOR_NAME:
                 return None
             t_s = msg.time_usec / 1e6
@@ -245,8 +246,8 @@ class TelemetryDecoder:
         elif kind == "PARAM_VALUE":
             integer = int(msg.param_type) in _INTEGER_PARAM_TYPES
             return ParamValue(
-                name=_text(msg.param_id),
-                value=_param_number(float(msg.param_value), integer),
+                name=decode_text(msg.param_id),
+                value=param_from_wire(float(msg.param_value), integer),
                 index=int(msg.param_index),
                 count=int(msg.param_count),
                 integer=integer,
@@ -254,7 +255,7 @@ class TelemetryDecoder:
         elif kind == "COMMAND_ACK":
             return CommandAck(command=int(msg.command), result=int(msg.result))
         elif kind == "STATUSTEXT":
-            return StatusText(severity=int(msg.severity), text=_text(msg.text))
+            return StatusText(severity=int(msg.severity), text=decode_text(msg.text))
         return None
 
     def latest(self) -> StateEstimate | None:
@@ -307,20 +308,6 @@ _INTEGER_PARAM_TYPES = {
 }
 
 
-def _param_number(value: float, integer: bool) -> float:
-    """The parameter's number. PX4 sends integers bit-cast into the float (a subnormal on the
-    wire); ArduPilot converts them. Both are read back as the integer's value."""
-    if integer and value != 0.0 and abs(value) < 1e-30:
-        return float(struct.unpack("<i", struct.pack("<f", value))[0])
-    return value
-
-
-def _text(value: Any) -> str:
-    if isinstance(value, bytes | bytearray):
-        value = value.decode("utf-8", errors="replace")
-    return str(value).rstrip("\x00")
-
-
 # --------------------------------------------------------------------------------------------
 # Encoding
 # --------------------------------------------------------------------------------------------
@@ -361,6 +348,42 @@ def decode_attitude_target(msg: Any, scale: ThrustScale) -> tuple[float, float, 
         scale.to_newton(float(msg.thrust)),
         int(msg.time_boot_ms),
     )
+
+
+SETPOINT_MESSAGE = "SET_ATTITUDE_TARGET"  # what the offboard side sends, by name (log topics)
+
+
+def logged_parameter(log: FlightLog, names: tuple[str, ...]) -> float | None:
+    """The first value a flight log received for one of the parameters `names`, or None."""
+    for message in log.messages([decoded_topic("rx", "PARAM_VALUE")]):
+        record = message.json()
+        if record.get("param_id") in names and record.get("param_value") is not None:
+            return float(record["param_value"])
+    return None
+
+
+def set_attitude_target_from_record(record: dict[str, Any]) -> Any:
+    """A SET_ATTITUDE_TARGET rebuilt from its flight-log JSON record (for replay)."""
+    fields = {k: v for k, v in record.items() if k != "header"}
+    try:
+        return mavlink.MAVLink_set_attitude_target_message(**fields)
+    except TypeError as exc:
+        raise CodecError(f"not a SET_ATTITUDE_TARGET record: {exc}") from None
+
+
+class FrameParser:
+    """Parses logged raw frames (one packet each) as a live link would; None if unparsable."""
+
+    def __init__(self) -> None:
+        self._mav = mavlink.MAVLink(None)
+        self._mav.robust_parsing = True
+
+    def parse(self, data: bytes) -> Any | None:
+        try:
+            msg = self._mav.decode(bytearray(data))
+        except Exception:  # pymavlink raises its own and struct errors; the live link skips them
+            return None
+        return None if msg is None or msg.get_type() == "BAD_DATA" else msg
 
 
 def encode_heartbeat() -> Any:

@@ -8,7 +8,6 @@ The same interface serves a live link and a replayed log (see `replay`).
 from __future__ import annotations
 
 import contextlib
-import os
 import select
 import socket
 import time
@@ -16,10 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
-os.environ.setdefault("MAVLINK20", "1")  # must precede the first import of mavutil
-from pymavlink import mavutil
-from pymavlink.dialects.v20 import common as mavlink
-
+from .dialect import mavlink, mavutil
 from .errors import LinkError
 
 Direction = Literal["rx", "tx"]

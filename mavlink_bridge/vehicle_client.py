@@ -23,13 +23,20 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import StrEnum
 from typing import Any
 
 from . import codec
 from .codec import CommandAck, Heartbeat, ParamValue, StateEstimate, StatusText, ThrustScale
 from .errors import BridgeError
 from .link import MavLink
+from .modes import (
+    HOLD_MODES,
+    Flavour,
+    FlightMode,
+    describe_custom_mode,
+    mode_from_custom_mode,
+    wire_mode,
+)
 
 OFFBOARD_COMPONENT_ID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 OFFBOARD_SYSTEM_ID = 1
@@ -40,56 +47,7 @@ class EngagementError(BridgeError):
     """The vehicle refused, or did not answer, a step of taking or handing back control."""
 
 
-class Autopilot(StrEnum):
-    PX4 = "px4"
-    ARDUPILOT = "ardupilot"
-
-
-# PX4 custom_mode = (main << 16) | (sub << 24).
-PX4_MAIN_MODES = {
-    1: "MANUAL",
-    2: "ALTCTL",
-    3: "POSCTL",
-    4: "AUTO",
-    5: "ACRO",
-    6: "OFFBOARD",
-    7: "STABILIZED",
-    8: "RATTITUDE",
-}
-PX4_AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
-PX4_OFFBOARD = (6, 0)
-PX4_HOLD_MODES = ((4, 3), (3, 0))  # AUTO LOITER, then POSCTL
-ARDUCOPTER_MODES = {
-    0: "STABILIZE",
-    1: "ACRO",
-    2: "ALT_HOLD",
-    3: "AUTO",
-    4: "GUIDED",
-    5: "LOITER",
-    6: "RTL",
-    7: "CIRCLE",
-    9: "LAND",
-    16: "POSHOLD",
-    17: "BRAKE",
-    20: "GUIDED_NOGPS",
-}
-ARDUCOPTER_GUIDED_NOGPS = 20
-ARDUCOPTER_HOLD_MODES = (5, 2)  # LOITER, then ALT_HOLD
 GUID_OPTIONS_THRUST_BIT = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not climb rate
-
-
-def px4_custom_mode(main: int, sub: int = 0) -> int:
-    return (main << 16) | (sub << 24)
-
-
-def mode_name(autopilot: Autopilot, custom_mode: int) -> str:
-    if autopilot is Autopilot.PX4:
-        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-        name = PX4_MAIN_MODES.get(main, f"MODE{main}")
-        if main == 4:
-            name += " " + PX4_AUTO_SUB_MODES.get(sub, f"SUB{sub}")
-        return name
-    return ARDUCOPTER_MODES.get(custom_mode, f"MODE{custom_mode}")
 
 
 @dataclass(frozen=True)
@@ -119,7 +77,7 @@ class VehicleClient:
         self,
         link: MavLink,
         *,
-        autopilot: Autopilot = Autopilot.PX4,
+        autopilot: Flavour = Flavour.PX4,
         target_system: int = 1,
         target_component: int = 1,
         say: Callable[[str], None] = print,
@@ -201,7 +159,7 @@ class VehicleClient:
     def mode(self) -> str:
         if self.heartbeat is None:
             return "unknown"
-        return mode_name(self.autopilot, self.heartbeat.custom_mode_value)
+        return describe_custom_mode(self.autopilot, self.heartbeat.custom_mode_value)
 
     def engaged(self) -> bool:
         """Whether the newest heartbeat shows the vehicle armed and under offboard control."""
@@ -220,7 +178,7 @@ class VehicleClient:
                 )
             self.pump(0.05)
         hb = self.heartbeat
-        if hb.is_ardupilot != (self.autopilot is Autopilot.ARDUPILOT):
+        if hb.is_ardupilot != (self.autopilot is Flavour.ARDUPILOT):
             seen = "ArduPilot" if hb.is_ardupilot else "PX4 (or another autopilot)"
             self.say(
                 f"warning: the vehicle's heartbeat says {seen} but --autopilot is "
@@ -334,7 +292,7 @@ class VehicleClient:
         loop_rate_hz: float | None = None,
     ) -> VehicleSetup:
         """Read the parameters engagement needs; in lockstep set the plant's step rate."""
-        ardupilot = self.autopilot is Autopilot.ARDUPILOT
+        ardupilot = self.autopilot is Flavour.ARDUPILOT
         if ardupilot:
             options = self.read_param("GUID_OPTIONS")
             if options is None:
@@ -408,7 +366,7 @@ class VehicleClient:
         def stream_once() -> None:
             self.send_setpoint(0.0, hold_thrust_n, self.newest_stamp_ms)
 
-        if self.autopilot is Autopilot.PX4:
+        if self.autopilot is Flavour.PX4:
             self.say(f"streaming hold setpoints for {prestream_s:.1f} s (PX4 needs >= 1 s) ...")
             stream_for(prestream_s)
         if not self.armed:
@@ -419,19 +377,16 @@ class VehicleClient:
                     f"arming refused: the autopilot answered {ack.result_name}. Check its "
                     "pre-arm messages above (sensors, safety switch, RC) and retry"
                 )
-            stream_for(0.3 if self.autopilot is Autopilot.PX4 else 0.0)
-        params: tuple[float, ...]
-        if self.autopilot is Autopilot.PX4:
-            target, params = "OFFBOARD", (1.0, float(PX4_OFFBOARD[0]), float(PX4_OFFBOARD[1]))
-        else:
-            target, params = "GUIDED_NOGPS", (1.0, float(ARDUCOPTER_GUIDED_NOGPS), 0.0)
+            stream_for(0.3 if self.autopilot is Flavour.PX4 else 0.0)
+        offboard = wire_mode(self.autopilot, FlightMode.OFFBOARD)
+        target, params = offboard.name, (1.0, *offboard.command_params)
         self.say(f"switching to {target} ...")
         ack = self.command(codec.CMD_DO_SET_MODE, params, between_tries=stream_once)
         if not ack.accepted:
             hint = (
                 "PX4 needs setpoints streaming above 2 Hz for 1 s before the switch, and "
                 "position/attitude estimates it trusts"
-                if self.autopilot is Autopilot.PX4
+                if self.autopilot is Flavour.PX4
                 else "ArduCopter accepts GUIDED_NOGPS only when armed or armable; check its "
                 "messages above"
             )
@@ -464,9 +419,7 @@ class VehicleClient:
     def _is_engaged(self, hb: Heartbeat) -> bool:
         if not hb.armed:
             return False
-        if self.autopilot is Autopilot.PX4:
-            return (hb.custom_mode_value >> 16) & 0xFF == PX4_OFFBOARD[0]
-        return hb.custom_mode_value == ARDUCOPTER_GUIDED_NOGPS
+        return mode_from_custom_mode(self.autopilot, hb.custom_mode_value) is FlightMode.OFFBOARD
 
     def _confirming_heartbeat(self, *, after: int) -> int | None:
         """Receive order of the first heartbeat after the ACK that shows the vehicle engaged."""
@@ -477,15 +430,10 @@ class VehicleClient:
 
     def release(self, *, timeout_s: float = 0.5) -> str:
         """Hand the vehicle back to a hold mode; returns the mode name now shown."""
-        if self.autopilot is Autopilot.PX4:
-            attempts = [
-                (mode_name(self.autopilot, px4_custom_mode(m, s)), (1.0, float(m), float(s)))
-                for m, s in PX4_HOLD_MODES
-            ]
-        else:
-            attempts = [(ARDUCOPTER_MODES[m], (1.0, float(m), 0.0)) for m in ARDUCOPTER_HOLD_MODES]
         results = []
-        for name, params in attempts:
+        for mode in HOLD_MODES[self.autopilot]:
+            row = wire_mode(self.autopilot, mode)
+            name, params = row.name, (1.0, *row.command_params)
             try:
                 ack = self.command(codec.CMD_DO_SET_MODE, params, timeout_s=timeout_s)
             except EngagementError as exc:

@@ -6,9 +6,10 @@ import argparse
 import math
 from pathlib import Path
 
-from mavlink_bridge.vehicle_client import Autopilot
+from mavlink_bridge.exit_codes import ExitCode
+from mavlink_bridge.modes import Flavour
 
-from .app import EXIT_CONFIG, Options, main_run
+from .app import Options, main_run
 from .mission import parse_reference
 
 DEFAULT_CONNECT = "udpin:127.0.0.1:14540"
@@ -43,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
         f"{DEFAULT_CONNECT}, where PX4 SITL's onboard link sends)",
     )
     p.add_argument("--controller", required=True, choices=("nmpc", "mpc", "lqr"))
-    p.add_argument("--autopilot", default="px4", choices=[a.value for a in Autopilot])
+    p.add_argument("--autopilot", default="px4", choices=[a.value for a in Flavour])
     p.add_argument("--rate", type=_positive, default=50.0, metavar="HZ", help="loop rate (50)")
     p.add_argument(
         "--paper-timing",
@@ -96,7 +97,7 @@ def parse_options(argv: list[str] | None) -> Options:
     return Options(
         connect=a.connect,
         controller=a.controller,
-        autopilot=Autopilot(a.autopilot),
+        autopilot=Flavour(a.autopilot),
         rate_hz=a.rate,
         paper_timing=a.paper_timing,
         scenario=None if reference is not None else (a.scenario or "hover"),
@@ -113,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         opts = parse_options(argv)
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
-        return int(exc.code) if isinstance(exc.code, int) else EXIT_CONFIG
+        return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
     return main_run(opts)
 
 

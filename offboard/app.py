@@ -1,9 +1,11 @@
 """The offboard process: connect, prepare, engage, fly the loop, hand back, summarise.
 
-Exit codes: 0 the mission ran to its end (or was interrupted by the user) and the vehicle was
-handed back; 1 bad arguments or configuration; 2 the autopilot refused or did not answer a
-step of engagement or hand-back; 3 control was lost during the flight (the vehicle left
-offboard control, e.g. a failsafe, or telemetry stopped).
+Exit codes (`mavlink_bridge.exit_codes.ExitCode`): OK the mission ran to its end (or was
+interrupted by the user) and the vehicle was handed back; CONFIG bad parameters, mission or
+controller; FILE the log or summary cannot be written; LINK the link cannot be opened or no
+vehicle answers; ENGAGE the autopilot refused or did not answer a step of engagement or
+hand-back; LOST control was lost during the flight (the vehicle left offboard control, e.g.
+a failsafe, or telemetry stopped).
 """
 
 from __future__ import annotations
@@ -20,12 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from mavlink_bridge.errors import BridgeError
+from mavlink_bridge.errors import BridgeError, FlightLogError, LinkError
+from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.link import MavLink
+from mavlink_bridge.modes import Flavour
 from mavlink_bridge.vehicle_client import (
     OFFBOARD_COMPONENT_ID,
     OFFBOARD_SYSTEM_ID,
-    Autopilot,
     EngagementError,
     VehicleClient,
 )
@@ -34,18 +37,17 @@ from slung_load_model.params import DEFAULT_PARAMS_FILE
 
 from .controller_api import Controller, Reference
 from .diagnostics import DiagnosticsLog
+from .errors import OffboardError
 from .loop import ControlLoop, LoopConfig, LoopResult, StopReason
 from .mission import Mission
-from .summary import build_summary, format_summary, write_summary
-
-EXIT_OK, EXIT_CONFIG, EXIT_ENGAGE, EXIT_LOST = 0, 1, 2, 3
+from .summary import RunSummary, build_summary, format_summary
 
 
 @dataclass(frozen=True)
 class Options:
     connect: str = "udpin:127.0.0.1:14540"
     controller: str = "nmpc"
-    autopilot: Autopilot = Autopilot.PX4
+    autopilot: Flavour = Flavour.PX4
     rate_hz: float = 50.0
     paper_timing: bool = False
     scenario: str | None = "damping"
@@ -58,8 +60,11 @@ class Options:
     params_path: Path | None = None  # system parameters (default: the packaged Table I file)
 
 
-class Terminated(Exception):
-    """SIGTERM arrived (handled like Ctrl-C: hand back, close the log, exit)."""
+class Terminated(BaseException):
+    """SIGTERM arrived (handled like Ctrl-C: hand back, close the log, exit).
+
+    A BaseException, like KeyboardInterrupt, so no `except Exception` (a controller's guard
+    around its solver, say) can swallow it."""
 
 
 @contextmanager
@@ -108,7 +113,7 @@ def _open_log(opts: Options, mission: Mission) -> Any:
         "autopilot": opts.autopilot.value,
         "rate_hz": str(opts.rate_hz),
         "paper_timing": str(opts.paper_timing),
-        "mission": mission.name,
+        "mission": mission.name,  # for people; tools read the "mission" record
         "connect": opts.connect,
         "hover_thrust": "" if opts.hover_thrust is None else str(opts.hover_thrust),
     }
@@ -117,6 +122,7 @@ def _open_log(opts: Options, mission: Mission) -> Any:
         process="offboard",
         link_name=opts.connect,
         metadata=metadata,
+        records={"mission": mission.to_metadata()},
         attachments=attachments,
     )
 
@@ -126,23 +132,27 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
     try:
         params = load_params(opts.params_path)
         mission = build_mission(opts, params)
-    except ConfigError as exc:
+    except (ConfigError, OffboardError) as exc:
         say(f"error: {exc}")
-        return EXIT_CONFIG
+        return ExitCode.CONFIG
     duration = opts.duration_s if opts.duration_s is not None else mission.duration_s
     t_start = time.monotonic()
     say(f"controller {opts.controller}: building ...")
     try:
         controller = make_named_controller(opts.controller, params)
-    except ValueError as exc:
+    except OffboardError as exc:
         say(f"error: {exc}")
-        return EXIT_CONFIG
+        return ExitCode.CONFIG
     say(f"controller ready in {time.monotonic() - t_start:.1f} s")
-    log = _open_log(opts, mission)
+    try:
+        log = _open_log(opts, mission)
+    except (FlightLogError, OSError) as exc:
+        say(f"error: {exc}")
+        return ExitCode.FILE
     link: MavLink | None = None
     client: VehicleClient | None = None
     result: LoopResult | None = None
-    code = EXIT_OK
+    code: int = ExitCode.OK
     engaged = False
     with _sigterm_raises():
         try:
@@ -205,15 +215,18 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
             if result.record.thrust_clamped:
                 say(f"warning: thrust clamped to 0..1 in {result.record.thrust_clamped} cycles")
             if result.reason in (StopReason.VEHICLE_LEFT, StopReason.TELEMETRY_LOST):
-                code = EXIT_LOST
+                code = ExitCode.LOST
         except (KeyboardInterrupt, Terminated):
             say("interrupted before the flight began")
         except EngagementError as exc:
             say(f"error: {exc}")
-            code = EXIT_ENGAGE
+            code = ExitCode.ENGAGE
+        except LinkError as exc:
+            say(f"error: {exc}")
+            code = ExitCode.LINK
         except BridgeError as exc:
             say(f"error: {exc}")
-            code = EXIT_CONFIG
+            code = ExitCode.CONFIG
         finally:
             code = _finish(client, engaged, result, code, say)
             summary = _summary(opts, mission, result)
@@ -222,7 +235,11 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
                     _log_summary(log, summary)
                 say(format_summary(summary))
                 if opts.summary_path is not None:
-                    say(f"summary written to {write_summary(summary, opts.summary_path)}")
+                    try:
+                        say(f"summary written to {summary.write(opts.summary_path)}")
+                    except OSError as exc:
+                        say(f"error: cannot write the summary to {opts.summary_path}: {exc}")
+                        code = code or ExitCode.FILE
             if log is not None:
                 log.close()
                 say(f"flight log: {opts.log_path}")
@@ -246,11 +263,11 @@ def _finish(
         client.release()
     except (EngagementError, KeyboardInterrupt, Terminated) as exc:
         say(f"error: {exc}")
-        return EXIT_ENGAGE
+        return ExitCode.ENGAGE
     return code
 
 
-def _summary(opts: Options, mission: Mission, result: LoopResult | None) -> dict[str, Any] | None:
+def _summary(opts: Options, mission: Mission, result: LoopResult | None) -> RunSummary | None:
     if result is None:
         return None
     r = result.record
@@ -272,13 +289,13 @@ def _summary(opts: Options, mission: Mission, result: LoopResult | None) -> dict
 SUMMARY_TOPIC = "/offboard/summary"
 
 
-def _log_summary(log: Any, summary: dict[str, Any]) -> None:
+def _log_summary(log: Any, summary: RunSummary) -> None:
     log.register_channel(
         SUMMARY_TOPIC,
         "slung_load.RunSummary",
         {"type": "object", "title": "Run summary (see docs/offboard.md)"},
     )
-    log.write(SUMMARY_TOPIC, summary, time.time_ns())
+    log.write(SUMMARY_TOPIC, summary.to_dict(), time.time_ns())
 
 
 def main_run(opts: Options) -> int:
@@ -288,6 +305,6 @@ def main_run(opts: Options) -> int:
     try:
         return run(opts, say)
     except KeyboardInterrupt:
-        return EXIT_OK
+        return ExitCode.OK
     finally:
         sys.stdout.flush()

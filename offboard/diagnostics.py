@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any
 
 from mavlink_bridge.codec import StateEstimate
+from mavlink_bridge.flight_log.channel_log import ChannelLog
 from slung_load_model import FloatArray
 
 from .controller_api import Command, ControlOutput
@@ -47,14 +48,6 @@ SCHEMA: dict[str, Any] = {
         "predicted_inputs": {**_TRAJ, "description": "N x 2: theta_rad, thrust_n"},
     },
 }
-
-
-class ChannelLog(Protocol):
-    def register_channel(
-        self, topic: str, schema_name: str, json_schema: dict[str, Any]
-    ) -> Any: ...
-
-    def write(self, topic: str, record: dict[str, Any], t_ns: int) -> Any: ...
 
 
 class DiagnosticsLog:

@@ -16,6 +16,7 @@ from slung_load_model import FloatArray, Params, Scenario, hover_input, load_sce
 from slung_load_model.scenario import MetricWindow
 
 from .controller_api import Reference
+from .errors import ConfigurationError
 
 DEFAULT_WINDOW = MetricWindow(0.0, 6.0)
 
@@ -35,6 +36,29 @@ class Mission:
     @staticmethod
     def fixed(x_m: float, z_m: float, params: Params) -> Mission:
         return Mission(name=f"reference {x_m:g},{z_m:g}", params=params, fixed_xz_m=(x_m, z_m))
+
+    def to_metadata(self) -> dict[str, str]:
+        """The mission as a structured flight-log metadata record (all values strings)."""
+        if self.scenario is not None:
+            return {"kind": "scenario", "scenario": self.scenario.name}
+        assert self.fixed_xz_m is not None
+        x_m, z_m = self.fixed_xz_m
+        return {"kind": "reference", "x_m": repr(x_m), "z_m": repr(z_m)}
+
+    @staticmethod
+    def from_metadata(record: dict[str, str], params: Params) -> Mission:
+        """The mission `to_metadata()` wrote; ValueError naming what is missing or malformed."""
+        kind = record.get("kind")
+        if kind == "scenario" and record.get("scenario"):
+            return Mission.from_scenario(record["scenario"], params)
+        if kind == "reference":
+            try:
+                return Mission.fixed(float(record["x_m"]), float(record["z_m"]), params)
+            except (KeyError, ValueError):
+                raise ConfigurationError(
+                    f"mission record {record} lacks numeric x_m and z_m"
+                ) from None
+        raise ConfigurationError(f"mission record {record} has no kind 'scenario' or 'reference'")
 
     @property
     def duration_s(self) -> float | None:
@@ -71,9 +95,11 @@ def parse_reference(text: str) -> tuple[float, float]:
             raise ValueError
         x_m, z_m = float(parts[0]), float(parts[1])
     except ValueError:
-        raise ValueError(f"--reference expects X,Z in metres (e.g. 2,0), got {text!r}") from None
+        raise ConfigurationError(
+            f"--reference expects X,Z in metres (e.g. 2,0), got {text!r}"
+        ) from None
     if not (np.isfinite(x_m) and np.isfinite(z_m)):
-        raise ValueError(f"--reference must be finite, got {text!r}")
+        raise ConfigurationError(f"--reference must be finite, got {text!r}")
     return x_m, z_m
 
 

@@ -1,6 +1,6 @@
-"""The run summary, shared by the offboard process and the in-process simulator.
+"""The run summary (`RunSummary`), shared by the offboard process and the in-process simulator.
 
-Schema (every key always present; numbers may be null when undefined, e.g. no solver call):
+JSON form (every key always present; numbers may be null when undefined, e.g. no solver call):
 
     {"scenario": str, "controller": str, "duration_s": float,
      "metrics": {"rms_x_m", "rms_phi_paper_deg", "rms_phi_dev_deg", "rms_theta_deg",
@@ -13,31 +13,19 @@ Metrics are `slung_load_model.compute_metrics` over the recorded trajectory.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from slung_load_model import compute_metrics
 from slung_load_model.scenario import MetricWindow
-
-METRIC_KEYS = (
-    "rms_x_m",
-    "rms_phi_paper_deg",
-    "rms_phi_dev_deg",
-    "rms_theta_deg",
-    "ce_deg_s",
-    "max_abs_x_m",
-    "settle_5deg_s",
-    "final_abs_phi_deg",
-)
-SOLVER_KEYS = ("calls", "median_ms", "p99_ms", "max_ms", "failures")
-LOOP_KEYS = ("latency_p99_ms", "overruns")
 
 
 @dataclass(frozen=True)
@@ -48,6 +36,96 @@ class LoopStats:
     overruns: int
 
 
+@dataclass(frozen=True)
+class RunMetrics:
+    """The paper's metrics over the metric window, plus settling figures (see `Metrics`)."""
+
+    rms_x_m: float | None
+    rms_phi_paper_deg: float | None
+    rms_phi_dev_deg: float | None
+    rms_theta_deg: float | None
+    ce_deg_s: float | None
+    max_abs_x_m: float | None
+    settle_5deg_s: float | None
+    final_abs_phi_deg: float | None
+
+
+@dataclass(frozen=True)
+class SolverStats:
+    calls: int
+    median_ms: float | None
+    p99_ms: float | None
+    max_ms: float | None
+    failures: int
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What one run achieved: the same record for the offboard process and the in-process
+    simulator. `to_json()` / `from_json()` are the file format (`--summary FILE.json`)."""
+
+    scenario: str
+    controller: str
+    duration_s: float
+    metrics: RunMetrics
+    solver: SolverStats
+    loop: LoopStats
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any]) -> RunSummary:
+        """Rebuild a summary; ValueError naming the first section or key that does not fit."""
+        try:
+            return RunSummary(
+                scenario=str(data["scenario"]),
+                controller=str(data["controller"]),
+                duration_s=float(data["duration_s"]),
+                metrics=_section(RunMetrics, data, "metrics"),
+                solver=_section(SolverStats, data, "solver"),
+                loop=_section(LoopStats, data, "loop"),
+            )
+        except KeyError as exc:
+            raise ValueError(f"summary lacks {exc}") from None
+
+    @staticmethod
+    def from_json(text: str) -> RunSummary:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"summary is not JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise ValueError("summary is not a JSON object")
+        return RunSummary.from_dict(data)
+
+    @staticmethod
+    def read(path: str | Path) -> RunSummary:
+        return RunSummary.from_json(Path(path).read_text())
+
+    def write(self, path: str | Path) -> Path:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(self.to_json())
+        return p
+
+
+_T = TypeVar("_T")
+
+
+def _section(cls: type[_T], data: Mapping[str, Any], name: str) -> _T:
+    section = data.get(name)
+    if not isinstance(section, dict):
+        raise ValueError(f"summary[{name!r}] is missing or not an object")
+    expected = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    if set(section) != expected:
+        raise ValueError(f"summary[{name!r}] keys {sorted(section)} != {sorted(expected)}")
+    return cls(**section)
+
+
 def _finite_or_none(value: float | None) -> float | None:
     if value is None:
         return None
@@ -55,19 +133,18 @@ def _finite_or_none(value: float | None) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def solver_stats(solve_times_s: Sequence[float], failures: int) -> dict[str, Any]:
+def solver_stats(solve_times_s: Sequence[float], failures: int) -> SolverStats:
     ms = np.asarray(solve_times_s, dtype=float) * 1e3
     ms = ms[np.isfinite(ms)]
     if ms.size == 0:
-        return {"calls": 0, "median_ms": None, "p99_ms": None, "max_ms": None,
-                "failures": int(failures)}  # fmt: skip
-    return {
-        "calls": len(solve_times_s),
-        "median_ms": float(np.median(ms)),
-        "p99_ms": float(np.percentile(ms, 99)),
-        "max_ms": float(np.max(ms)),
-        "failures": int(failures),
-    }
+        return SolverStats(0, None, None, None, int(failures))
+    return SolverStats(
+        calls=len(solve_times_s),
+        median_ms=float(np.median(ms)),
+        p99_ms=float(np.percentile(ms, 99)),
+        max_ms=float(np.max(ms)),
+        failures=int(failures),
+    )
 
 
 def build_summary(
@@ -82,67 +159,48 @@ def build_summary(
     failures: int,
     loop_stats: LoopStats | None,
     window: MetricWindow | None = None,
-) -> dict[str, Any]:
-    """The summary dict of one run (see module docstring).
+) -> RunSummary:
+    """The summary of one run.
 
     `t_s`, `states` (n, 6, model frame), `theta_cmd_rad` and `x_ref_m` are the samples the
     metrics are computed from; `window` defaults to the first 6 s.
     """
     t = np.asarray(t_s, dtype=float)
+    names = [f.name for f in dataclasses.fields(RunMetrics)]
     if t.size == 0:
-        metrics: dict[str, float | None] = dict.fromkeys(METRIC_KEYS)
+        metrics = RunMetrics(**dict.fromkeys(names))
     else:
         m = compute_metrics(t, states, theta_cmd_rad, x_ref_m, window or MetricWindow(0.0, 6.0))
-        metrics = {k: _finite_or_none(v) for k, v in m.as_dict().items()}
+        values = m.as_dict()
+        metrics = RunMetrics(**{k: _finite_or_none(values[k]) for k in names})
     loop = loop_stats or LoopStats(latency_p99_ms=None, overruns=0)
-    return {
-        "scenario": scenario,
-        "controller": controller_name,
-        "duration_s": float(duration_s),
-        "metrics": {k: metrics[k] for k in METRIC_KEYS},
-        "solver": solver_stats(solve_times_s, failures),
-        "loop": {
-            "latency_p99_ms": _finite_or_none(loop.latency_p99_ms),
-            "overruns": int(loop.overruns),
-        },
-    }
+    return RunSummary(
+        scenario=scenario,
+        controller=controller_name,
+        duration_s=float(duration_s),
+        metrics=metrics,
+        solver=solver_stats(solve_times_s, failures),
+        loop=LoopStats(_finite_or_none(loop.latency_p99_ms), int(loop.overruns)),
+    )
 
 
-def validate_summary(summary: dict[str, Any]) -> None:
-    """Raise ValueError naming the first key that does not follow the schema."""
-    top = {"scenario", "controller", "duration_s", "metrics", "solver", "loop"}
-    if set(summary) != top:
-        raise ValueError(f"summary keys {sorted(summary)} != {sorted(top)}")
-    for section, keys in (("metrics", METRIC_KEYS), ("solver", SOLVER_KEYS), ("loop", LOOP_KEYS)):
-        if set(summary[section]) != set(keys):
-            raise ValueError(f"summary[{section!r}] keys {sorted(summary[section])} != {keys}")
-
-
-def format_summary(summary: dict[str, Any]) -> str:
+def format_summary(summary: RunSummary) -> str:
     """A few human-readable lines."""
 
     def f(v: Any, spec: str = ".3f") -> str:
         return "n/a" if v is None else format(v, spec)
 
-    m, s, lp = summary["metrics"], summary["solver"], summary["loop"]
+    m, s, lp = summary.metrics, summary.solver, summary.loop
     return "\n".join(
         [
-            f"summary: {summary['scenario']} / {summary['controller']}, "
-            f"{f(summary['duration_s'], '.2f')} s",
-            f"  RMS x {f(m['rms_x_m'])} m | RMS phi (paper) {f(m['rms_phi_paper_deg'], '.1f')} deg"
-            f" | RMS phi dev {f(m['rms_phi_dev_deg'], '.2f')} deg | RMS theta "
-            f"{f(m['rms_theta_deg'], '.2f')} deg | CE {f(m['ce_deg_s'], '.2f')} deg s",
-            f"  max |x| {f(m['max_abs_x_m'])} m | settle (5 deg) {f(m['settle_5deg_s'], '.2f')} s"
-            f" | final |phi| {f(m['final_abs_phi_deg'], '.2f')} deg",
-            f"  solver: {s['calls']} calls, median {f(s['median_ms'])} ms, p99 "
-            f"{f(s['p99_ms'])} ms, max {f(s['max_ms'])} ms, {s['failures']} failures",
-            f"  loop: latency p99 {f(lp['latency_p99_ms'])} ms, {lp['overruns']} overruns",
+            f"summary: {summary.scenario} / {summary.controller}, {f(summary.duration_s, '.2f')} s",
+            f"  RMS x {f(m.rms_x_m)} m | RMS phi (paper) {f(m.rms_phi_paper_deg, '.1f')} deg"
+            f" | RMS phi dev {f(m.rms_phi_dev_deg, '.2f')} deg | RMS theta "
+            f"{f(m.rms_theta_deg, '.2f')} deg | CE {f(m.ce_deg_s, '.2f')} deg s",
+            f"  max |x| {f(m.max_abs_x_m)} m | settle (5 deg) {f(m.settle_5deg_s, '.2f')} s"
+            f" | final |phi| {f(m.final_abs_phi_deg, '.2f')} deg",
+            f"  solver: {s.calls} calls, median {f(s.median_ms)} ms, p99 "
+            f"{f(s.p99_ms)} ms, max {f(s.max_ms)} ms, {s.failures} failures",
+            f"  loop: latency p99 {f(lp.latency_p99_ms)} ms, {lp.overruns} overruns",
         ]
     )
-
-
-def write_summary(summary: dict[str, Any], path: str | Path) -> Path:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
-    return p

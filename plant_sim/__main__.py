@@ -8,13 +8,14 @@ import sys
 from pathlib import Path
 from types import FrameType
 
-from mavlink_bridge.errors import BridgeError
+from mavlink_bridge.errors import BridgeError, LinkError
+from mavlink_bridge.exit_codes import ExitCode
+from mavlink_bridge.modes import Flavour
 from slung_load_model import ConfigError, load_params, load_scenario, scenario_names
 from slung_load_model.scenario import resolve_scenario_path
 
 from .app import PlantApp, SimConfig, scenario_source_bytes
-from .modes import Flavour
-from .params import ParamError
+from .errors import PlantError
 
 DESCRIPTION = """\
 A simulated multirotor with a heavy slung load that behaves like a PX4 (or ArduCopter)
@@ -125,7 +126,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+        return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
     try:
         scenario = load_scenario(args.scenario)
         params = load_params(args.params)
@@ -144,9 +148,15 @@ def main(argv: list[str] | None = None) -> int:
             scenario_text=scenario_source_bytes(str(resolve_scenario_path(args.scenario))),
         )
         app = PlantApp(cfg)
-    except (ConfigError, ParamError, BridgeError, OSError) as exc:
+    except (ConfigError, PlantError) as exc:
         print(f"plant_sim: error: {exc}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG
+    except LinkError as exc:
+        print(f"plant_sim: error: {exc}", file=sys.stderr)
+        return ExitCode.LINK
+    except (BridgeError, OSError) as exc:
+        print(f"plant_sim: error: {exc}", file=sys.stderr)
+        return ExitCode.FILE
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         app.request_stop(signal.Signals(signum).name)

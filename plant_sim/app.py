@@ -25,14 +25,11 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, TextIO
 
-from mavlink_bridge.autopilot_side import VehicleDecoder, VehicleEncoder, mode_label
+from mavlink_bridge.autopilot_side import VehicleDecoder, VehicleEncoder
 from mavlink_bridge.flight_log import FlightLogWriter
 from mavlink_bridge.link import MavLink
-from slung_load_model import Params, Scenario
-
-from .autopilot import Autopilot
-from .clock import PlantClock
-from .events import (
+from mavlink_bridge.modes import Flavour, mode_label
+from mavlink_bridge.vehicle_events import (
     BUNDLE,
     ArmRequest,
     AttitudeSetpoint,
@@ -52,7 +49,10 @@ from .events import (
     StreamRequest,
     UnsupportedCommand,
 )
-from .modes import Flavour
+from slung_load_model import Params, Scenario
+
+from .autopilot import Autopilot
+from .clock import PlantClock
 from .params import ParamStore
 from .physics import PlantPhysics, Truth
 from .truth_log import EVENTS_TOPIC, TRUTH_TOPIC, register_channels, truth_record

@@ -30,10 +30,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from mavlink_bridge.frames import quaternion_norm, quaternion_to_theta
-from slung_load_model import Params
-
-from .events import (
+from mavlink_bridge.modes import Flavour, FlightMode
+from mavlink_bridge.vehicle_events import (
     ArmRequest,
     AttitudeSetpoint,
     ModeRequest,
@@ -41,8 +39,11 @@ from .events import (
     Result,
     Severity,
 )
+from mavlink_bridge.vehicle_state import VehicleStatus
+from slung_load_model import Params
+from slung_load_model.frames import quaternion_norm, quaternion_to_theta
+
 from .hold import HoldPoint, climb_rate_thrust, hold_command
-from .modes import INITIAL_MODE, PX4_OFFBOARD_LOSS_ACTIONS, Flavour, FlightMode
 from .params import ParamError, ParamStore
 from .physics import Truth
 
@@ -52,6 +53,19 @@ QUATERNION_NORM_TOLERANCE = 1e-3
 WARNING_MIN_INTERVAL_S = 1.0
 FORCE_DISARM_MAGIC = 21196.0
 GUID_OPTIONS_THRUST_IS_THRUST = 8
+
+# The mode each flavour boots in (disarmed, airborne, physics paused).
+INITIAL_MODE = {Flavour.PX4: FlightMode.POSITION, Flavour.ARDUPILOT: FlightMode.ALTITUDE_HOLD}
+
+# PX4 COM_OBL_RC_ACT: what the vehicle switches to when offboard setpoints stop.
+PX4_OFFBOARD_LOSS_ACTIONS = {
+    0: FlightMode.POSITION,
+    1: FlightMode.ALTITUDE_HOLD,
+    2: FlightMode.MANUAL,
+    3: FlightMode.RETURN,
+    4: FlightMode.LAND,
+    5: FlightMode.LOITER,
+}
 
 
 @dataclass(frozen=True)
@@ -68,16 +82,6 @@ class Counters:
     failsafes: int = 0
     engagements: int = 0
     rejected_reasons: dict[str, int] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class VehicleStatus:
-    flavour: Flavour
-    mode: FlightMode
-    armed: bool
-    engaged: bool
-    failsafe: bool  # the last mode change was a failsafe and no request has overridden it
-    motors_stopped: bool
 
 
 class Autopilot:

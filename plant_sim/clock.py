@@ -12,11 +12,13 @@ import math
 import time
 from collections.abc import Callable
 
+from .errors import PlantConfigError
+
 
 class PlantClock:
     def __init__(self, speed: float = 1.0, wall_s: Callable[[], float] = time.monotonic) -> None:
         if not speed > 0:
-            raise ValueError(f"speed factor must be > 0, got {speed}")
+            raise PlantConfigError(f"speed factor must be > 0, got {speed}")
         self.speed = speed
         self._wall_s = wall_s
         self._wall0_s = wall_s()

@@ -10,7 +10,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .modes import Flavour
+from mavlink_bridge.modes import Flavour
+
+from .errors import PlantConfigError
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,7 @@ _ARDUPILOT = (
 NAME_MAX_CHARS = 16
 
 
-class ParamError(ValueError):
+class ParamError(PlantConfigError):
     """A parameter set was refused (the message says why)."""
 
 

@@ -1,4 +1,6 @@
-"""The plant: the exact slung-load model plus what only the plant has (NOTES §1-2, paper §IV).
+"""The plant: the exact slung-load model plus what only the plant has (docs/model.md §1-2).
+
+See paper §IV for the setting.
 
 Plant-only physics, on top of `slung_load_model`'s EXACT `f(x, u, d)` (the same function the
 controllers predict with, acados-style):
@@ -14,7 +16,7 @@ controllers predict with, acados-style):
 - the inner pitch PID of the paper's eq. (8), u_theta = (Kp + Ki/s + Kd N s/(s + N)) e with
   e = theta_cmd - theta; by default the derivative acts on the measurement (-theta) instead of
   the error (`[inner_loop] derivative_on_measurement`), which removes the 38 % overshoot of the
-  paper's version (NOTES §2). The PID is continuous (integrator and filter are states).
+  paper's version (docs/model.md §2). The PID is continuous (integrator and filter are states).
 
 The 10 states [x, z, vx, vz, phi, omega, theta, theta_rate, pid_integral, pid_filter] are
 integrated together with classic RK4 at `[inner_loop] physics_rate_hz` (1 kHz by default); the
@@ -44,9 +46,11 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from mavlink_bridge.frames import theta_to_quaternion
 from slung_load_model import FloatArray, ModelKind, Params, Scenario, build_model
+from slung_load_model.frames import theta_to_quaternion
 from slung_load_model.layout import ND, NX
+
+from .errors import PhysicsError
 
 NXP = NX + 4  # model state + theta, theta rate, PID integral, PID derivative filter
 I_THETA, I_THETA_RATE, I_INTEGRAL, I_FILTER = NX, NX + 1, NX + 2, NX + 3
@@ -231,11 +235,11 @@ class PlantPhysics:
     def advance(self, duration_s: float, theta_cmd_rad: float, thrust_cmd_n: float) -> None:
         """Advance by `duration_s` (rounded to physics steps) holding the commands.
 
-        Non-finite commands are a caller bug and raise ValueError. Read the result with
+        Non-finite commands are a caller bug and raise PhysicsError. Read the result with
         `truth()`.
         """
         if duration_s < 0 or not math.isfinite(duration_s):
-            raise ValueError(f"duration_s must be finite and >= 0, got {duration_s}")
+            raise PhysicsError(f"duration_s must be finite and >= 0, got {duration_s}")
         self._t_end_s += duration_s
         target = round(self._t_end_s * self.rate_hz)
         self.advance_steps(target - self._steps, theta_cmd_rad, thrust_cmd_n)
@@ -243,7 +247,7 @@ class PlantPhysics:
     def advance_steps(self, n_steps: int, theta_cmd_rad: float, thrust_cmd_n: float) -> None:
         """Advance exactly `n_steps` physics steps holding the commands."""
         if not (math.isfinite(theta_cmd_rad) and math.isfinite(thrust_cmd_n)):
-            raise ValueError(f"non-finite command theta={theta_cmd_rad}, T={thrust_cmd_n}")
+            raise PhysicsError(f"non-finite command theta={theta_cmd_rad}, T={thrust_cmd_n}")
         cmd = np.array([theta_cmd_rad, thrust_cmd_n])
         if n_steps > 0 or not np.array_equal(cmd, self._cmd):
             self._truth_cache = None
@@ -266,7 +270,7 @@ class PlantPhysics:
         traj_dm, ys_dm = self._fn.chunk(n)(self._xp, u, d[:, :n], d[:, 1:])
         traj, ys = traj_dm.full(), ys_dm.full()
         if not np.all(np.isfinite(traj[:, -1])):
-            raise FloatingPointError(f"plant state diverged near t = {t[-1]:.3f} s")
+            raise PhysicsError(f"plant state diverged near t = {t[-1]:.3f} s")
         self._xp = traj[:, -1].copy()
         self._steps = k0 + n
         self._last = (traj[:, -1].copy(), ys[:, -1].copy(), d[:, -1].copy())

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any
 
-from .autopilot import VehicleStatus
+from mavlink_bridge.flight_log.channel_log import ChannelLog
+from mavlink_bridge.vehicle_state import VehicleStatus
+
 from .physics import Truth
 
 TRUTH_TOPIC = "/sim/truth"
@@ -50,12 +52,6 @@ EVENTS_SCHEMA: dict[str, Any] = {
         "text": {"type": "string"},
     },
 }
-
-
-class ChannelLog(Protocol):
-    def register_channel(
-        self, topic: str, schema_name: str, json_schema: dict[str, Any]
-    ) -> None: ...
 
 
 def register_channels(log: ChannelLog) -> None:

@@ -1,4 +1,4 @@
-"""Equations of motion, written once in CasADi symbolics (NOTES §1, corrected from the paper).
+"""Equations of motion, written once in CasADi symbolics (docs/model.md §1: corrected paper).
 
 One signature everywhere: ``f(x, u, d) -> xdot`` with x = [x, z, vx, vz, phi, omega]
 (see `layout`), u = [theta, T] and d = [Fx, Fz, T_phi]. Three variants:

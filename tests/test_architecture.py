@@ -1,29 +1,27 @@
 """The import rules of docs/architecture.md, checked on the source tree.
 
-- slung_load_model imports no other package of the project;
+- four floors (model, wire, processes, tools): a package imports only packages below it, also
+  inside functions and through relative imports (`tools/import_graph.py` reads them);
 - offboard and plant_sim never import each other;
-- only mavlink_bridge imports pymavlink or names MAVLink messages and wire fields.
+- only mavlink_bridge imports pymavlink (through `mavlink_bridge/dialect.py`) or names MAVLink
+  messages and wire fields;
+- the drawing in docs/architecture.md is the one the imports make.
 """
 
 from __future__ import annotations
 
 import ast
-import os
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
+import import_graph
 import pytest
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_bridge.dialect import mavlink
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("slung_load_model", "offboard", "plant_sim", "mavlink_bridge")
-FORBIDDEN_IMPORTS = {
-    "slung_load_model": {"offboard", "plant_sim", "mavlink_bridge", "pymavlink"},
-    "offboard": {"plant_sim", "pymavlink"},
-    "plant_sim": {"offboard", "pymavlink"},
-}
 # Wire-level names that only the bridge may spell (message names, encoder methods, fields that
 # exist only on the wire).
 MESSAGE_NAMES = {m.msgname for m in mavlink.mavlink_map.values()}
@@ -47,15 +45,6 @@ WIRE_FIELDS = {
 
 def sources(package: str) -> Iterator[Path]:
     yield from sorted((ROOT / package).rglob("*.py"))
-
-
-def imported_modules(tree: ast.AST) -> Iterator[str]:
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            for alias in node.names:
-                yield alias.name.split(".")[0]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            yield node.module.split(".")[0]
 
 
 def docstring_nodes(tree: ast.AST) -> set[int]:
@@ -91,14 +80,60 @@ def wire_names(tree: ast.AST) -> Iterator[tuple[int, str]]:
                 yield getattr(node, "lineno", 0), w
 
 
-@pytest.mark.parametrize("package", sorted(FORBIDDEN_IMPORTS))
-def test_forbidden_imports(package: str) -> None:
-    bad = []
-    for path in sources(package):
-        for mod in imported_modules(ast.parse(path.read_text(), str(path))):
-            if mod in FORBIDDEN_IMPORTS[package]:
-                bad.append(f"{path.relative_to(ROOT)} imports {mod}")
+def test_every_import_runs_down_a_floor() -> None:
+    bad = import_graph.violations(import_graph.project_imports(ROOT))
     assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize(
+    ("path", "source", "expected"),
+    [
+        ("slung_load_model/x.py", "import mavlink_bridge.link\n", "is above it"),
+        ("mavlink_bridge/x.py", "def f():\n    from offboard import app\n", "is above it"),
+        ("mavlink_bridge/sub/x.py", "from ...plant_sim import physics\n", "is above it"),
+        ("offboard/x.py", "from plant_sim.physics import Truth\n", "is beside it"),
+        ("plant_sim/x.py", "import offboard.loop\n", "is beside it"),
+        ("offboard/x.py", "import pymavlink\n", "only mavlink_bridge may"),
+        ("mavlink_bridge/x.py", "from pymavlink import mavutil\n", "use mavlink_bridge/dialect"),
+        ("slung_load_model/x.py", "from tools import demo\n", "is above it"),
+    ],
+)
+def test_the_floor_checker_catches_each_kind_of_violation(
+    path: str, source: str, expected: str
+) -> None:
+    module = import_graph.module_name(ROOT / path, ROOT)
+    found = import_graph.imports_of(source, path, module, is_package=False)
+    bad = import_graph.violations(found)
+    assert len(bad) == 1 and expected in bad[0], bad
+
+
+def test_relative_imports_resolve_against_their_module() -> None:
+    found = list(
+        import_graph.imports_of(
+            "from ..codec import x\nfrom . import encode\n",
+            "mavlink_bridge/autopilot_side/decode.py",
+            "mavlink_bridge.autopilot_side.decode",
+            is_package=False,
+        )
+    )
+    assert [i.module for i in found] == [
+        "mavlink_bridge.codec",
+        "mavlink_bridge.autopilot_side.encode",
+    ]
+    assert import_graph.violations(iter(found)) == []
+
+
+def test_the_drawing_in_the_docs_is_the_house_the_imports_make() -> None:
+    doc = (ROOT / "docs" / "architecture.md").read_text()
+    block = re.search(r"```mermaid\n(.*?)\n```", doc, re.S)
+    assert block is not None, "docs/architecture.md has no mermaid drawing"
+    drawn = block.group(1).strip()
+    actual = import_graph.mermaid(import_graph.package_edges(import_graph.project_imports(ROOT)))
+    assert drawn == actual, "regenerate it: python tools/import_graph.py"
+    for line in drawn.splitlines():  # no arrow runs back up
+        if "-->" in line:
+            a, b = (w.strip() for w in line.split("-->"))
+            assert import_graph.FLOORS[a] > import_graph.FLOORS[b], line
 
 
 @pytest.mark.parametrize("package", ["slung_load_model", "offboard", "plant_sim"])
@@ -110,12 +145,12 @@ def test_only_the_bridge_knows_mavlink_names(package: str) -> None:
     assert not bad, "\n".join(bad)
 
 
-def test_the_checker_catches_a_violation() -> None:
-    tree = ast.parse("import pymavlink\nx = 'SET_ATTITUDE_TARGET'\nm.heartbeat_send(1)\n")
-    assert "pymavlink" in set(imported_modules(tree))
+def test_the_name_checker_catches_a_violation() -> None:
+    tree = ast.parse("x = 'SET_ATTITUDE_TARGET'\nm.heartbeat_send(1)\n")
     assert {n for _, n in wire_names(tree)} == {"SET_ATTITUDE_TARGET", "heartbeat_send"}
 
 
-def test_every_package_exists() -> None:
+def test_every_package_exists_with_its_type_marker() -> None:
     for package in PACKAGES:
         assert (ROOT / package / "__init__.py").exists(), package
+        assert (ROOT / package / "py.typed").exists(), package

@@ -14,12 +14,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from mavlink_bridge.flight_log import FlightLogWriter  # noqa: E402
-from mavlink_bridge.flight_log.traffic import Packet, offboard_traffic  # noqa: E402
+from mavlink_bridge.flight_log import FlightLogWriter
+from mavlink_bridge.flight_log.traffic import Packet, offboard_traffic
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from wire_roundtrip import WireRoundTrip
 
 from offboard.controller_api import Command, ControlOutput, Reference, SolveStatus
 from offboard.controllers import make_controller
-from offboard.summary import LoopStats, build_summary
+from offboard.summary import LoopStats, RunSummary, build_summary
 from plant_sim.physics import PlantPhysics
 from slung_load_model import FloatArray, Params, Scenario
 
@@ -48,7 +48,7 @@ class ClosedLoopResult:
     failures: int = 0
     wall_s: float = 0.0
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> RunSummary:
         return build_summary(
             self.scenario.name,
             self.controller,

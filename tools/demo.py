@@ -12,15 +12,14 @@ plot of the flight. Everything goes to `runs/demo-<timestamp>/`.
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 from two_process import REPO, fly
+
+from mavlink_bridge.exit_codes import ExitCode
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         print("demo: the plant simulator exited before the offboard process; see its output")
     if flight.returncode != 0 or flight.summary is None:
         print(f"demo: the offboard process failed (status {flight.returncode}); see above")
-        return flight.returncode or 1
+        return flight.returncode or ExitCode.FAILED
     plot_path = out / "flight.png"
     plot = subprocess.run(
         [
@@ -69,16 +68,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     summary = flight.summary
     print("\n=== demo summary ===")
-    print(json.dumps(summary, indent=2))
-    print(f"wall time: {flight.wall_s:.1f} s for {summary['duration_s']:.1f} s of flight ({mode})")
+    print(summary.to_json(), end="")
+    print(f"wall time: {flight.wall_s:.1f} s for {summary.duration_s:.1f} s of flight ({mode})")
     print(f"flight logs: {flight.offboard_log}")
     print(f"             {flight.plant_log}")
     if plot.returncode == 0 and plot_path.exists():
         print(f"plot:        {plot_path}")
     else:
         print(f"plot failed: {plot.stderr.strip() or plot.stdout.strip()}")
-        return 1
-    return 0
+        return ExitCode.FAILED
+    return ExitCode.OK
 
 
 if __name__ == "__main__":

@@ -20,13 +20,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 import numpy as np
 from closed_loop import run_closed_loop
 from paper_values import FIGURES, PAPER_TABLES, TABLE_TITLES
 from two_process import fly
 
+from mavlink_bridge.exit_codes import ExitCode
+from offboard.summary import RunSummary
 from slung_load_model import load_params, load_scenario
 
 SCENARIOS = ("disturbance", "step", "damping")
@@ -49,7 +49,7 @@ class CellSpec:
 @dataclass(frozen=True)
 class CellResult:
     spec: CellSpec
-    summary: dict[str, Any]
+    summary: RunSummary
     trace_file: str
     wall_s: float
 
@@ -89,7 +89,7 @@ def run_cell(spec: CellSpec) -> CellResult:
     return CellResult(spec, summary, trace_file, time.perf_counter() - wall0)
 
 
-def _fly_via_mavlink(spec: CellSpec) -> tuple[dict[str, Any], tuple[np.ndarray, ...]]:
+def _fly_via_mavlink(spec: CellSpec) -> tuple[RunSummary, tuple[np.ndarray, ...]]:
     """The cell through the plant simulator and the offboard process, in lockstep; the trace
     is what the offboard process logged on its diagnostics channel."""
     from mavlink_bridge.flight_log import open_flight_log
@@ -246,7 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     controllers = _subset(args.controllers, CONTROLLERS, "controller")
     if args.jobs < 1 or args.duration <= 0 or args.rate <= 0:
         print("paper_report.py: --jobs, --duration and --rate must be positive", file=sys.stderr)
-        return 2
+        return ExitCode.USAGE
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     specs = [
@@ -264,11 +264,11 @@ def main(argv: list[str] | None = None) -> int:
 
     def report(r: CellResult) -> None:
         results.append(r)
-        m = r.summary["metrics"]
+        m = r.summary.metrics
         print(
             f"  [{len(results)}/{len(specs)}] {r.spec.scenario}/{r.spec.controller}: "
-            f"RMS x {_fmt(m['rms_x_m'])} m, settle {_fmt(m['settle_5deg_s'])} s, "
-            f"failures {r.summary['solver']['failures']} ({r.wall_s:.1f} s)",
+            f"RMS x {_fmt(m.rms_x_m)} m, settle {_fmt(m.settle_5deg_s)} s, "
+            f"failures {r.summary.solver.failures} ({r.wall_s:.1f} s)",
             file=sys.stderr,
             flush=True,
         )
@@ -282,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
                 report(fut.result())
 
     runs = {
-        f"{r.spec.scenario}/{r.spec.controller}": r.summary
+        f"{r.spec.scenario}/{r.spec.controller}": r.summary.to_dict()
         for r in sorted(results, key=lambda r: specs.index(r.spec))
     }
     (out / "results.json").write_text(json.dumps({"runs": runs}, indent=2, allow_nan=False))
@@ -310,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
         f"total wall time {wall:.1f} s",
         file=sys.stderr,
     )
-    return 0
+    return ExitCode.OK
 
 
 if __name__ == "__main__":

@@ -13,12 +13,11 @@ import argparse
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 from closed_loop import ClosedLoopResult, run_closed_loop
 
+from mavlink_bridge.exit_codes import ExitCode
 from offboard.controllers import CONTROLLER_NAMES
-from offboard.summary import format_summary, write_summary
+from offboard.summary import format_summary
 from slung_load_model import ModelError, load_params, load_scenario, scenario_names
 
 
@@ -96,10 +95,10 @@ def main(argv: list[str] | None = None) -> int:
         scenario = load_scenario(args.scenario)
     except ModelError as exc:
         print(f"simulate.py: {exc}", file=sys.stderr)
-        return 2
+        return ExitCode.CONFIG
     if args.rate <= 0 or (args.duration is not None and args.duration <= 0):
         print("simulate.py: --rate and --duration must be positive", file=sys.stderr)
-        return 2
+        return ExitCode.USAGE
     options = {"solver": args.solver} if args.solver and args.controller != "lqr" else {}
 
     def progress(t: float, total: float) -> None:
@@ -125,10 +124,10 @@ def main(argv: list[str] | None = None) -> int:
     summary = result.summary()
     print(format_summary(summary))
     if args.summary:
-        print(f"summary: {write_summary(summary, args.summary)}")
+        print(f"summary: {summary.write(args.summary)}")
     if args.plot:
         print(f"plot: {plot_result(result, args.plot)}")
-    return 0
+    return ExitCode.OK
 
 
 if __name__ == "__main__":

@@ -7,7 +7,6 @@ collected (and echoed if asked), and both are stopped whatever happens.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import socket
@@ -18,7 +17,9 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
+
+from offboard.summary import RunSummary
 
 REPO = Path(__file__).resolve().parents[1]
 OFFBOARD_TIMEOUT_S = 240.0  # a bound far above a normal run (compiling the NMPC included)
@@ -28,7 +29,7 @@ Echo = Callable[[str, str], None]  # (process name, output line)
 @dataclass(frozen=True)
 class Flight:
     returncode: int
-    summary: dict[str, Any] | None
+    summary: RunSummary | None
     summary_path: Path
     offboard_log: Path
     plant_log: Path
@@ -139,7 +140,7 @@ def fly(
         plant.stop()
         if offboard is not None:
             offboard.stop()
-    summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
+    summary = RunSummary.read(summary_path) if summary_path.exists() else None
     return Flight(
         returncode=rc,
         summary=summary,

@@ -19,15 +19,14 @@ from mavlink_bridge.codec import (
     ThrustScale,
     encode_attitude_target,
 )
-from mavlink_bridge.frames import quaternion_to_theta
-from mavlink_bridge.link import mavlink
-from plant_sim.autopilot import VehicleStatus
-from plant_sim.events import Stream
-from plant_sim.modes import Flavour, FlightMode
+from mavlink_bridge.dialect import mavlink
+from mavlink_bridge.modes import Flavour, FlightMode
+from mavlink_bridge.vehicle_events import BUNDLE
+from mavlink_bridge.vehicle_state import VehicleStatus
 from plant_sim.physics import Truth
 from slung_load_model import Params
+from slung_load_model.frames import quaternion_to_theta
 
-BUNDLE = (Stream.EULER_ANGLES, Stream.QUATERNION, Stream.LOCAL_NED, Stream.LOAD_ANGLE)
 PX4_DEFAULT_HOVER_THROTTLE = 0.5  # MPC_THR_HOVER
 
 

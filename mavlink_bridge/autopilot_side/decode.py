@@ -1,4 +1,4 @@
-"""Incoming MAVLink -> the simulator's typed events (`plant_sim.events`).
+"""Incoming MAVLink -> the vehicle side's typed events (`mavlink_bridge.vehicle_events`).
 
 Commands (COMMAND_LONG) addressed to another system or component are dropped; unused params
 may be NaN (MAVSDK sends them so). SET_ATTITUDE_TARGET keeps its target ids so the autopilot
@@ -8,11 +8,12 @@ can reject a wrong target visibly. Anything not understood comes back as `Ignore
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Callable
 from typing import Any
 
-from plant_sim.events import (
+from ..dialect import mavlink
+from ..modes import Flavour, describe_request, mode_from_command, mode_from_custom_mode
+from ..vehicle_events import (
     ArmRequest,
     AttitudeSetpoint,
     EchoRequest,
@@ -29,10 +30,7 @@ from plant_sim.events import (
     StreamRequest,
     UnsupportedCommand,
 )
-from plant_sim.modes import Flavour
-
-from ..link import mavlink
-from .modes import describe_request, mode_from_command, mode_from_custom_mode
+from ..wire import decode_text, param_from_wire
 
 # The vehicle's telemetry streams by message id (SET_MESSAGE_INTERVAL / REQUEST_MESSAGE).
 STREAM_MESSAGE_IDS: dict[Stream, int] = {
@@ -53,24 +51,6 @@ TYPE_MASK_IGNORE_THRUST = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE  # 64
 TYPE_MASK_IGNORE_ATTITUDE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128
 FORCE_ARM_MAGIC = 21196.0
 SET_MODE_ACK_COMMAND = mavlink.MAVLINK_MSG_ID_SET_MODE  # ArduPilot acknowledges SET_MODE so
-
-
-def _text(value: Any) -> str:
-    if isinstance(value, bytes | bytearray):
-        value = value.decode("ascii", errors="replace")
-    return str(value).split("\x00", 1)[0]
-
-
-def _is_subnormal(value: float) -> bool:
-    return value != 0.0 and abs(value) < 1e-30
-
-
-def decode_param_number(value: float, integer: bool) -> float:
-    """A PARAM_SET value as the parameter's number: integers may come bit-cast into the float
-    (PX4's bytewise encoding, which shows as a subnormal) or converted (C cast)."""
-    if integer and _is_subnormal(value):
-        return float(struct.unpack("<i", struct.pack("<f", value))[0])
-    return float(value)
 
 
 class VehicleDecoder:
@@ -172,15 +152,15 @@ class VehicleDecoder:
         if not self._for_us(msg.target_system, msg.target_component):
             return None
         index = int(msg.param_index)
-        name = _text(msg.param_id) if index < 0 else None
+        name = decode_text(msg.param_id) if index < 0 else None
         return ParamReadRequest(name=name, index=index, peer=peer)
 
     def _param_set(self, msg: Any, peer: Peer) -> Event | None:
         if not self._for_us(msg.target_system, msg.target_component):
             return None
-        name = _text(msg.param_id)
+        name = decode_text(msg.param_id)
         integer = self.param_is_integer(name)
-        value = decode_param_number(float(msg.param_value), bool(integer))
+        value = param_from_wire(float(msg.param_value), bool(integer))
         return ParamSetRequest(name=name, value=value, peer=peer)
 
     def _ping(self, msg: Any, peer: Peer) -> Event | None:

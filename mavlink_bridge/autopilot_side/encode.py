@@ -2,26 +2,23 @@
 
 Every stamped message carries the plant's boot clock (`boot_ms`), the same value for all
 messages of one state bundle (DEBUG_VECT's time_usec = boot_ms * 1000 exactly).
-Frames: model -> NED / FRD through `mavlink_bridge.frames` only.
+Frames: model -> NED / FRD through `slung_load_model.frames` only. The vehicle's state comes
+as any `VehicleKinematics` (the plant's `Truth` is one).
 """
 
 from __future__ import annotations
 
 import math
-import struct
 from typing import Any
 
-from plant_sim.autopilot import VehicleStatus
-from plant_sim.events import Result, Severity, Stream
-from plant_sim.modes import Flavour, FlightMode
-from plant_sim.physics import Truth
+from slung_load_model import frames
 
-from .. import frames
-from ..link import mavlink
-from .modes import wire_mode
+from ..dialect import mavlink
+from ..modes import Flavour, FlightMode, wire_mode
+from ..vehicle_events import Result, Severity, Stream
+from ..vehicle_state import VehicleKinematics, VehicleStatus
+from ..wire import LOAD_VECTOR_NAME, STATUSTEXT_MAX_CHARS, param_bytewise
 
-LOAD_VECTOR_NAME = b"LOAD"
-STATUSTEXT_MAX_CHARS = 50
 # Where the local origin sits on Earth: PX4 SITL's default home, with home 10 m below the
 # origin (the vehicle starts airborne at the scenario's z).
 HOME_LAT_DEG = 47.397742
@@ -77,13 +74,6 @@ _MODE_FLAGS: dict[FlightMode, int] = {
 _FW_VERSION = {Flavour.PX4: (1, 15, 0), Flavour.ARDUPILOT: (4, 5, 0)}
 
 
-def px4_param_float(value: float, integer: bool) -> float:
-    """PX4 sends integer parameters bit-cast into the float field (bytewise encoding)."""
-    if not integer:
-        return float(value)
-    return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
-
-
 class VehicleEncoder:
     """Builds the vehicle's messages with `mav` (a link's pymavlink MAVLink object)."""
 
@@ -92,11 +82,13 @@ class VehicleEncoder:
         self.flavour = flavour
 
     # -- telemetry ---------------------------------------------------------------------------
-    def stream(self, stream: Stream, truth: Truth, status: VehicleStatus, boot_ms: int) -> Any:
+    def stream(
+        self, stream: Stream, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int
+    ) -> Any:
         """One message of a stream, for the vehicle's state now."""
-        return _ENCODERS[stream](self, truth, status, boot_ms)
+        return _ENCODERS[stream](self, vehicle, status, boot_ms)
 
-    def _liveness(self, truth: Truth, status: VehicleStatus, boot_ms: int) -> Any:
+    def _liveness(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | _MODE_FLAGS.get(status.mode, 0)
         if status.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -115,37 +107,41 @@ class VehicleEncoder:
             mavlink.MAV_TYPE_QUADROTOR,
             autopilot,
             base,
-            wire_mode(self.flavour, status.mode),
+            wire_mode(self.flavour, status.mode).custom_mode,
             state,
         )
 
-    def _euler(self, truth: Truth, status: VehicleStatus, boot_ms: int) -> Any:
-        pitch = frames.theta_to_pitch_frd(truth.theta_rad)
-        pitch_rate = frames.theta_to_pitch_frd(truth.theta_rate_rad_s)
+    def _euler(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
+        pitch = frames.theta_to_pitch_frd(vehicle.theta_rad)
+        pitch_rate = frames.theta_to_pitch_frd(vehicle.theta_rate_rad_s)
         return self.mav.attitude_encode(boot_ms, 0.0, pitch, 0.0, 0.0, pitch_rate, 0.0)
 
-    def _quaternion(self, truth: Truth, status: VehicleStatus, boot_ms: int) -> Any:
-        w, x, y, z = truth.attitude_q_wxyz
-        pitch_rate = frames.theta_to_pitch_frd(truth.theta_rate_rad_s)
+    def _quaternion(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
+        w, x, y, z = vehicle.attitude_q_wxyz
+        pitch_rate = frames.theta_to_pitch_frd(vehicle.theta_rate_rad_s)
         return self.mav.attitude_quaternion_encode(
             boot_ms, w, x, y, z, 0.0, pitch_rate, 0.0, [0.0, 0.0, 0.0, 0.0]
         )
 
-    def _local_ned(self, truth: Truth, status: VehicleStatus, boot_ms: int) -> Any:
-        pos = frames.model_to_ned(truth.x_m, truth.z_m)
-        vel = frames.velocity_model_to_ned(truth.vx_m_s, truth.vz_m_s)
+    def _local_ned(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
+        pos = frames.model_to_ned(vehicle.x_m, vehicle.z_m)
+        vel = frames.velocity_model_to_ned(vehicle.vx_m_s, vehicle.vz_m_s)
         return self.mav.local_position_ned_encode(
             boot_ms, pos.north_m, pos.east_m, pos.down_m, vel.north_m, vel.east_m, vel.down_m
         )
 
-    def _load(self, truth: Truth, status: VehicleStatus, boot_ms: int) -> Any:
+    def _load(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         return self.mav.debug_vect_encode(
-            LOAD_VECTOR_NAME, boot_ms * 1000, truth.phi_rad, truth.omega_rad_s, truth.tension_n
+            LOAD_VECTOR_NAME.encode(),
+            boot_ms * 1000,
+            vehicle.phi_rad,
+            vehicle.omega_rad_s,
+            vehicle.tension_n,
         )
 
-    def _global(self, truth: Truth, status: VehicleStatus, boot_ms: int) -> Any:
-        pos = frames.model_to_ned(truth.x_m, truth.z_m)
-        vel = frames.velocity_model_to_ned(truth.vx_m_s, truth.vz_m_s)
+    def _global(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
+        pos = frames.model_to_ned(vehicle.x_m, vehicle.z_m)
+        vel = frames.velocity_model_to_ned(vehicle.vx_m_s, vehicle.vz_m_s)
         lat = HOME_LAT_DEG + math.degrees(pos.north_m / EARTH_RADIUS_M)
         lon = HOME_LON_DEG + math.degrees(
             pos.east_m / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG)))
@@ -163,7 +159,7 @@ class VehicleEncoder:
             0,
         )
 
-    def _home(self, truth: Truth, status: VehicleStatus, boot_ms: int) -> Any:
+    def _home(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         return self.mav.home_position_encode(
             round(HOME_LAT_DEG * 1e7),
             round(HOME_LON_DEG * 1e7),
@@ -178,7 +174,7 @@ class VehicleEncoder:
             boot_ms * 1000,
         )
 
-    def _health(self, truth: Truth, status: VehicleStatus, boot_ms: int) -> Any:
+    def _health(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         health = _SENSORS
         if status.motors_stopped:
             health &= ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
@@ -186,12 +182,12 @@ class VehicleEncoder:
             _SENSORS, _SENSORS, health, 100, 16_200, 1_200, 90, 0, 0, 0, 0, 0, 0
         )
 
-    def _extended(self, truth: Truth, status: VehicleStatus, boot_ms: int) -> Any:
+    def _extended(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         return self.mav.extended_sys_state_encode(
             mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_IN_AIR
         )
 
-    def _version(self, truth: Truth, status: VehicleStatus, boot_ms: int) -> Any:
+    def _version(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         caps = (
             mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
             | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
@@ -215,10 +211,8 @@ class VehicleEncoder:
         return self.mav.command_ack_encode(command, _RESULTS[result], 0, 0, to_system, to_component)
 
     def parameter(self, name: str, value: float, integer: bool, index: int, count: int) -> Any:
-        if self.flavour is Flavour.PX4:
-            wire_value = px4_param_float(value, integer)
-        else:
-            wire_value = float(value)
+        px4 = self.flavour is Flavour.PX4
+        wire_value = param_bytewise(value, integer) if px4 else float(value)
         kind = mavlink.MAV_PARAM_TYPE_INT32 if integer else mavlink.MAV_PARAM_TYPE_REAL32
         return self.mav.param_value_encode(name.encode("ascii"), wire_value, kind, count, index)
 

@@ -1,6 +1,7 @@
 """MCAP flight log: every MAVLink packet of a process run, application records, and a reader
 that recovers truncated files. See docs/flight-log.md."""
 
+from .channel_log import ChannelLog
 from .reader import ChannelInfo, FlightLog, LogMessage, open_flight_log
 from .schema import message_json_schema
 from .shutdown import install_shutdown_handlers
@@ -10,6 +11,7 @@ from .writer import FlightLogWriter
 
 __all__ = [
     "ChannelInfo",
+    "ChannelLog",
     "CostSummary",
     "FlightLog",
     "FlightLogWriter",

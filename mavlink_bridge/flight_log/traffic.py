@@ -9,15 +9,13 @@ vehicle swings a slung load and steps 2 m north, so a plot of it looks like a fl
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink
+from slung_load_model.frames import theta_to_quaternion
 
-from ..frames import theta_to_quaternion
+from ..dialect import mavlink
 from .topics import Direction
 
 VEHICLE_IDS = (1, 1)

@@ -60,6 +60,7 @@ class FlightLogWriter:
         link_name: str,
         dialect: str = "common",
         metadata: Mapping[str, str] | None = None,
+        records: Mapping[str, Mapping[str, str]] | None = None,
         attachments: Mapping[str, bytes] | None = None,
         decode: bool = True,
         flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
@@ -93,7 +94,7 @@ class FlightLogWriter:
         self._pending_signal: int | None = None
         self._signal_callback: Callable[[int], None] | None = None
         try:
-            self._start(metadata or {}, attachments or {}, clock_ns())
+            self._start(metadata or {}, records or {}, attachments or {}, clock_ns())
         except OSError as exc:
             self._file.close()
             raise FlightLogError(f"cannot write flight log {self.path}: {exc}") from exc
@@ -106,7 +107,11 @@ class FlightLogWriter:
 
     # -- setup -------------------------------------------------------------------------------
     def _start(
-        self, metadata: Mapping[str, str], attachments: Mapping[str, bytes], now: int
+        self,
+        metadata: Mapping[str, str],
+        records: Mapping[str, Mapping[str, str]],
+        attachments: Mapping[str, bytes],
+        now: int,
     ) -> None:
         self._mcap.start(profile="", library=f"{PACKAGE_DISTRIBUTION} flight_log")
         run = run_metadata(process=self.process, link_name=self.link_name, dialect=self.dialect)
@@ -114,6 +119,8 @@ class FlightLogWriter:
         if metadata:
             config = {str(k): str(v) for k, v in metadata.items()}
             self._mcap.add_metadata(topics.CONFIG_METADATA_NAME, config)
+        for name, record in records.items():  # further named metadata records (e.g. "mission")
+            self._mcap.add_metadata(name, {str(k): str(v) for k, v in record.items()})
         for name, data in attachments.items():
             self._mcap.add_attachment(
                 create_time=now, log_time=now, name=name, media_type=_media_type(name), data=data

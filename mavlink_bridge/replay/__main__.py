@@ -1,8 +1,9 @@
 """Command line of the flight-log tools (console script `slung-replay`).
 
-Exit codes: 0 success; 1 `rerun` commands differ beyond the tolerance; 2 usage error;
-3 the file cannot be read or lacks what was asked for; 4 the link cannot be opened;
-130 interrupted. A truncated log is read as far as it goes, with a warning on stderr.
+Exit codes (`ExitCode`): OK; USAGE a bad command line; FILE the file cannot be read or lacks
+what was asked for; LINK the link cannot be opened; INTERRUPTED. A truncated log is read as
+far as it goes, with a warning on stderr. Re-running a controller on a log is the offboard's
+job: `slung-rerun` (`python -m offboard.rerun`).
 """
 
 from __future__ import annotations
@@ -12,15 +13,15 @@ import sys
 from pathlib import Path
 
 from ..errors import FlightLogError, LinkError
+from ..exit_codes import ExitCode
 from ..flight_log import FlightLog, open_flight_log
 from .selection import DIRECTION_CHOICES, TimeWindow, decoded_topics, directions, raw_topics
 
-EXIT_OK = 0
-EXIT_MISMATCH = 1
-EXIT_USAGE = 2
-EXIT_FILE = 3
-EXIT_LINK = 4
-EXIT_INTERRUPTED = 130
+EXIT_OK = ExitCode.OK
+EXIT_USAGE = ExitCode.USAGE
+EXIT_FILE = ExitCode.FILE
+EXIT_LINK = ExitCode.LINK
+EXIT_INTERRUPTED = ExitCode.INTERRUPTED
 
 
 def _add_window(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +31,9 @@ def _add_window(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="slung-replay", description="Inspect, dump, plot and replay MCAP flight logs."
+        prog="slung-replay",
+        description="Inspect, dump, plot and re-send MCAP flight logs. (To re-run a controller "
+        "on a log: slung-rerun.)",
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -56,13 +59,6 @@ def build_parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="x, z, load angle, pitch and thrust vs time (PNG)")
     plot.add_argument("file", type=Path)
     plot.add_argument("-o", "--output", type=Path, help="PNG path (default: FILE.png)")
-
-    rerun = sub.add_parser("rerun", help="feed the telemetry to a fresh controller, compare")
-    rerun.add_argument("file", type=Path)
-    rerun.add_argument("--controller", metavar="NAME", help="default: the logged controller")
-    rerun.add_argument("--hover-thrust", type=float, help="hover throttle 0..1 (default: logged)")
-    rerun.add_argument("--tol-theta-deg", type=float, default=0.1)
-    rerun.add_argument("--tol-thrust-n", type=float, default=0.1)
     return parser
 
 
@@ -119,28 +115,11 @@ def _plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _rerun(args: argparse.Namespace) -> int:
-    from .rerun import rerun
-
-    log = _open(args.file)
-    r = rerun(log, args.controller, args.hover_thrust)
-    print(
-        f"{args.file}: {r.cycles} controller cycles compared with the logged setpoints\n"
-        f"  theta  max {r.max_theta_deg:.4f} deg (t={r.worst_t_s:.2f} s), "
-        f"RMS {r.rms_theta_deg:.4f} deg  (tolerance {args.tol_theta_deg} deg)\n"
-        f"  thrust max {r.max_thrust_n:.4f} N, RMS {r.rms_thrust_n:.4f} N  "
-        f"(tolerance {args.tol_thrust_n} N)"
-    )
-    same = r.max_theta_deg <= args.tol_theta_deg and r.max_thrust_n <= args.tol_thrust_n
-    print("same commands within tolerance" if same else "commands DIFFER beyond tolerance")
-    return EXIT_OK if same else EXIT_MISMATCH
-
-
 class _UsageError(Exception):
     pass
 
 
-COMMANDS = {"info": _info, "dump": _dump, "send": _send, "plot": _plot, "rerun": _rerun}
+COMMANDS = {"info": _info, "dump": _dump, "send": _send, "plot": _plot}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,8 +16,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from slung_load_model.frames import ned_to_model, pitch_frd_to_theta, quaternion_to_theta
+
 from ..flight_log import FlightLog, decoded_topic
-from ..frames import ned_to_model, pitch_frd_to_theta, quaternion_to_theta
 
 LOAD_DEBUG_NAME = "LOAD"
 

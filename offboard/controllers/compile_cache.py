@@ -22,9 +22,11 @@ from pathlib import Path
 
 import casadi as ca
 
+from ..errors import OffboardError
+
 CACHE_ENV_VAR = "SLUNG_SOLVER_CACHE"
 DEFAULT_CACHE_DIR = Path.home() / ".cache" / "slung-load-nmpc" / "solvers"
-# -O1: ~6-12 s per problem here; -O2/-O3 took 3-10x longer and ran no faster (NOTES §4).
+# -O1: ~6-12 s per problem here; -O2/-O3 took 3-10x longer and ran no faster (docs/model.md §4).
 # -march=native gains ~10 % on the Hessian; the cache key names the CPU, so a cache shared
 # between machines never hands one a library built for another.
 COMPILE_FLAGS = ("-O1", "-march=native", "-fPIC", "-shared")
@@ -45,7 +47,7 @@ def _cpu_identity() -> bytes:
     return ident.encode()
 
 
-class CompileError(RuntimeError):
+class CompileError(OffboardError):
     """The C compiler failed on generated code."""
 
 

@@ -6,6 +6,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
+from ..errors import ConfigurationError
+
 # Measured by tools/bench_solver.py (see docs/controllers.md): the fastest configuration that
 # meets the targets (median <= 0.5 ms, p99 <= 2 ms, no failures, cost within 1 % of IPOPT).
 DEFAULT_SOLVER = "fatrop"
@@ -13,7 +15,7 @@ SOLVER_NAMES = ("sqp_qrqp", "fatrop", "ipopt", "sqp_qpoases")
 RTI_SOLVERS = ("sqp_qrqp", "sqp_qpoases")
 
 
-class ControllerOptionError(ValueError):
+class ControllerOptionError(ConfigurationError):
     """An unknown controller name or option, or an option value of the wrong type or range."""
 
 

@@ -1,0 +1,49 @@
+"""What the vehicle-side encoder needs to know about the vehicle: its status and kinematics.
+
+`VehicleKinematics` is a protocol, so the encoder is not typed on any one simulator's state
+record (the plant's `Truth` satisfies it); `VehicleStatus` is the autopilot's state machine
+as the wire shows it (mode, armed, failsafe).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+from .modes import Flavour, FlightMode
+
+
+class VehicleKinematics(Protocol):
+    """The planar model-frame state the telemetry streams report (SI units)."""
+
+    @property
+    def x_m(self) -> float: ...
+    @property
+    def z_m(self) -> float: ...
+    @property
+    def vx_m_s(self) -> float: ...
+    @property
+    def vz_m_s(self) -> float: ...
+    @property
+    def phi_rad(self) -> float: ...
+    @property
+    def omega_rad_s(self) -> float: ...
+    @property
+    def theta_rad(self) -> float: ...
+    @property
+    def theta_rate_rad_s(self) -> float: ...
+    @property
+    def attitude_q_wxyz(self) -> tuple[float, float, float, float]: ...
+    @property
+    def tension_n(self) -> float: ...
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    flavour: Flavour
+    mode: FlightMode
+    armed: bool
+    engaged: bool
+    failsafe: bool  # the last mode change was a failsafe and no request has overridden it
+    motors_stopped: bool
+    landed: bool = False

@@ -1,0 +1,266 @@
+"""Two real processes over loopback UDP: the plant simulator and the offboard process.
+
+PX4 flavour end to end (engage, fly the damping scenario, hand back) in lockstep and in real
+time; lockstep determinism and equality with the in-process simulator; the setpoint-loss
+failsafe when the offboard process is SIGKILLed; ArduPilot refusal without GUID_OPTIONS bit 3
+and success with it. Every process is bounded in time and stopped in `finally`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fake_autopilot import free_udp_port
+
+from mavlink_bridge.exit_codes import ExitCode
+
+REPO = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.slow
+
+
+class Proc:
+    """A child process whose combined output is collected line by line."""
+
+    def __init__(self, args: list[str]) -> None:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.args = args
+        self.p = subprocess.Popen(
+            [sys.executable, *args], cwd=REPO, env=env, text=True,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.p.stdout is not None
+        for line in self.p.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    @property
+    def text(self) -> str:
+        return "\n".join(self.lines)
+
+    def wait_for(self, needle: str, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(needle in line for line in self.lines):
+                return True
+            if self.p.poll() is not None:
+                self._reader.join(2.0)
+                return any(needle in line for line in self.lines)
+            time.sleep(0.02)
+        return False
+
+    def wait(self, timeout_s: float) -> int:
+        try:
+            rc = self.p.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.stop()
+            raise AssertionError(
+                f"{self.args[:2]} did not exit in {timeout_s} s:\n{self.text}"
+            ) from None
+        self._reader.join(5.0)
+        return rc
+
+    def stop(self) -> int:
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGTERM)
+            try:
+                self.p.wait(10.0)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(5.0)
+        self._reader.join(5.0)
+        return int(self.p.returncode)
+
+    def exit_summary(self) -> dict[str, Any]:
+        """The plant's `exit: {...}` line."""
+        for line in reversed(self.lines):
+            if "exit: {" in line:
+                return dict(json.loads(line.split("exit: ", 1)[1]))
+        raise AssertionError(f"no exit summary in the plant's output:\n{self.text}")
+
+
+def plant_args(port: int, scenario: str, *extra: str) -> list[str]:
+    return ["-m", "plant_sim", "--link", f"udpout:127.0.0.1:{port}", "--scenario", scenario,
+            *extra]  # fmt: skip
+
+
+def offboard_args(port: int, controller: str, *extra: str) -> list[str]:
+    return ["-m", "offboard", "--connect", f"udpin:127.0.0.1:{port}", "--controller", controller,
+            *extra]  # fmt: skip
+
+
+def fly(
+    tmp: Path, scenario: str, controller: str, *, plant_extra: tuple[str, ...] = ("--lockstep",),
+    offboard_extra: tuple[str, ...] = (), timeout_s: float = 120.0,
+) -> tuple[int, dict[str, Any], Proc, Proc]:  # fmt: skip
+    """Run both processes to the end; returns (offboard rc, its summary, plant, offboard)."""
+    port = free_udp_port()
+    summary = tmp / f"summary-{port}.json"
+    plant = Proc(plant_args(port, scenario, *plant_extra))
+    offboard: Proc | None = None
+    try:
+        offboard = Proc(offboard_args(port, controller, "--scenario", scenario,
+                                      "--summary", str(summary), *offboard_extra))  # fmt: skip
+        rc = offboard.wait(timeout_s)
+    finally:
+        if offboard is not None:
+            offboard.stop()
+        plant.stop()
+    data = json.loads(summary.read_text()) if summary.exists() else {}
+    return rc, data, plant, offboard
+
+
+@pytest.fixture(scope="module")
+def damping_nmpc(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Any, ...]]:
+    tmp = tmp_path_factory.mktemp("damping")
+    log = tmp / "offboard.mcap"
+    yield (*fly(tmp, "damping", "nmpc", offboard_extra=("--duration", "8", "--log", str(log))),
+           log)  # fmt: skip
+
+
+def test_px4_lockstep_damping_end_to_end(damping_nmpc: tuple[Any, ...]) -> None:
+    rc, summary, plant, offboard, log = damping_nmpc
+    assert rc == 0, offboard.text
+    assert "engaged: OFFBOARD, armed" in offboard.text
+    assert "handed back: AUTO.LOITER" in offboard.text
+    m = summary["metrics"]
+    # The NMPC brings the 75 deg swing under 5 deg and keeps it there (issue 6: <= 3.5 s).
+    assert m["settle_5deg_s"] is not None and m["settle_5deg_s"] <= 3.5
+    assert m["final_abs_phi_deg"] < 1.0
+    assert summary["solver"]["failures"] == 0
+    assert summary["solver"]["calls"] == 8 * 50 + 1
+    ex = plant.exit_summary()
+    assert ex["mode"] == "AUTO.LOITER" and ex["engagements"] == 1 and ex["failsafes"] == 0
+    assert ex["lockstep_steps"] == 8 * 50 + 1 and ex["setpoints_rejected"] == 0
+    assert log.exists() and log.stat().st_size > 0
+
+
+def test_lockstep_equals_in_process(damping_nmpc: tuple[Any, ...]) -> None:
+    _, summary, _, _, _ = damping_nmpc
+    from closed_loop import run_closed_loop
+
+    from slung_load_model import default_params, load_scenario
+
+    result = run_closed_loop(default_params(), load_scenario("damping"), "nmpc", duration_s=8.0)
+    ref = result.summary().to_dict()["metrics"]
+    got = summary["metrics"]
+    assert got["settle_5deg_s"] == ref["settle_5deg_s"]
+    for key in ("rms_x_m", "rms_phi_dev_deg", "rms_theta_deg", "ce_deg_s", "max_abs_x_m"):
+        # Telemetry is float32 on the wire: equal to ~1e-7 relative, not bit for bit.
+        assert got[key] == pytest.approx(ref[key], rel=1e-5, abs=1e-6), key
+
+
+def test_lockstep_runs_are_identical(tmp_path: Path) -> None:
+    runs = [
+        fly(tmp_path, "step", "lqr", offboard_extra=("--duration", "3", "--rate", "25"))
+        for _ in range(2)
+    ]
+    for rc, _, _, offboard in runs:
+        assert rc == 0, offboard.text
+    a, b = runs[0][1], runs[1][1]
+    assert a["metrics"] == b["metrics"]
+    assert a["solver"]["calls"] == b["solver"]["calls"] == 3 * 25 + 1
+    # The last answer and the hand-back can arrive in one datagram batch: the plant then
+    # leaves lockstep before taking the final step, so it counts one step fewer.
+    for _, _, plant, _ in runs:
+        assert plant.exit_summary()["lockstep_steps"] in (3 * 25, 3 * 25 + 1)
+
+
+def test_px4_real_time_end_to_end(tmp_path: Path) -> None:
+    rc, summary, plant, offboard = fly(
+        tmp_path, "damping", "lqr", plant_extra=(), offboard_extra=("--duration", "2")
+    )
+    assert rc == 0, offboard.text
+    assert "real time" in offboard.text and "handed back: AUTO.LOITER" in offboard.text
+    # About 50 Hz on the wall clock (not a performance assertion: a generous band).
+    assert 60 <= summary["solver"]["calls"] <= 130
+    assert summary["loop"]["latency_p99_ms"] is not None
+    assert plant.exit_summary()["mode"] == "AUTO.LOITER"
+
+
+def test_setpoint_loss_failsafe_when_offboard_is_killed(tmp_path: Path) -> None:
+    port = free_udp_port()
+    plant = Proc(plant_args(port, "hover"))
+    offboard: Proc | None = None
+    try:
+        offboard = Proc(offboard_args(port, "lqr", "--reference", "0,0"))
+        assert offboard.wait_for("flying", 60.0), offboard.text
+        time.sleep(0.5)
+        offboard.p.send_signal(signal.SIGKILL)
+        offboard.p.wait(5.0)
+        killed_at = time.monotonic()
+        assert plant.wait_for("Failsafe", 5.0), plant.text
+        # COM_OF_LOSS_T = 1 s: not before, and soon after (loose bound, no timing assert).
+        assert time.monotonic() - killed_at >= 0.8
+    finally:
+        if offboard is not None:
+            offboard.stop()
+        plant.stop()
+    ex = plant.exit_summary()
+    assert ex["failsafes"] == 1 and ex["mode"] == "POSCTL"
+
+
+def test_ardupilot_refuses_without_guid_options_bit_3(tmp_path: Path) -> None:
+    rc, summary, plant, offboard = fly(
+        tmp_path, "hover", "lqr", plant_extra=("--lockstep", "--autopilot", "ardupilot"),
+        offboard_extra=("--autopilot", "ardupilot", "--duration", "1"),
+    )  # fmt: skip
+    assert rc == ExitCode.ENGAGE and summary == {}
+    assert "lacks bit 3" in offboard.text and "refusing to fly" in offboard.text
+    ex = plant.exit_summary()
+    assert ex["engagements"] == 0 and ex["setpoints_accepted"] == 0
+
+
+def test_ardupilot_flies_with_guid_options_bit_3(tmp_path: Path) -> None:
+    rc, summary, plant, offboard = fly(
+        tmp_path, "damping", "lqr",
+        plant_extra=("--lockstep", "--autopilot", "ardupilot", "--param", "GUID_OPTIONS=8"),
+        offboard_extra=("--autopilot", "ardupilot", "--duration", "2"),
+    )  # fmt: skip
+    assert rc == 0, offboard.text
+    assert "engaged: GUIDED_NOGPS, armed" in offboard.text
+    assert "MOT_THST_HOVER" in offboard.text
+    assert summary["solver"]["calls"] == 2 * 50 + 1
+    phi_peak = summary["metrics"]["max_abs_x_m"]
+    assert np.isfinite(phi_peak)
+    ex = plant.exit_summary()
+    assert ex["engagements"] == 1 and ex["mode"] in ("LOITER", "ALT_HOLD")
+
+
+def test_sigterm_hands_back_and_closes_the_log(tmp_path: Path) -> None:
+    from mavlink_bridge.flight_log import open_flight_log
+
+    port = free_udp_port()
+    log = tmp_path / "offboard.mcap"
+    plant = Proc(plant_args(port, "hover"))
+    offboard: Proc | None = None
+    try:
+        offboard = Proc(offboard_args(port, "lqr", "--reference", "0,0", "--log", str(log)))
+        assert offboard.wait_for("flying", 60.0), offboard.text
+        time.sleep(0.5)
+        offboard.p.send_signal(signal.SIGTERM)
+        assert offboard.wait(20.0) == 0, offboard.text
+    finally:
+        if offboard is not None:
+            offboard.stop()
+        plant.stop()
+    assert "interrupted: handing the vehicle back" in offboard.text
+    assert "handed back: AUTO.LOITER" in offboard.text
+    ex = plant.exit_summary()
+    assert ex["mode"] == "AUTO.LOITER" and ex["failsafes"] == 0
+    topics = {m.topic for m in open_flight_log(log).messages()}
+    assert {"/offboard/diagnostics", "/offboard/summary"} <= topics

@@ -1,0 +1,72 @@
+"""The tools' CLIs, called through `main(argv)` as a user would run them."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import demo
+import pytest
+import simulate
+
+from mavlink_bridge.exit_codes import ExitCode
+from offboard.summary import RunSummary
+
+
+@pytest.mark.slow
+def test_demo_flies_and_leaves_summary_logs_and_plot(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert demo.main(["--duration", "4", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "=== demo summary ===" in out and "plot:" in out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    RunSummary.from_dict(summary)
+    assert summary["scenario"] == "damping" and summary["controller"] == "nmpc"
+    assert summary["duration_s"] == pytest.approx(4.0)
+    assert summary["solver"]["failures"] == 0
+    for name in ("offboard.mcap", "plant.mcap", "flight.png"):
+        assert (tmp_path / name).stat().st_size > 1000, name
+
+
+def test_simulate_writes_summary_and_plot(tmp_path: Path) -> None:
+    summary_path, plot_path = tmp_path / "s.json", tmp_path / "p.png"
+    argv = ["--scenario", "hover", "--controller", "lqr", "--duration", "2", "-q",
+            "--summary", str(summary_path), "--plot", str(plot_path)]  # fmt: skip
+    assert simulate.main(argv) == 0
+    summary = json.loads(summary_path.read_text())
+    RunSummary.from_dict(summary)
+    # hovering with the load hanging is an equilibrium: nothing moves
+    assert summary["metrics"]["max_abs_x_m"] < 1e-6
+    assert summary["metrics"]["rms_theta_deg"] < 1e-6
+    assert plot_path.stat().st_size > 1000
+
+
+def test_simulate_rejects_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert simulate.main(["--scenario", "nope", "--controller", "lqr"]) == ExitCode.CONFIG
+    assert "unknown scenario 'nope'" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[physics]\ngravity_m_s2 = 9.81\n")
+    args = ["--scenario", "hover", "--controller", "lqr", "--params", str(bad)]
+    assert simulate.main(args) == ExitCode.CONFIG
+    assert "missing required key" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_bench_solver_writes_the_documented_json(tmp_path: Path) -> None:
+    import bench_solver
+
+    out = tmp_path / "bench.json"
+    argv = ["--configs", "fatrop,ipopt", "--calls", "5", "--no-compile-check", "--json", str(out)]
+    assert bench_solver.main(argv) == 0
+    data = json.loads(out.read_text())
+    assert data["default"] == "fatrop"
+    for name in ("fatrop", "ipopt"):
+        cfg = data["configs"][name]
+        for key in ("median_ms", "p99_ms", "max_ms", "failures", "cost"):
+            assert key in cfg, (name, key)
+        assert cfg["failures"] == 0 and cfg["median_ms"] > 0
+    # the same optimum: the closed-loop costs agree to the solvers' tolerance
+    assert data["configs"]["fatrop"]["cost"] == pytest.approx(
+        data["configs"]["ipopt"]["cost"], rel=1e-3
+    )
