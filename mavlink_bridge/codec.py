@@ -25,7 +25,7 @@ from slung_load_model import frames
 from .dialect import mavlink
 from .errors import CodecError
 from .flight_log import FlightLog, decoded_topic
-from .wire import LOAD_VECTOR_NAME, decode_text, param_from_wire
+from .wire import LOAD_VECTOR_NAME, PARAM_ID_MAX_CHARS, decode_text, param_from_wire
 
 # type_mask: ignore the three body rates; use the attitude and the thrust.
 ATTITUDE_TARGET_IGNORE_RATES = (
@@ -34,7 +34,6 @@ ATTITUDE_TARGET_IGNORE_RATES = (
     | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
 )
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-CUSTOM_MODE_FLAG = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 UINT32_MAX = 2**32 - 1
 
 
@@ -438,7 +437,7 @@ def encode_param_set(
 
 def _param_id(name: str) -> bytes:
     raw = name.encode("ascii")
-    if not 0 < len(raw) <= 16:
+    if not 0 < len(raw) <= PARAM_ID_MAX_CHARS:
         raise CodecError(f"parameter name {name!r} must be 1-16 ASCII characters")
     return raw
 

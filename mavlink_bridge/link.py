@@ -20,7 +20,6 @@ from .errors import LinkError
 
 Direction = Literal["rx", "tx"]
 MAVLINK_V1_MAGIC = 0xFE
-MAVLINK_V2_MAGIC = 0xFD
 
 
 class PacketLog(Protocol):

@@ -37,6 +37,7 @@ from .modes import (
     mode_from_custom_mode,
     wire_mode,
 )
+from .wire import GUID_OPTIONS_THRUST_IS_THRUST as GUID_OPTIONS_THRUST_BIT
 
 OFFBOARD_COMPONENT_ID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 OFFBOARD_SYSTEM_ID = 1
@@ -45,9 +46,6 @@ HEARTBEAT_PERIOD_S = 1.0
 
 class EngagementError(BridgeError):
     """The vehicle refused, or did not answer, a step of taking or handing back control."""
-
-
-GUID_OPTIONS_THRUST_BIT = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not climb rate
 
 
 @dataclass(frozen=True)

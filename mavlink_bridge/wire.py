@@ -15,6 +15,8 @@ from typing import Any
 LOAD_VECTOR_NAME = "LOAD"
 STATUSTEXT_MAX_CHARS = 50
 PARAM_ID_MAX_CHARS = 16
+# ArduCopter GUID_OPTIONS bit 3 (value 8): SET_ATTITUDE_TARGET thrust is thrust, not a climb rate.
+GUID_OPTIONS_THRUST_IS_THRUST = 8
 
 
 def decode_text(value: Any) -> str:

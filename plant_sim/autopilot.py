@@ -40,6 +40,7 @@ from mavlink_bridge.vehicle_events import (
     Severity,
 )
 from mavlink_bridge.vehicle_state import VehicleStatus
+from mavlink_bridge.wire import GUID_OPTIONS_THRUST_IS_THRUST
 from slung_load_model import Params
 from slung_load_model.frames import quaternion_norm, quaternion_to_theta
 
@@ -51,8 +52,6 @@ STREAM_MAX_GAP_S = 0.5  # "faster than 2 Hz"
 STREAM_MIN_DURATION_S = 1.0
 QUATERNION_NORM_TOLERANCE = 1e-3
 WARNING_MIN_INTERVAL_S = 1.0
-FORCE_DISARM_MAGIC = 21196.0
-GUID_OPTIONS_THRUST_IS_THRUST = 8
 
 # The mode each flavour boots in (disarmed, airborne, physics paused).
 INITIAL_MODE = {Flavour.PX4: FlightMode.POSITION, Flavour.ARDUPILOT: FlightMode.ALTITUDE_HOLD}

@@ -54,7 +54,6 @@ from .errors import PhysicsError
 
 NXP = NX + 4  # model state + theta, theta rate, PID integral, PID derivative filter
 I_THETA, I_THETA_RATE, I_INTEGRAL, I_FILTER = NX, NX + 1, NX + 2, NX + 3
-ROTOR_NAMES = ("front", "rear", "left", "right")
 _MAX_CHUNK_STEPS = 250  # longest single mapaccum call; longer advances are split
 
 
