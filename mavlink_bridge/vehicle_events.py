@@ -60,6 +60,7 @@ class Stream(StrEnum):
     HOME = "home"
     HEALTH = "health"  # sensor health bits, battery
     EXTENDED_STATE = "extended_state"  # landed state
+    EVENT_SEQUENCE = "event_sequence"  # PX4: the newest event's sequence number, every 3 s
     VERSION = "version"  # capabilities and firmware version; on request only
 
 
@@ -93,6 +94,23 @@ class AttitudeSetpoint:
     to_system: int
     to_component: int
     peer: Peer
+
+
+@dataclass(frozen=True)
+class TakeoffRequest:
+    """Take off and climb to an altitude (PX4: above mean sea level; ArduCopter: above home)."""
+
+    altitude_m: float | None  # None: the autopilot's default take-off altitude
+    peer: Peer
+    command: int
+
+
+@dataclass(frozen=True)
+class LandRequest:
+    """Land where the vehicle is."""
+
+    peer: Peer
+    command: int
 
 
 @dataclass(frozen=True)
@@ -167,6 +185,8 @@ Event = (
     ArmRequest
     | ModeRequest
     | AttitudeSetpoint
+    | TakeoffRequest
+    | LandRequest
     | ParamListRequest
     | ParamReadRequest
     | ParamSetRequest

@@ -8,6 +8,7 @@ as the wire shows it (mode, armed, failsafe).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Protocol
 
 from .modes import Flavour, FlightMode
@@ -38,6 +39,15 @@ class VehicleKinematics(Protocol):
     def tension_n(self) -> float: ...
 
 
+class LandedState(StrEnum):
+    """What EXTENDED_SYS_STATE's landed_state says."""
+
+    ON_GROUND = "on_ground"
+    IN_AIR = "in_air"
+    TAKEOFF = "takeoff"
+    LANDING = "landing"
+
+
 @dataclass(frozen=True)
 class VehicleStatus:
     flavour: Flavour
@@ -46,4 +56,4 @@ class VehicleStatus:
     engaged: bool
     failsafe: bool  # the last mode change was a failsafe and no request has overridden it
     motors_stopped: bool
-    landed: bool = False
+    landed_state: LandedState = LandedState.IN_AIR
