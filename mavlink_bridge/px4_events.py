@@ -21,7 +21,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
-from .modes import Flavour, describe_custom_mode
+from .modes import Flavour, FlightMode, describe_custom_mode, wire_mode
 
 PX4_NAMESPACE = 1
 
@@ -176,8 +176,14 @@ def _word(kind: str, value: int, flavour: Flavour) -> str:
     return str(value)
 
 
-def make_event(name: str, *values: int, sequence: int = 0, level: int = LOG_INFO) -> Event:
-    """An event of the table by name, with its arguments packed (for the plant to send)."""
+def make_event(
+    name: str, *values: int | FlightMode, sequence: int = 0, level: int = LOG_INFO
+) -> Event:
+    """An event of the table by name, with its arguments packed (for the plant to send).
+    A mode argument may be given as a `FlightMode` (it goes on the wire as PX4's custom mode)."""
     spec = _BY_NAME[name]
-    packed = struct.pack(spec.args, *values) if spec.args else b""
+    ints = [
+        wire_mode(Flavour.PX4, v).custom_mode if isinstance(v, FlightMode) else v for v in values
+    ]
+    packed = struct.pack(spec.args, *ints) if spec.args else b""
     return Event(id=spec.id, sequence=sequence, log_levels=(level << 4) | level, arguments=packed)

@@ -39,6 +39,17 @@ class VehicleKinematics(Protocol):
     def tension_n(self) -> float: ...
 
 
+@dataclass(frozen=True)
+class Home:
+    """Where the vehicle's local origin sits on Earth (PX4 SITL's default home), and how far
+    home (the take-off point) lies below the local origin."""
+
+    latitude_deg: float = 47.397742
+    longitude_deg: float = 8.545594
+    altitude_amsl_m: float = 488.0
+    below_origin_m: float = 0.0
+
+
 class LandedState(StrEnum):
     """What EXTENDED_SYS_STATE's landed_state says."""
 

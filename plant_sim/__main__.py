@@ -17,17 +17,26 @@ from slung_load_model.scenario import resolve_scenario_path
 from .app import PlantApp, SimConfig, scenario_source_bytes
 from .errors import PlantError
 
+_DEFAULT_START = {Flavour.PX4: "ground", Flavour.ARDUPILOT: "air"}
+
 DESCRIPTION = """\
 A simulated multirotor with a heavy slung load that behaves like a PX4 (or ArduCopter)
 vehicle on MAVLink 2 (system 1, component 1). Physics: the shared exact model at 1 kHz with
-pitch dynamics, rotors and the inner pitch PID. The physics is paused until the vehicle is
-armed and in OFFBOARD (ArduCopter: GUIDED_NOGPS); that moment is the scenario's t = 0.
+pitch dynamics, rotors and the inner pitch PID.
+
+--start ground (PX4's default, like PX4 SITL): the vehicle boots landed and disarmed in
+AUTO.LOITER, the load resting on the ground beside it; it takes off (MAV_CMD_NAV_TAKEOFF, or
+thrust in OFFBOARD), the line snaps taut, and the scenario (its initial swing, its
+disturbances) starts at the first engagement in OFFBOARD. --start air (ArduCopter's default
+for now, and the paper reproduction's): the vehicle hangs in the air at the scenario's
+initial state with the physics paused until it is armed and in OFFBOARD (ArduCopter:
+GUIDED_NOGPS); that moment is the scenario's t = 0.
 """
 
 EPILOG = """\
 examples:
   python -m plant_sim --scenario damping
-  python -m plant_sim --scenario damping --lockstep --log plant.mcap --duration 30
+  python -m plant_sim --scenario damping --start air --lockstep --log plant.mcap --duration 30
   python -m plant_sim --scenario step --autopilot ardupilot --param GUID_OPTIONS=8
   python -m plant_sim --link udpin:0.0.0.0:14550 --scenario my_scenario.toml --speed 5
 
@@ -84,6 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="which autopilot to imitate on the wire (default %(default)s)",
     )
     p.add_argument(
+        "--start",
+        choices=("ground", "air"),
+        help="where the vehicle starts: landed (default for px4, as PX4 SITL) or in the air "
+        "at the scenario's initial state (default for ardupilot)",
+    )
+    p.add_argument(
         "--lockstep",
         action="store_true",
         help="deterministic lockstep with the offboard process (SIM_LOCKSTEP = 1)",
@@ -138,6 +153,7 @@ def main(argv: list[str] | None = None) -> int:
             scenario=scenario,
             params=params,
             flavour=Flavour(args.autopilot),
+            ground_start=(args.start or _DEFAULT_START[Flavour(args.autopilot)]) == "ground",
             lockstep=args.lockstep,
             speed=args.speed,
             log_path=args.log,

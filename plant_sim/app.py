@@ -36,6 +36,7 @@ from mavlink_bridge.vehicle_events import (
     EchoRequest,
     Event,
     Ignored,
+    LandRequest,
     ModeRequest,
     ParamListRequest,
     ParamReadRequest,
@@ -47,8 +48,10 @@ from mavlink_bridge.vehicle_events import (
     Stream,
     StreamIntervalRequest,
     StreamRequest,
+    TakeoffRequest,
     UnsupportedCommand,
 )
+from mavlink_bridge.vehicle_state import Home
 from slung_load_model import Params, Scenario
 
 from .autopilot import Autopilot
@@ -61,7 +64,7 @@ REALTIME_CHUNK_S = 0.02  # the autopilot's own controllers update at least at 50
 MAX_MESSAGES_PER_TURN = 200
 POLL_MAX_S = 0.005
 MAX_IGNORED_KINDS = 32  # distinct ignored message kinds counted by name; the rest as "other"
-AIRBORNE = True  # the simulated vehicle starts and stays in the air (there is no ground)
+AIR_START_HOME_BELOW_ORIGIN_M = 10.0  # an air start hovers 10 m above home
 
 
 class Phase(Enum):
@@ -86,9 +89,10 @@ class SimConfig:
     scenario_text: bytes = b""
     system_id: int = 1
     component_id: int = 1
+    ground_start: bool = False  # start landed and disarmed (PX4 SITL's way), else in the air
 
 
-def default_intervals(telemetry_hz: float) -> dict[Stream, float]:
+def default_intervals(telemetry_hz: float, flavour: Flavour = Flavour.PX4) -> dict[Stream, float]:
     bundle = 1.0 / telemetry_hz
     return {
         Stream.LIVENESS: 1.0,
@@ -100,6 +104,7 @@ def default_intervals(telemetry_hz: float) -> dict[Stream, float]:
         Stream.HOME: 2.0,
         Stream.HEALTH: 1.0,
         Stream.EXTENDED_STATE: 1.0,
+        Stream.EVENT_SEQUENCE: 3.0 if flavour is Flavour.PX4 else math.inf,
         Stream.VERSION: math.inf,
     }
 
@@ -114,14 +119,20 @@ class PlantApp:
         for name, value in cfg.param_overrides.items():
             self.store.set(name, value, force=True)
         self.physics = PlantPhysics(
-            cfg.params, cfg.scenario, truth_rate_hz=cfg.truth_log_hz if cfg.log_path else 0.0
+            cfg.params,
+            cfg.scenario,
+            truth_rate_hz=cfg.truth_log_hz if cfg.log_path else 0.0,
+            ground_start=cfg.ground_start,
         )
+        self.home = Home(below_origin_m=0.0 if cfg.ground_start else AIR_START_HOME_BELOW_ORIGIN_M)
         self.autopilot = Autopilot(
             cfg.flavour,
             cfg.params,
             self.store,
             system_id=cfg.system_id,
             component_id=cfg.component_id,
+            ground_start=cfg.ground_start,
+            home=self.home,
         )
         self.clock = PlantClock(cfg.speed)
         self.log: FlightLogWriter | None = None
@@ -152,11 +163,14 @@ class PlantApp:
             component_id=cfg.component_id,
             param_is_integer=lambda n: self.store.is_integer(n) if n in self.store else None,
         )
-        self.encoder = VehicleEncoder(self.link.mav, cfg.flavour)
-        self.defaults = default_intervals(cfg.telemetry_hz)
+        self.encoder = VehicleEncoder(self.link.mav, cfg.flavour, self.home)
+        self.defaults = default_intervals(cfg.telemetry_hz, cfg.flavour)
         self.intervals = dict(self.defaults)
         self.next_due = {s: 0.0 for s in self.intervals}
         self.phase = Phase.PAUSED
+        if cfg.ground_start:  # on the ground, time runs from boot (take-off comes first)
+            self.clock.start()
+            self.phase = Phase.REALTIME
         self.awaiting_stamp_ms: int | None = None
         self.awaiting_since_wall_s = 0.0
         self.released = False
@@ -191,12 +205,19 @@ class PlantApp:
     # -- main loop ---------------------------------------------------------------------------
     def run(self) -> int:
         mode = mode_label(self.cfg.flavour, self.autopilot.mode)
+        where = (
+            "landed (physics running; the scenario starts at engagement)"
+            if self.cfg.ground_start
+            else "in the air, physics paused until armed in offboard"
+        )
         self.say(
             f"{self.cfg.flavour.value} vehicle on {self.cfg.link_url}, scenario "
             f"{self.cfg.scenario.name}, {'lockstep' if self.cfg.lockstep else 'real time'}"
-            f"{'' if self.cfg.speed == 1 else f' x{self.cfg.speed:g}'}, mode {mode}, disarmed; "
-            "physics paused until armed in offboard"
+            f"{'' if self.cfg.speed == 1 else f' x{self.cfg.speed:g}'}, mode {mode}, disarmed, "
+            f"{where}"
         )
+        if self.cfg.ground_start and self.cfg.flavour is Flavour.PX4:
+            self.say("Ready for takeoff!")  # PX4 SITL prints this on its console only
         wall0 = time.monotonic()
         try:
             while not self.stop_requested:
@@ -236,8 +257,16 @@ class PlantApp:
         self.send_due()
         self.log_truth()
         duration = self.cfg.duration_s
-        if duration is not None and self.clock.started and self.physics.t_s >= duration - 1e-9:
+        scenario_t = self.scenario_t_s()
+        if duration is not None and scenario_t is not None and scenario_t >= duration - 1e-9:
             self.request_stop(f"duration {duration:g} s reached")
+
+    def scenario_t_s(self) -> float | None:
+        """Sim time since the scenario started (the first engagement), None before."""
+        t0 = self.physics.scenario_t0_s
+        if t0 is None or not self.autopilot.counters.engagements:
+            return None
+        return self.physics.t_s - t0
 
     # -- physics -----------------------------------------------------------------------------
     def run_realtime(self) -> None:
@@ -248,7 +277,8 @@ class PlantApp:
             theta, thrust = self.autopilot.command(self.physics.truth())
             self.physics.advance_steps(n, theta, thrust)
             duration = self.cfg.duration_s
-            if duration is not None and self.physics.t_s >= duration - 1e-9:
+            scenario_t = self.scenario_t_s()
+            if duration is not None and scenario_t is not None and scenario_t >= duration - 1e-9:
                 break
 
     def run_lockstep(self) -> None:
@@ -288,7 +318,12 @@ class PlantApp:
     def after_autopilot(self) -> None:
         """Act on what the autopilot decided: engagement, disengagement, notices."""
         for notice in self.autopilot.take_notices():
-            self.link.send(self.encoder.text(notice.severity, notice.text))
+            # PX4 ends the STATUSTEXT copy of an event with a tab (newer ground stations show
+            # the event instead), and sends the event itself.
+            tab = "\t" if notice.event is not None else ""
+            self.link.send(self.encoder.text(notice.severity, notice.text + tab))
+            if notice.event is not None:
+                self.link.send(self.encoder.event(notice.event, self.boot_ms()))
             if notice.severity <= Severity.WARNING or "Armed" in notice.text:
                 self.say(notice.text)
             self.event("notice", notice.text)
@@ -298,14 +333,17 @@ class PlantApp:
             self.to_realtime()
 
     def on_engaged(self) -> None:
-        # order on the wire: (the ACK, already sent) -> heartbeat with the new mode -> bundle
-        self.send_stream(Stream.LIVENESS)
-        self.next_due[Stream.LIVENESS] = self.boot_s() + self.intervals[Stream.LIVENESS]
-        first = not self.clock.started
-        if first:
+        first = self.physics.scenario_t0_s is None or not self.clock.started
+        if not self.clock.started:
             self.clock.start()
         else:
             self.clock.anchor(self.physics.t_s)
+        self.physics.begin_scenario()
+        if self.cfg.lockstep:
+            # The lockstep handshake: (the ACK, already sent) -> heartbeat with the new mode
+            # -> the first bundle. In real time the heartbeat keeps its 1 Hz schedule, as PX4's.
+            self.send_stream(Stream.LIVENESS)
+            self.next_due[Stream.LIVENESS] = self.boot_s() + self.intervals[Stream.LIVENESS]
         label = mode_label(self.cfg.flavour, self.autopilot.mode)
         self.say(
             f"engaged ({label}, armed) at boot {self.boot_s():.3f} s, sim t = "
@@ -338,8 +376,17 @@ class PlantApp:
             ):
                 self.released = True
         elif isinstance(ev, ArmRequest):
-            result = self.autopilot.on_arm(ev, now, truth, AIRBORNE)
+            result = self.autopilot.on_arm(ev, now, truth, not truth.landed)
             self.ack(ev.command, result, ev.peer)
+            self.after_autopilot()
+        elif isinstance(ev, TakeoffRequest | LandRequest):
+            if isinstance(ev, TakeoffRequest):
+                result = self.autopilot.on_takeoff(ev, now, truth)
+            else:
+                result = self.autopilot.on_land(ev, now, truth)
+            self.ack(ev.command, result, ev.peer)
+            if result is Result.ACCEPTED:
+                self.event("mode", mode_label(self.cfg.flavour, self.autopilot.mode))
             self.after_autopilot()
         elif isinstance(ev, ModeRequest):
             result = self.autopilot.on_mode(ev, now, truth)

@@ -30,21 +30,24 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from mavlink_bridge import px4_events
 from mavlink_bridge.modes import Flavour, FlightMode
 from mavlink_bridge.vehicle_events import (
     ArmRequest,
     AttitudeSetpoint,
+    LandRequest,
     ModeRequest,
     ParamSetRequest,
     Result,
     Severity,
+    TakeoffRequest,
 )
-from mavlink_bridge.vehicle_state import VehicleStatus
+from mavlink_bridge.vehicle_state import Home, LandedState, VehicleStatus
 from mavlink_bridge.wire import GUID_OPTIONS_THRUST_IS_THRUST
 from slung_load_model import Params
 from slung_load_model.frames import quaternion_norm, quaternion_to_theta
 
-from .hold import HoldPoint, climb_rate_thrust, hold_command
+from .hold import HoldPoint, climb_rate_thrust, hold_command, hold_x_theta
 from .params import ParamError, ParamStore
 from .physics import Truth
 
@@ -53,8 +56,21 @@ STREAM_MIN_DURATION_S = 1.0
 QUATERNION_NORM_TOLERANCE = 1e-3
 WARNING_MIN_INTERVAL_S = 1.0
 
-# The mode each flavour boots in (disarmed, airborne, physics paused).
+# The mode each flavour boots in: in the air (physics paused until engagement), or on the
+# ground (PX4 SITL boots landed, disarmed, in AUTO.LOITER; ArduCopter in STABILIZE).
 INITIAL_MODE = {Flavour.PX4: FlightMode.POSITION, Flavour.ARDUPILOT: FlightMode.ALTITUDE_HOLD}
+INITIAL_MODE_ON_GROUND = {Flavour.PX4: FlightMode.LOITER, Flavour.ARDUPILOT: FlightMode.STABILIZED}
+TAKEOFF_DONE_M = 0.2  # PX4 AUTO.TAKEOFF hands over to AUTO.LOITER this close to the altitude
+TAKEOFF_KP_PER_S = 1.0  # climb rate per metre still to climb (capped at MPC_TKO_SPEED)
+# Which failsafe_action_t PX4 reports for each fallback mode (its EVENT argument).
+_FAILSAFE_ACTION = {
+    FlightMode.POSITION: 2,
+    FlightMode.ALTITUDE_HOLD: 3,
+    FlightMode.MANUAL: 4,
+    FlightMode.LOITER: 5,
+    FlightMode.RETURN: 6,
+    FlightMode.LAND: 7,
+}
 
 # PX4 COM_OBL_RC_ACT: what the vehicle switches to when offboard setpoints stop.
 PX4_OFFBOARD_LOSS_ACTIONS = {
@@ -69,8 +85,11 @@ PX4_OFFBOARD_LOSS_ACTIONS = {
 
 @dataclass(frozen=True)
 class Notice:
+    """Something the autopilot announces: a STATUSTEXT, and (PX4) the matching event."""
+
     severity: Severity
     text: str
+    event: px4_events.Event | None = None
 
 
 @dataclass
@@ -94,13 +113,23 @@ class Autopilot:
         *,
         system_id: int = 1,
         component_id: int = 1,
+        ground_start: bool = False,
+        home: Home | None = None,
     ) -> None:
         self.flavour = flavour
         self.params = params
         self.store = store
         self.system_id = system_id
         self.component_id = component_id
-        self.mode = INITIAL_MODE[flavour]
+        self.home = home or Home()
+        self.mode = (INITIAL_MODE_ON_GROUND if ground_start else INITIAL_MODE)[flavour]
+        self.landed = ground_start  # the land detector's verdict (from the physics' contact)
+        self._taken_off_since_arming = False
+        self._armed_at_s = 0.0
+        self._landed_since_s = 0.0
+        self._takeoff_z_m: float | None = None
+        self._event_sequence = 0
+        self._offboard_intended = False  # PX4's user intention, kept through a failsafe
         self.armed = False
         self.failsafe = False
         self.motors_stopped = False
@@ -123,6 +152,16 @@ class Autopilot:
         return self.armed and self.mode is FlightMode.OFFBOARD and not self.motors_stopped
 
     @property
+    def landed_state(self) -> LandedState:
+        if self.landed:
+            return LandedState.ON_GROUND
+        if self.mode is FlightMode.TAKEOFF:
+            return LandedState.TAKEOFF
+        if self.mode is FlightMode.LAND:
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    @property
     def status(self) -> VehicleStatus:
         return VehicleStatus(
             flavour=self.flavour,
@@ -131,7 +170,13 @@ class Autopilot:
             engaged=self.engaged,
             failsafe=self.failsafe,
             motors_stopped=self.motors_stopped,
+            landed_state=self.landed_state,
         )
+
+    @property
+    def event_sequence(self) -> int:
+        """The newest event's sequence number (CURRENT_EVENT_SEQUENCE)."""
+        return self._event_sequence
 
     @property
     def hover_norm(self) -> float:
@@ -161,8 +206,15 @@ class Autopilot:
         pending, self._engagement_pending = self._engagement_pending, False
         return pending
 
-    def _say(self, severity: Severity, text: str) -> None:
-        self._notices.append(Notice(severity, text))
+    def _say(self, severity: Severity, text: str, event: str = "", *args: int | FlightMode) -> None:
+        """Announce `text`; for PX4 also the event `event` (px4_events) with `args`."""
+        ev = None
+        if event and self.flavour is Flavour.PX4:
+            self._event_sequence = (self._event_sequence + 1) & 0xFFFF
+            ev = px4_events.make_event(
+                event, *args, sequence=self._event_sequence, level=int(severity)
+            )
+        self._notices.append(Notice(severity, text, ev))
 
     def _warn_limited(self, now_s: float, text: str) -> None:
         if now_s - self._last_warning_s >= WARNING_MIN_INTERVAL_S:
@@ -187,20 +239,68 @@ class Autopilot:
                 return Result.DENIED
             if not self.armed:
                 self.armed = True
-                self._say(Severity.INFO, "Armed by external command")
+                self._armed_at_s = now_s
+                self._taken_off_since_arming = False
+                self._say(
+                    Severity.INFO,
+                    "Armed by external command",
+                    "commander_armed_by",
+                    px4_events.ARM_REASON_EXTERNAL,
+                )
             self._update_engagement(truth)
             return Result.ACCEPTED
         if not self.armed:
             return Result.ACCEPTED
         if airborne and not req.force:
-            self._say(Severity.CRITICAL, "Disarming denied: not landed")
+            self._say(
+                Severity.CRITICAL,
+                "Disarming denied: not landed",
+                "commander_disarm_denied_not_landed",
+            )
             return Result.DENIED
-        self.armed = False
         if airborne:
+            self.armed = False
             self.motors_stopped = True
             self._say(Severity.CRITICAL, "Forced disarm in flight: motors stopped")
+            self._update_engagement(truth)
         else:
-            self._say(Severity.INFO, "Disarmed by external command")
+            self._disarm(truth, px4_events.ARM_REASON_EXTERNAL)
+        return Result.ACCEPTED
+
+    def _disarm(self, truth: Truth | None, reason: int) -> None:
+        self.armed = False
+        why = px4_events.ARM_REASONS.get(reason, "external command")
+        self._say(Severity.INFO, f"Disarmed by {why}", "commander_disarmed_by", reason)
+        self._update_engagement(truth)
+
+    def on_takeoff(self, req: TakeoffRequest, now_s: float, truth: Truth) -> Result:
+        """Take off: PX4 to an altitude above mean sea level (NaN: MIS_TAKEOFF_ALT above
+        home), ArduCopter (armed, GUIDED) to a height above home."""
+        if self.flavour is Flavour.ARDUPILOT:
+            if not self.armed or self.mode is not FlightMode.GUIDED:
+                self._say(Severity.WARNING, "Takeoff needs GUIDED and armed")
+                return Result.FAILED
+            height = req.altitude_m if req.altitude_m is not None else 2.5
+        elif req.altitude_m is None:
+            height = self.store.get("MIS_TAKEOFF_ALT")
+        else:
+            height = req.altitude_m - self.home.altitude_amsl_m
+        self._start_takeoff(height - self.home.below_origin_m, truth)
+        return Result.ACCEPTED
+
+    def _start_takeoff(self, z_target_m: float, truth: Truth) -> None:
+        if z_target_m < truth.z_m:
+            self._say(Severity.INFO, "Already higher than takeoff altitude")
+        self._takeoff_z_m = max(z_target_m, truth.z_m)
+        self._hold_point = HoldPoint(truth.x_m, self._takeoff_z_m)
+        self.mode = FlightMode.GUIDED if self.flavour is Flavour.ARDUPILOT else FlightMode.TAKEOFF
+        self.failsafe = False
+        self._update_engagement(truth)
+
+    def on_land(self, req: LandRequest, now_s: float, truth: Truth) -> Result:
+        self._hold_point = HoldPoint(truth.x_m, truth.z_m)
+        self.mode = FlightMode.LAND
+        self.failsafe = False
         self._update_engagement(truth)
         return Result.ACCEPTED
 
@@ -225,6 +325,10 @@ class Autopilot:
             if truth is not None:
                 self._hold_point = HoldPoint(truth.x_m, truth.z_m)
             self.mode = req.mode
+            self._offboard_intended = req.mode is FlightMode.OFFBOARD
+            if req.mode is FlightMode.TAKEOFF and truth is not None:
+                z = self.store.get("MIS_TAKEOFF_ALT") - self.home.below_origin_m
+                self._start_takeoff(z, truth)
         self.failsafe = False
         self._update_engagement(truth)
         return Result.ACCEPTED
@@ -262,6 +366,12 @@ class Autopilot:
             self._thrust_sp_n = sp.thrust * self.params.physics.hover_thrust_n / self.hover_norm
         self._note_stream(now_s)
         self.counters.setpoints_accepted += 1
+        if self.failsafe and self._offboard_intended and self.armed:
+            # PX4 clears the offboard-loss fallback when the signal is back: the user's
+            # intention (OFFBOARD) was kept, so the vehicle returns to it by itself.
+            self.mode = FlightMode.OFFBOARD
+            self.failsafe = False
+            self._update_engagement(None)
         return True
 
     def _take_ardupilot(self, sp: AttitudeSetpoint, now_s: float) -> bool:
@@ -310,7 +420,20 @@ class Autopilot:
 
     # -- time --------------------------------------------------------------------------------
     def tick(self, now_s: float, truth: Truth | None) -> None:
-        """Time-driven rules: setpoint-loss failsafe (PX4) and guided timeout (ArduCopter)."""
+        """Time-driven rules: the land detector, auto-disarm and take-off completion; the
+        setpoint-loss failsafe (PX4) and the guided timeout (ArduCopter)."""
+        if truth is not None:
+            self._detect_landing(now_s, truth)
+            self._auto_disarm(now_s, truth)
+            if (
+                self._takeoff_z_m is not None
+                and self.mode in (FlightMode.TAKEOFF, FlightMode.GUIDED)
+                and abs(truth.z_m - self._takeoff_z_m) < TAKEOFF_DONE_M
+            ):
+                self._hold_point = HoldPoint(truth.x_m, self._takeoff_z_m)
+                self._takeoff_z_m = None
+                if self.mode is FlightMode.TAKEOFF:
+                    self.mode = FlightMode.LOITER
         if self.mode is not FlightMode.OFFBOARD:
             return
         last = self._last_setpoint_s
@@ -340,14 +463,64 @@ class Autopilot:
             self._hold_point = HoldPoint(truth.x_m, truth.z_m)
         self.mode = target
         self.failsafe = True
-        self._say(Severity.CRITICAL, f"Failsafe: {reason}, {target.value} mode"[:50])
+        # PX4's own words: the STATUSTEXT says only this; the event names the fallback.
+        self._say(
+            Severity.CRITICAL,
+            "Failsafe activated",
+            "commander_failsafe_enter_generic",
+            FlightMode.OFFBOARD,
+            _FAILSAFE_ACTION.get(target, 2),
+        )
         self._update_engagement(truth)
+
+    def _detect_landing(self, now_s: float, truth: Truth) -> None:
+        if truth.landed == self.landed:
+            return
+        self.landed = truth.landed
+        if self.landed:
+            self._landed_since_s = now_s
+            self._say(Severity.INFO, "Landing detected", "commander_landing_detected")
+        else:
+            self._taken_off_since_arming = True
+            self._say(Severity.INFO, "Takeoff detected", "commander_takeoff_detected")
+
+    def _auto_disarm(self, now_s: float, truth: Truth) -> None:
+        """PX4: disarm COM_DISARM_PRFLT after arming without a take-off, COM_DISARM_LAND
+        after landing (<= 0 disables either)."""
+        if self.flavour is not Flavour.PX4 or not (self.armed and self.landed):
+            return
+        if self._taken_off_since_arming:
+            limit, since, reason = (
+                self.store.get("COM_DISARM_LAND"),
+                self._landed_since_s,
+                px4_events.ARM_REASON_LANDING,
+            )
+        else:
+            limit, since, reason = (
+                self.store.get("COM_DISARM_PRFLT"),
+                self._armed_at_s,
+                px4_events.ARM_REASON_PREFLIGHT,
+            )
+        if limit > 0 and now_s - since >= limit:
+            self._disarm(truth, reason)
 
     # -- what the physics flies --------------------------------------------------------------
     def command(self, truth: Truth) -> tuple[float, float]:
         """(theta_cmd_rad, thrust_cmd_n) for the physics now."""
-        if self.motors_stopped:
+        if self.motors_stopped or not self.armed:
             return 0.0, 0.0
+        if self.mode is FlightMode.TAKEOFF or (
+            self.mode is FlightMode.GUIDED and self._takeoff_z_m is not None
+        ):
+            return self._takeoff_command(truth)
+        if self.mode is FlightMode.LAND:
+            if truth.landed:
+                return 0.0, 0.0
+            return self._x_hold_theta(truth), climb_rate_thrust(
+                self.params, truth, -self._land_speed_m_s()
+            )
+        if truth.landed and self.mode is not FlightMode.OFFBOARD:
+            return 0.0, 0.0  # armed on the ground in a hold mode: rotors at idle, stays put
         if self.mode is FlightMode.OFFBOARD:
             if self._climb_rate_sp_m_s is not None and self.flavour is Flavour.ARDUPILOT:
                 return self._theta_sp_rad, climb_rate_thrust(
@@ -357,6 +530,21 @@ class Autopilot:
         if self._hold_point is None:
             self._hold_point = HoldPoint(truth.x_m, truth.z_m)
         return hold_command(self.params, truth, self._hold_point)
+
+    def _x_hold_theta(self, truth: Truth) -> float:
+        point = self._hold_point or HoldPoint(truth.x_m, truth.z_m)
+        self._hold_point = point
+        return hold_x_theta(truth, point)
+
+    def _land_speed_m_s(self) -> float:
+        return self.store.get("MPC_LAND_SPEED") if self.flavour is Flavour.PX4 else 0.5
+
+    def _takeoff_command(self, truth: Truth) -> tuple[float, float]:
+        """Climb toward the take-off altitude at most at MPC_TKO_SPEED, holding x."""
+        assert self._takeoff_z_m is not None
+        cap = self.store.get("MPC_TKO_SPEED") if self.flavour is Flavour.PX4 else 1.5
+        rate = min(cap, max(-cap, TAKEOFF_KP_PER_S * (self._takeoff_z_m - truth.z_m)))
+        return self._x_hold_theta(truth), climb_rate_thrust(self.params, truth, rate)
 
 
 def climb_rate_from_thrust(thrust: float, speed_up_cm_s: float, speed_dn_cm_s: float) -> float:

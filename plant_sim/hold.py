@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from slung_load_model import Params
 
+from .contact import Contact
 from .physics import Truth
 
 # Gentle gains: the heavy load swinging at ~2.9 rad/s must not be excited.
@@ -37,16 +38,24 @@ def _clip(v: float, lo: float, hi: float) -> float:
 
 
 def _vertical_thrust(params: Params, truth: Truth, accel_up_m_s2: float) -> float:
-    mass = params.physics.total_mass_kg
+    # The autopilot's hover-thrust estimate is perfect: it carries the load only when the
+    # line is taut (plant_sim.contact).
+    physics = params.physics
+    mass = physics.total_mass_kg if truth.contact is Contact.TAUT else physics.vehicle_mass_kg
     tilt = max(math.cos(truth.theta_rad), 0.5)
-    thrust = (params.physics.hover_thrust_n + mass * accel_up_m_s2) / tilt
+    thrust = (mass * physics.gravity_m_s2 + mass * accel_up_m_s2) / tilt
     return _clip(thrust, params.thrust_min_n, params.thrust_max_n)
+
+
+def hold_x_theta(truth: Truth, point: HoldPoint) -> float:
+    """The pitch that brings the vehicle back over `point` (gentle PD, tilt-limited)."""
+    theta = HOLD_KP_RAD_PER_M * (point.x_m - truth.x_m) - HOLD_KD_RAD_PER_M_S * truth.vx_m_s
+    return _clip(theta, -HOLD_TILT_MAX_RAD, HOLD_TILT_MAX_RAD)
 
 
 def hold_command(params: Params, truth: Truth, point: HoldPoint) -> tuple[float, float]:
     """(theta_cmd_rad, thrust_cmd_n) holding `point` with the body level at rest."""
-    theta = HOLD_KP_RAD_PER_M * (point.x_m - truth.x_m) - HOLD_KD_RAD_PER_M_S * truth.vx_m_s
-    theta = _clip(theta, -HOLD_TILT_MAX_RAD, HOLD_TILT_MAX_RAD)
+    theta = hold_x_theta(truth, point)
     accel = HOLD_KP_Z_PER_S2 * (point.z_m - truth.z_m) - HOLD_KD_Z_PER_S * truth.vz_m_s
     return theta, _vertical_thrust(params, truth, accel)
 

@@ -41,7 +41,14 @@ _PX4 = (
     ParamSpec("COM_OBL_RC_ACT", 0, 0, 5, integer=True,
               description="mode after offboard loss: 0 Position, 1 Altitude, 2 Manual, "
               "3 Return, 4 Land, 5 Hold"),
-    ParamSpec("COM_DISARM_PRFLT", 10.0, -1.0, 20.0, description="unused: the vehicle is airborne"),
+    ParamSpec("COM_DISARM_PRFLT", 10.0, -1.0, 20.0,
+              description="disarm this long after arming without a take-off [s] (<= 0: never)"),
+    ParamSpec("COM_DISARM_LAND", 2.0, -1.0, 20.0,
+              description="disarm this long after landing [s] (<= 0: never)"),
+    ParamSpec("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0,
+              description="take-off height above home when none is given [m]"),
+    ParamSpec("MPC_TKO_SPEED", 1.5, 1.0, 5.0, description="take-off climb rate [m/s]"),
+    ParamSpec("MPC_LAND_SPEED", 0.7, 0.6, 3.0, description="landing descent rate [m/s]"),
 )  # fmt: skip
 
 _ARDUPILOT = (

@@ -50,11 +50,25 @@ from slung_load_model import FloatArray, ModelKind, Params, Scenario, build_mode
 from slung_load_model.frames import theta_to_quaternion
 from slung_load_model.layout import ND, NX
 
+from .contact import (
+    GROUND_Z_M,
+    LIFTOFF_MARGIN_N,
+    Contact,
+    becomes_taut,
+    free_vehicle_model,
+    load_position,
+    on_ground,
+    rest_on_ground,
+    taut_jerk,
+    touchdown,
+)
 from .errors import PhysicsError
 
 NXP = NX + 4  # model state + theta, theta rate, PID integral, PID derivative filter
 I_THETA, I_THETA_RATE, I_INTEGRAL, I_FILTER = NX, NX + 1, NX + 2, NX + 3
 _MAX_CHUNK_STEPS = 250  # longest single mapaccum call; longer advances are split
+_CONTACT_CHUNK_STEPS = 10  # near the ground: contact changes are checked every 10 steps
+_NEAR_GROUND_M = 0.5
 
 
 @dataclass(frozen=True)
@@ -72,6 +86,11 @@ class Truth:
     disturbance: FloatArray  # [fx_n, fz_n, tphi_n_m] acting at t_s
     theta_cmd_rad: float
     thrust_cmd_n: float
+    contact: Contact = Contact.TAUT  # landed / slack line / taut line (plant_sim.contact)
+
+    @property
+    def landed(self) -> bool:
+        return self.contact is Contact.LANDED
 
     @property
     def x_m(self) -> float:
@@ -124,9 +143,14 @@ class _Functions:
         return fn
 
 
-def build_plant_functions(params: Params) -> tuple[ca.Function, ca.Function]:
-    """CasADi functions of the plant: one RK4 physics step and the algebraic outputs."""
+def build_plant_functions(
+    params: Params, *, slack: bool = False
+) -> tuple[ca.Function, ca.Function]:
+    """CasADi functions of the plant: one RK4 physics step and the algebraic outputs.
+
+    `slack`: the vehicle alone, the line slack and the load resting (`contact`)."""
     model = build_model(ModelKind.EXACT, params.physics)
+    translational = free_vehicle_model(params.physics) if slack else model.f
     af, il = params.airframe, params.inner_loop
     b, arm, j_yy = af.rotor_thrust_coeff_n_s2, af.arm_length_m, af.inertia_yy_kg_m2
     w_min, w_max = af.rotor_speed_min_rad_s, af.rotor_speed_max_rad_s
@@ -154,7 +178,7 @@ def build_plant_functions(params: Params) -> tuple[ca.Function, ca.Function]:
         # Front rotor ahead of the CoG: more front thrust pitches the nose UP (model theta down).
         theta_acc = arm * b * (rear**2 - front**2) / j_yy
         u_model = ca.vertcat(xs[I_THETA], thrust)
-        xdot_model = model.f(xs[:NX], u_model, dd)
+        xdot_model = translational(xs[:NX], u_model, dd)
         return ca.vertcat(
             xdot_model,
             xs[I_THETA_RATE],
@@ -173,7 +197,7 @@ def build_plant_functions(params: Params) -> tuple[ca.Function, ca.Function]:
 
     front, rear, side, _, _ = rotors(xp, ucmd)
     thrust = b * (front**2 + rear**2 + 2.0 * side**2)
-    tension = model.tension(xp[:NX], ca.vertcat(xp[I_THETA], thrust), d)
+    tension = 0.0 if slack else model.tension(xp[:NX], ca.vertcat(xp[I_THETA], thrust), d)
     outputs = ca.Function(
         "plant_outputs",
         [xp, ucmd, d],
@@ -193,17 +217,33 @@ class PlantPhysics:
     `drain_samples()`, for ground-truth logging.
     """
 
-    def __init__(self, params: Params, scenario: Scenario, *, truth_rate_hz: float = 0.0) -> None:
+    def __init__(
+        self,
+        params: Params,
+        scenario: Scenario,
+        *,
+        truth_rate_hz: float = 0.0,
+        ground_start: bool = False,
+    ) -> None:
         self.params = params
         self.scenario = scenario
         self.rate_hz = params.inner_loop.physics_rate_hz
         self.dt_s = 1.0 / self.rate_hz
         step, outputs = build_plant_functions(params)
         self._fn = _Functions(step=step, outputs=outputs)
+        self._free: _Functions | None = None  # built on first use (the line goes slack)
         self._decimation = max(1, round(self.rate_hz / truth_rate_hz)) if truth_rate_hz > 0 else 0
         hover_n = params.physics.hover_thrust_n
         self._xp = np.zeros(NXP)
-        self._xp[:NX] = scenario.initial_state
+        # With a ground, the vehicle starts landed at the origin, the load resting beside it,
+        # and the scenario (its swing, its disturbance clock) begins at `begin_scenario()`.
+        self.has_ground = ground_start
+        self.contact = Contact.LANDED if ground_start else Contact.TAUT
+        self.load_rest_xz_m: tuple[float, float] = (0.0, GROUND_Z_M)
+        self.scenario_t0_s: float | None = None if ground_start else 0.0
+        self.jerks = 0  # times the line snapped taut
+        if not ground_start:
+            self._xp[:NX] = scenario.initial_state
         self._steps = 0
         self._t_end_s = 0.0
         self._cmd = np.array([0.0, hover_n])
@@ -254,19 +294,99 @@ class PlantPhysics:
         self._cmd = cmd
         remaining = max(0, int(n_steps))
         while remaining > 0:
-            n = min(remaining, _MAX_CHUNK_STEPS)
-            self._run_chunk(n)
+            n = min(remaining, self._chunk_limit())
+            if self.contact is Contact.LANDED:
+                self._run_landed(n)
+            else:
+                self._run_chunk(n)
+            self._update_contact()
             remaining -= n
         # keep the accumulated end time consistent with direct step calls
         if self._t_end_s < self._steps * self.dt_s - 0.5 * self.dt_s:
             self._t_end_s = self._steps * self.dt_s
+
+    def _chunk_limit(self) -> int:
+        """Steps per chunk: contact changes are checked between chunks, so near the ground
+        (or with the line slack) chunks are short (10 ms)."""
+        if not self.has_ground:
+            return _MAX_CHUNK_STEPS
+        if self.contact is not Contact.TAUT:
+            return _CONTACT_CHUNK_STEPS
+        cable = self.params.physics.cable_length_m
+        if load_position(self._xp[:NX], cable)[1] < GROUND_Z_M + _NEAR_GROUND_M:
+            return _CONTACT_CHUNK_STEPS
+        return _MAX_CHUNK_STEPS
+
+    def _functions(self) -> _Functions:
+        if self.contact is Contact.TAUT:
+            return self._fn
+        if self._free is None:
+            step, outputs = build_plant_functions(self.params, slack=True)
+            self._free = _Functions(step=step, outputs=outputs)
+        return self._free
+
+    def _update_contact(self) -> None:
+        """Ground and line transitions at a chunk boundary (see `plant_sim.contact`)."""
+        if not self.has_ground:
+            return
+        xs = self._xp[:NX]
+        physics = self.params.physics
+        before = self.contact
+        if self.contact is Contact.LANDED:
+            if float(self._cmd[1]) > physics.vehicle_mass_kg * physics.gravity_m_s2 + (
+                LIFTOFF_MARGIN_N
+            ):
+                self.contact = Contact.SLACK
+        elif self.contact is Contact.SLACK:
+            if on_ground(xs):
+                self._xp[:NX] = rest_on_ground(xs, self.load_rest_xz_m)
+                self._xp[NX:] = 0.0  # level on its legs; the autopilot resets its integrators
+                self.contact = Contact.LANDED
+            elif becomes_taut(xs, self.load_rest_xz_m, physics.cable_length_m):
+                self._xp[:NX] = taut_jerk(xs, self.load_rest_xz_m, physics)
+                self.contact = Contact.TAUT
+                self.jerks += 1
+        elif touchdown(xs, physics.cable_length_m):
+            x_load, _ = load_position(xs, physics.cable_length_m)
+            self.load_rest_xz_m = (x_load, GROUND_Z_M)
+            self._xp[5] = 0.0
+            self.contact = Contact.SLACK
+        if self.contact is not before:
+            self._truth_cache = None
+            self._last = None
+
+    def _run_landed(self, n: int) -> None:
+        """Time passes on the ground: nothing moves."""
+        k0 = self._steps
+        self._steps = k0 + n
+        self._last = None
+        self._truth_cache = None
+        if self._decimation:
+            for k in range(k0 + 1, k0 + n + 1):
+                if k % self._decimation == 0:
+                    d = self.disturbance_series(np.array([k * self.dt_s]))[0]
+                    y = self._fn.outputs(self._xp, self._cmd, d).full().reshape(-1)
+                    self._samples.append(self._make_truth(k, self._xp, y, d))
+
+    def begin_scenario(self) -> None:
+        """The scenario starts now (the first engagement): its disturbance clock starts, and a
+        vehicle that took off from the ground gets the scenario's initial swing (a simulated
+        push on the load; position and velocity stay where the take-off left them)."""
+        if self.scenario_t0_s is not None:
+            return
+        self.scenario_t0_s = self.t_s
+        if self.contact is Contact.TAUT:
+            self._xp[4] = self.scenario.initial_state[4]
+            self._xp[5] = self.scenario.initial_state[5]
+            self._truth_cache = None
+            self._last = None
 
     def _run_chunk(self, n: int) -> None:
         k0 = self._steps
         t = (k0 + np.arange(n + 1, dtype=np.float64)) * self.dt_s
         d = self.disturbance_series(t).T  # 3 x (n + 1)
         u = np.repeat(self._cmd.reshape(2, 1), n, axis=1)
-        traj_dm, ys_dm = self._fn.chunk(n)(self._xp, u, d[:, :n], d[:, 1:])
+        traj_dm, ys_dm = self._functions().chunk(n)(self._xp, u, d[:, :n], d[:, 1:])
         traj, ys = traj_dm.full(), ys_dm.full()
         if not np.all(np.isfinite(traj[:, -1])):
             raise PhysicsError(f"plant state diverged near t = {t[-1]:.3f} s")
@@ -281,7 +401,11 @@ class PlantPhysics:
                 )
 
     def disturbance_series(self, t_s: FloatArray) -> FloatArray:
-        """[Fx, Fz, T_phi] of the scenario at each time (rows), as `Disturbance.at` gives."""
+        """[Fx, Fz, T_phi] of the scenario at each physics time (rows), as `Disturbance.at`
+        gives at scenario time t - t0; none before the scenario starts."""
+        if self.scenario_t0_s is None:
+            return np.zeros((len(t_s), ND))
+        t_s = np.asarray(t_s, dtype=float) - self.scenario_t0_s
         out = np.tile(self._base_disturbance, (len(t_s), 1))
         if self._gust_windows:
             active = np.zeros(len(t_s), dtype=bool)
@@ -296,8 +420,8 @@ class PlantPhysics:
         """The state at the current step boundary (t_s = steps / physics_rate_hz)."""
         if self._truth_cache is None:
             if self._last is None:
-                d = self.scenario.disturbance.at(self.t_s)
-                y = self._fn.outputs(self._xp, self._cmd, d).full().reshape(-1)
+                d = self.disturbance_series(np.array([self.t_s]))[0]
+                y = self._functions().outputs(self._xp, self._cmd, d).full().reshape(-1)
                 self._last = (self._xp.copy(), y, np.asarray(d, dtype=float))
             xp, y, d = self._last
             self._truth_cache = self._make_truth(self._steps, xp, y, d)
@@ -319,10 +443,11 @@ class PlantPhysics:
             attitude_q_wxyz=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
             rotor_speeds_rad_s=(float(y[2]), float(y[3]), float(y[4]), float(y[5])),
             thrust_n=float(y[0]),
-            tension_n=float(y[1]),
+            tension_n=float(y[1]) if self.contact is Contact.TAUT else 0.0,
             disturbance=np.array(d, dtype=float),
             theta_cmd_rad=float(self._cmd[0]),
             thrust_cmd_n=float(self._cmd[1]),
+            contact=self.contact,
         )
 
     def pid_state(self) -> tuple[float, float]:

@@ -110,7 +110,8 @@ def fly(
     plant_log, offboard_log = out_dir / f"{stem}plant.mcap", out_dir / f"{stem}offboard.mcap"
     summary_path = out_dir / f"{stem}summary.json"
     port = free_udp_port()
-    plant_args = ["-m", "plant_sim", "--link", f"udpout:127.0.0.1:{port}",
+    # The paper's scenarios start in the air at their initial state (lockstep = in-process).
+    plant_args = ["-m", "plant_sim", "--link", f"udpout:127.0.0.1:{port}", "--start", "air",
                   "--scenario", scenario, "--log", str(plant_log)]  # fmt: skip
     offboard_args = ["-m", "offboard", "--connect", f"udpin:127.0.0.1:{port}",
                      "--controller", controller, "--scenario", scenario,

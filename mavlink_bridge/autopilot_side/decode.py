@@ -19,6 +19,7 @@ from ..vehicle_events import (
     EchoRequest,
     Event,
     Ignored,
+    LandRequest,
     ModeRequest,
     ParamListRequest,
     ParamReadRequest,
@@ -28,6 +29,7 @@ from ..vehicle_events import (
     Stream,
     StreamIntervalRequest,
     StreamRequest,
+    TakeoffRequest,
     UnsupportedCommand,
 )
 from ..wire import decode_text, param_from_wire
@@ -43,6 +45,7 @@ STREAM_MESSAGE_IDS: dict[Stream, int] = {
     Stream.HOME: mavlink.MAVLINK_MSG_ID_HOME_POSITION,
     Stream.HEALTH: mavlink.MAVLINK_MSG_ID_SYS_STATUS,
     Stream.EXTENDED_STATE: mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    Stream.EVENT_SEQUENCE: mavlink.MAVLINK_MSG_ID_CURRENT_EVENT_SEQUENCE,
     Stream.VERSION: mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
 }
 _STREAM_BY_ID = {v: k for k, v in STREAM_MESSAGE_IDS.items()}
@@ -119,6 +122,11 @@ class VehicleDecoder:
         if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
             stream = _STREAM_BY_ID.get(int(p[0])) if math.isfinite(p[0]) else None
             return StreamRequest(stream, peer, cmd)
+        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            p7 = float(msg.param7)
+            return TakeoffRequest(p7 if math.isfinite(p7) else None, peer, cmd)
+        if cmd == mavlink.MAV_CMD_NAV_LAND:
+            return LandRequest(peer, cmd)
         if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return StreamRequest(Stream.VERSION, peer, cmd)
         return UnsupportedCommand(peer, cmd)

@@ -13,18 +13,15 @@ from typing import Any
 
 from slung_load_model import frames
 
+from .. import px4_events
 from ..dialect import mavlink
 from ..modes import Flavour, FlightMode, wire_mode
 from ..vehicle_events import Result, Severity, Stream
-from ..vehicle_state import VehicleKinematics, VehicleStatus
+from ..vehicle_state import Home, LandedState, VehicleKinematics, VehicleStatus
 from ..wire import LOAD_VECTOR_NAME, STATUSTEXT_MAX_CHARS, param_bytewise
 
 # Where the local origin sits on Earth: PX4 SITL's default home, with home 10 m below the
 # origin (the vehicle starts airborne at the scenario's z).
-HOME_LAT_DEG = 47.397742
-HOME_LON_DEG = 8.545594
-HOME_ALT_AMSL_M = 488.0
-HOME_BELOW_ORIGIN_M = 10.0
 EARTH_RADIUS_M = 6_378_137.0
 
 _RESULTS = {
@@ -71,15 +68,23 @@ _MODE_FLAGS: dict[FlightMode, int] = {
 }
 
 # Firmware versions announced: major << 24 | minor << 16 | patch << 8 | type (official)
-_FW_VERSION = {Flavour.PX4: (1, 15, 0), Flavour.ARDUPILOT: (4, 5, 0)}
+_FW_VERSION = {Flavour.PX4: (1, 16, 0), Flavour.ARDUPILOT: (4, 7, 0)}
+_LANDED_STATES = {
+    LandedState.ON_GROUND: mavlink.MAV_LANDED_STATE_ON_GROUND,
+    LandedState.IN_AIR: mavlink.MAV_LANDED_STATE_IN_AIR,
+    LandedState.TAKEOFF: mavlink.MAV_LANDED_STATE_TAKEOFF,
+    LandedState.LANDING: mavlink.MAV_LANDED_STATE_LANDING,
+}
 
 
 class VehicleEncoder:
     """Builds the vehicle's messages with `mav` (a link's pymavlink MAVLink object)."""
 
-    def __init__(self, mav: Any, flavour: Flavour) -> None:
+    def __init__(self, mav: Any, flavour: Flavour, home: Home | None = None) -> None:
         self.mav = mav
         self.flavour = flavour
+        self.home = home or Home()
+        self.event_sequence = 0  # the newest event sent (CURRENT_EVENT_SEQUENCE)
 
     # -- telemetry ---------------------------------------------------------------------------
     def stream(
@@ -142,16 +147,17 @@ class VehicleEncoder:
     def _global(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         pos = frames.model_to_ned(vehicle.x_m, vehicle.z_m)
         vel = frames.velocity_model_to_ned(vehicle.vx_m_s, vehicle.vz_m_s)
-        lat = HOME_LAT_DEG + math.degrees(pos.north_m / EARTH_RADIUS_M)
-        lon = HOME_LON_DEG + math.degrees(
-            pos.east_m / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG)))
+        home = self.home
+        lat = home.latitude_deg + math.degrees(pos.north_m / EARTH_RADIUS_M)
+        lon = home.longitude_deg + math.degrees(
+            pos.east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg)))
         )
-        relative_m = HOME_BELOW_ORIGIN_M - pos.down_m
+        relative_m = home.below_origin_m - pos.down_m
         return self.mav.global_position_int_encode(
             boot_ms,
             round(lat * 1e7),
             round(lon * 1e7),
-            round((HOME_ALT_AMSL_M + relative_m) * 1000),
+            round((home.altitude_amsl_m + relative_m) * 1000),
             round(relative_m * 1000),
             _cm_s(vel.north_m),
             _cm_s(vel.east_m),
@@ -161,12 +167,12 @@ class VehicleEncoder:
 
     def _home(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         return self.mav.home_position_encode(
-            round(HOME_LAT_DEG * 1e7),
-            round(HOME_LON_DEG * 1e7),
-            round(HOME_ALT_AMSL_M * 1000),
+            round(self.home.latitude_deg * 1e7),
+            round(self.home.longitude_deg * 1e7),
+            round(self.home.altitude_amsl_m * 1000),
             0.0,
             0.0,
-            HOME_BELOW_ORIGIN_M,
+            self.home.below_origin_m,
             [1.0, 0.0, 0.0, 0.0],
             0.0,
             0.0,
@@ -184,8 +190,13 @@ class VehicleEncoder:
 
     def _extended(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         return self.mav.extended_sys_state_encode(
-            mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_IN_AIR
+            mavlink.MAV_VTOL_STATE_UNDEFINED, _LANDED_STATES[status.landed_state]
         )
+
+    def _event_sequence(
+        self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int
+    ) -> Any:
+        return mavlink.MAVLink_current_event_sequence_message(self.event_sequence, 0)
 
     def _version(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         caps = (
@@ -215,6 +226,13 @@ class VehicleEncoder:
         wire_value = param_bytewise(value, integer) if px4 else float(value)
         kind = mavlink.MAV_PARAM_TYPE_INT32 if integer else mavlink.MAV_PARAM_TYPE_REAL32
         return self.mav.param_value_encode(name.encode("ascii"), wire_value, kind, count, index)
+
+    def event(self, event: px4_events.Event, boot_ms: int) -> Any:
+        """A PX4 event (EVENT, broadcast), as PX4's SendProtocol sends it."""
+        self.event_sequence = event.sequence
+        return mavlink.MAVLink_event_message(
+            0, 0, event.id, boot_ms, event.sequence, event.log_levels, list(event.arguments)
+        )
 
     def text(self, severity: Severity, text: str) -> Any:
         raw = text.encode("ascii", errors="replace")[:STATUSTEXT_MAX_CHARS]
@@ -246,5 +264,6 @@ _ENCODERS = {
     Stream.HOME: VehicleEncoder._home,
     Stream.HEALTH: VehicleEncoder._health,
     Stream.EXTENDED_STATE: VehicleEncoder._extended,
+    Stream.EVENT_SEQUENCE: VehicleEncoder._event_sequence,
     Stream.VERSION: VehicleEncoder._version,
 }

@@ -139,7 +139,9 @@ class PlantProcess:
     def __init__(self, args: list[str], port: int, log_dir: Path) -> None:
         self.stderr_path = log_dir / f"plant_{port}.stderr"
         self._stderr = self.stderr_path.open("wb")
-        cmd = [sys.executable, "-m", "plant_sim", "--link", f"udpout:127.0.0.1:{port}", *args]
+        start = [] if "--start" in args else ["--start", "air"]  # ground: ask for it
+        cmd = [sys.executable, "-m", "plant_sim", "--link", f"udpout:127.0.0.1:{port}"]
+        cmd += [*start, *args]
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stderr=self._stderr, stdout=subprocess.DEVNULL)
 
     def stderr(self) -> str:

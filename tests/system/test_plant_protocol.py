@@ -69,14 +69,15 @@ def test_px4_protocol_arming_modes_entry_rule_params_and_failsafe(tmp_path: Path
         c.seen.clear()
         ack = c.set_px4_mode(PX4_OFFBOARD)
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-        # engagement order: ACK, then a heartbeat showing OFFBOARD, then the first bundle
+        # engagement in real time, as PX4: the ACK, then the first bundle at once; the heartbeat
+        # keeps its 1 Hz schedule (no extra heartbeat on a mode change), showing OFFBOARD
         c.wait_for("DEBUG_VECT")
         kinds = [m.get_type() for m in c.seen]
         i_ack = kinds.index("COMMAND_ACK")
-        i_hb = kinds.index("HEARTBEAT", i_ack)
-        assert px4_main(c.seen[i_hb]) == PX4_OFFBOARD
-        assert c.seen[i_hb].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        bundle = [m for m in c.seen[i_hb:] if m.get_type() != "STATUSTEXT"][1:5]
+        i_att = kinds.index("ATTITUDE", i_ack)
+        bundle = [m for m in c.seen[i_att:] if m.get_type() != "STATUSTEXT"][0:4]
+        hb = c.wait_for("HEARTBEAT", timeout_s=1.2)
+        assert px4_main(hb) == PX4_OFFBOARD and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         assert [m.get_type() for m in bundle] == [
             "ATTITUDE",
             "ATTITUDE_QUATERNION",

@@ -67,8 +67,6 @@ def test_garbage_bad_crc_mavlink1_unknown_and_floods_do_not_stop_the_vehicle(
         # still flying on time: bundles keep coming, the setpoint stream was never lost
         t_after = c.wait_for("DEBUG_VECT").time_usec
         assert t_after - t_before > 1.2e6
-        hb = c.wait_for("HEARTBEAT")
-        assert (hb.custom_mode >> 16) & 0xFF == 6  # still OFFBOARD: no failsafe
         assert proc.proc.poll() is None
         proc.stop()
         summary = exit_summary(proc.stderr())
@@ -76,6 +74,7 @@ def test_garbage_bad_crc_mavlink1_unknown_and_floods_do_not_stop_the_vehicle(
     assert summary["rx_mavlink1"] > 10  # type: ignore[operator]
     assert summary["ignored_messages"]["NAMED_VALUE_FLOAT"] > 100  # type: ignore[index]
     assert summary["failsafes"] == 0 and summary["handler_errors"] == 0
+    assert summary["mode"] == "OFFBOARD"  # still under offboard control at the end
 
 
 @pytest.mark.slow

@@ -94,8 +94,9 @@ class Proc:
 
 
 def plant_args(port: int, scenario: str, *extra: str) -> list[str]:
+    start = [] if "--start" in extra else ["--start", "air"]
     return ["-m", "plant_sim", "--link", f"udpout:127.0.0.1:{port}", "--scenario", scenario,
-            *extra]  # fmt: skip
+            *start, *extra]  # fmt: skip
 
 
 def offboard_args(port: int, controller: str, *extra: str) -> list[str]:
