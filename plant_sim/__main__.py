@@ -99,6 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
         "at the scenario's initial state (default for ardupilot)",
     )
     p.add_argument(
+        "--no-load-sensor",
+        action="store_true",
+        help="do not send the load angle (DEBUG_VECT LOAD), as a stock PX4 or ArduCopter "
+        "(real time only)",
+    )
+    p.add_argument(
         "--lockstep",
         action="store_true",
         help="deterministic lockstep with the offboard process (SIM_LOCKSTEP = 1)",
@@ -153,6 +159,7 @@ def main(argv: list[str] | None = None) -> int:
             scenario=scenario,
             params=params,
             flavour=Flavour(args.autopilot),
+            load_sensor=not args.no_load_sensor,
             ground_start=(args.start or _DEFAULT_START[Flavour(args.autopilot)]) == "ground",
             lockstep=args.lockstep,
             speed=args.speed,

@@ -56,6 +56,7 @@ from slung_load_model import Params, Scenario
 
 from .autopilot import Autopilot
 from .clock import PlantClock
+from .errors import PlantConfigError
 from .params import ParamStore
 from .physics import PlantPhysics, Truth
 from .truth_log import EVENTS_TOPIC, TRUTH_TOPIC, register_channels, truth_record
@@ -90,6 +91,7 @@ class SimConfig:
     system_id: int = 1
     component_id: int = 1
     ground_start: bool = False  # start landed and disarmed (PX4 SITL's way), else in the air
+    load_sensor: bool = True  # send the load angle (DEBUG_VECT "LOAD"); real autopilots don't
 
 
 def default_intervals(telemetry_hz: float, flavour: Flavour = Flavour.PX4) -> dict[Stream, float]:
@@ -164,6 +166,16 @@ class PlantApp:
             param_is_integer=lambda n: self.store.is_integer(n) if n in self.store else None,
         )
         self.encoder = VehicleEncoder(self.link.mav, cfg.flavour, self.home)
+        if cfg.lockstep and not cfg.load_sensor:
+            raise PlantConfigError(
+                "--lockstep needs the load sensor: the lockstep bundle ends with the load angle "
+                "(drop --no-load-sensor, or run in real time)"
+            )
+        # The state bundle; without the load sensor (as on a stock PX4 or ArduCopter) the
+        # load angle's schedule still clocks the bundle, but the load angle is never sent.
+        self.bundle = (
+            BUNDLE if cfg.load_sensor else tuple(b for b in BUNDLE if b is not Stream.LOAD_ANGLE)
+        )
         self.defaults = default_intervals(cfg.telemetry_hz, cfg.flavour)
         self.intervals = dict(self.defaults)
         self.next_due = {s: 0.0 for s in self.intervals}
@@ -418,7 +430,7 @@ class PlantApp:
                 self.next_due[ev.stream] = now
                 self.ack(ev.command, Result.ACCEPTED, ev.peer)
         elif isinstance(ev, StreamRequest):
-            if ev.stream is None:
+            if ev.stream is None or (ev.stream is Stream.LOAD_ANGLE and not self.cfg.load_sensor):
                 self.ack(ev.command, Result.UNSUPPORTED, ev.peer)
             else:
                 self.ack(ev.command, Result.ACCEPTED, ev.peer)
@@ -460,7 +472,7 @@ class PlantApp:
 
     def send_bundle(self) -> None:
         stamp = self.boot_ms()
-        for s in BUNDLE:  # LOAD_ANGLE last
+        for s in self.bundle:  # LOAD_ANGLE last
             self.send_stream(s, stamp)
 
     def send_due(self, *, bundle: bool = True) -> None:
@@ -479,7 +491,7 @@ class PlantApp:
                 self.send_stream(stream)
         if due_bundle:
             stamp = self.boot_ms()
-            for s in BUNDLE:
+            for s in self.bundle:
                 if s in due_bundle:
                     self.send_stream(s, stamp)
 
