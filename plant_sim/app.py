@@ -44,7 +44,6 @@ from mavlink_bridge.vehicle_events import (
     Peer,
     PeerBeacon,
     Result,
-    Severity,
     Stream,
     StreamIntervalRequest,
     StreamRequest,
@@ -336,8 +335,7 @@ class PlantApp:
             self.link.send(self.encoder.text(notice.severity, notice.text + tab))
             if notice.event is not None:
                 self.link.send(self.encoder.event(notice.event, self.boot_ms()))
-            if notice.severity <= Severity.WARNING or "Armed" in notice.text:
-                self.say(notice.text)
+            self.say(notice.text)
             self.event("notice", notice.text)
         if self.autopilot.take_engagement():
             self.on_engaged()
