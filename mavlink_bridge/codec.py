@@ -4,8 +4,15 @@ The only module on the offboard side that spells MAVLink message and field names
 
 - ATTITUDE (or ATTITUDE_QUATERNION), LOCAL_POSITION_NED and DEBUG_VECT ``LOAD`` into a
   `StateEstimate` in the model frame (x North, z UP, theta > 0 = nose down; see `frames`),
-  closing a "bundle" when the LOAD vector arrives (the plant sends it last, same stamp);
-- HEARTBEAT, PARAM_VALUE, COMMAND_ACK and STATUSTEXT into small typed records;
+  closing a "bundle" when the LOAD vector arrives (the plant sends it last, same stamp). A
+  vehicle without the load sensor (a stock PX4) never sends it: once the newest load vector
+  is LOAD_MISSING_AFTER_S older than the position (or none came in that long), each
+  LOCAL_POSITION_NED closes the bundle instead, with the load flagged as lost, so the
+  offboard keeps its clock and its (hold) setpoints going;
+- HEARTBEAT, PARAM_VALUE, COMMAND_ACK, STATUSTEXT (trailing whitespace stripped: PX4's
+  copies of its events end in a tab), EXTENDED_SYS_STATE (landed state), HOME_POSITION and
+  GLOBAL_POSITION_INT (altitudes) into small typed records, and PX4's EVENT (410) into a
+  `px4_events.Event`;
 - a command (theta [rad], T [N]) into SET_ATTITUDE_TARGET: the quaternion from the pitch,
   the thrust normalised so that the vehicle's hover thrust maps to the autopilot's hover
   throttle (MPC_THR_HOVER / MOT_THST_HOVER), linear through zero, clamped to [0, 1].
@@ -25,6 +32,8 @@ from slung_load_model import frames
 from .dialect import mavlink
 from .errors import CodecError
 from .flight_log import FlightLog, decoded_topic
+from .px4_events import Event
+from .vehicle_state import LandedState
 from .wire import LOAD_VECTOR_NAME, PARAM_ID_MAX_CHARS, decode_text, param_from_wire
 
 # type_mask: ignore the three body rates; use the attitude and the thrust.
@@ -35,6 +44,7 @@ ATTITUDE_TARGET_IGNORE_RATES = (
 )
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 UINT32_MAX = 2**32 - 1
+LOAD_MISSING_AFTER_S = 0.5  # autopilot time without a load vector: the position closes bundles
 
 
 # --------------------------------------------------------------------------------------------
@@ -85,8 +95,9 @@ class ThrustScale:
 class StateEstimate:
     """The newest model-frame state assembled from telemetry.
 
-    `t_boot_s` is the autopilot's boot clock of the bundle (from the load vector's stamp,
-    else the attitude's); `stamp_ms` is the millisecond stamp the answering setpoint carries.
+    `t_boot_s` is the autopilot's boot clock of the bundle (from the stamp of the message that
+    closed it: the load vector, or the position when the load vector is missing; else the
+    newest part's); `stamp_ms` is the millisecond stamp the answering setpoint carries.
     Ages are autopilot time between each part's stamp and `t_boot_s` (0 in a complete bundle).
     """
 
@@ -164,7 +175,46 @@ class StatusText:
         return entry.name.removeprefix("MAV_SEVERITY_") if entry else str(self.severity)
 
 
-Decoded = StateEstimate | Heartbeat | ParamValue | CommandAck | StatusText
+@dataclass(frozen=True)
+class ExtendedState:
+    landed_state: LandedState | None  # None: the autopilot does not know (UNDEFINED)
+
+
+@dataclass(frozen=True)
+class HomePosition:
+    altitude_amsl_m: float
+    down_m: float  # home's local NED z (PX4 SITL: the take-off point)
+
+
+@dataclass(frozen=True)
+class GlobalPosition:
+    t_boot_s: float
+    altitude_amsl_m: float
+    relative_altitude_m: float  # above home
+
+    @property
+    def home_altitude_amsl_m(self) -> float:
+        return self.altitude_amsl_m - self.relative_altitude_m
+
+
+Decoded = (
+    StateEstimate
+    | Heartbeat
+    | ParamValue
+    | CommandAck
+    | StatusText
+    | Event
+    | ExtendedState
+    | HomePosition
+    | GlobalPosition
+)
+
+_LANDED_STATES = {
+    mavlink.MAV_LANDED_STATE_ON_GROUND: LandedState.ON_GROUND,
+    mavlink.MAV_LANDED_STATE_IN_AIR: LandedState.IN_AIR,
+    mavlink.MAV_LANDED_STATE_TAKEOFF: LandedState.TAKEOFF,
+    mavlink.MAV_LANDED_STATE_LANDING: LandedState.LANDING,
+}
 
 
 def result_name(result: int) -> str:
@@ -203,6 +253,7 @@ class TelemetryDecoder:
     position: _Part = field(default_factory=_Part)
     load: _Part = field(default_factory=_Part)
     bundles: int = 0
+    first_position_t_s: float | None = None
 
     def _from_vehicle(self, msg: Any) -> bool:
         return bool(msg.get_srcSystem() == self.target_system)
@@ -228,9 +279,13 @@ class TelemetryDecoder:
             pitch = frames.quaternion_to_euler(q)[1] if frames.quaternion_norm(q) > 0 else math.nan
             self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (pitch,))
         elif kind == "LOCAL_POSITION_NED":
-            self.position = _Part(
-                msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (msg.x, msg.z, msg.vx, msg.vz)
-            )
+            t_ms = int(msg.time_boot_ms)
+            self.position = _Part(t_ms / 1e3, t_ms, (msg.x, msg.z, msg.vx, msg.vz), t_ms * 1000)
+            if self.first_position_t_s is None:
+                self.first_position_t_s = self.position.t_s
+            if self.attitude.stamp_ms >= 0 and self._load_missing():
+                self.bundles += 1
+                return self._estimate(closer=self.position)
         elif kind == "DEBUG_VECT":
             name = decode_text(msg.name)
             if name != LOAD_VECTOR_NAME:
@@ -241,7 +296,7 @@ class TelemetryDecoder:
             if self.attitude.stamp_ms < 0 or self.position.stamp_ms < 0:
                 return None
             self.bundles += 1
-            return self._estimate(bundle_closed=True)
+            return self._estimate(closer=self.load)
         elif kind == "PARAM_VALUE":
             integer = int(msg.param_type) in _INTEGER_PARAM_TYPES
             return ParamValue(
@@ -253,23 +308,31 @@ class TelemetryDecoder:
             )
         elif kind == "COMMAND_ACK":
             return CommandAck(command=int(msg.command), result=int(msg.result))
-        elif kind == "STATUSTEXT":
-            return StatusText(severity=int(msg.severity), text=decode_text(msg.text))
-        return None
+        return _decode_status(kind, msg)
+
+    @property
+    def newest_stamp_ms(self) -> int:
+        """The newest autopilot stamp of any telemetry part (-1 before any)."""
+        return max(self.attitude.stamp_ms, self.position.stamp_ms, self.load.stamp_ms)
 
     def latest(self) -> StateEstimate | None:
         """The newest estimate from whatever parts have arrived (None before any position)."""
         if self.attitude.stamp_ms < 0 or self.position.stamp_ms < 0:
             return None
-        return self._estimate(bundle_closed=False)
+        return self._estimate(closer=None)
 
-    def _estimate(self, *, bundle_closed: bool) -> StateEstimate:
+    def _load_missing(self) -> bool:
+        """No load vector for LOAD_MISSING_AFTER_S of autopilot time before the position."""
+        since = self.load.t_s if self.load.stamp_ms >= 0 else self.first_position_t_s
+        return since is not None and self.position.t_s - since > LOAD_MISSING_AFTER_S
+
+    def _estimate(self, *, closer: _Part | None) -> StateEstimate:
+        """The estimate of the bundle `closer` closed (None: of the newest parts)."""
         att, pos, load = self.attitude, self.position, self.load
         have_load = load.stamp_ms >= 0
-        # The bundle's time: the load vector's (microseconds) when it closed the bundle,
-        # otherwise the newest part's.
-        if bundle_closed:
-            t_s, stamp_ms = load.t_s, max(att.stamp_ms, pos.stamp_ms)
+        # The bundle's time: its closer's (microseconds), otherwise the newest part's.
+        if closer is not None:
+            t_s, stamp_ms = closer.t_s, max(att.stamp_ms, pos.stamp_ms)
         else:
             t_s = max(att.t_s, pos.t_s, load.t_s if have_load else -math.inf)
             stamp_ms = max(att.stamp_ms, pos.stamp_ms, load.stamp_ms)
@@ -279,7 +342,7 @@ class TelemetryDecoder:
         phi_rad, omega_rad_s, tension_n = load.values if have_load else (math.nan,) * 3
         load_valid = have_load and math.isfinite(phi_rad) and math.isfinite(omega_rad_s)
         x = np.array([x_m, z_m, vx_m_s, vz_m_s, phi_rad, omega_rad_s], dtype=float)
-        t_us = load.t_us if bundle_closed else round(t_s * 1e6)
+        t_us = closer.t_us if closer is not None else round(t_s * 1e6)
         return StateEstimate(
             t_boot_s=t_s,
             t_boot_us=t_us,
@@ -291,10 +354,34 @@ class TelemetryDecoder:
             position_age_s=max(0.0, t_s - pos.t_s),
             load_age_s=max(0.0, t_s - load.t_s) if have_load else math.inf,
             load_valid=load_valid,
-            bundle_complete=bundle_closed
+            bundle_complete=closer is load
             and abs(att.t_s - t_s) < 1e-3 + 1e-9
             and abs(pos.t_s - t_s) < 1e-3 + 1e-9,
         )
+
+
+def _decode_status(kind: str, msg: Any) -> Decoded | None:
+    """The vehicle's status messages: texts, events, landed state, home and altitude."""
+    if kind == "STATUSTEXT":
+        return StatusText(severity=int(msg.severity), text=decode_text(msg.text).strip())
+    if kind == "EVENT":
+        return Event(
+            id=int(msg.id),
+            sequence=int(msg.sequence),
+            log_levels=int(msg.log_levels),
+            arguments=bytes(msg.arguments),
+        )
+    if kind == "EXTENDED_SYS_STATE":
+        return ExtendedState(_LANDED_STATES.get(int(msg.landed_state)))
+    if kind == "HOME_POSITION":
+        return HomePosition(altitude_amsl_m=msg.altitude / 1e3, down_m=float(msg.z))
+    if kind == "GLOBAL_POSITION_INT":
+        return GlobalPosition(
+            t_boot_s=msg.time_boot_ms / 1e3,
+            altitude_amsl_m=msg.alt / 1e3,
+            relative_altitude_m=msg.relative_alt / 1e3,
+        )
+    return None
 
 
 _INTEGER_PARAM_TYPES = {
@@ -445,3 +532,27 @@ def _param_id(name: str) -> bytes:
 # Commands the vehicle client sends (numbers kept here so only the bridge spells them).
 CMD_ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
+CMD_NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
+CMD_NAV_LAND = mavlink.MAV_CMD_NAV_LAND
+CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE
+
+
+def takeoff_params(altitude_m: float) -> tuple[float, ...]:
+    """NAV_TAKEOFF to `altitude_m` (PX4: above mean sea level; ArduCopter: above home).
+
+    param1 (minimum pitch) 0; yaw, latitude and longitude NaN = "where it stands, as it
+    points" (PX4 reads NaN as unset); params 2-3 are unused.
+    """
+    nan = math.nan
+    return (0.0, nan, nan, nan, nan, nan, float(altitude_m))
+
+
+def land_params() -> tuple[float, ...]:
+    """NAV_LAND where the vehicle is (yaw, latitude, longitude, altitude NaN = current)."""
+    nan = math.nan
+    return (0.0, 0.0, 0.0, nan, nan, nan, nan)
+
+
+def request_home_params() -> tuple[float, ...]:
+    """REQUEST_MESSAGE for HOME_POSITION (PX4 sends it only now and then)."""
+    return (float(mavlink.MAVLINK_MSG_ID_HOME_POSITION),)

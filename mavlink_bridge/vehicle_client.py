@@ -1,19 +1,31 @@
 """The offboard computer's view of one autopilot: heartbeats, commands, parameters, modes.
 
 `VehicleClient` wraps a `MavLink` and the `TelemetryDecoder`: it sends its own 1 Hz
-heartbeat (component 191, an onboard controller), tracks the vehicle's heartbeat, sends
-COMMAND_LONG with ACK wait and retries, reads and sets parameters, and runs the engagement
-sequence of each autopilot flavour:
+heartbeat (component 191, an onboard controller), tracks the vehicle's heartbeat, landed
+state and home altitude, sends COMMAND_LONG with ACK wait and retries, reads and sets
+parameters, keeps the setpoint stream alive, and runs the engagement sequence of each
+autopilot flavour:
 
 - PX4: stream hold setpoints for >= 1 s (PX4 refuses OFFBOARD otherwise), arm if needed,
-  switch to OFFBOARD with DO_SET_MODE, confirm from the heartbeat.
+  switch to OFFBOARD with DO_SET_MODE. Engaged when that ACK says ACCEPTED.
 - ArduPilot (ArduCopter): refuse unless GUID_OPTIONS has bit 3 (thrust is thrust, not a
-  climb rate), arm if needed, switch to GUIDED_NOGPS, confirm from the heartbeat.
+  climb rate), arm if needed, switch to GUIDED_NOGPS. Engaged on the ACK.
 
-The mode switch is always the last step, so it is the moment offboard control begins. No
-setpoint is sent between that command and its ACK, so in lockstep the plant's first engaged
-telemetry can only be answered by the controller. Every refusal or timeout raises
-`EngagementError` with a message that says what to do.
+**Keep-alive.** PX4 drops out of OFFBOARD as soon as its newest setpoint is older than
+COM_OF_LOSS_T (1 s; checked at 10 Hz, no hysteresis), and ArduCopter levels after
+GUID_TIMEOUT. While the keep-alive is on, every `pump()` sends the hold setpoint (level, hold
+thrust, the newest received stamp) whenever 1/keepalive_hz has passed since the last setpoint
+sent by anyone, so every wait (ACKs and their retries, heartbeats, parameters, take-off,
+landing, hand-back) keeps the autopilot fed. It is checked *before* receiving, so no
+keep-alive setpoint follows the receipt of an ACK within the same `pump()`: in lockstep the
+caller turns it off on the ACK and the plant's first engaged bundle is answered by the
+controller only.
+
+The heartbeat is not awaited: PX4 sends it at 1 Hz, and a second without setpoints is already
+a failsafe. The control loop checks the heartbeats received after the ACK instead
+(`engagement`, `heartbeats_after`). Every refusal or timeout raises `EngagementError` with a
+message that says what to do and what the autopilot itself said (its warnings and events of
+the last few seconds, `explain`).
 """
 
 from __future__ import annotations
@@ -26,8 +38,18 @@ from dataclasses import dataclass
 from typing import Any
 
 from . import codec
-from .codec import CommandAck, Heartbeat, ParamValue, StateEstimate, StatusText, ThrustScale
-from .errors import BridgeError
+from .codec import (
+    CommandAck,
+    ExtendedState,
+    GlobalPosition,
+    Heartbeat,
+    HomePosition,
+    ParamValue,
+    StateEstimate,
+    StatusText,
+    ThrustScale,
+)
+from .errors import BridgeError, LinkError
 from .link import MavLink
 from .modes import (
     HOLD_MODES,
@@ -37,15 +59,26 @@ from .modes import (
     mode_from_custom_mode,
     wire_mode,
 )
+from .px4_events import Event
+from .vehicle_state import LandedState
 from .wire import GUID_OPTIONS_THRUST_IS_THRUST as GUID_OPTIONS_THRUST_BIT
 
 OFFBOARD_COMPONENT_ID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 OFFBOARD_SYSTEM_ID = 1
 HEARTBEAT_PERIOD_S = 1.0
+KEEPALIVE_HZ = 20.0
+STREAM_GAP_S = 0.5  # PX4's "faster than 2 Hz": a longer gap restarts its stream count
+REASON_WINDOW_S = 3.0  # the autopilot's messages this recent explain a refusal or a failsafe
+REASON_SETTLE_S = 0.3  # texts often arrive just after the refusing ACK: listen this long
+WARNING_LEVEL = 4  # syslog / MAV_SEVERITY warning: this or worse is a reason
 
 
 class EngagementError(BridgeError):
     """The vehicle refused, or did not answer, a step of taking or handing back control."""
+
+
+class NoVehicleError(LinkError):
+    """No heartbeat from the vehicle: the link is open but nobody answers on it."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +101,30 @@ class ReceivedBundle:
     rx_seq: int  # position in the order of decoded messages (see VehicleClient.rx_seq)
 
 
+@dataclass(frozen=True)
+class VehicleNotice:
+    """A text or an event from the autopilot, with the wall time it arrived."""
+
+    wall_s: float
+    text: str
+    severity: int  # syslog level: 0 emergency .. 4 warning .. 7 debug
+    source: str  # "text" (a status text) or "event" (a PX4 event)
+
+    @property
+    def is_warning(self) -> bool:
+        return self.severity <= WARNING_LEVEL
+
+
+@dataclass(frozen=True)
+class Engagement:
+    """The accepted switch to offboard control: when it was received and what it left."""
+
+    ack_seq: int  # receive order of the ACCEPTED ACK: later heartbeats tell if control holds
+    wall_s: float
+    mode_before: int | None  # the custom mode the heartbeat showed before the switch
+    target: str  # OFFBOARD / GUIDED_NOGPS
+
+
 class VehicleClient:
     """One autopilot over one link (see module docstring)."""
 
@@ -80,6 +137,8 @@ class VehicleClient:
         target_component: int = 1,
         say: Callable[[str], None] = print,
         wall_clock_s: Callable[[], float] = time.monotonic,
+        keepalive_hz: float | None = KEEPALIVE_HZ,
+        on_notice: Callable[[VehicleNotice], None] | None = None,
     ) -> None:
         self.link = link
         self.autopilot = autopilot
@@ -87,6 +146,8 @@ class VehicleClient:
         self.target_component = target_component
         self.say = say
         self._now = wall_clock_s
+        self.keepalive_hz = keepalive_hz  # None: never (only to show what happens without)
+        self.on_notice = on_notice
         self.decoder = codec.TelemetryDecoder(target_system, target_component)
         self.heartbeat: Heartbeat | None = None
         self.heartbeats_received = 0
@@ -98,43 +159,84 @@ class VehicleClient:
         self.ack_seq: dict[int, int] = {}
         self.heartbeat_history: deque[tuple[int, Heartbeat]] = deque(maxlen=64)
         self.bundles: deque[ReceivedBundle] = deque(maxlen=1000)
-        self.status_texts: list[StatusText] = []
+        self.notices: deque[VehicleNotice] = deque(maxlen=200)
+        self.landed_state: LandedState | None = None
+        self.landed_state_seq = 0  # receive order of the newest landed state
+        self.home_altitude_amsl_m: float | None = None
         self.newest_stamp_ms = 0
         self.scale: ThrustScale | None = None
+        self.engagement: Engagement | None = None
+        self._hold_thrust_n: float | None = None
+        self._keepalive_on = False
+        self._last_setpoint_s = -math.inf
+        self._stream_start_s = math.inf
 
     # -- receiving ---------------------------------------------------------------------------
     def pump(self, timeout_s: float = 0.0) -> int:
-        """Send the own heartbeat if due; receive and decode. Returns the bundles received."""
+        """Own heartbeat and keep-alive if due; receive and decode. Returns the bundles received."""
         self.send_heartbeat_if_due()
+        if self._keepalive_on:
+            self._keepalive_if_due()
+            timeout_s = min(timeout_s, max(0.0, self._keepalive_due_s() - self._now()))
         n = 0
         for msg in self.link.poll(timeout_s):
             rec = self.decoder.decode(msg)
             if rec is None:
                 continue
             self.rx_seq += 1
+            self.newest_stamp_ms = max(self.newest_stamp_ms, self.decoder.newest_stamp_ms)
             if isinstance(rec, StateEstimate):
-                self.newest_stamp_ms = max(self.newest_stamp_ms, rec.stamp_ms)
                 self.bundles.append(ReceivedBundle(rec, self._now(), self.rx_seq))
                 n += 1
-            elif isinstance(rec, Heartbeat):
-                if (
-                    rec.system_id == self.target_system
-                    and rec.component_id == self.target_component
-                    and not rec.is_gcs_or_companion
-                ):
-                    self.heartbeat = rec
-                    self.heartbeats_received += 1
-                    self.heartbeat_history.append((self.rx_seq, rec))
-                    self.last_heartbeat_wall_s = self._now()
-            elif isinstance(rec, ParamValue):
-                self.params[rec.name] = rec
-            elif isinstance(rec, CommandAck):
-                self.acks[rec.command] = rec
-                self.ack_seq[rec.command] = self.rx_seq
-            elif isinstance(rec, StatusText):
-                self.status_texts.append(rec)
-                self.say(f"[vehicle {rec.severity_name}] {rec.text}")
+            else:
+                self._take(rec)
         return n
+
+    def _take(self, rec: Any) -> None:
+        if isinstance(rec, Heartbeat):
+            self._take_heartbeat(rec)
+        elif isinstance(rec, ParamValue):
+            self.params[rec.name] = rec
+        elif isinstance(rec, CommandAck):
+            self.acks[rec.command] = rec
+            self.ack_seq[rec.command] = self.rx_seq
+        elif isinstance(rec, StatusText):
+            self._notice(rec.text, rec.severity, "text")
+            self.say(f"[vehicle {rec.severity_name}] {rec.text}")
+        elif isinstance(rec, Event):
+            text = rec.text(self.autopilot)
+            self._notice(text, rec.external_level, "event")
+            self.say(f"[vehicle event] {text}")
+        elif isinstance(rec, ExtendedState):
+            if rec.landed_state is not None:
+                self.landed_state, self.landed_state_seq = rec.landed_state, self.rx_seq
+        elif isinstance(rec, HomePosition):
+            self.home_altitude_amsl_m = rec.altitude_amsl_m
+        elif isinstance(rec, GlobalPosition) and self.home_altitude_amsl_m is None:
+            self.home_altitude_amsl_m = rec.home_altitude_amsl_m
+
+    def _take_heartbeat(self, rec: Heartbeat) -> None:
+        if (
+            rec.system_id == self.target_system
+            and rec.component_id == self.target_component
+            and not rec.is_gcs_or_companion
+        ):
+            self.heartbeat = rec
+            self.heartbeats_received += 1
+            self.heartbeat_history.append((self.rx_seq, rec))
+            self.last_heartbeat_wall_s = self._now()
+
+    def _notice(self, text: str, severity: int, source: str) -> None:
+        notice = VehicleNotice(self._now(), text, severity, source)
+        self.notices.append(notice)
+        if self.on_notice is not None:
+            self.on_notice(notice)
+
+    def pump_for(self, duration_s: float) -> None:
+        """Receive (and keep the stream alive) for `duration_s`."""
+        end = self._now() + duration_s
+        while (left := end - self._now()) > 0:
+            self.pump(min(0.02, left))
 
     def take_bundles(self) -> list[ReceivedBundle]:
         """The bundles received since the last call, oldest first."""
@@ -148,6 +250,25 @@ class VehicleClient:
             self.link.send(codec.encode_heartbeat())
             self._next_own_heartbeat_s = now + HEARTBEAT_PERIOD_S
 
+    # -- what the autopilot said -------------------------------------------------------------
+    def recent_reasons(self, window_s: float = REASON_WINDOW_S) -> list[str]:
+        """The autopilot's warnings (texts and events) of the last `window_s`, oldest first."""
+        since = self._now() - window_s
+        texts = [n.text for n in self.notices if n.wall_s >= since and n.is_warning]
+        return list(dict.fromkeys(texts))
+
+    def explain(self, what: str, advice: str = "", *, settle_s: float = REASON_SETTLE_S) -> str:
+        """`what`, then the autopilot's own recent reasons, then `advice`.
+
+        Listens for `settle_s` first: PX4 sends its reasons around the refusing ACK.
+        """
+        self.pump_for(settle_s)
+        text = what
+        reasons = self.recent_reasons()
+        if reasons:
+            text += ". The autopilot said: " + "; ".join(f'"{r}"' for r in reasons)
+        return f"{text}. {advice}" if advice else text
+
     # -- vehicle state -----------------------------------------------------------------------
     @property
     def armed(self) -> bool:
@@ -159,15 +280,41 @@ class VehicleClient:
             return "unknown"
         return describe_custom_mode(self.autopilot, self.heartbeat.custom_mode_value)
 
-    def engaged(self) -> bool:
-        """Whether the newest heartbeat shows the vehicle armed and under offboard control."""
-        return self.heartbeat is not None and self._is_engaged(self.heartbeat)
+    def flight_mode(self, hb: Heartbeat | None) -> FlightMode | None:
+        """A heartbeat's mode, flavour-neutral (None: no heartbeat, or not in the table)."""
+        if hb is None:
+            return None
+        return mode_from_custom_mode(self.autopilot, hb.custom_mode_value)
+
+    def describe(self, hb: Heartbeat) -> str:
+        """A heartbeat's mode by the autopilot's name, with ", disarmed" if it is."""
+        name = describe_custom_mode(self.autopilot, hb.custom_mode_value)
+        return name if hb.armed else f"{name}, disarmed"
+
+    def shows_engaged(self, hb: Heartbeat) -> bool:
+        """Whether a heartbeat shows the vehicle armed and under offboard control."""
+        if not hb.armed:
+            return False
+        return mode_from_custom_mode(self.autopilot, hb.custom_mode_value) is FlightMode.OFFBOARD
+
+    def heartbeats_after(self, seq: int) -> list[tuple[int, Heartbeat]]:
+        """The vehicle's heartbeats received after receive order `seq`, oldest first."""
+        return [(s, hb) for s, hb in self.heartbeat_history if s > seq]
+
+    def newest_heartbeat_after(self, seq: int) -> Heartbeat | None:
+        """The newest heartbeat, if it was received after receive order `seq`.
+
+        Use it to judge the effect of a command by its ACK's receive order: PX4 sends its
+        heartbeat at 1 Hz, so the newest one may predate the command.
+        """
+        after = self.heartbeats_after(seq)
+        return after[-1][1] if after else None
 
     def wait_for_vehicle(self, timeout_s: float = 10.0) -> Heartbeat:
         deadline = self._now() + timeout_s
         while self.heartbeat is None:
             if self._now() > deadline:
-                raise EngagementError(
+                raise NoVehicleError(
                     f"no heartbeat from system {self.target_system} component "
                     f"{self.target_component} on {self.link.url} within {timeout_s:.0f} s. "
                     "Is the autopilot (or `python -m plant_sim`) running and sending to this "
@@ -184,6 +331,29 @@ class VehicleClient:
             )
         return hb
 
+    def wait_for_landed_state(self, timeout_s: float = 3.0) -> LandedState | None:
+        """The landed state the vehicle reports (EXTENDED_SYS_STATE), None if none comes."""
+        deadline = self._now() + timeout_s
+        while self.landed_state is None and self._now() < deadline:
+            self.pump(0.05)
+        return self.landed_state
+
+    def wait_for_home(self, timeout_s: float = 3.0) -> float | None:
+        """Home's altitude above mean sea level [m]; asks for HOME_POSITION if not known."""
+        if self.home_altitude_amsl_m is None:
+            self.link.send(
+                codec.encode_command_long(
+                    codec.CMD_REQUEST_MESSAGE,
+                    codec.request_home_params(),
+                    target_system=self.target_system,
+                    target_component=self.target_component,
+                )
+            )
+        deadline = self._now() + timeout_s
+        while self.home_altitude_amsl_m is None and self._now() < deadline:
+            self.pump(0.05)
+        return self.home_altitude_amsl_m
+
     # -- commands ----------------------------------------------------------------------------
     def command(
         self,
@@ -192,13 +362,13 @@ class VehicleClient:
         *,
         timeout_s: float = 0.5,
         retries: int = 3,
-        between_tries: Callable[[], None] | None = None,
     ) -> CommandAck:
-        """Send COMMAND_LONG until its COMMAND_ACK (not IN_PROGRESS) arrives; return it."""
+        """Send COMMAND_LONG until its COMMAND_ACK (not IN_PROGRESS) arrives; return it.
+
+        The wait pumps, so the keep-alive (if on) streams throughout, retries included.
+        """
         name = codec.command_name(command)
         for attempt in range(retries):
-            if attempt and between_tries is not None:
-                between_tries()
             self.acks.pop(command, None)
             self.link.send(
                 codec.encode_command_long(
@@ -221,6 +391,54 @@ class VehicleClient:
             f"no COMMAND_ACK for {name} after {retries} tries of {timeout_s} s: the link may "
             "be one-way (check that the autopilot sends to this process's address) or the "
             "autopilot is busy"
+        )
+
+    def arm(self) -> None:
+        """Arm; EngagementError naming the autopilot's reasons if it refuses."""
+        self.say("arming ...")
+        ack = self.command(codec.CMD_ARM_DISARM, (1.0,))
+        if not ack.accepted:
+            raise EngagementError(
+                self.explain(
+                    f"arming refused: the autopilot answered {ack.result_name}",
+                    "Check its pre-arm messages (sensors, safety switch, RC) and retry",
+                )
+            )
+
+    def take_off(self, altitude_m: float) -> int:
+        """The autopilot's own take-off to `altitude_m` (PX4: AMSL; ArduCopter: above home).
+
+        Returns the receive order of the accepting ACK.
+        """
+        ack = self.command(codec.CMD_NAV_TAKEOFF, codec.takeoff_params(altitude_m))
+        if not ack.accepted:
+            raise EngagementError(
+                self.explain(
+                    f"take-off refused: the autopilot answered {ack.result_name} to NAV_TAKEOFF "
+                    f"to {altitude_m:.2f} m",
+                    "Check its messages; take off with the RC or a ground station and hover, "
+                    "then start again",
+                )
+            )
+        return self.ack_seq[codec.CMD_NAV_TAKEOFF]
+
+    def land(self) -> tuple[str, int]:
+        """Land where the vehicle is (NAV_LAND, else the LAND mode).
+
+        Returns what worked and the receive order of its accepting ACK.
+        """
+        ack = self.command(codec.CMD_NAV_LAND, codec.land_params())
+        if ack.accepted:
+            return "NAV_LAND", self.ack_seq[codec.CMD_NAV_LAND]
+        row = wire_mode(self.autopilot, FlightMode.LAND)
+        mode_ack = self.command(codec.CMD_DO_SET_MODE, (1.0, *row.command_params))
+        if mode_ack.accepted:
+            return row.name, self.ack_seq[codec.CMD_DO_SET_MODE]
+        raise EngagementError(
+            self.explain(
+                f"landing refused: NAV_LAND {ack.result_name}, {row.name} {mode_ack.result_name}",
+                "Land with the RC or a ground station now",
+            )
         )
 
     # -- parameters --------------------------------------------------------------------------
@@ -279,7 +497,54 @@ class VehicleClient:
             target_component=self.target_component,
         )
         self.link.send(msg)
+        now = self._now()
+        if now - self._last_setpoint_s > STREAM_GAP_S:
+            self._stream_start_s = now
+        self._last_setpoint_s = now
         return clamped
+
+    def send_hold(self) -> None:
+        """The hold setpoint: level, the hold thrust, the newest received stamp."""
+        if self._hold_thrust_n is None:
+            raise EngagementError("no hold thrust: start_keepalive() must run first")
+        self.send_setpoint(0.0, self._hold_thrust_n, self.newest_stamp_ms)
+
+    def start_keepalive(self, hold_thrust_n: float) -> None:
+        """Keep the setpoint stream alive in every `pump()` (unless keepalive_hz is None)."""
+        self._hold_thrust_n = hold_thrust_n
+        self._keepalive_on = self.keepalive_hz is not None
+
+    def stop_keepalive(self) -> None:
+        self._keepalive_on = False
+
+    @property
+    def keepalive_on(self) -> bool:
+        return self._keepalive_on
+
+    def streaming_s(self) -> float:
+        """How long setpoints have streamed without a gap (0 if they are not streaming)."""
+        now = self._now()
+        if now - self._last_setpoint_s > STREAM_GAP_S:
+            return 0.0
+        return now - self._stream_start_s
+
+    def _keepalive_due_s(self) -> float:
+        if self.keepalive_hz is None:
+            return math.inf
+        return self._last_setpoint_s + 1.0 / self.keepalive_hz
+
+    def _keepalive_if_due(self) -> None:
+        if self._now() >= self._keepalive_due_s():
+            self.send_hold()
+
+    def stream_hold(self, duration_s: float, hz: float = KEEPALIVE_HZ) -> None:
+        """Send hold setpoints at `hz` for `duration_s` (also with the keep-alive off)."""
+        end = self._now() + duration_s
+        while True:
+            self.send_hold()
+            if self._now() >= end:
+                return
+            self.pump(min(1.0 / hz, max(0.0, end - self._now())))
 
     # -- set-up and engagement ---------------------------------------------------------------
     def prepare(
@@ -292,21 +557,7 @@ class VehicleClient:
         """Read the parameters engagement needs; in lockstep set the plant's step rate."""
         ardupilot = self.autopilot is Flavour.ARDUPILOT
         if ardupilot:
-            options = self.read_param("GUID_OPTIONS")
-            if options is None:
-                raise EngagementError(
-                    "cannot read GUID_OPTIONS from the autopilot: refusing to fly, because "
-                    "without bit 3 (value 8) ArduCopter reads the thrust as a climb rate. "
-                    "Check the link and that this is ArduCopter 4.x"
-                )
-            if not int(options) & GUID_OPTIONS_THRUST_BIT:
-                raise EngagementError(
-                    f"ArduPilot GUID_OPTIONS = {int(options)} lacks bit 3 (value 8), so "
-                    "ArduCopter would read the thrust of each setpoint as a climb rate: "
-                    "refusing to fly. Set GUID_OPTIONS to "
-                    f"{int(options) | GUID_OPTIONS_THRUST_BIT} (e.g. `param set GUID_OPTIONS "
-                    f"{int(options) | GUID_OPTIONS_THRUST_BIT}` in MAVProxy) and retry"
-                )
+            self._check_guid_options()
         hover_param = "MOT_THST_HOVER" if ardupilot else "MPC_THR_HOVER"
         if hover_normalised_override is not None:
             hover, source = hover_normalised_override, "--hover-thrust"
@@ -339,95 +590,80 @@ class VehicleClient:
             setpoint_timeout_s=timeout,
         )
 
-    def engage(
-        self,
-        *,
-        hold_thrust_n: float,
-        prestream_s: float = 1.2,
-        stream_hz: float = 20.0,
-        confirm_timeout_s: float = 3.0,
-    ) -> None:
-        """Take control (see module docstring). On return the heartbeat confirms the mode.
-
-        Bundles received before the confirming heartbeat are discarded, so the next bundle
-        in `bundles` is the first of offboard control.
-        """
-
-        def stream_for(duration_s: float) -> None:
-            end = self._now() + duration_s
-            while True:
-                self.send_setpoint(0.0, hold_thrust_n, self.newest_stamp_ms)
-                if self._now() >= end:
-                    return
-                self.pump(min(1.0 / stream_hz, max(0.0, end - self._now())))
-
-        def stream_once() -> None:
-            self.send_setpoint(0.0, hold_thrust_n, self.newest_stamp_ms)
-
-        if self.autopilot is Flavour.PX4:
-            self.say(f"streaming hold setpoints for {prestream_s:.1f} s (PX4 needs >= 1 s) ...")
-            stream_for(prestream_s)
-        if not self.armed:
-            self.say("arming ...")
-            ack = self.command(codec.CMD_ARM_DISARM, (1.0,), between_tries=stream_once)
-            if not ack.accepted:
-                raise EngagementError(
-                    f"arming refused: the autopilot answered {ack.result_name}. Check its "
-                    "pre-arm messages above (sensors, safety switch, RC) and retry"
-                )
-            stream_for(0.3 if self.autopilot is Flavour.PX4 else 0.0)
-        offboard = wire_mode(self.autopilot, FlightMode.OFFBOARD)
-        target, params = offboard.name, (1.0, *offboard.command_params)
-        self.say(f"switching to {target} ...")
-        ack = self.command(codec.CMD_DO_SET_MODE, params, between_tries=stream_once)
-        if not ack.accepted:
-            hint = (
-                "PX4 needs setpoints streaming above 2 Hz for 1 s before the switch, and "
-                "position/attitude estimates it trusts"
-                if self.autopilot is Flavour.PX4
-                else "ArduCopter accepts GUIDED_NOGPS only when armed or armable; check its "
-                "messages above"
-            )
+    def _check_guid_options(self) -> None:
+        options = self.read_param("GUID_OPTIONS")
+        if options is None:
             raise EngagementError(
-                f"{target} refused: the autopilot rejected DO_SET_MODE (result "
-                f"{ack.result_name}); {hint}"
+                "cannot read GUID_OPTIONS from the autopilot: refusing to fly, because "
+                "without bit 3 (value 8) ArduCopter reads the thrust as a climb rate. "
+                "Check the link and that this is ArduCopter 4.x"
             )
+        if not int(options) & GUID_OPTIONS_THRUST_BIT:
+            fixed = int(options) | GUID_OPTIONS_THRUST_BIT
+            raise EngagementError(
+                f"ArduPilot GUID_OPTIONS = {int(options)} lacks bit 3 (value 8), so "
+                "ArduCopter would read the thrust of each setpoint as a climb rate: "
+                f"refusing to fly. Set GUID_OPTIONS to {fixed} (e.g. `param set GUID_OPTIONS "
+                f"{fixed}` in MAVProxy) and retry"
+            )
+
+    def engage(
+        self, *, hold_thrust_n: float, prestream_s: float = 1.2, lockstep: bool = False
+    ) -> Engagement:
+        """Take control (see module docstring); engaged when the switch's ACK is ACCEPTED.
+
+        Bundles received before that ACK are discarded, so the next bundle in `bundles` is
+        the first of offboard control. In `lockstep` the keep-alive is off on return, so
+        that only the controller answers the plant's bundles.
+        """
+        self.start_keepalive(hold_thrust_n)
+        px4 = self.autopilot is Flavour.PX4
+        if px4 and (missing := prestream_s - self.streaming_s()) > 0:
+            self.say(f"streaming hold setpoints for {missing:.1f} s (PX4 needs >= 1 s) ...")
+            self.stream_hold(missing)
+        if not self.armed:
+            self.arm()
+            if px4:
+                self.stream_hold(0.3)
+        offboard = wire_mode(self.autopilot, FlightMode.OFFBOARD)
+        mode_before = None if self.heartbeat is None else self.heartbeat.custom_mode_value
+        self.say(f"switching to {offboard.name} ...")
+        # A fresh setpoint just before the switch: on a fast link the keep-alive is then not
+        # due again before the ACK, so nothing of ours but the controller's answers follows
+        # the plant's engagement in lockstep.
+        self.send_hold()
+        ack = self.command(codec.CMD_DO_SET_MODE, (1.0, *offboard.command_params))
+        if not ack.accepted:
+            raise EngagementError(self._mode_refusal(offboard.name, ack))
+        if lockstep:
+            self.stop_keepalive()
         ack_seq = self.ack_seq[codec.CMD_DO_SET_MODE]
-        deadline = self._now() + confirm_timeout_s
-        answered: set[int] = set()
-        while (confirm_seq := self._confirming_heartbeat(after=ack_seq)) is None:
-            if self._now() > deadline:
-                raise EngagementError(
-                    f"{target} was acknowledged but the heartbeat still shows {self.mode}"
-                    f"{'' if self.armed else ', disarmed'} after {confirm_timeout_s:.0f} s: "
-                    "another component may have changed the mode; check the autopilot's messages"
-                )
-            # Until the heartbeat confirms, keep PX4 fed by answering new telemetry with hold.
-            for b in self.bundles:
-                if b.rx_seq > ack_seq and b.estimate.stamp_ms not in answered:
-                    answered.add(b.estimate.stamp_ms)
-                    self.send_setpoint(0.0, hold_thrust_n, b.estimate.stamp_ms)
-            self.pump(0.02)
-        # Keep only the bundles that arrived after the confirming heartbeat.
-        kept = [b for b in self.bundles if b.rx_seq > confirm_seq]
+        kept = [b for b in self.bundles if b.rx_seq > ack_seq]
         self.bundles.clear()
         self.bundles.extend(kept)
-        self.say(f"engaged: {self.mode}, armed")
+        self.engagement = Engagement(ack_seq, self._now(), mode_before, offboard.name)
+        self.say(f"engaged: {offboard.name}, armed (switch acknowledged)")
+        return self.engagement
 
-    def _is_engaged(self, hb: Heartbeat) -> bool:
-        if not hb.armed:
-            return False
-        return mode_from_custom_mode(self.autopilot, hb.custom_mode_value) is FlightMode.OFFBOARD
-
-    def _confirming_heartbeat(self, *, after: int) -> int | None:
-        """Receive order of the first heartbeat after the ACK that shows the vehicle engaged."""
-        for seq, hb in self.heartbeat_history:
-            if seq > after and self._is_engaged(hb):
-                return seq
-        return None
+    def _mode_refusal(self, target: str, ack: CommandAck) -> str:
+        hint = (
+            "PX4 needs setpoints streaming above 2 Hz for 1 s before the switch, and "
+            "position/attitude estimates it trusts"
+            if self.autopilot is Flavour.PX4
+            else "ArduCopter accepts GUIDED_NOGPS only when armed or armable; check its messages"
+        )
+        return self.explain(
+            f"{target} refused: the autopilot rejected DO_SET_MODE (result {ack.result_name})",
+            hint,
+        )
 
     def release(self, *, timeout_s: float = 0.5) -> str:
-        """Hand the vehicle back to a hold mode; returns the mode name now shown."""
+        """Hand the vehicle back to a hold mode; returns the mode name now shown.
+
+        The keep-alive streams until the hold mode is acknowledged, then stops.
+        """
+        if self._hold_thrust_n is not None:
+            self.start_keepalive(self._hold_thrust_n)
         results = []
         for mode in HOLD_MODES[self.autopilot]:
             row = wire_mode(self.autopilot, mode)
@@ -438,11 +674,13 @@ class VehicleClient:
                 results.append(f"{name}: {exc}")
                 continue
             if ack.accepted:
+                self.stop_keepalive()
                 self.say(f"handed back: {name}")
                 return name
             results.append(f"{name}: {ack.result_name}")
         raise EngagementError(
-            "could not hand the vehicle back to a hold mode ("
-            + "; ".join(results)
-            + "). Take over with the RC or a ground station now"
+            self.explain(
+                "could not hand the vehicle back to a hold mode (" + "; ".join(results) + ")",
+                "Take over with the RC or a ground station now",
+            )
         )

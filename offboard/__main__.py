@@ -82,6 +82,21 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="X",
         help="normalised hover thrust (0..1) instead of MPC_THR_HOVER / MOT_THST_HOVER",
     )
+    p.add_argument(
+        "--takeoff-height",
+        type=_positive,
+        default=3.0,
+        metavar="M",
+        help="a vehicle on the ground takes off (the autopilot's own take-off) to this height "
+        "above the take-off point before control begins; at least the cable length + 0.5 m "
+        "(default 3.0)",
+    )
+    p.add_argument(
+        "--land",
+        action="store_true",
+        help="at the end, land (the autopilot's landing) and wait until landed and disarmed, "
+        "instead of handing back to a hold mode",
+    )
     return p
 
 
@@ -107,6 +122,8 @@ def parse_options(argv: list[str] | None) -> Options:
         summary_path=a.summary,
         hover_thrust=a.hover_thrust,
         params_path=a.params,
+        takeoff_height_m=a.takeoff_height,
+        land=a.land,
     )
 
 

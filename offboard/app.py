@@ -1,4 +1,8 @@
-"""The offboard process: connect, prepare, engage, fly the loop, hand back, summarise.
+"""The offboard process: connect, prepare, take off, engage, fly the loop, hand back, summarise.
+
+A vehicle that reports itself on the ground first takes off with the autopilot's own take-off
+(`ground.GroundPhases`); with `--land` the flight ends with the autopilot's landing instead of
+a hand-back to a hold mode.
 
 Exit codes (`mavlink_bridge.exit_codes.ExitCode`): OK the mission ran to its end (or was
 interrupted by the user) and the vehicle was handed back; CONFIG bad parameters, mission or
@@ -31,13 +35,16 @@ from mavlink_bridge.vehicle_client import (
     OFFBOARD_SYSTEM_ID,
     EngagementError,
     VehicleClient,
+    VehicleSetup,
 )
 from slung_load_model import ConfigError, Params, load_params, state
 from slung_load_model.params import DEFAULT_PARAMS_FILE
 
 from .controller_api import Controller, Reference
 from .diagnostics import DiagnosticsLog
-from .errors import OffboardError
+from .errors import ConfigurationError, OffboardError
+from .events_log import EventsLog
+from .ground import GroundPhases
 from .loop import ControlLoop, LoopConfig, LoopResult, StopReason
 from .mission import Mission
 from .summary import RunSummary, build_summary, format_summary
@@ -58,6 +65,11 @@ class Options:
     hover_thrust: float | None = None
     connect_timeout_s: float = 15.0
     params_path: Path | None = None  # system parameters (default: the packaged Table I file)
+    takeoff_height_m: float = 3.0  # above the take-off point, when the vehicle starts landed
+    land: bool = False  # end with the autopilot's landing instead of a hand-back to a hold
+
+
+TAKEOFF_CLEARANCE_M = 0.5  # the load must clear the ground: height >= cable + this
 
 
 class Terminated(BaseException):
@@ -127,15 +139,26 @@ def _open_log(opts: Options, mission: Mission) -> Any:
     )
 
 
+def check_takeoff_height(opts: Options, params: Params) -> None:
+    """The load must clear the ground when the vehicle hovers after its take-off."""
+    least = params.physics.cable_length_m + TAKEOFF_CLEARANCE_M
+    if not opts.takeoff_height_m >= least:
+        raise ConfigurationError(
+            f"--takeoff-height {opts.takeoff_height_m:g} m is too low: the load hangs "
+            f"{params.physics.cable_length_m:g} m below the vehicle, so take off to at least "
+            f"{least:g} m (cable length + {TAKEOFF_CLEARANCE_M:g} m)"
+        )
+
+
 def run(opts: Options, say: Callable[[str], None] = print) -> int:
     """Fly one mission; returns the exit code (see module docstring)."""
     try:
         params = load_params(opts.params_path)
         mission = build_mission(opts, params)
+        check_takeoff_height(opts, params)
     except (ConfigError, OffboardError) as exc:
         say(f"error: {exc}")
         return ExitCode.CONFIG
-    duration = opts.duration_s if opts.duration_s is not None else mission.duration_s
     t_start = time.monotonic()
     say(f"controller {opts.controller}: building ...")
     try:
@@ -149,122 +172,190 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
     except (FlightLogError, OSError) as exc:
         say(f"error: {exc}")
         return ExitCode.FILE
-    link: MavLink | None = None
-    client: VehicleClient | None = None
-    result: LoopResult | None = None
-    code: int = ExitCode.OK
-    engaged = False
     with _sigterm_raises():
+        return _Flight(opts, params, mission, controller, log, say).run()
+
+
+class _Flight:
+    """One flight on one link: connect, prepare, take off, engage, fly, hand back or land."""
+
+    def __init__(
+        self,
+        opts: Options,
+        params: Params,
+        mission: Mission,
+        controller: Controller,
+        log: Any,
+        say: Callable[[str], None],
+    ) -> None:
+        self.opts = opts
+        self.params = params
+        self.mission = mission
+        self.controller = controller
+        self.log = log
+        self.say = say
+        self.events = EventsLog(log) if log is not None else None
+        self.link: MavLink | None = None
+        self.client: VehicleClient | None = None
+        self.ground: GroundPhases | None = None
+        self.result: LoopResult | None = None
+        self.engaged = False
+
+    def run(self) -> int:
+        code: int = ExitCode.OK
         try:
-            link = MavLink(
-                opts.connect,
-                source_system=OFFBOARD_SYSTEM_ID,
-                source_component=OFFBOARD_COMPONENT_ID,
-                log=log,
-            )
-            client = VehicleClient(link, autopilot=opts.autopilot, say=say)
-            say(f"waiting for the autopilot on {opts.connect} ...")
-            hb = client.wait_for_vehicle(opts.connect_timeout_s)
-            say(f"vehicle found: system {hb.system_id}, mode {client.mode}")
-            setup = client.prepare(
-                hover_thrust_n=params.physics.hover_thrust_n,
-                hover_normalised_override=opts.hover_thrust,
-                loop_rate_hz=opts.rate_hz,
-            )
-            timeout = setup.setpoint_timeout_s
-            clock = (
-                f"lockstep at {setup.step_hz or opts.rate_hz:g} Hz"
-                if setup.lockstep
-                else "real time"
-            )
-            say(
-                f"hover throttle {setup.hover_normalised:.3f} ({setup.hover_source}) = "
-                f"{params.physics.hover_thrust_n:.2f} N; setpoint timeout "
-                f"{'unknown' if timeout is None else f'{timeout:g} s'}; {clock}"
-            )
-            config = LoopConfig(
-                rate_hz=opts.rate_hz,
-                lockstep=setup.lockstep,
-                paper_timing=opts.paper_timing,
-                solve_period_s=params.mpc.step_s,
-                duration_s=duration,
-                progress_every_s=5.0 if setup.lockstep else 2.0,
-            )
-            loop = ControlLoop(
-                client,
-                controller,
-                params,
-                mission,
-                config,
-                diagnostics=DiagnosticsLog(log) if log is not None else None,
-                say=say,
-            )
-            client.engage(hold_thrust_n=params.physics.hover_thrust_n)
-            engaged = True
-            say(
-                f"flying {mission.name} with {opts.controller} at {opts.rate_hz:g} Hz"
-                f"{' (paper timing: re-solve every 1/3 s)' if opts.paper_timing else ''}"
-                f" for {'ever (Ctrl-C to stop)' if duration is None else f'{duration:g} s'}"
-            )
-            try:
-                result = loop.run()
-            except (KeyboardInterrupt, Terminated):
-                say("interrupted: handing the vehicle back")
-                result = LoopResult(StopReason.INTERRUPTED, loop.record, loop.timer, loop.t_s)
-            say(result.timer.describe(config.lockstep))
-            if result.record.thrust_clamped:
-                say(f"warning: thrust clamped to 0..1 in {result.record.thrust_clamped} cycles")
-            if result.reason in (StopReason.VEHICLE_LEFT, StopReason.TELEMETRY_LOST):
-                code = ExitCode.LOST
+            code = self._fly()
         except (KeyboardInterrupt, Terminated):
-            say("interrupted before the flight began")
+            self.say("interrupted before the flight began")
         except EngagementError as exc:
-            say(f"error: {exc}")
-            code = ExitCode.ENGAGE
-        except LinkError as exc:
-            say(f"error: {exc}")
-            code = ExitCode.LINK
+            code = self._error(exc, ExitCode.ENGAGE)
+        except LinkError as exc:  # also: no vehicle answers on the link
+            code = self._error(exc, ExitCode.LINK)
         except BridgeError as exc:
-            say(f"error: {exc}")
-            code = ExitCode.CONFIG
+            code = self._error(exc, ExitCode.CONFIG)
         finally:
-            code = _finish(client, engaged, result, code, say)
-            summary = _summary(opts, mission, result)
-            if summary is not None:
-                if log is not None:
-                    _log_summary(log, summary)
-                say(format_summary(summary))
-                if opts.summary_path is not None:
-                    try:
-                        say(f"summary written to {summary.write(opts.summary_path)}")
-                    except OSError as exc:
-                        say(f"error: cannot write the summary to {opts.summary_path}: {exc}")
-                        code = code or ExitCode.FILE
+            code = self._finish(code)
+            code = self._report(code)
+        return code
+
+    def _error(self, exc: BaseException, code: int) -> int:
+        self.say(f"error: {exc}")
+        if self.events is not None:
+            self.events.offboard(str(exc))
+        return code
+
+    def _connect(self) -> VehicleClient:
+        opts = self.opts
+        self.link = MavLink(
+            opts.connect,
+            source_system=OFFBOARD_SYSTEM_ID,
+            source_component=OFFBOARD_COMPONENT_ID,
+            log=self.log,
+        )
+        on_notice = self.events.vehicle if self.events is not None else None
+        client = VehicleClient(self.link, autopilot=opts.autopilot, say=self.say,
+                               on_notice=on_notice)  # fmt: skip
+        self.client = client
+        self.say(f"waiting for the autopilot on {opts.connect} ...")
+        hb = client.wait_for_vehicle(opts.connect_timeout_s)
+        self.say(f"vehicle found: system {hb.system_id}, mode {client.mode}")
+        return client
+
+    def _fly(self) -> int:
+        opts, params = self.opts, self.params
+        client = self._connect()
+        setup = client.prepare(
+            hover_thrust_n=params.physics.hover_thrust_n,
+            hover_normalised_override=opts.hover_thrust,
+            loop_rate_hz=opts.rate_hz,
+        )
+        self._describe_setup(setup)
+        hold_n = params.physics.hover_thrust_n
+        self.ground = GroundPhases(client, hold_thrust_n=hold_n, say=self.say)
+        self.ground.take_off_if_landed(opts.takeoff_height_m)
+        config = self._loop_config(setup)
+        loop = ControlLoop(
+            client,
+            self.controller,
+            params,
+            self.mission,
+            config,
+            diagnostics=DiagnosticsLog(self.log) if self.log is not None else None,
+            say=self.say,
+        )
+        client.engage(hold_thrust_n=hold_n, lockstep=setup.lockstep)
+        self.engaged = True
+        self._announce(config)
+        try:
+            self.result = loop.run()
+        except (KeyboardInterrupt, Terminated):
+            self.say("interrupted: handing the vehicle back")
+            self.result = LoopResult(StopReason.INTERRUPTED, loop.record, loop.timer, loop.t_s)
+        result = self.result
+        if result.message and self.events is not None:
+            self.events.offboard(result.message)
+        self.say(result.timer.describe(config.lockstep))
+        if result.record.thrust_clamped:
+            self.say(f"warning: thrust clamped to 0..1 in {result.record.thrust_clamped} cycles")
+        if result.reason in (StopReason.VEHICLE_LEFT, StopReason.TELEMETRY_LOST):
+            return ExitCode.LOST
+        return ExitCode.OK
+
+    def _describe_setup(self, setup: VehicleSetup) -> None:
+        timeout = setup.setpoint_timeout_s
+        rate = self.opts.rate_hz
+        clock = f"lockstep at {setup.step_hz or rate:g} Hz" if setup.lockstep else "real time"
+        self.say(
+            f"hover throttle {setup.hover_normalised:.3f} ({setup.hover_source}) = "
+            f"{self.params.physics.hover_thrust_n:.2f} N; setpoint timeout "
+            f"{'unknown' if timeout is None else f'{timeout:g} s'}; {clock}"
+        )
+
+    def _loop_config(self, setup: VehicleSetup) -> LoopConfig:
+        opts = self.opts
+        return LoopConfig(
+            rate_hz=opts.rate_hz,
+            lockstep=setup.lockstep,
+            paper_timing=opts.paper_timing,
+            solve_period_s=self.params.mpc.step_s,
+            duration_s=self._duration_s(),
+            progress_every_s=5.0 if setup.lockstep else 2.0,
+        )
+
+    def _duration_s(self) -> float | None:
+        opts = self.opts
+        return opts.duration_s if opts.duration_s is not None else self.mission.duration_s
+
+    def _announce(self, config: LoopConfig) -> None:
+        opts, duration = self.opts, config.duration_s
+        self.say(
+            f"flying {self.mission.name} with {opts.controller} at {opts.rate_hz:g} Hz"
+            f"{' (paper timing: re-solve every 1/3 s)' if opts.paper_timing else ''}"
+            f" for {'ever (Ctrl-C to stop)' if duration is None else f'{duration:g} s'}"
+        )
+
+    def _finish(self, code: int) -> int:
+        """Hand back (or land) a vehicle that flew because of us, unless it already left."""
+        client, ground, result = self.client, self.ground, self.result
+        flown = self.engaged or (ground is not None and ground.took_off)
+        if client is None or not flown:
+            return code
+        if result is not None and result.reason is StopReason.VEHICLE_LEFT:
+            return code
+        try:
+            if self.opts.land and ground is not None:
+                ground.land()
+            else:
+                client.release()
+        except EngagementError as exc:
+            return self._error(exc, ExitCode.ENGAGE)
+        except (KeyboardInterrupt, Terminated):
+            text = "interrupted before the vehicle was handed back: take over with the RC now"
+            return self._error(OffboardError(text), ExitCode.ENGAGE)
+        return code
+
+    def _report(self, code: int) -> int:
+        """Summary (printed, logged, written), then close the log and the link."""
+        opts, log = self.opts, self.log
+        summary = _summary(opts, self.mission, self.result)
+        if summary is not None:
             if log is not None:
-                log.close()
-                say(f"flight log: {opts.log_path}")
-            if link is not None:
-                link.close()
-    return code
-
-
-def _finish(
-    client: VehicleClient | None,
-    engaged: bool,
-    result: LoopResult | None,
-    code: int,
-    say: Callable[[str], None],
-) -> int:
-    if client is None or not engaged:
+                _log_summary(log, summary)
+            self.say(format_summary(summary))
+            if self.result is not None and self.result.message:
+                self.say(f"stopped: {self.result.message}")
+            if opts.summary_path is not None:
+                try:
+                    self.say(f"summary written to {summary.write(opts.summary_path)}")
+                except OSError as exc:
+                    self.say(f"error: cannot write the summary to {opts.summary_path}: {exc}")
+                    code = code or ExitCode.FILE
+        if log is not None:
+            log.close()
+            self.say(f"flight log: {opts.log_path}")
+        if self.link is not None:
+            self.link.close()
         return code
-    if result is not None and result.reason is StopReason.VEHICLE_LEFT:
-        return code
-    try:
-        client.release()
-    except (EngagementError, KeyboardInterrupt, Terminated) as exc:
-        say(f"error: {exc}")
-        return ExitCode.ENGAGE
-    return code
 
 
 def _summary(opts: Options, mission: Mission, result: LoopResult | None) -> RunSummary | None:

@@ -9,11 +9,17 @@ Clocks: the scenario time is autopilot time, t = bundle time - time of the first
 engagement, so control and staleness logic work unchanged when the simulator runs faster
 than real time.
 
-- Lockstep: every bundle is answered, in order, as soon as it arrives (the plant waits).
+- Lockstep: every bundle is answered, in order, as soon as it arrives (the plant waits); the
+  client's keep-alive is off, so only the controller answers.
 - Real time: cycles run at `rate_hz` phase-locked to telemetry: a new bundle starts a cycle
   once 0.75 period has passed since the previous one; without a new bundle a cycle runs at
   1.5 periods and re-sends the held command (or hold once the telemetry is 0.5 s old), so the
   autopilot's setpoint stream never stops. Bundles superseded by a newer one are counted.
+  The client's keep-alive stays on and fills any gap (before the first bundle, say).
+
+Control holds while the heartbeats received after the accepted switch show the vehicle
+armed in the offboard mode (`watch.OffboardWatch`); when it is lost, the stop message names
+the autopilot's own recent reasons.
 """
 
 from __future__ import annotations
@@ -33,8 +39,10 @@ from slung_load_model import FloatArray, Params
 
 from .controller_api import Command, Controller, ControlOutput, SolveStatus
 from .diagnostics import DiagnosticsLog
+from .errors import OffboardError
 from .mission import Mission, shift_to_mission_frame
 from .timing import LoopTimer
+from .watch import OffboardWatch
 
 
 class StopReason(StrEnum):
@@ -89,6 +97,7 @@ class LoopResult:
     record: FlightRecord
     timer: LoopTimer
     duration_s: float
+    message: str = ""  # why it stopped, with the autopilot's own reasons (lost control)
 
 
 class ControlLoop:
@@ -125,15 +134,26 @@ class ControlLoop:
         self._newest: ReceivedBundle | None = None
         self._last_progress_t_s = -math.inf
         self.t_s = 0.0
+        self.stop_message = ""
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopResult:
+        """Fly from the engagement (`client.engage()` must have returned) to a stop."""
         reason = self._run(should_stop)
-        return LoopResult(reason, self.record, self.timer, self.t_s)
+        return LoopResult(reason, self.record, self.timer, self.t_s, self.stop_message)
+
+    def _stop(self, reason: StopReason, message: str) -> StopReason:
+        self.stop_message = message
+        self.say(message)
+        return reason
 
     def _run(self, should_stop: Callable[[], bool]) -> StopReason:
         cfg = self.config
+        if self.client.engagement is None:
+            raise OffboardError("ControlLoop.run() before the vehicle was engaged")
+        watch = OffboardWatch(self.client, self.client.engagement, wall_clock_s=self._now)
         pending: ReceivedBundle | None = None
+        self._last_rx_s = self._now()
         while True:
             if should_stop():
                 return StopReason.INTERRUPTED
@@ -146,12 +166,9 @@ class ControlLoop:
             now = self._now()
             if new:
                 self._last_rx_s = now
-            if not self.client.engaged():
-                self.say(
-                    f"the vehicle left offboard control (now {self.client.mode}): stopping; "
-                    "the autopilot's mode stands"
-                )
-                return StopReason.VEHICLE_LEFT
+            if lost := watch.check():
+                message = self.client.explain(lost, "Stopping; the autopilot's mode stands")
+                return self._stop(StopReason.VEHICLE_LEFT, message)
             if cfg.lockstep:
                 for b in new:
                     if self._cycle(b, fresh=True):
@@ -173,11 +190,11 @@ class ControlLoop:
                 ):
                     return StopReason.DURATION
             if now - self._last_rx_s > cfg.telemetry_lost_after_s:
-                self.say(
+                return self._stop(
+                    StopReason.TELEMETRY_LOST,
                     f"no telemetry for {cfg.telemetry_lost_after_s:.0f} s: stopping. Check the "
-                    "link and that the autopilot (or simulator) is still running"
+                    "link and that the autopilot (or simulator) is still running",
                 )
-                return StopReason.TELEMETRY_LOST
 
     # -- one cycle ---------------------------------------------------------------------------
     def _cycle(self, bundle: ReceivedBundle, *, fresh: bool) -> bool:

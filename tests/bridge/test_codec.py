@@ -1,4 +1,5 @@
-"""The offboard codec on real MAVLink 2 bytes: frames, signs, thrust normalisation, bundles."""
+"""The offboard codec on real MAVLink 2 bytes: frames, signs, thrust normalisation, bundles,
+the vehicle's status (events, landed state, home and altitude) and the take-off commands."""
 
 from __future__ import annotations
 
@@ -9,10 +10,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from mavlink_bridge import codec
+from mavlink_bridge import codec, px4_events
 from mavlink_bridge.dialect import mavlink
 from mavlink_bridge.errors import CodecError
 from mavlink_bridge.modes import Flavour, FlightMode, describe_custom_mode, wire_mode
+from mavlink_bridge.vehicle_state import LandedState
 from slung_load_model import frames
 
 HOVER_N = 49.05
@@ -149,6 +151,27 @@ def test_stale_parts_and_lost_load_are_reported() -> None:
     assert isinstance(est, codec.StateEstimate) and not est.load_valid
 
 
+def test_without_a_load_sensor_the_position_closes_bundles() -> None:
+    """A stock PX4 sends no load vector: bundles close on the position, the load flagged."""
+    dec = codec.TelemetryDecoder()
+    out = []
+    for t_ms in range(1000, 2001, 100):  # ATTITUDE and LOCAL_POSITION_NED only, for 1 s
+        dec.decode(wire(mavlink.MAVLink_attitude_message(t_ms - 4, 0.0, 0.0, 0.0, 0, 0, 0)))
+        out.append(dec.decode(wire(mavlink.MAVLink_local_position_ned_message(
+            t_ms, 0.5, 0, -3.0, 0, 0, 0))))  # fmt: skip
+    closed = [e for e in out if isinstance(e, codec.StateEstimate)]
+    # None within the first 0.5 s (a load vector may still come), then one per position.
+    assert [e.stamp_ms for e in closed] == list(range(1600, 2001, 100))
+    est = closed[-1]
+    assert est.t_boot_s == pytest.approx(2.0) and est.t_boot_us == 2_000_000
+    assert not est.load_valid and not est.bundle_complete and est.load_age_s == math.inf
+    assert est.x[1] == pytest.approx(3.0) and est.attitude_age_s == pytest.approx(0.004)
+    # Once the load vector comes, it closes the bundles again; the position does not.
+    assert dec.decode(wire(mavlink.MAVLink_debug_vect_message(b"LOAD", 2_000_000, 0.1, 0, 9)))
+    late = mavlink.MAVLink_local_position_ned_message(2020, 0.5, 0, -3.0, 0, 0, 0)
+    assert dec.decode(wire(late)) is None
+
+
 def test_latest_without_load_is_flagged_and_other_sources_are_ignored() -> None:
     dec = codec.TelemetryDecoder()
     dec.decode(wire(mavlink.MAVLink_attitude_message(50, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0)))
@@ -206,3 +229,79 @@ def test_command_and_param_encoders() -> None:
     assert ps.param_id == "SIM_STEP_HZ" and ps.param_value == 50.0
     with pytest.raises(CodecError, match="1-16 ASCII"):
         codec.encode_param_request_read("A_VERY_LONG_PARAMETER_NAME")
+
+
+# -- the vehicle's status ----------------------------------------------------------------------
+def test_px4_event_decodes_to_plain_words() -> None:
+    offboard = wire_mode(Flavour.PX4, FlightMode.OFFBOARD).custom_mode
+    sent = px4_events.make_event(
+        "commander_failsafe_enter_generic", offboard, px4_events.FAILSAFE_ACTION_POSITION,
+        sequence=9, level=px4_events.LOG_CRITICAL,
+    )  # fmt: skip
+    msg = mavlink.MAVLink_event_message(
+        0, 0, sent.id, 5000, sent.sequence, sent.log_levels, list(sent.arguments)
+    )
+    data = msg.pack(mavlink.MAVLink(None, srcSystem=1, srcComponent=1))
+    assert data[0] == 0xFD and data[7:10] == bytes([410 & 0xFF, 410 >> 8, 0])  # msgid 410
+    got = codec.TelemetryDecoder().decode(wire(msg))
+    assert isinstance(got, px4_events.Event)
+    assert (got.id, got.sequence, got.log_levels) == (sent.id, 9, sent.log_levels)
+    assert len(got.arguments) == 40 and got.arguments[:5] == sent.arguments
+    assert got.external_level == px4_events.LOG_CRITICAL
+    assert got.name == "commander_failsafe_enter_generic"
+    assert got.text() == "Failsafe activated: switching to Position mode"
+    unknown = mavlink.MAVLink_event_message(0, 0, 0x01ABCDEF, 5000, 10, 0x66, [])
+    other = codec.TelemetryDecoder().decode(wire(unknown))
+    assert isinstance(other, px4_events.Event) and "0x01ABCDEF" in other.text()
+
+
+def test_statustext_loses_px4s_trailing_tab() -> None:
+    msg = mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_CRITICAL, b"Failsafe activated\t")
+    st = codec.TelemetryDecoder().decode(wire(msg))
+    assert isinstance(st, codec.StatusText) and st.text == "Failsafe activated"
+    assert st.severity_name == "CRITICAL"
+
+
+@pytest.mark.parametrize(
+    ("wire_state", "expected"),
+    [
+        (mavlink.MAV_LANDED_STATE_UNDEFINED, None),
+        (mavlink.MAV_LANDED_STATE_ON_GROUND, LandedState.ON_GROUND),
+        (mavlink.MAV_LANDED_STATE_IN_AIR, LandedState.IN_AIR),
+        (mavlink.MAV_LANDED_STATE_TAKEOFF, LandedState.TAKEOFF),
+        (mavlink.MAV_LANDED_STATE_LANDING, LandedState.LANDING),
+    ],
+)
+def test_extended_sys_state_landed_state(wire_state: int, expected: LandedState | None) -> None:
+    msg = mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_MC, wire_state)
+    assert codec.TelemetryDecoder().decode(wire(msg)) == codec.ExtendedState(expected)
+
+
+def test_home_and_global_position_altitudes() -> None:
+    dec = codec.TelemetryDecoder()
+    home = mavlink.MAVLink_home_position_message(
+        473977420, 85455940, 488_123, 0.0, 0.0, 0.5, [1, 0, 0, 0], 0.0, 0.0, 0.0, 1_000_000
+    )
+    got = dec.decode(wire(home))
+    assert got == codec.HomePosition(altitude_amsl_m=pytest.approx(488.123), down_m=0.5)
+    glob = mavlink.MAVLink_global_position_int_message(
+        2500, 473977420, 85455940, 491_250, 3_000, 0, 0, -150, 0
+    )
+    gp = dec.decode(wire(glob))
+    assert isinstance(gp, codec.GlobalPosition) and gp.t_boot_s == pytest.approx(2.5)
+    assert gp.altitude_amsl_m == pytest.approx(491.25) and gp.relative_altitude_m == 3.0
+    assert gp.home_altitude_amsl_m == pytest.approx(488.25)
+    # Another system's status is not this vehicle's.
+    assert dec.decode(wire(home, src_system=7)) is None
+
+
+def test_takeoff_land_and_home_request_commands() -> None:
+    cmd = wire(codec.encode_command_long(codec.CMD_NAV_TAKEOFF, codec.takeoff_params(491.0)))
+    assert cmd.command == 22 and cmd.param1 == 0.0 and cmd.param7 == 491.0  # AMSL for PX4
+    assert all(math.isnan(v) for v in (cmd.param4, cmd.param5, cmd.param6))  # yaw, lat, lon
+    land = wire(codec.encode_command_long(codec.CMD_NAV_LAND, codec.land_params()))
+    assert land.command == 21 and all(
+        math.isnan(v) for v in (land.param4, land.param5, land.param6, land.param7)
+    )
+    req = wire(codec.encode_command_long(codec.CMD_REQUEST_MESSAGE, codec.request_home_params()))
+    assert req.command == 512 and req.param1 == 242  # HOME_POSITION

@@ -1,18 +1,20 @@
-"""The vehicle client against a scripted autopilot on loopback UDP: engagement, refusals,
-lockstep answering, hand-back. (The two-process tests with the real plant are in
-test_offboard_integration.py.)"""
+"""The vehicle client against a scripted autopilot on loopback UDP: engagement, the keep-alive,
+refusals and the autopilot's reasons, lockstep answering, hand-back. (The two-process tests
+with the real plant are in tests/system/test_two_process.py.)"""
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Iterator
 
 import pytest
-from fake_autopilot import FakeAutopilot, free_udp_port
+from fake_autopilot import LOITER, OFFBOARD, POSCTL, FakeAutopilot, free_udp_port
 
+from mavlink_bridge.errors import LinkError
 from mavlink_bridge.link import MavLink
 from mavlink_bridge.modes import Flavour
-from mavlink_bridge.vehicle_client import EngagementError, VehicleClient
+from mavlink_bridge.vehicle_client import EngagementError, NoVehicleError, VehicleClient
 
 HOVER_N = 49.05
 
@@ -47,7 +49,7 @@ def px4(port: int) -> Iterator[tuple[VehicleClient, FakeAutopilot, list[str]]]:
         yield client, fake, log
 
 
-def test_px4_engagement_streams_first_and_sends_nothing_between_mode_command_and_ack(
+def test_px4_engagement_streams_first_and_keeps_streaming_after_the_ack(
     px4: tuple[VehicleClient, FakeAutopilot, list[str]],
 ) -> None:
     client, fake, log = px4
@@ -55,20 +57,22 @@ def test_px4_engagement_streams_first_and_sends_nothing_between_mode_command_and
     setup = client.prepare(hover_thrust_n=HOVER_N, loop_rate_hz=50.0)
     assert setup.hover_normalised == pytest.approx(0.5) and setup.hover_source == "MPC_THR_HOVER"
     assert not setup.lockstep and setup.setpoint_timeout_s == pytest.approx(1.0)
-    client.engage(hold_thrust_n=HOVER_N)
-    assert client.engaged() and fake.engaged
+    engagement = client.engage(hold_thrust_n=HOVER_N)
+    assert fake.engaged and engagement.target == "OFFBOARD" and engagement.mode_before == LOITER
     assert [c[0] for c in fake.commands] == [400, 176]  # arm, then the switch to OFFBOARD
     before = [s for s in fake.setpoints if not s.engaged]
     assert len(before) >= 20  # >= 1 s at 20 Hz
+    # In real time the keep-alive streams on after the ACK (the loop only fills it in).
+    assert client.keepalive_on
+    client.pump_for(0.5)
+    after = [s for s in fake.setpoints if s.engaged]
+    assert len(after) >= 8  # 20 Hz
     # Hold setpoints are level at hover thrust (0.5 normalised).
-    assert all(s.thrust == pytest.approx(0.5) for s in before)
-    assert all(abs(s.q[2]) < 1e-6 for s in before)
-    # In lockstep, a setpoint sent after the switch but before the first engaged bundle would
-    # answer it: none is.
-    assert not [s for s in fake.setpoints if s.engaged]
-    assert any("engaged: OFFBOARD" in line for line in log)
-    assert client.release() == "AUTO.LOITER"
-    assert fake.custom_mode == (4 << 16) | (3 << 24)
+    assert all(s.thrust == pytest.approx(0.5) for s in fake.setpoints)
+    assert all(abs(s.q[2]) < 1e-6 for s in fake.setpoints)
+    assert any("engaged: OFFBOARD, armed" in line for line in log)
+    assert client.release() == "AUTO.LOITER" and not client.keepalive_on
+    assert fake.custom_mode == LOITER
 
 
 def test_px4_refusal_names_the_rule(port: int) -> None:
@@ -113,8 +117,10 @@ def test_lockstep_sets_step_rate_and_first_bundle_follows_engagement(port: int) 
         client.wait_for_vehicle(5.0)
         setup = client.prepare(hover_thrust_n=HOVER_N, loop_rate_hz=25.0)
         assert setup.lockstep and setup.step_hz == 25.0 and fake.params["SIM_STEP_HZ"] == 25.0
-        client.engage(hold_thrust_n=HOVER_N)
+        client.engage(hold_thrust_n=HOVER_N, lockstep=True)
         assert [c[0] for c in fake.commands] == [176]  # already armed: only the switch
+        # In lockstep the keep-alive is off once engaged: only our answers reach the plant.
+        assert not client.keepalive_on
         # Answer ten bundles; the fake advances only when each is answered.
         stamps = []
         for _ in range(200):
@@ -127,13 +133,21 @@ def test_lockstep_sets_step_rate_and_first_bundle_follows_engagement(port: int) 
         assert fake.engaged_at_ms is not None and stamps[0] == fake.engaged_at_ms
         assert stamps == [stamps[0] + 40 * k for k in range(len(stamps))]  # 25 Hz
         assert len(stamps) >= 10
+        # the fake's thread may not have read the last answer yet: wait for it (bounded)
+        for _ in range(200):
+            engaged = [s.stamp_ms for s in fake.setpoints if s.engaged]
+            if len(engaged) >= len(stamps):
+                break
+            client.pump(0.01)
+        assert engaged == stamps  # nothing but the answers, one per bundle
 
 
 def test_no_vehicle_times_out_with_advice(port: int) -> None:
     log: list[str] = []
     for client in make_client(port, Flavour.PX4, log):
-        with pytest.raises(EngagementError, match=r"no heartbeat.*udpin:127.0.0.1:14540"):
+        with pytest.raises(NoVehicleError, match=r"no heartbeat.*udpin:127.0.0.1:14540") as err:
             client.wait_for_vehicle(0.3)
+        assert isinstance(err.value, LinkError)  # the CLI's exit code LINK
 
 
 def test_missing_hover_param_asks_for_hover_thrust(port: int) -> None:
@@ -146,3 +160,69 @@ def test_missing_hover_param_asks_for_hover_thrust(port: int) -> None:
         assert setup.hover_source == "--hover-thrust" and client.scale is not None
         assert client.scale.to_normalised(HOVER_N)[0] == pytest.approx(0.3)
         assert math.isclose(client.scale.to_newton(0.3), HOVER_N)
+
+
+# -- real PX4's rules (issue 18) ----------------------------------------------------------------
+def strict(port: int, **kw: object) -> FakeAutopilot:
+    """PX4 as the first real flight met it: 1 Hz heartbeat, no load vector, 1 s offboard loss."""
+    return FakeAutopilot(port, px4_strict=True, load_vector=False, **kw)  # type: ignore[arg-type]
+
+
+def wait_for_heartbeat_like_before(client: VehicleClient, timeout_s: float) -> None:
+    """What engage() used to do after the ACK: wait for a heartbeat, sending nothing."""
+    assert client.engagement is not None
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        client.pump(0.02)
+        if any(not client.shows_engaged(hb) for _, hb in client.heartbeats_after(
+                client.engagement.ack_seq)):  # fmt: skip
+            return
+
+
+def test_without_keepalive_strict_px4_fails_safe_and_says_why(port: int) -> None:
+    fake = strict(port)
+    for client, log in run_with(fake, Flavour.PX4):
+        client.keepalive_hz = None  # the old client: setpoints only while it streams on purpose
+        client.wait_for_vehicle(5.0)
+        client.prepare(hover_thrust_n=HOVER_N)
+        client.engage(hold_thrust_n=HOVER_N)
+        wait_for_heartbeat_like_before(client, 3.0)
+        assert fake.failsafes == 1 and fake.custom_mode == POSCTL
+        assert client.mode == "POSCTL"
+        # The reason in plain words: PX4's text (its trailing tab stripped) and its event.
+        assert "[vehicle CRITICAL] Failsafe activated" in log
+        assert "[vehicle event] Failsafe activated: switching to Position mode" in log
+        assert client.recent_reasons() == [
+            "Failsafe activated",
+            "Failsafe activated: switching to Position mode",
+        ]  # "Armed by external command" is only information: not a reason
+
+
+def test_keepalive_holds_offboard_against_strict_px4_whatever_the_latency(port: int) -> None:
+    fake = strict(port, ack_delay_s=0.3)  # every ACK 0.3 s late
+    for client, _ in run_with(fake, Flavour.PX4):
+        client.wait_for_vehicle(5.0)
+        client.prepare(hover_thrust_n=HOVER_N)
+        engagement = client.engage(hold_thrust_n=HOVER_N)
+        client.pump_for(2.5)  # no bundle ever closes; heartbeats come at 1 Hz
+        assert fake.failsafes == 0 and fake.custom_mode == OFFBOARD
+        after = [hb for _, hb in client.heartbeats_after(engagement.ack_seq)]
+        assert after and all(client.shows_engaged(hb) for hb in after)
+        assert client.release() == "AUTO.LOITER"
+    arm = fake.commands_named(400)[0].received_s
+    hand_back = fake.commands_named(176)[-1].received_s
+    assert fake.max_setpoint_gap_s(arm, hand_back) < 0.2
+
+
+def test_arming_refusal_names_the_autopilot_reason(port: int) -> None:
+    fake = strict(port, arm_refusal=True)
+    for client, _ in run_with(fake, Flavour.PX4):
+        client.wait_for_vehicle(5.0)
+        client.prepare(hover_thrust_n=HOVER_N)
+        with pytest.raises(EngagementError) as err:
+            client.engage(hold_thrust_n=HOVER_N, prestream_s=0.1)
+    assert str(err.value) == (
+        "arming refused: the autopilot answered DENIED. The autopilot said: "
+        '"Arming denied: Resolve system health failures first". Check its pre-arm messages '
+        "(sensors, safety switch, RC) and retry"
+    )

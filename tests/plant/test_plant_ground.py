@@ -238,9 +238,7 @@ def test_px4_offboard_loss_says_failsafe_activated_and_the_event_names_the_fallb
 
 
 def test_the_failsafe_event_goes_on_the_wire_as_px4_sends_it(params: Params) -> None:
-    ev = px4_events.make_event(
-        "commander_failsafe_enter_generic", FlightMode.OFFBOARD, 2, level=2
-    )
+    ev = px4_events.make_event("commander_failsafe_enter_generic", FlightMode.OFFBOARD, 2, level=2)
     assert ev.id == 0x01DEDBD0 and ev.arguments == bytes([0, 0, 6, 0, 2])
     assert ev.log_levels == 0x22
     assert ev.text() == "Failsafe activated: switching to Position mode"

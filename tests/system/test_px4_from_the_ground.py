@@ -27,18 +27,19 @@ def _no_failsafe(plant: Proc) -> dict[str, object]:
     return ex
 
 
+@pytest.mark.parametrize("start", ["air", "ground"])
 def test_px4_keeps_offboard_without_a_load_angle_and_with_its_1_hz_heartbeat(
-    tmp_path: Path,
+    tmp_path: Path, start: str
 ) -> None:
-    """The real-PX4 failure: `--reference 0,2` against a stock PX4 (no load angle)."""
+    """The real-PX4 failure: `--reference 0,2` against a stock PX4 (no load angle). In the air
+    this is the exact sequence that failed (no take-off); from the ground with a take-off."""
     port = free_udp_port()
-    plant = Proc(plant_args(port, "hover", "--start", "ground", "--no-load-sensor", "--speed", "2"))
+    plant = Proc(plant_args(port, "hover", "--start", start, "--no-load-sensor", "--speed", "2"))
     offboard: Proc | None = None
+    takeoff = ["--takeoff-height", str(TAKEOFF_M)] if start == "ground" else []
     try:
-        offboard = Proc(
-            offboard_args(port, "mpc", "--reference", "0,2", "--duration", "4",
-                          "--takeoff-height", str(TAKEOFF_M))  # fmt: skip
-        )
+        args = ["--reference", "0,2", "--duration", "4", *takeoff]
+        offboard = Proc(offboard_args(port, "mpc", *args))
         rc = offboard.wait(150.0)
     finally:
         if offboard is not None:
@@ -49,7 +50,8 @@ def test_px4_keeps_offboard_without_a_load_angle_and_with_its_1_hz_heartbeat(
     assert "handed back: AUTO.LOITER" in offboard.text
     ex = _no_failsafe(plant)
     assert ex["engagements"] == 1 and ex["mode"] == "AUTO.LOITER"
-    assert "Takeoff detected" in plant.text
+    if start == "ground":
+        assert "Takeoff detected" in plant.text
 
 
 @pytest.mark.parametrize(
@@ -80,7 +82,7 @@ def test_takes_off_flies_the_scenario_from_a_hover_and_hands_back(
 
 
 def test_takes_off_flies_and_lands_until_px4_disarms(tmp_path: Path) -> None:
-    rc, summary, plant, offboard = fly(
+    rc, _, plant, offboard = fly(
         tmp_path, "hover", "lqr",
         plant_extra=("--start", "ground", "--speed", "2"),
         offboard_extra=("--duration", "2", "--takeoff-height", str(TAKEOFF_M), "--land"),
