@@ -165,6 +165,9 @@ class VehicleClient:
         self.home_altitude_amsl_m: float | None = None
         self.newest_stamp_ms = 0
         self.scale: ThrustScale | None = None
+        # The offboard mode was asked for: from then on the vehicle may be ours to hand back,
+        # even if the ACK never came (a signal, a lost ACK).
+        self.offboard_requested = False
         self.engagement: Engagement | None = None
         self._hold_thrust_n: float | None = None
         self._keepalive_on = False
@@ -632,6 +635,7 @@ class VehicleClient:
         # due again before the ACK, so nothing of ours but the controller's answers follows
         # the plant's engagement in lockstep.
         self.send_hold()
+        self.offboard_requested = True
         ack = self.command(codec.CMD_DO_SET_MODE, (1.0, *offboard.command_params))
         if not ack.accepted:
             raise EngagementError(self._mode_refusal(offboard.name, ack))
@@ -664,6 +668,8 @@ class VehicleClient:
         """
         if self._hold_thrust_n is not None:
             self.start_keepalive(self._hold_thrust_n)
+        names = " else ".join(wire_mode(self.autopilot, m).name for m in HOLD_MODES[self.autopilot])
+        self.say(f"handing the vehicle back ({names}) ...")
         results = []
         for mode in HOLD_MODES[self.autopilot]:
             row = wire_mode(self.autopilot, mode)

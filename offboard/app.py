@@ -317,7 +317,8 @@ class _Flight:
     def _finish(self, code: int) -> int:
         """Hand back (or land) a vehicle that flew because of us, unless it already left."""
         client, ground, result = self.client, self.ground, self.result
-        flown = self.engaged or (ground is not None and ground.took_off)
+        flown = self.engaged or (client is not None and client.offboard_requested)
+        flown = flown or (ground is not None and ground.took_off)
         if client is None or not flown:
             return code
         if result is not None and result.reason is StopReason.VEHICLE_LEFT:
