@@ -46,7 +46,8 @@ def test_px4_lockstep_damping_end_to_end(damping_nmpc: tuple[Any, ...]) -> None:
     assert summary["solver"]["calls"] == 8 * 50 + 1
     ex = plant.exit_summary()
     assert ex["mode"] == "AUTO.LOITER" and ex["engagements"] == 1 and ex["failsafes"] == 0
-    assert ex["lockstep_steps"] == 8 * 50 + 1 and ex["setpoints_rejected"] == 0
+    # the last answer and the hand-back can share a datagram batch: one step fewer (see below)
+    assert ex["lockstep_steps"] in (8 * 50, 8 * 50 + 1) and ex["setpoints_rejected"] == 0
     assert log.exists() and log.stat().st_size > 0
 
 
