@@ -324,6 +324,7 @@ class Autopilot:
                 self._guided_timed_out = False
             if truth is not None:
                 self._hold_point = HoldPoint(truth.x_m, truth.z_m)
+            self._takeoff_z_m = None  # a mode change ends a take-off (ArduCopter: in GUIDED)
             self.mode = req.mode
             self._offboard_intended = req.mode is FlightMode.OFFBOARD
             if req.mode is FlightMode.TAKEOFF and truth is not None:
