@@ -74,10 +74,17 @@ def test_garbage_is_counted_and_a_flood_is_bounded() -> None:
 
 
 def test_unresolvable_host_and_bad_url_are_explained() -> None:
-    with pytest.raises(LinkError, match=r"cannot resolve the host 'no\.such\.host\.invalid'"):
-        MavLink("udpout:no.such.host.invalid:14550", source_system=1, source_component=191)
-    with pytest.raises(LinkError, match="cannot open MAVLink link"):
-        MavLink("udpin:127.0.0.1:notaport", source_system=1, source_component=191)
+    # Each message names the URL actually given (and, for a bad host, the host in it).
+    url = "udpout:no.such.host.invalid:14550"
+    with pytest.raises(LinkError) as err:
+        MavLink(url, source_system=1, source_component=191)
+    assert f"cannot resolve the host 'no.such.host.invalid' of MAVLink link {url!r}" in str(
+        err.value
+    )
+    url = "udpin:127.0.0.1:notaport"
+    with pytest.raises(LinkError) as err:
+        MavLink(url, source_system=1, source_component=191)
+    assert f"cannot open MAVLink link {url!r}" in str(err.value)
 
 
 def test_mavlink_module_is_the_v2_dialect() -> None:

@@ -4,12 +4,21 @@ with the real plant are in tests/system/test_two_process.py.)"""
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Iterator
 
 import pytest
-from fake_autopilot import LOITER, OFFBOARD, POSCTL, FakeAutopilot, free_udp_port
+from fake_autopilot import (
+    AP_ALT_HOLD,
+    AP_LOITER,
+    LOITER,
+    OFFBOARD,
+    POSCTL,
+    FakeAutopilot,
+    free_udp_port,
+)
 
 from mavlink_bridge.errors import LinkError
 from mavlink_bridge.link import MavLink
@@ -145,9 +154,14 @@ def test_lockstep_sets_step_rate_and_first_bundle_follows_engagement(port: int) 
 def test_no_vehicle_times_out_with_advice(port: int) -> None:
     log: list[str] = []
     for client in make_client(port, Flavour.PX4, log):
-        with pytest.raises(NoVehicleError, match=r"no heartbeat.*udpin:127.0.0.1:14540") as err:
+        with pytest.raises(NoVehicleError) as err:
             client.wait_for_vehicle(0.3)
         assert isinstance(err.value, LinkError)  # the CLI's exit code LINK
+    # It names the URL it listened on (not only PX4 SITL's default, which the advice gives).
+    assert f"no heartbeat from system 1 component 1 on udpin:127.0.0.1:{port} within" in str(
+        err.value
+    )
+    assert "PX4 SITL's onboard link sends to udp 14540" in str(err.value)
 
 
 def test_missing_hover_param_asks_for_hover_thrust(port: int) -> None:
@@ -226,3 +240,95 @@ def test_arming_refusal_names_the_autopilot_reason(port: int) -> None:
         '"Arming denied: Resolve system health failures first". Check its pre-arm messages '
         "(sensors, safety switch, RC) and retry"
     )
+
+
+# -- hand-back against an autopilot that refuses or does not answer ------------------------------
+SET_MODE = 176
+PX4_HOLDS, AP_HOLDS = (LOITER, POSCTL), (AP_LOITER, AP_ALT_HOLD)
+TAKE_OVER = "Take over with the RC or a ground station now"
+
+
+def engaged_fake(port: int, flavour: Flavour, **kw: object) -> FakeAutopilot:
+    ardupilot = flavour is Flavour.ARDUPILOT
+    fake = FakeAutopilot(port, ardupilot=ardupilot, **kw)  # type: ignore[arg-type]
+    if ardupilot:
+        fake.params["GUID_OPTIONS"] = 8.0
+    return fake
+
+
+def engage(client: VehicleClient) -> None:
+    client.wait_for_vehicle(5.0)
+    client.prepare(hover_thrust_n=HOVER_N)
+    client.engage(hold_thrust_n=HOVER_N)
+
+
+@pytest.mark.parametrize(
+    ("flavour", "holds", "names"),
+    [(Flavour.PX4, PX4_HOLDS, ("AUTO.LOITER", "POSCTL")),
+     (Flavour.ARDUPILOT, AP_HOLDS, ("LOITER", "ALT_HOLD"))],
+)  # fmt: skip
+def test_hand_back_falls_back_when_the_first_hold_mode_is_denied(
+    port: int, flavour: Flavour, holds: tuple[int, int], names: tuple[str, str]
+) -> None:
+    fake = engaged_fake(port, flavour, refuse_modes=frozenset({holds[0]}))
+    for client, log in run_with(fake, flavour):
+        engage(client)
+        assert client.release() == names[1] and not client.keepalive_on
+        assert f"handed back: {names[1]}" in log
+    offboard = fake.mode_commands()[0]
+    assert fake.mode_commands() == [offboard, (holds[0], 0), (holds[1], 0)]
+    assert fake.custom_mode == holds[1]
+
+
+@pytest.mark.parametrize(
+    ("flavour", "holds"), [(Flavour.PX4, PX4_HOLDS), (Flavour.ARDUPILOT, AP_HOLDS)]
+)
+def test_hand_back_retries_an_unanswered_hold_mode_3_times_then_falls_back(
+    port: int, flavour: Flavour, holds: tuple[int, int]
+) -> None:
+    fake = engaged_fake(port, flavour, unanswered_modes=frozenset({holds[0]}))
+    for client, _ in run_with(fake, flavour):
+        engage(client)
+        client.release()
+    offboard = fake.mode_commands()[0]
+    assert fake.mode_commands() == [offboard, *((holds[0], i) for i in range(3)), (holds[1], 0)]
+    tries = [c.received_s for c in fake.commands_named(SET_MODE)[1:]]
+    # Each try waits its 0.5 s for the ACK (no upper bound: a loaded machine may be slower).
+    assert all(b - a >= 0.5 - 0.02 for a, b in itertools.pairwise(tries))
+    assert fake.custom_mode == holds[1]
+
+
+@pytest.mark.parametrize(
+    ("flavour", "holds", "names"),
+    [(Flavour.PX4, PX4_HOLDS, ("AUTO.LOITER", "POSCTL")),
+     (Flavour.ARDUPILOT, AP_HOLDS, ("LOITER", "ALT_HOLD"))],
+)  # fmt: skip
+@pytest.mark.parametrize("refusal", ["denied", "unanswered"])
+def test_hand_back_that_fails_says_take_over_now(
+    port: int, flavour: Flavour, holds: tuple[int, int], names: tuple[str, str], refusal: str
+) -> None:
+    modes = frozenset(holds)
+    kw = {"refuse_modes": modes} if refusal == "denied" else {"unanswered_modes": modes}
+    fake = engaged_fake(port, flavour, **kw)
+    for client, _ in run_with(fake, flavour):
+        engage(client)
+        start = time.monotonic()
+        with pytest.raises(EngagementError) as err:
+            client.release()
+        took_s = time.monotonic() - start
+        # Until the very end the keep-alive fed the autopilot: it is still under our control.
+        assert fake.engaged
+    offboard = fake.mode_commands()[0]
+    tries = range(1) if refusal == "denied" else range(3)
+    assert fake.mode_commands() == [offboard, *((m, i) for m in holds for i in tries)]
+    if refusal == "denied":
+        reasons = f"{names[0]}: DENIED; {names[1]}: DENIED"
+    else:
+        unanswered = "no COMMAND_ACK for DO_SET_MODE after 3 tries of 0.5 s"
+        reasons = f"{names[0]}: {unanswered}"
+        assert f"{names[1]}: {unanswered}" in str(err.value)
+        assert took_s >= 2 * 3 * 0.5 - 0.05  # 3 tries of 0.5 s for each hold mode
+    assert str(err.value).startswith(f"could not hand the vehicle back to a hold mode ({reasons}")
+    assert str(err.value).endswith(f". {TAKE_OVER}")
+    hand_back = fake.commands_named(SET_MODE)[1:]
+    assert fake.max_setpoint_gap_s(hand_back[0].received_s, hand_back[-1].received_s) < 0.2

@@ -14,6 +14,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 import pytest
+import scipy.integrate
 import scipy.linalg
 from controller_support import (
     SUPPORT_ENV,
@@ -142,6 +143,7 @@ def test_predicted_inputs_within_bounds_and_states_follow_the_model(params: Para
     u_min, u_max = input_bounds(params)
     ref = Reference.hover_at(params)
     saw_active_bound = False
+    rk4_tolerance = _rk4_tolerance(params)
     for x in (SWING_75, state(phi_rad=math.radians(-60.0)), state(x_m=-10.0)):
         nmpc.reset()
         d = nmpc.step(0.0, x, ref).diagnostics
@@ -155,9 +157,53 @@ def test_predicted_inputs_within_bounds_and_states_follow_the_model(params: Para
         states, inputs = nmpc.ocp.unpack(nmpc._plan.w)  # full OCP state (with the pitch lag)
         np.testing.assert_allclose(states[:, :6], d.predicted_states)
         for k in range(params.mpc.horizon_steps):
+            # The solver satisfied its own constraints (the shooting step it was given) ...
             nxt = np.asarray(nmpc.ocp.step(states[k], inputs[k], np.zeros(3)))
             np.testing.assert_allclose(states[k + 1], nxt.ravel(), atol=1e-5)
+            # ... and that step is the model: an independent integration of the same inputs.
+            error = np.abs(states[k + 1] - _integrate_planned_step(params, states[k], inputs[k]))
+            assert np.all(error <= rk4_tolerance), (k, error, rk4_tolerance)
     assert saw_active_bound, "test states should drive an input onto its bound"
+
+
+def _integrate_planned_step(params: Params, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """One OCP step of [x, theta] by scipy (DOP853, tolerances near round-off), not by the
+    OCP's own RK4: the simplified model's f driven by the actual pitch, which relaxes toward
+    the held command with the lag tau (theta_dot = (cmd - theta) / tau, solved exactly)."""
+    f = build_model(ModelKind.SIMPLIFIED, params.physics).f
+    tau, dt = params.mpc.attitude_lag_s, params.mpc.step_s
+    cmd, thrust, theta0 = float(u[0]), float(u[1]), float(x0[6])
+
+    def theta(t: float) -> float:
+        return cmd + (theta0 - cmd) * math.exp(-t / tau)
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        return np.asarray(f(x, [theta(t), thrust], np.zeros(3)), dtype=float).ravel()
+
+    sol = scipy.integrate.solve_ivp(rhs, (0.0, dt), x0[:6], method="DOP853", rtol=1e-12,
+                                    atol=1e-12)  # fmt: skip
+    assert sol.success, sol.message
+    return np.append(sol.y[:, -1], theta(dt))
+
+
+def _rk4_tolerance(params: Params) -> np.ndarray:
+    """How far RK4 with the OCP's sub-step h may be from the exact step, per state.
+
+    The error is dominated by the pitch lag's forcing, theta(t) - cmd ~ e^(-t/tau) with
+    tau (0.1 s) shorter than h (1/6 s): for a term depending on t alone RK4 is Simpson's rule,
+    whose error over one sub-step is h^5 / 2880 * max|d^4/dt^4| = h^5 / (2880 tau^4) times the
+    forcing's amplitude. That amplitude in the accelerations is at most (T_max / M) * the
+    largest pitch change (2 * pitch limit); the second sub-step adds e^(-h / tau) of the first.
+    Positions integrate the velocity error over (tau + h); the swing divides by the cable
+    length. A factor 3 covers the higher-order terms and the pendulum's own (much smaller)
+    (h omega)^5 / 120 error. The lag state itself is integrated exactly."""
+    mpc, phys = params.mpc, params.physics
+    h, tau = mpc.step_s / mpc.rk4_substeps, mpc.attitude_lag_s
+    forcing = params.thrust_max_n / phys.vehicle_mass_kg * 2 * params.limits.pitch_limit_rad
+    velocity = 3 * (1 + math.exp(-h / tau)) * h**5 / (2880 * tau**4) * forcing  # ~0.04 m/s
+    position, length = velocity * (tau + h), phys.cable_length_m
+    return np.array([position, position, velocity, velocity, position / length,
+                     velocity / length, 1e-9])  # fmt: skip
 
 
 def test_mpc_uses_the_load_blind_model(params: Params) -> None:

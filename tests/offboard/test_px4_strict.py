@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 
 import pytest
-from fake_autopilot import LOITER, POSCTL, FakeAutopilot, free_udp_port
+from fake_autopilot import LOITER, OFFBOARD, POSCTL, FakeAutopilot, free_udp_port
 
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.flight_log import open_flight_log
@@ -72,7 +72,9 @@ def test_failsafe_reason_is_printed_in_plain_words(
         "autopilot's mode stands"
     )
     assert said in out and f"stopped: {said}" in out
-    assert fake.command_log[-1].command == SET_MODE  # no hand-back: the failsafe's mode stands
+    # No hand-back: the failsafe's mode stands (the only mode command is the switch to OFFBOARD).
+    assert [c.command for c in fake.command_log] == [ARM, SET_MODE]
+    assert fake.mode_commands() == [(OFFBOARD, 0)]
     events = [m.json() for m in open_flight_log(log).messages(["/offboard/events"])]
     assert {"source": "event", "severity": 2,
             "text": "Failsafe activated: switching to Position mode"} in events  # fmt: skip

@@ -20,6 +20,16 @@ AUTO.LAND descends, lands and disarms 2 s later), `ack_delay_s` (link latency on
 mode), `drop_setpoints_after_s` (engaged this long, the link loses every setpoint) and
 `arm_refusal` (arming denied, with PX4's event "Arming denied: Resolve system health
 failures first").
+
+For the safety paths: `north_m` / `air_down_m` (the local position it reports while airborne,
+so engagement happens away from the EKF origin), `load_angle` (phi as a function of the fake's
+autopilot time, instead of the constant `phi_rad`), `take_over_after_s` (engaged this long,
+the mode switches by itself to `take_over_mode`, POSCTL / ArduCopter LOITER by default, as a
+pilot on the RC would; `take_over_disarms` disarms instead, a kill switch),
+`telemetry_gap_s` (start after engagement, length: no state bundle in that wall-clock window,
+heartbeats and ACKs go on; length `math.inf` = telemetry lost for good), `refuse_modes` (a
+DO_SET_MODE to one of these custom modes is DENIED) and `unanswered_modes` (... gets no ACK at
+all). Every COMMAND_LONG is logged with its confirmation number (`command_log`).
 """
 
 from __future__ import annotations
@@ -29,6 +39,7 @@ import math
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -54,6 +65,8 @@ OFFBOARD, POSCTL, LOITER = (
 )
 TAKEOFF, LAND = _px4(FlightMode.TAKEOFF), _px4(FlightMode.LAND)
 GUIDED_NOGPS = wire_mode(Flavour.ARDUPILOT, FlightMode.OFFBOARD).custom_mode
+AP_LOITER = wire_mode(Flavour.ARDUPILOT, FlightMode.LOITER).custom_mode
+AP_ALT_HOLD = wire_mode(Flavour.ARDUPILOT, FlightMode.ALTITUDE_HOLD).custom_mode
 ON_GROUND, IN_AIR = mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_IN_AIR
 TAKING_OFF, LANDING = mavlink.MAV_LANDED_STATE_TAKEOFF, mavlink.MAV_LANDED_STATE_LANDING
 DEFAULT_TAKEOFF_HEIGHT_M = 2.5  # PX4 MIS_TAKEOFF_ALT
@@ -74,6 +87,7 @@ class CommandRecord:
     received_s: float
     command: int
     params: tuple[float, ...]  # param1 .. param7
+    confirmation: int = 0  # 0 on the first try, 1, 2 ... on retries
 
 
 @dataclass
@@ -105,6 +119,17 @@ class FakeAutopilot:
     failsafes: int = 0
     texts_sent: list[str] = field(default_factory=list)
     max_height_m: float = 0.0  # above the take-off point
+    north_m: float = 0.0  # LOCAL_POSITION_NED x (constant)
+    air_down_m: float = 0.0  # LOCAL_POSITION_NED z of an airborne start (on_ground: ground_down_m)
+    load_angle: Callable[[float], float] | None = None  # phi [rad] of autopilot time [s]
+    take_over_after_s: float | None = None
+    take_over_mode: int | None = None  # None: POSCTL (PX4), LOITER (ArduCopter)
+    take_over_disarms: bool = False
+    taken_over_s: float | None = None  # wall clock (time.monotonic) of the take-over
+    telemetry_gap_s: tuple[float, float] | None = None  # (after engagement, length), wall
+    gap_bundles: int = 0  # bundles not sent because of the gap
+    refuse_modes: frozenset[int] = frozenset()
+    unanswered_modes: frozenset[int] = frozenset()
     _stop: threading.Event = field(default_factory=threading.Event)
 
     def __post_init__(self) -> None:
@@ -130,7 +155,8 @@ class FakeAutopilot:
         self._stale_mode: int | None = None
         self._stale_left = 0
         self._event_seq = 0
-        self.down_m = self.ground_down_m if self.on_ground else 0.0
+        self._bundle_withheld = False
+        self.down_m = self.ground_down_m if self.on_ground else self.air_down_m
         self.vd_m_s = 0.0
         self.landed_state = ON_GROUND if self.on_ground else IN_AIR
         self._target_down_m = self.down_m
@@ -156,11 +182,32 @@ class FakeAutopilot:
         return self._engaged_at_ms
 
     @property
+    def engaged_wall_s(self) -> float | None:
+        """When the fake accepted the switch to offboard control (time.monotonic)."""
+        return self._engaged_wall_s
+
+    @property
     def heartbeat_period_s(self) -> float:
         return 1.0 if self.px4_strict else 0.2
 
     def commands_named(self, command: int) -> list[CommandRecord]:
         return [c for c in self.command_log if c.command == command]
+
+    def mode_commands(self) -> list[tuple[int, int]]:
+        """The DO_SET_MODE commands received, in order: (custom mode asked for, confirmation)."""
+        return [
+            (self._custom_mode_of(int(c.params[1]), int(c.params[2])), c.confirmation)
+            for c in self.commands_named(mavlink.MAV_CMD_DO_SET_MODE)
+        ]
+
+    def _custom_mode_of(self, main: int, sub: int) -> int:
+        return main if self.ardupilot else (main << 16) | (sub << 24)
+
+    def in_telemetry_gap(self, now: float) -> bool:
+        if self.telemetry_gap_s is None or self._engaged_wall_s is None:
+            return False
+        start, length = self.telemetry_gap_s
+        return 0.0 <= now - self._engaged_wall_s - start < length
 
     def max_setpoint_gap_s(self, start_s: float, end_s: float) -> float:
         """The longest time in [start_s, end_s] (wall) without a setpoint received."""
@@ -182,10 +229,13 @@ class FakeAutopilot:
             self._send_due_acks(now)
             self._move(now)
             self._check_offboard_loss(now)
+            self._check_take_over(now)
             if self.lockstep and self.engaged:
                 if self._answered_ms >= self.t_ms:
                     self.t_ms += round(1000 / self.params["SIM_STEP_HZ"])
                     self._bundle()
+                elif self._bundle_withheld and not self.in_telemetry_gap(now):
+                    self._bundle()  # the plant's step waits out the gap, then is sent
             elif now >= next_bundle:
                 self._bundle()
                 next_bundle = now + self.step_ms / 1e3
@@ -226,10 +276,17 @@ class FakeAutopilot:
 
     def _bundle(self) -> None:
         t = self.t_ms
+        self._bundle_withheld = self.in_telemetry_gap(time.monotonic())
+        if self._bundle_withheld:
+            self.gap_bundles += 1
+            return
+        phi = self.phi_rad if self.load_angle is None else self.load_angle(t / 1e3)
         self.conn.mav.attitude_send(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        self.conn.mav.local_position_ned_send(t, 0.0, 0.0, self.down_m, 0.0, 0.0, self.vd_m_s)
+        self.conn.mav.local_position_ned_send(
+            t, self.north_m, 0.0, self.down_m, 0.0, 0.0, self.vd_m_s
+        )
         if self.load_vector:
-            self.conn.mav.debug_vect_send(b"LOAD", t * 1000, self.phi_rad, 0.0, 9.81)
+            self.conn.mav.debug_vect_send(b"LOAD", t * 1000, phi, 0.0, 9.81)
 
     def _ack(self, command: int, result: int) -> None:
         self._acks_due.append((time.monotonic() + self.ack_delay_s, command, result))
@@ -270,6 +327,21 @@ class FakeAutopilot:
             px4_events.FAILSAFE_ACTION_POSITION,
             level=px4_events.LOG_CRITICAL,
         )
+
+    def _check_take_over(self, now: float) -> None:
+        """A pilot takes over (or disarms) `take_over_after_s` after the engagement."""
+        after, engaged_s = self.take_over_after_s, self._engaged_wall_s
+        if after is None or engaged_s is None or self.taken_over_s is not None:
+            return
+        if now - engaged_s < after:
+            return
+        self.taken_over_s = now
+        if self.take_over_disarms:
+            self.armed = False
+        else:
+            default = AP_LOITER if self.ardupilot else POSCTL
+            self.custom_mode = default if self.take_over_mode is None else self.take_over_mode
+        self._heartbeat()  # the autopilot publishes its new status at once
 
     def _move(self, now: float) -> None:
         """The vehicle's own take-off and landing (vertical only)."""
@@ -326,7 +398,7 @@ class FakeAutopilot:
         cmd = int(m.command)
         p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
         self.commands.append((cmd, p[0], p[1], p[2]))
-        self.command_log.append(CommandRecord(time.monotonic(), cmd, p))
+        self.command_log.append(CommandRecord(time.monotonic(), cmd, p, int(m.confirmation)))
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             self._arm(cmd, p[0] == 1.0)
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
@@ -369,7 +441,12 @@ class FakeAutopilot:
             self.landed_state = LANDING
 
     def _set_mode(self, cmd: int, main: int, sub: int) -> None:
-        mode = main if self.ardupilot else (main << 16) | (sub << 24)
+        mode = self._custom_mode_of(main, sub)
+        if mode in self.unanswered_modes:
+            return  # lost, or the autopilot is busy: no ACK at all
+        if mode in self.refuse_modes:
+            self._ack(cmd, mavlink.MAV_RESULT_DENIED)
+            return
         wants_offboard = mode == (GUIDED_NOGPS if self.ardupilot else OFFBOARD)
         streamed = (
             self._first_sp_s is not None

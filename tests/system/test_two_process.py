@@ -8,13 +8,13 @@ and success with it. Every process is bounded in time and stopped in `finally`.
 
 from __future__ import annotations
 
+import math
 import signal
 import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 from fake_autopilot import free_udp_port
 from processes import Proc, fly, offboard_args, plant_args
@@ -58,12 +58,11 @@ def test_lockstep_equals_in_process(damping_nmpc: tuple[Any, ...]) -> None:
     from slung_load_model import default_params, load_scenario
 
     result = run_closed_loop(default_params(), load_scenario("damping"), "nmpc", duration_s=8.0)
-    ref = result.summary().to_dict()["metrics"]
-    got = summary["metrics"]
-    assert got["settle_5deg_s"] == ref["settle_5deg_s"]
-    for key in ("rms_x_m", "rms_phi_dev_deg", "rms_theta_deg", "ce_deg_s", "max_abs_x_m"):
-        # Telemetry is float32 on the wire: equal to ~1e-7 relative, not bit for bit.
-        assert got[key] == pytest.approx(ref[key], rel=1e-5, abs=1e-6), key
+    ref = result.summary().to_dict()
+    # docs/offboard.md: the in-process loop rounds through the same MAVLink encoders (float32
+    # telemetry, quaternion, normalised thrust), so the metrics "agree exactly": bit for bit.
+    assert summary["metrics"] == ref["metrics"]
+    assert summary["solver"]["calls"] == ref["solver"]["calls"]
 
 
 def test_lockstep_runs_are_identical(tmp_path: Path) -> None:
@@ -94,18 +93,23 @@ def test_px4_real_time_end_to_end(tmp_path: Path) -> None:
     assert plant.exit_summary()["mode"] == "AUTO.LOITER"
 
 
+# The loop's first cycle prints a progress line (the controller has answered telemetry): the
+# event to wait for before a signal, instead of a sleep after "flying ...", which is printed
+# before the loop starts.
+FIRST_CYCLE = "theta_cmd="
+
+
 def test_setpoint_loss_failsafe_when_offboard_is_killed(tmp_path: Path) -> None:
     port = free_udp_port()
     plant = Proc(plant_args(port, "hover"))
     offboard: Proc | None = None
     try:
         offboard = Proc(offboard_args(port, "lqr", "--reference", "0,0"))
-        assert offboard.wait_for("flying", 60.0), offboard.text
-        time.sleep(0.5)
+        assert offboard.wait_for(FIRST_CYCLE, 60.0), offboard.text
         offboard.p.send_signal(signal.SIGKILL)
         offboard.p.wait(5.0)
         killed_at = time.monotonic()
-        assert plant.wait_for("Failsafe", 5.0), plant.text
+        assert plant.wait_for("Failsafe", 10.0), plant.text
         # COM_OF_LOSS_T = 1 s: not before, and soon after (loose bound, no timing assert).
         assert time.monotonic() - killed_at >= 0.8
     finally:
@@ -129,16 +133,22 @@ def test_ardupilot_refuses_without_guid_options_bit_3(tmp_path: Path) -> None:
 
 def test_ardupilot_flies_with_guid_options_bit_3(tmp_path: Path) -> None:
     rc, summary, plant, offboard = fly(
-        tmp_path, "damping", "lqr",
+        tmp_path, "damping", "nmpc",
         plant_extra=("--lockstep", "--autopilot", "ardupilot", "--param", "GUID_OPTIONS=8"),
-        offboard_extra=("--autopilot", "ardupilot", "--duration", "2"),
+        offboard_extra=("--autopilot", "ardupilot", "--duration", "4"),
     )  # fmt: skip
     assert rc == 0, offboard.text
     assert "engaged: GUIDED_NOGPS, armed" in offboard.text
     assert "MOT_THST_HOVER" in offboard.text
-    assert summary["solver"]["calls"] == 2 * 50 + 1
-    phi_peak = summary["metrics"]["max_abs_x_m"]
-    assert np.isfinite(phi_peak)
+    assert summary["solver"]["calls"] == 4 * 50 + 1
+    # The thrust is thrust (GUID_OPTIONS bit 3), so the NMPC damps the 75 deg swing as on PX4.
+    # Left alone the pendulum's envelope decays only at alpha / 2 = 0.05 1/s: its largest
+    # |phi| over the last 2 s (longer than half its ~2.5 s period, so a peak is in it) would be
+    # at least 75 exp(-0.05 * 4) = 61 deg; the NMPC leaves ~20 deg (in process: 19.9).
+    m = summary["metrics"]
+    undamped_deg = 75.0 * math.exp(-0.05 * 4.0)
+    assert m["final_abs_phi_deg"] < undamped_deg / 2
+    assert m["settle_5deg_s"] is not None and m["settle_5deg_s"] <= 3.5  # as on PX4 (issue 6)
     ex = plant.exit_summary()
     assert ex["engagements"] == 1 and ex["mode"] in ("LOITER", "ALT_HOLD")
 
@@ -148,12 +158,13 @@ def test_sigterm_hands_back_and_closes_the_log(tmp_path: Path) -> None:
 
     port = free_udp_port()
     log = tmp_path / "offboard.mcap"
-    plant = Proc(plant_args(port, "hover"))
+    # Not a timing test: a setpoint-loss timeout of 5 s instead of 1 s, so that a loaded
+    # machine (a slow start of the log, a late hand-back) cannot fail the vehicle safe.
+    plant = Proc(plant_args(port, "hover", "--param", "COM_OF_LOSS_T=5"))
     offboard: Proc | None = None
     try:
         offboard = Proc(offboard_args(port, "lqr", "--reference", "0,0", "--log", str(log)))
-        assert offboard.wait_for("flying", 60.0), offboard.text
-        time.sleep(0.5)
+        assert offboard.wait_for(FIRST_CYCLE, 60.0), offboard.text
         offboard.p.send_signal(signal.SIGTERM)
         assert offboard.wait(20.0) == 0, offboard.text
     finally:

@@ -92,19 +92,17 @@ def test_lqr_is_good_near_hover_and_fails_far_from_it(report: Path) -> None:
 
 @pytest.mark.slow
 def test_via_mavlink_matches_in_process(tmp_path: Path) -> None:
-    """Two real processes in lockstep over loopback UDP give the in-process metrics (the
-    in-process path rounds through the same MAVLink encoders, so the match is to solver
-    tolerance even for the LQR, whose unstable closed loop amplifies any difference)."""
+    """Two real processes in lockstep over loopback UDP give the in-process metrics exactly, as
+    docs/paper-reproduction.md promises ("identical metrics"): the in-process path rounds
+    through the same MAVLink encoders (float32 fields, quaternion, normalised thrust) and both
+    run the same deterministic computation, so every number is equal bit for bit, even for
+    the LQR, whose unstable closed loop would amplify any difference."""
     common = ["--scenarios", "damping,step", "--controllers", "nmpc,lqr", "--duration", "6"]
     for via in ("process", "mavlink"):
         assert paper_report.main(["--out", str(tmp_path / via), "--via", via, *common]) == 0
     local, wire = runs(tmp_path / "process"), runs(tmp_path / "mavlink")
     assert sorted(local) == sorted(wire)
     for cell, summary in local.items():
-        for key, value in summary["metrics"].items():
-            other = wire[cell]["metrics"][key]
-            if value is None or other is None:
-                assert value == other, (cell, key)
-            else:
-                assert other == pytest.approx(value, rel=0.01, abs=1e-6), (cell, key)
+        assert wire[cell]["metrics"] == summary["metrics"], cell
+        assert wire[cell]["solver"]["calls"] == summary["solver"]["calls"], cell
     assert (tmp_path / "mavlink" / "logs" / "damping_nmpc_offboard.mcap").exists()
