@@ -16,7 +16,10 @@ from offboard.rerun.__main__ import main
 @pytest.fixture(scope="module")
 def lqr_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("rerun") / "offboard.mcap"
-    fake = FakeAutopilot(free_udp_port(), lockstep=True, phi_rad=math.radians(10.0))
+    # The load swings (a new angle every cycle), so a cycle misaligned by rerun would differ.
+    fake = FakeAutopilot(
+        free_udp_port(), lockstep=True, load_angle=lambda t: 0.3 * math.sin(2.86 * t)
+    )
     fake.start()
     try:
         rc = offboard_main(["--connect", f"udpin:127.0.0.1:{fake.port}", "--controller", "lqr",
@@ -35,6 +38,11 @@ def test_the_same_controller_reproduces_the_setpoints(
     out = capsys.readouterr().out
     assert "26 controller cycles compared" in out
     assert "theta  max 0.0000 deg" in out and "same commands within tolerance" in out
+    from mavlink_bridge.flight_log import open_flight_log
+
+    states = [m.json()["state"][4] for m in open_flight_log(lqr_flight).messages(
+        ["/offboard/diagnostics"])]  # fmt: skip
+    assert len(set(states)) == len(states)  # the load angle changed every cycle
 
 
 @pytest.mark.slow
