@@ -12,12 +12,15 @@ from mavlink_bridge.errors import BridgeError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.modes import Flavour
 from slung_load_model import ConfigError, load_params, load_scenario, scenario_names
+from slung_load_model.params import DEFAULT_PARAMS_FILE
 from slung_load_model.scenario import resolve_scenario_path
 
 from .app import PlantApp, SimConfig, scenario_source_bytes
 from .errors import PlantError
 
 _DEFAULT_START = {Flavour.PX4: "ground", Flavour.ARDUPILOT: "air"}
+DEFAULT_LINK = "udpout:127.0.0.1:14540"
+GCS_LINK = "udpout:127.0.0.1:14550"
 
 DESCRIPTION = """\
 A simulated multirotor with a heavy slung load that behaves like a PX4 (or ArduCopter)
@@ -39,6 +42,7 @@ examples:
   python -m plant_sim --scenario damping --start air --lockstep --log plant.mcap --duration 30
   python -m plant_sim --scenario step --autopilot ardupilot --param GUID_OPTIONS=8
   python -m plant_sim --link udpin:0.0.0.0:14550 --scenario my_scenario.toml --speed 5
+  python -m plant_sim --scenario damping --link udpout:127.0.0.1:14540 --link udpout:127.0.0.1:14550
 
 setpoints: SET_ATTITUDE_TARGET, q = [w, x, y, z] NED -> FRD, thrust normalised 0..1 with
   T [N] = thrust * (M + m) g / MPC_THR_HOVER (ArduCopter: MOT_THST_HOVER, GUID_OPTIONS bit 3).
@@ -77,9 +81,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--link",
-        default="udpout:127.0.0.1:14540",
-        help="pymavlink URL (udpout:HOST:PORT, udpin:HOST:PORT, tcp:..., serial); default "
-        "%(default)s, PX4 SITL's onboard link",
+        action="append",
+        metavar="URL",
+        help="pymavlink URL (udpout:HOST:PORT, udpin:HOST:PORT, tcp:..., serial); repeatable: "
+        "each is its own link (telemetry to all, answers to the link that asked; the first is "
+        f"the offboard's). Default {DEFAULT_LINK}, PX4 SITL's onboard link; add "
+        f"--link {GCS_LINK} for a ground station, as PX4 SITL serves one",
     )
     p.add_argument(
         "--scenario",
@@ -154,8 +161,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scenario = load_scenario(args.scenario)
         params = load_params(args.params)
+        links = args.link or [DEFAULT_LINK]
         cfg = SimConfig(
-            link_url=args.link,
+            link_url=links[0],
+            extra_links=tuple(links[1:]),
             scenario=scenario,
             params=params,
             flavour=Flavour(args.autopilot),
@@ -169,6 +178,7 @@ def main(argv: list[str] | None = None) -> int:
             truth_log_hz=args.truth_hz,
             param_overrides=dict(args.param),
             scenario_text=scenario_source_bytes(str(resolve_scenario_path(args.scenario))),
+            params_text=scenario_source_bytes(str(args.params or DEFAULT_PARAMS_FILE)),
         )
         app = PlantApp(cfg)
     except (ConfigError, PlantError) as exc:

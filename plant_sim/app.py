@@ -26,9 +26,10 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from mavlink_bridge.autopilot_side import VehicleDecoder, VehicleEncoder
+from mavlink_bridge.autopilot_side.ftp import answer_ftp
 from mavlink_bridge.flight_log import FlightLogWriter
-from mavlink_bridge.link import MavLink
 from mavlink_bridge.modes import Flavour, mode_label
+from mavlink_bridge.multilink import MultiLink
 from mavlink_bridge.vehicle_events import (
     BUNDLE,
     ArmRequest,
@@ -75,7 +76,7 @@ class Phase(Enum):
 
 @dataclass
 class SimConfig:
-    link_url: str
+    link_url: str  # the primary link (the offboard's); its traffic is what the log shows
     scenario: Scenario
     params: Params
     flavour: Flavour = Flavour.PX4
@@ -87,10 +88,16 @@ class SimConfig:
     truth_log_hz: float = 100.0
     param_overrides: dict[str, float] = field(default_factory=dict)
     scenario_text: bytes = b""
+    params_text: bytes = b""  # the parameter file, attached to the log as params.toml
     system_id: int = 1
     component_id: int = 1
     ground_start: bool = False  # start landed and disarmed (PX4 SITL's way), else in the air
     load_sensor: bool = True  # send the load angle (DEBUG_VECT "LOAD"); real autopilots don't
+    extra_links: tuple[str, ...] = ()  # further links (a ground station's): telemetry to all
+
+    @property
+    def link_urls(self) -> tuple[str, ...]:
+        return (self.link_url, *self.extra_links)
 
 
 def default_intervals(telemetry_hz: float, flavour: Flavour = Flavour.PX4) -> dict[Stream, float]:
@@ -141,7 +148,7 @@ class PlantApp:
             self.log = FlightLogWriter(
                 cfg.log_path,
                 process="plant_sim",
-                link_name=cfg.link_url,
+                link_name=", ".join(cfg.link_urls),
                 metadata={
                     "scenario": cfg.scenario.name,
                     "autopilot": cfg.flavour.value,
@@ -149,15 +156,16 @@ class PlantApp:
                     "speed": str(cfg.speed),
                     "physics_rate_hz": str(cfg.params.inner_loop.physics_rate_hz),
                 },
-                attachments={"scenario.toml": cfg.scenario_text} if cfg.scenario_text else None,
+                attachments=_attachments(cfg),
             )
             register_channels(self.log)
-        self.link = MavLink(
-            cfg.link_url,
+        self.link = MultiLink(
+            cfg.link_urls,
             source_system=cfg.system_id,
             source_component=cfg.component_id,
             log=self.log,
         )
+        self.reply_link = 0  # the link the message being handled came from
         self.decoder = VehicleDecoder(
             cfg.flavour,
             system_id=cfg.system_id,
@@ -187,6 +195,7 @@ class PlantApp:
         self.released = False
         self.ignored: Counter[str] = Counter()
         self.handler_errors = 0
+        self.ftp_answers = 0
         self.peers: set[Peer] = set()
         self.lockstep_steps = 0
         self.stop_requested = False
@@ -222,7 +231,7 @@ class PlantApp:
             else "in the air, physics paused until armed in offboard"
         )
         self.say(
-            f"{self.cfg.flavour.value} vehicle on {self.cfg.link_url}, scenario "
+            f"{self.cfg.flavour.value} vehicle on {', '.join(self.cfg.link_urls)}, scenario "
             f"{self.cfg.scenario.name}, {'lockstep' if self.cfg.lockstep else 'real time'}"
             f"{'' if self.cfg.speed == 1 else f' x{self.cfg.speed:g}'}, mode {mode}, disarmed, "
             f"{where}"
@@ -250,8 +259,14 @@ class PlantApp:
             timeout = POLL_MAX_S / max(1.0, self.cfg.speed)  # keep up with sim-time schedules
         else:
             timeout = POLL_MAX_S
-        for msg in self.link.poll(timeout, max_messages=MAX_MESSAGES_PER_TURN):
+        for index, msg in self.link.poll_from(timeout, max_messages=MAX_MESSAGES_PER_TURN):
+            self.reply_link = index
             try:
+                reply = answer_ftp(msg, self.cfg.system_id, self.cfg.component_id)
+                if reply is not None:  # no files: NAK at once, so a GCS falls back to params
+                    self.link.send_to(index, reply)
+                    self.ftp_answers += 1
+                    continue
                 ev = self.decoder.decode(msg)
                 if ev is not None:
                     self.handle(ev)
@@ -418,7 +433,7 @@ class PlantApp:
             self.autopilot.on_param_set(ev)
             self.after_autopilot()
             if ev.name in self.store:
-                self.send_param(ev.name)
+                self.send_param(ev.name, to_all=True)  # as PX4: every link sees the change
         elif isinstance(ev, StreamIntervalRequest):
             if ev.stream is None or ev.stream is Stream.VERSION:
                 self.ack(ev.command, Result.UNSUPPORTED, ev.peer)
@@ -440,7 +455,7 @@ class PlantApp:
                 ev.kind, ev.payload, ev.peer.system, ev.peer.component, int(now * 1e6)
             )
             if reply is not None:
-                self.link.send(reply)
+                self.link.send_to(self.reply_link, reply)
         elif isinstance(ev, PeerBeacon):
             if ev.peer not in self.peers and len(self.peers) < 64:
                 self.peers.add(ev.peer)
@@ -450,9 +465,13 @@ class PlantApp:
             self.ignored[ev.kind if known else "other"] += 1
 
     def ack(self, command: int, result: Result, peer: Peer) -> None:
-        self.link.send(self.encoder.ack(command, result, peer.system, peer.component))
+        """To the link the command came from."""
+        self.link.send_to(
+            self.reply_link, self.encoder.ack(command, result, peer.system, peer.component)
+        )
 
-    def send_param(self, name: str) -> None:
+    def send_param(self, name: str, *, to_all: bool = False) -> None:
+        """To the link that asked, or (a changed value) to every link."""
         msg = self.encoder.parameter(
             name,
             self.store.get(name),
@@ -460,7 +479,10 @@ class PlantApp:
             self.store.index_of(name),
             len(self.store),
         )
-        self.link.send(msg)
+        if to_all:
+            self.link.send(msg)
+        else:
+            self.link.send_to(self.reply_link, msg)
 
     # -- telemetry ---------------------------------------------------------------------------
     def send_stream(self, stream: Stream, boot_ms: int | None = None) -> None:
@@ -500,8 +522,10 @@ class PlantApp:
         boot0 = self.clock.boot_at_engagement_s or 0.0
         status = self.autopilot.status
         now_ns = time.time_ns()
+        load_rest = self.physics.load_rest_xz_m
+        cable = self.cfg.params.physics.cable_length_m
         for s in samples:
-            self.log.write(TRUTH_TOPIC, truth_record(s, boot0, status), now_ns)
+            self.log.write(TRUTH_TOPIC, truth_record(s, boot0, status, cable, load_rest), now_ns)
 
     # -- exit --------------------------------------------------------------------------------
     def summary(self, wall_s: float) -> dict[str, Any]:
@@ -525,6 +549,7 @@ class PlantApp:
             "rx_mavlink1": st.rx_mavlink1,
             "tx_packets": st.tx_packets,
             "ignored_messages": dict(self.ignored),
+            "ftp_answers": self.ftp_answers,
             "handler_errors": self.handler_errors,
         }
 
@@ -539,6 +564,13 @@ class PlantApp:
                 self.say(f"log: {self.log.path}")
         finally:
             self.link.close()
+
+
+def _attachments(cfg: SimConfig) -> dict[str, bytes]:
+    """What the plant's log carries beside the traffic: the parameters (the cable length a
+    viewer needs to draw the load) and the scenario."""
+    files = {"params.toml": cfg.params_text, "scenario.toml": cfg.scenario_text}
+    return {name: data for name, data in files.items() if data}
 
 
 def scenario_source_bytes(path: str) -> bytes:

@@ -7,6 +7,7 @@ from typing import Any
 from mavlink_bridge.flight_log.channel_log import ChannelLog
 from mavlink_bridge.vehicle_state import VehicleStatus
 
+from .contact import Contact, load_position
 from .physics import Truth
 
 TRUTH_TOPIC = "/sim/truth"
@@ -31,6 +32,8 @@ TRUTH_FIELDS = (
     "fx_n",
     "fz_n",
     "tphi_n_m",
+    "load_x_m",
+    "load_z_m",
 )
 TRUTH_SCHEMA: dict[str, Any] = {
     "type": "object",
@@ -38,6 +41,7 @@ TRUTH_SCHEMA: dict[str, Any] = {
     "properties": {
         **{name: _NUMBER for name in TRUTH_FIELDS},
         "rotor_speeds_rad_s": {"type": "array", "items": _NUMBER},
+        "contact": {"type": "string", "enum": ["landed", "slack", "taut"]},
         "mode": {"type": "string"},
         "armed": {"type": "boolean"},
     },
@@ -59,8 +63,20 @@ def register_channels(log: ChannelLog) -> None:
     log.register_channel(EVENTS_TOPIC, "plant_sim.Event", EVENTS_SCHEMA)
 
 
-def truth_record(s: Truth, boot_at_engagement_s: float, status: VehicleStatus) -> dict[str, Any]:
+def truth_record(
+    s: Truth,
+    boot_at_engagement_s: float,
+    status: VehicleStatus,
+    cable_m: float,
+    load_rest_xz_m: tuple[float, float],
+) -> dict[str, Any]:
+    """One `/sim/truth` record. The load is at the end of the taut line, or where it rests
+    (`load_rest_xz_m`) when the line is slack or the vehicle landed."""
     fx, fz, tphi = (float(v) for v in s.disturbance)
+    if s.contact is Contact.TAUT:
+        load_x, load_z = load_position(s.state, cable_m)
+    else:
+        load_x, load_z = load_rest_xz_m
     return {
         "t_s": s.t_s,
         "boot_s": boot_at_engagement_s + s.t_s,
@@ -79,7 +95,10 @@ def truth_record(s: Truth, boot_at_engagement_s: float, status: VehicleStatus) -
         "fx_n": fx,
         "fz_n": fz,
         "tphi_n_m": tphi,
+        "load_x_m": load_x,
+        "load_z_m": load_z,
         "rotor_speeds_rad_s": list(s.rotor_speeds_rad_s),
+        "contact": s.contact.value,
         "mode": status.mode.value,
         "armed": status.armed,
     }

@@ -85,3 +85,27 @@ def quaternion_to_theta(q: Sequence[float]) -> float:
 
 def quaternion_norm(q: Sequence[float]) -> float:
     return math.sqrt(sum(c * c for c in q))
+
+
+# -- the 3-D scene (Foxglove): world frame NWU, x North, y West, z up -------------------------
+# The model's plane is y = 0: model x (North) is world x, model z (up) is world z. The body
+# frame is FLU; model pitch theta (+ = nose down) is a rotation by +theta about the body y axis.
+Vec3 = tuple[float, float, float]
+QuatXYZW = tuple[float, float, float, float]
+
+
+def model_to_world(x_m: float, z_m: float) -> Vec3:
+    """A model-frame position (x North, z up) in the 3-D world frame (NWU)."""
+    return (x_m, 0.0, z_m)
+
+
+def pitch_quaternion(theta_rad: float) -> QuatXYZW:
+    """Orientation of the FLU body in the NWU world for model pitch theta (+ = nose down), yaw
+    North, wings level: a rotation by theta about +y, as (x, y, z, w) (Foxglove's order)."""
+    half = 0.5 * theta_rad
+    return (0.0, math.sin(half), 0.0, math.cos(half))
+
+
+def load_on_line(x_m: float, z_m: float, phi_rad: float, cable_m: float) -> tuple[float, float]:
+    """The load's (x, z) at the end of a taut line: r + l (sin phi, -cos phi)."""
+    return x_m + cable_m * math.sin(phi_rad), z_m - cable_m * math.cos(phi_rad)

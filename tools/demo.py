@@ -5,8 +5,10 @@
 
 Flies the damping scenario (the load released 75 deg from hanging) in lockstep by default
 (deterministic, a 30 s flight in seconds of wall time; `--realtime` flies it on the wall
-clock), prints both processes' progress, then the summary, the MCAP flight logs and a PNG
-plot of the flight. Everything goes to `runs/demo-<timestamp>/`.
+clock), prints both processes' progress, then the summary, the MCAP flight logs, a PNG
+plot of the flight and a Foxglove 3-D copy of the plant's log with the NMPC's predicted
+path (`flight.foxglove.mcap`: open it in Foxglove with docs/foxglove-layout.json).
+Everything goes to `runs/demo-<timestamp>/`.
 """
 
 from __future__ import annotations
@@ -66,6 +68,24 @@ def main(argv: list[str] | None = None) -> int:
         text=True,
         timeout=120,
     )
+    scene_path = out / "flight.foxglove.mcap"
+    scene = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mavlink_bridge.replay",
+            "foxglove",
+            str(flight.plant_log),
+            "--offboard",
+            str(flight.offboard_log),
+            "--out",
+            str(scene_path),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     summary = flight.summary
     print("\n=== demo summary ===")
     print(summary.to_json(), end="")
@@ -76,6 +96,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"plot:        {plot_path}")
     else:
         print(f"plot failed: {plot.stderr.strip() or plot.stdout.strip()}")
+        return ExitCode.FAILED
+    if scene.returncode == 0 and scene_path.exists():
+        print(f"3-D view:    {scene_path} (Foxglove; layout docs/foxglove-layout.json)")
+    else:
+        print(f"3-D view failed: {scene.stderr.strip() or scene.stdout.strip()}")
         return ExitCode.FAILED
     return ExitCode.OK
 

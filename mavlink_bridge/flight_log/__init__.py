@@ -2,7 +2,7 @@
 that recovers truncated files. See docs/flight-log.md."""
 
 from .channel_log import ChannelLog
-from .reader import ChannelInfo, FlightLog, LogMessage, open_flight_log
+from .reader import ChannelInfo, FlightLog, LogMessage, iter_records, open_flight_log
 from .schema import message_json_schema
 from .shutdown import install_shutdown_handlers
 from .stats import CostSummary, WriterStats
@@ -20,6 +20,7 @@ __all__ = [
     "bad_topic",
     "decoded_topic",
     "install_shutdown_handlers",
+    "iter_records",
     "message_json_schema",
     "open_flight_log",
     "parse_mavlink_topic",

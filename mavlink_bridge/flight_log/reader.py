@@ -187,6 +187,18 @@ def _register(scan: _Scan, record: Any) -> bool:
     return True
 
 
+def iter_records(path: str | Path) -> Iterator[Any]:
+    """Every MCAP record of the file (Header, Schema, Channel, Message, Attachment, Metadata,
+    ...) in file order, up to the end or the first unreadable record (a truncated file):
+    what a tool needs to copy a log record by record."""
+    with _open(Path(path)) as stream:
+        try:
+            for record, _ in _records(stream):
+                yield record
+        except _TRUNCATION_ERRORS:
+            return
+
+
 def _iter_messages(path: Path) -> Iterator[tuple[Message, ChannelInfo]]:
     scan = _Scan()
     with _open(path) as stream:

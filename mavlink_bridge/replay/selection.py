@@ -62,6 +62,39 @@ def decoded_topics(
     return found
 
 
+def application_topics(log: FlightLog) -> list[str]:
+    """The processes' own JSON channels (/sim/truth, /offboard/diagnostics, ...)."""
+    return [
+        c.topic
+        for c in sorted(log.channels.values(), key=lambda c: c.topic)
+        if parse_mavlink_topic(c.topic) is None and c.message_encoding == "json"
+    ]
+
+
+def json_topics(
+    log: FlightLog,
+    types: Iterable[str] | None,
+    topics: Iterable[str] | None,
+    wanted: tuple[Direction, ...],
+) -> list[str]:
+    """What `dump` writes: the decoded MAVLink topics of `types` (and directions) plus the
+    named `topics` (any JSON channel); with neither, every JSON channel of the log (decoded
+    MAVLink in the wanted directions, and every application channel)."""
+    if not types and not topics:
+        return decoded_topics(log, None, wanted) + application_topics(log)
+    found = decoded_topics(log, types, wanted) if types else []
+    if topics:
+        present = {c.topic for c in log.channels.values() if c.message_encoding == "json"}
+        missing = [t for t in topics if t not in present]
+        if missing:
+            raise FlightLogError(
+                f"{log.path}: no JSON channel {', '.join(missing)} in the log (channels: "
+                f"{', '.join(application_topics(log)) or 'none'} and /mavlink/<rx|tx>/<TYPE>)"
+            )
+        found += [t for t in dict.fromkeys(topics) if t not in found]
+    return found
+
+
 def raw_topics(log: FlightLog, wanted: tuple[Direction, ...], include_bad: bool) -> list[str]:
     suffixes = {RAW_SUFFIX, BAD_SUFFIX} if include_bad else {RAW_SUFFIX}
     out = []

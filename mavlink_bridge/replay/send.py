@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TextIO
 
@@ -30,9 +31,12 @@ def send(
     speed: float,
     window: TimeWindow,
     out: TextIO | None = None,
+    retime: Callable[[int], int] | None = None,
 ) -> SendResult:
     """Send packets in logged order; packet k leaves at (t_k - t_0) / speed after the first
-    (speed 0: as fast as possible). Raises LinkError if the link cannot be opened."""
+    (speed 0: as fast as possible), t on the clock `retime` maps log times onto (default the
+    log time; `window` counts on it too). Raises LinkError if the link cannot be opened."""
+    clock: Callable[[int], int] = retime if retime is not None else (lambda t: t)
     link = MavLink(
         url, source_system=REPLAY_SOURCE_SYSTEM, source_component=REPLAY_SOURCE_COMPONENT
     )
@@ -44,12 +48,17 @@ def send(
     first_ns: int | None = None
     start = time.monotonic()
     try:
-        for message in log.messages(topics, window.start_ns, window.end_ns):
+        for message in log.messages(topics):
+            t_ns = clock(message.log_time_ns)
+            if (window.start_ns is not None and t_ns < window.start_ns) or (
+                window.end_ns is not None and t_ns > window.end_ns
+            ):
+                continue
             if first_ns is None:
-                first_ns = message.log_time_ns
+                first_ns = t_ns
                 start = time.monotonic()
             if speed > 0:
-                due = start + (message.log_time_ns - first_ns) / 1e9 / speed
+                due = start + (t_ns - first_ns) / 1e9 / speed
                 wait = due - time.monotonic()
                 if wait > 0:
                     time.sleep(wait)

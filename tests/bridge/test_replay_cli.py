@@ -105,7 +105,7 @@ def test_dump_csv_flattens_arrays(
     rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
     sent = [p.msg for p in packets if p.message_type == "SET_ATTITUDE_TARGET"]
     assert len(rows) == len(sent)
-    assert rows[0]["direction"] == "tx" and rows[0]["src_component"] == "191"
+    assert rows[0]["log_direction"] == "tx" and rows[0]["hdr_src_component"] == "191"
     for row, msg in zip(rows, sent, strict=True):
         assert [float(row[f"q[{i}]"]) for i in range(4)] == pytest.approx(list(msg.q), abs=1e-6)
         assert float(row["thrust"]) == pytest.approx(msg.thrust, abs=1e-6)
@@ -120,8 +120,8 @@ def test_dump_csv_of_several_types_has_the_union_of_columns(
     )
     rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
     assert {"pitch", "name", "x"} <= set(rows[0])
-    assert {r["type"] for r in rows} == {"ATTITUDE", "DEBUG_VECT"}
-    assert all(r["pitch"] == "" for r in rows if r["type"] == "DEBUG_VECT")
+    assert {r["log_type"] for r in rows} == {"ATTITUDE", "DEBUG_VECT"}
+    assert all(r["pitch"] == "" for r in rows if r["log_type"] == "DEBUG_VECT")
 
 
 def test_plot_writes_a_png_and_converts_frames(flight_log: Path, tmp_path: Path) -> None:
