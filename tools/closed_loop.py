@@ -14,16 +14,20 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from wire_roundtrip import WireRoundTrip
 
 from offboard.controller_api import Command, ControlOutput, Reference, SolveStatus
 from offboard.controllers import make_controller
 from offboard.summary import LoopStats, RunSummary, build_summary
 from plant_sim.physics import PlantPhysics
 from slung_load_model import FloatArray, Params, Scenario
+
+if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
+    from .wire_roundtrip import WireRoundTrip
+else:  # run as a script (python tools/<name>.py) or imported by the tests
+    from wire_roundtrip import WireRoundTrip
 
 PAPER_RESOLVE_PERIOD_S = 1.0 / 3.0
 BOOT_AT_ENGAGEMENT_MS = 10_000  # any whole ms: only differences of stamps matter

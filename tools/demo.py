@@ -1,13 +1,14 @@
 """The demo: the plant simulator and the offboard NMPC as two processes over loopback UDP.
 
-    python tools/demo.py [--realtime] [--controller nmpc|mpc|lqr] [--paper-timing]
+    python tools/demo.py (or slung-demo) [--realtime] [--controller nmpc|mpc|lqr] [--paper-timing]
                          [--duration S] [--out DIR]
 
 Flies the damping scenario (the load released 75 deg from hanging) in lockstep by default
 (deterministic, a 30 s flight in seconds of wall time; `--realtime` flies it on the wall
 clock), prints both processes' progress, then the summary, the MCAP flight logs, a PNG
 plot of the flight and a Foxglove 3-D copy of the plant's log with the NMPC's predicted
-path (`flight.foxglove.mcap`: open it in Foxglove with docs/foxglove-layout.json).
+path (`flight.foxglove.mcap`: open it in Foxglove with docs/foxglove-layout.json) and an
+animation of the flight (`flight.gif`, 10 frames a second).
 Everything goes to `runs/demo-<timestamp>/`.
 """
 
@@ -18,14 +19,20 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-
-from two_process import REPO, fly
+from typing import TYPE_CHECKING
 
 from mavlink_bridge.exit_codes import ExitCode
 
+if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
+    from .two_process import fly, work_dir
+else:  # run as a script (python tools/<name>.py) or imported by the tests
+    from two_process import fly, work_dir
+
+DEMO_GIF_FPS = 10  # keeps the demo's animation quick to render (a 30 s flight in ~300 frames)
+
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python tools/demo.py", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])  # prog: demo.py or slung-demo
     p.add_argument("--realtime", action="store_true", help="fly on the wall clock, not lockstep")
     p.add_argument("--controller", default="nmpc", choices=("nmpc", "mpc", "lqr"))
     p.add_argument("--paper-timing", action="store_true", help="re-solve every 1/3 s")
@@ -37,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
-    out = a.out or REPO / "runs" / time.strftime("demo-%Y%m%d-%H%M%S")
+    out = (a.out or work_dir() / "runs" / time.strftime("demo-%Y%m%d-%H%M%S")).resolve()
     mode = "real time" if a.realtime else "lockstep"
     print(f"demo: {a.scenario} scenario, {a.controller}, {mode}, over loopback UDP")
     print(f"demo: outputs in {out}")
@@ -63,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
             "-o",
             str(plot_path),
         ],
-        cwd=REPO,
+        cwd=work_dir(),
         capture_output=True,
         text=True,
         timeout=120,
@@ -81,10 +88,30 @@ def main(argv: list[str] | None = None) -> int:
             "--out",
             str(scene_path),
         ],
-        cwd=REPO,
+        cwd=work_dir(),
         capture_output=True,
         text=True,
         timeout=120,
+    )
+    gif_path = out / "flight.gif"
+    gif = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mavlink_bridge.replay",
+            "animate",
+            str(flight.plant_log),
+            "--offboard",
+            str(flight.offboard_log),
+            "--out",
+            str(gif_path),
+            "--fps",
+            str(DEMO_GIF_FPS),
+        ],
+        cwd=work_dir(),
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     summary = flight.summary
     print("\n=== demo summary ===")
@@ -101,6 +128,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"3-D view:    {scene_path} (Foxglove; layout docs/foxglove-layout.json)")
     else:
         print(f"3-D view failed: {scene.stderr.strip() or scene.stdout.strip()}")
+        return ExitCode.FAILED
+    if gif.returncode == 0 and gif_path.exists():
+        print(f"animation:   {gif_path}")
+    else:
+        print(f"animation failed: {gif.stderr.strip() or gif.stdout.strip()}")
         return ExitCode.FAILED
     return ExitCode.OK
 

@@ -18,16 +18,22 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from closed_loop import run_closed_loop
-from paper_values import FIGURES, PAPER_TABLES, TABLE_TITLES
-from two_process import fly
 
 from mavlink_bridge.exit_codes import ExitCode
 from offboard.summary import RunSummary
 from slung_load_model import load_params, load_scenario
+
+if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
+    from .closed_loop import run_closed_loop
+    from .paper_values import FIGURES, PAPER_TABLES, TABLE_TITLES
+    from .two_process import fly
+else:  # run as a script (python tools/<name>.py) or imported by the tests
+    from closed_loop import run_closed_loop
+    from paper_values import FIGURES, PAPER_TABLES, TABLE_TITLES
+    from two_process import fly
 
 SCENARIOS = ("disturbance", "step", "damping")
 CONTROLLERS = ("nmpc", "mpc", "lqr")
@@ -159,45 +165,54 @@ def tables_markdown(
 
 
 def plot_scenario(scenario: str, traces: dict[str, dict[str, np.ndarray]], path: Path) -> Path:
+    """The paper's figure in the project's style (`mavlink_bridge.replay.style`): one colour per
+    controller, reference dotted, t = 0 the engagement."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(3, 2, figsize=(12, 8), sharex="col")
-    for col, t_max in enumerate((6.0, None)):
-        for c, tr in traces.items():
-            t = tr["t_s"]
-            keep = t <= t_max + 1e-9 if t_max else np.ones_like(t, dtype=bool)
-            axes[0, col].plot(t[keep], tr["x_m"][keep], label=LABELS[c])
-            axes[1, col].plot(t[keep], np.degrees(tr["phi_rad"][keep]), label=LABELS[c])
-            axes[2, col].plot(t[keep], np.degrees(tr["theta_cmd_rad"][keep]), label=LABELS[c])
-        any_tr = next(iter(traces.values()))
-        keep = any_tr["t_s"] <= t_max + 1e-9 if t_max else np.ones_like(any_tr["t_s"], bool)
-        axes[0, col].plot(any_tr["t_s"][keep], any_tr["x_ref_m"][keep], "k--", lw=1, label="x ref")
-        axes[0, col].set_title("first 6 s (as in the paper)" if t_max else "whole run")
-        axes[1, col].axhspan(-5, 5, color="green", alpha=0.08)
-        # a diverging LQR loops the load over the top: clip so the others stay readable
-        peak = max(np.max(np.abs(np.degrees(tr["phi_rad"]))) for tr in traces.values())
-        lim = max(90.0, min(200.0, 1.1 * peak))
-        axes[1, col].set_ylim(-lim, lim)
-        axes[2, col].set_xlabel("t [s]")
-    axes[0, 0].set_ylabel("x [m]")
-    axes[1, 0].set_ylabel("load angle phi [deg]\n(0 = hanging; paper: 180 - phi)")
-    axes[2, 0].set_ylabel("pitch command theta [deg]")
-    for a in axes.flat:
-        a.grid(True, alpha=0.3)
-    axes[0, 1].legend(loc="best", fontsize=8)
-    fig.suptitle(f"{TABLE_TITLES[scenario].split(':')[1].strip()}: x, load angle, pitch command")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from mavlink_bridge.replay import style
+
+    with style.figure_style():
+        fig, axes = plt.subplots(3, 2, figsize=(12, 8), sharex="col")
+        for col, t_max in enumerate((6.0, None)):
+            for c, tr in traces.items():
+                t = tr["t_s"]
+                keep = t <= t_max + 1e-9 if t_max else np.ones_like(t, dtype=bool)
+                line = {"color": style.CONTROLLERS.get(c), "linewidth": 1.4}
+                axes[0, col].plot(t[keep], tr["x_m"][keep], label=LABELS[c], **line)
+                axes[1, col].plot(t[keep], np.degrees(tr["phi_rad"][keep]), label=LABELS[c], **line)
+                axes[2, col].plot(t[keep], np.degrees(tr["theta_cmd_rad"][keep]), label=LABELS[c],
+                                  **line)  # fmt: skip
+            any_tr = next(iter(traces.values()))
+            keep = any_tr["t_s"] <= t_max + 1e-9 if t_max else np.ones_like(any_tr["t_s"], bool)
+            axes[0, col].plot(any_tr["t_s"][keep], any_tr["x_ref_m"][keep], label="x reference",
+                              **style.REFERENCE_LINE)  # fmt: skip
+            axes[1, col].axhline(0.0, label="reference (hanging)", **style.REFERENCE_LINE)
+            axes[0, col].set_title("first 6 s (as in the paper)" if t_max else "whole run")
+            axes[1, col].axhspan(-5, 5, color=style.APPLIED, alpha=0.08)
+            # a diverging LQR loops the load over the top: clip so the others stay readable
+            peak = max(np.max(np.abs(np.degrees(tr["phi_rad"]))) for tr in traces.values())
+            lim = max(90.0, min(200.0, 1.1 * peak))
+            axes[1, col].set_ylim(-lim, lim)
+            axes[2, col].set_xlabel("t since engagement [s]")
+            for row in range(3):
+                style.mark_engagement(axes[row, col])
+        axes[0, 0].set_ylabel("x [m]")
+        axes[1, 0].set_ylabel("load angle phi [deg]\n(0 = hanging; paper: 180 - phi)")
+        axes[2, 0].set_ylabel("pitch command theta [deg]")
+        axes[0, 1].legend(loc="best")
+        title = TABLE_TITLES[scenario].split(":")[1].strip()
+        fig.suptitle(f"{title}: x, load angle, pitch command")
+        fig.tight_layout()
+        fig.savefig(path)
+        plt.close(fig)
     return path
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="paper_report.py",
         description="Run the paper's 3 x 3 grid (disturbance, step, damping x NMPC, MPC, LQR) "
         "and write results.json, tables.md (Tables II-IV beside the paper's values) and "
         "Figures 5-7.",

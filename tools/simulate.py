@@ -12,52 +12,66 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-
-from closed_loop import ClosedLoopResult, run_closed_loop
+from typing import TYPE_CHECKING
 
 from mavlink_bridge.exit_codes import ExitCode
 from offboard.controllers import CONTROLLER_NAMES
 from offboard.summary import format_summary
 from slung_load_model import ModelError, load_params, load_scenario, scenario_names
 
+if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
+    from .closed_loop import ClosedLoopResult, run_closed_loop
+else:  # run as a script (python tools/<name>.py) or imported by the tests
+    from closed_loop import ClosedLoopResult, run_closed_loop
 
-def plot_result(result: ClosedLoopResult, path: Path) -> Path:
+
+def plot_result(result: ClosedLoopResult, path: Path, hover_n: float | None = None) -> Path:
+    """The in-process flight in the replay plot's style (`mavlink_bridge.replay.style`): state
+    solid, commands dashed, reference dotted, t = 0 the engagement (the loop starts engaged)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    fig, ax = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    from mavlink_bridge.replay import style
+
     t = result.t_s
-    ax[0].plot(t, result.states[:, 0], label="x")
-    ax[0].plot(t, result.x_ref_m, "--", label="x ref")
-    ax[0].plot(t, result.states[:, 1], label="z")
-    ax[0].set_ylabel("position [m]")
-    ax[1].plot(t, np.degrees(result.states[:, 4]), label="phi (0 = hanging)")
-    ax[1].axhline(5, color="grey", lw=0.5)
-    ax[1].axhline(-5, color="grey", lw=0.5)
-    ax[1].set_ylabel("load angle [deg]")
-    ax[2].plot(t, np.degrees(result.theta_cmd_rad), label="theta command")
-    ax[2].plot(t, np.degrees(result.theta_rad), label="theta")
-    ax[2].set_ylabel("pitch [deg]")
-    ax[3].plot(t, result.thrust_cmd_n, label="T command")
-    ax[3].set_ylabel("thrust [N]")
-    ax[3].set_xlabel("t [s]")
-    for a in ax:
-        a.grid(True, alpha=0.3)
-        a.legend(loc="upper right", fontsize=8)
-    fig.suptitle(f"{result.scenario.name} / {result.controller} (in-process)")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    z_ref = [result.scenario.reference_at(float(ti))[1] for ti in t]
+    with style.figure_style():
+        fig, ax = plt.subplots(5, 1, figsize=(9, 10), sharex=True)
+        ax[0].plot(t, result.x_ref_m, label="x reference", **style.REFERENCE_LINE)
+        ax[0].plot(t, result.states[:, 0], label="x", **style.STATE_LINE)
+        ax[0].set_ylabel("x north [m]")
+        ax[1].plot(t, z_ref, label="z reference", **style.REFERENCE_LINE)
+        ax[1].plot(t, result.states[:, 1], label="z", **style.STATE_LINE)
+        ax[1].set_ylabel("z up [m]")
+        ax[2].axhline(0.0, label="reference (hanging)", **style.REFERENCE_LINE)
+        ax[2].plot(t, np.degrees(result.states[:, 4]), label="phi", **style.STATE_LINE)
+        ax[2].axhspan(-5, 5, color=style.APPLIED, alpha=0.08)
+        ax[2].set_ylabel("load angle [deg]")
+        ax[3].plot(t, np.degrees(result.theta_rad), label="theta", **style.STATE_LINE)
+        ax[3].plot(t, np.degrees(result.theta_cmd_rad), label="theta command",
+                   **style.SETPOINT_LINE)  # fmt: skip
+        ax[3].set_ylabel("pitch [deg]")
+        if hover_n is not None:
+            ax[4].axhline(hover_n, label="hover thrust", **style.REFERENCE_LINE)
+        ax[4].plot(t, result.thrust_cmd_n, label="thrust command", **style.SETPOINT_LINE)
+        ax[4].set_ylabel("thrust [N]")
+        ax[4].set_xlabel("t since engagement [s]")
+        for a in ax:
+            style.mark_engagement(a)
+            a.legend(loc="upper right")
+        fig.suptitle(f"{result.scenario.name} / {result.controller} (in-process)")
+        fig.tight_layout()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path)
+        plt.close(fig)
     return path
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="simulate.py",
         description="Run one scenario with one controller in process (plant physics with the "
         "inner PID at 1 kHz + the controller at --rate), as fast as the machine allows.",
     )
@@ -126,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.summary:
         print(f"summary: {summary.write(args.summary)}")
     if args.plot:
-        print(f"plot: {plot_result(result, args.plot)}")
+        print(f"plot: {plot_result(result, args.plot, params.physics.hover_thrust_n)}")
     return ExitCode.OK
 
 

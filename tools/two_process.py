@@ -22,6 +22,14 @@ from typing import IO
 from offboard.summary import RunSummary
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def work_dir() -> Path:
+    """Where the tools run their processes and put `runs/`: the repository checkout they live
+    in, else (installed, `slung-demo`) the current directory."""
+    return REPO if (REPO / "pyproject.toml").is_file() else Path.cwd()
+
+
 OFFBOARD_TIMEOUT_S = 240.0  # a bound far above a normal run (compiling the NMPC included)
 Echo = Callable[[str, str], None]  # (process name, output line)
 
@@ -51,7 +59,7 @@ class _Process:
         self.lines: list[str] = []
         self.proc = subprocess.Popen(
             [sys.executable, *args],
-            cwd=REPO,
+            cwd=work_dir(),
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,

@@ -107,6 +107,23 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="OFFBOARD.mcap",
         help="with a plant log: also draw this offboard log's predicted paths",
     )
+    anim = sub.add_parser(
+        "animate",
+        help="the flight as a GIF / MP4: side view (vehicle, rotors, cable, load, reference, "
+        "NMPC prediction) and the load angle vs time",
+    )
+    anim.add_argument("file", type=Path, help="a plant log (/sim/truth) or an offboard log")
+    anim.add_argument("--out", type=Path, required=True, metavar="F.gif|F.mp4",
+                      help="output (.gif with Pillow; .mp4 needs ffmpeg)")  # fmt: skip
+    anim.add_argument(
+        "--offboard",
+        type=Path,
+        metavar="OFFBOARD.mcap",
+        help="with a plant log: also draw this offboard log's predicted paths",
+    )
+    anim.add_argument("--fps", type=int, default=20, help="frames per second (default 20)")
+    anim.add_argument("--speed", type=float, default=1.0,
+                      help="flight seconds per second of animation (default 1)")  # fmt: skip
     return parser
 
 
@@ -216,6 +233,25 @@ def _foxglove(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _animate(args: argparse.Namespace) -> int:
+    from .animate import AnimationError, animate, check_output
+
+    if not args.fps > 0 or not args.speed > 0:
+        raise _UsageError(f"--fps and --speed must be > 0, got {args.fps}, {args.speed}")
+    try:
+        check_output(args.out)
+    except AnimationError as exc:
+        raise _UsageError(str(exc)) from None
+    result = animate(args.file, args.out, args.offboard, fps=args.fps, speed=args.speed)
+    for warning in result.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    print(
+        f"wrote {args.out}: {result.frames} frames, {result.duration_s:.1f} s of flight",
+        file=sys.stderr,
+    )
+    return EXIT_OK
+
+
 class _UsageError(Exception):
     pass
 
@@ -227,6 +263,7 @@ COMMANDS = {
     "plot": _plot,
     "foxglove": _foxglove,
     "export": _export,
+    "animate": _animate,
 }
 
 

@@ -7,6 +7,16 @@ SET_POSITION_TARGET_LOCAL_NED / POSITION_TARGET_LOCAL_NED positions.
 Each type is read from the direction that has more of it (rx in the offboard log, tx in the
 simulator's log). Time is the autopilot's clock (time_boot_ms / time_usec of the messages), so
 a lockstep or sped-up flight plots in flight time; messages without a stamp use log time.
+t = 0 is the engagement: an offboard log's first `/offboard/diagnostics` record (its
+stamp_ms), a plant log's "engaged" `/sim/events` record (its boot_ms); a log with neither
+starts at its first message.
+
+Thrust in newtons: the normalised thrust times hover_thrust_n / hover throttle (the
+thrust normalisation of docs/conventions.md), with the log's attached params.toml and its
+hover throttle (the offboard's config metadata `hover_thrust`, else a logged PARAM_VALUE of
+MPC_THR_HOVER / MOT_THST_HOVER). The reference: the mission's reference (offboard logs: in
+their mission frame, moved onto the local frame where the vehicle was at engagement; plant
+logs: the attached scenario's, as the 3-D scene draws it).
 """
 
 from __future__ import annotations
@@ -18,9 +28,13 @@ from typing import Any
 
 from slung_load_model.frames import ned_to_model, pitch_frd_to_theta, quaternion_to_theta
 
+from ..errors import FlightLogError
 from ..flight_log import FlightLog, decoded_topic
 
 LOAD_DEBUG_NAME = "LOAD"
+DIAGNOSTICS_TOPIC = "/offboard/diagnostics"
+SIM_EVENTS_TOPIC = "/sim/events"
+HOVER_PARAMS = ("MPC_THR_HOVER", "MOT_THST_HOVER")
 
 
 @dataclass(frozen=True)
@@ -44,9 +58,48 @@ class FlightSeries:
     theta_setpoint_deg: Series
     thrust: Series  # reported by the autopilot (ATTITUDE_TARGET), 0..1
     thrust_setpoint: Series  # commanded (SET_ATTITUDE_TARGET), 0..1
+    x_reference_m: Series = Series("x reference [m]", (), ())
+    z_reference_m: Series = Series("z reference [m]", (), ())
+    thrust_n: Series = Series("thrust applied [N]", (), ())  # empty without a hover throttle
+    thrust_setpoint_n: Series = Series("thrust setpoint [N]", (), ())
+    engaged: bool = False  # t = 0 is the engagement (else the first message)
+    hover_throttle: float | None = None
 
     def all(self) -> tuple[Series, ...]:
-        return tuple(self.__dict__.values())
+        return tuple(v for v in self.__dict__.values() if isinstance(v, Series))
+
+
+def engagement_s(log: FlightLog) -> float | None:
+    """The engagement on the autopilot clock [s]: an offboard log's first diagnostics record
+    (its stamp_ms), a plant log's "engaged" event (its boot_ms); None if the log has neither."""
+    for m in log.messages([DIAGNOSTICS_TOPIC]):
+        stamp = m.json().get("stamp_ms")
+        if isinstance(stamp, int | float):
+            return stamp / 1e3
+    for m in log.messages([SIM_EVENTS_TOPIC]):
+        r = m.json()
+        boot = r.get("boot_ms")
+        if r.get("kind") == "engaged" and isinstance(boot, int | float):
+            return boot / 1e3
+    return None
+
+
+def hover_throttle(log: FlightLog) -> float | None:
+    """The hover throttle the flight flew with: the offboard's configured `hover_thrust`, else
+    the first PARAM_VALUE of MPC_THR_HOVER / MOT_THST_HOVER either way on the wire."""
+    configured = log.metadata.get("config", {}).get("hover_thrust", "")
+    try:
+        if configured and 0.0 < float(configured) < 1.0:
+            return float(configured)
+    except ValueError:
+        pass
+    topics = [decoded_topic(d, "PARAM_VALUE") for d in ("rx", "tx")]
+    for message in log.messages([t for t in topics if log.counts.get(t)]):
+        r = message.json()
+        value = _finite(r.get("param_value"))
+        if r.get("param_id") in HOVER_PARAMS and value is not None and 0.0 < value < 1.0:
+            return value
+    return None
 
 
 def _finite(value: Any) -> float | None:
@@ -140,7 +193,20 @@ def extract_flight(log: FlightLog) -> FlightSeries:
     t_cmd, (theta_sp, thrust_sp) = _collect(log, ("SET_ATTITUDE_TARGET",), _attitude_setpoint, 2)
     t_thr, (thrust,) = _collect(log, ("ATTITUDE_TARGET",), _thrust, 1)
     firsts = [ts[0] for ts in (t_pos, t_sp, t_att, t_load, t_cmd, t_thr) if ts]
-    o = min(firsts) if firsts else 0.0
+    engaged = engagement_s(log)
+    o = engaged if engaged is not None else (min(firsts) if firsts else 0.0)
+    hover = hover_throttle(log)
+    hover_n = None if hover is None else _hover_thrust_n(log)
+    newtons = None if hover is None or hover_n is None else hover_n / hover
+    x_ref, z_ref = _reference(log, o, _series("", t_pos, x, o), _series("", t_pos, z, o))
+
+    def scaled(label: str, series: Series) -> Series:
+        if newtons is None:
+            return Series(label, (), ())
+        return Series(label, series.t_s, tuple(v * newtons for v in series.values))
+
+    thrust_series = _series("thrust (autopilot) [0..1]", t_thr, thrust, o)
+    thrust_sp_series = _series("thrust setpoint [0..1]", t_cmd, thrust_sp, o)
     return FlightSeries(
         x_m=_series("x (north) [m]", t_pos, x, o),
         z_m=_series("z (up) [m]", t_pos, z, o),
@@ -149,6 +215,48 @@ def extract_flight(log: FlightLog) -> FlightSeries:
         phi_deg=_series("load angle phi [deg]", t_load, phi, o),
         theta_deg=_series("theta (-pitch) [deg]", t_att, theta, o),
         theta_setpoint_deg=_series("theta setpoint [deg]", t_cmd, theta_sp, o),
-        thrust=_series("thrust (autopilot) [0..1]", t_thr, thrust, o),
-        thrust_setpoint=_series("thrust setpoint [0..1]", t_cmd, thrust_sp, o),
+        thrust=thrust_series,
+        thrust_setpoint=thrust_sp_series,
+        x_reference_m=x_ref,
+        z_reference_m=z_ref,
+        thrust_n=scaled("thrust applied (autopilot) [N]", thrust_series),
+        thrust_setpoint_n=scaled("thrust setpoint [N]", thrust_sp_series),
+        engaged=engaged is not None,
+        hover_throttle=hover,
+    )
+
+
+def _hover_thrust_n(log: FlightLog) -> float | None:
+    from ..foxglove.sources import log_params
+
+    try:
+        return log_params(log, []).physics.hover_thrust_n
+    except FlightLogError:  # an unusable params.toml: no newtons
+        return None
+
+
+def _reference(log: FlightLog, origin_s: float, x: Series, z: Series) -> tuple[Series, Series]:
+    """The mission reference against the plot's time, in the frame of the plotted position."""
+    from ..foxglove.sources import scene_inputs
+
+    empty = (Series("x reference [m]", (), ()), Series("z reference [m]", (), ()))
+    if not (log.counts.get(DIAGNOSTICS_TOPIC) or log.counts.get("/sim/truth")):
+        return empty
+    try:
+        inputs = scene_inputs(log)
+    except FlightLogError:
+        return empty
+    refs = [r for r in inputs.references if r.stamp.boot_s is not None]
+    if not refs:
+        return empty
+    dx = dz = 0.0
+    if not log.counts.get("/sim/truth") and inputs.vehicle and len(x) and len(z):
+        # offboard: the mission frame -> the local frame of LOCAL_POSITION_NED at engagement
+        first = inputs.vehicle[0]
+        i = min(range(len(x)), key=lambda k: abs(x.t_s[k]))
+        dx, dz = x.values[i] - first.x_m, z.values[min(i, len(z) - 1)] - first.z_m
+    t = tuple(r.stamp.boot_s - origin_s for r in refs if r.stamp.boot_s is not None)
+    return (
+        Series("x reference [m]", t, tuple(r.x_m + dx for r in refs)),
+        Series("z reference [m]", t, tuple(r.z_m + dz for r in refs)),
     )

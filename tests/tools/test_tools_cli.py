@@ -8,6 +8,7 @@ from pathlib import Path
 import demo
 import pytest
 import simulate
+from PIL import Image
 
 from mavlink_bridge.exit_codes import ExitCode
 from offboard.summary import RunSummary
@@ -19,14 +20,16 @@ def test_demo_flies_and_leaves_summary_logs_and_plot(
 ) -> None:
     assert demo.main(["--duration", "4", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "=== demo summary ===" in out and "plot:" in out
+    assert "=== demo summary ===" in out and "plot:" in out and "animation:" in out
     summary = json.loads((tmp_path / "summary.json").read_text())
     RunSummary.from_dict(summary)
     assert summary["scenario"] == "damping" and summary["controller"] == "nmpc"
     assert summary["duration_s"] == pytest.approx(4.0)
     assert summary["solver"]["failures"] == 0
-    for name in ("offboard.mcap", "plant.mcap", "flight.png"):
+    for name in ("offboard.mcap", "plant.mcap", "flight.png", "flight.gif"):
         assert (tmp_path / name).stat().st_size > 1000, name
+    with Image.open(tmp_path / "flight.gif") as gif:
+        assert gif.n_frames >= 4 * demo.DEMO_GIF_FPS  # at least the 4 s flown, at 10 fps
 
 
 def test_simulate_writes_summary_and_plot(tmp_path: Path) -> None:
