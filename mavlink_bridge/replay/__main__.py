@@ -66,9 +66,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_clock(dump)
     _add_window(dump)
 
-    export = sub.add_parser("export", help="the MAVLink traffic as a .tlog (MAVProxy, QGC)")
+    export = sub.add_parser(
+        "export", help="the MAVLink traffic as a .tlog (MAVProxy, QGC), or a Parquet table"
+    )
     export.add_argument("file", type=Path)
-    export.add_argument("--tlog", type=Path, required=True, metavar="OUT.tlog")
+    target = export.add_mutually_exclusive_group(required=True)
+    target.add_argument("--tlog", type=Path, metavar="OUT.tlog", help="raw packets, pymavlink tlog")
+    target.add_argument("--parquet", type=Path, metavar="OUT.parquet",
+                        help="decoded channels as the CSV's table (needs pyarrow)")  # fmt: skip
+    export.add_argument("--type", dest="types", nargs="+", action="extend", metavar="T",
+                        help="Parquet: message types (default: every channel)")  # fmt: skip
+    export.add_argument("--topic", dest="topics", nargs="+", action="extend", metavar="TOPIC",
+                        help="Parquet: channels by topic")  # fmt: skip
     export.add_argument("--direction", choices=DIRECTION_CHOICES, default="both")
     _add_clock(export)
     _add_window(export)
@@ -175,6 +184,14 @@ def _export(args: argparse.Namespace) -> int:
     from .tlog import export_tlog
 
     log = _open(args.file)
+    if args.parquet is not None:
+        from .parquet import export_parquet
+
+        selected = json_topics(log, args.types, args.topics, directions(args.direction))
+        retime, window = _clock(log, args)
+        rows = export_parquet(log, selected, args.parquet, window, retime)
+        print(f"wrote {args.parquet}: {rows} rows ({args.clock} clock)", file=sys.stderr)
+        return EXIT_OK
     topics = raw_topics(log, directions(args.direction), include_bad=False)
     if not sum(log.counts.get(t, 0) for t in topics):
         raise FlightLogError(f"{args.file}: no raw {args.direction} packets to export")

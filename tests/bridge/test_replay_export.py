@@ -231,3 +231,25 @@ def test_send_paces_by_the_simulation_clock(
     assert main(args) == EXIT_OK
     # 1 s of the flight: 50 bundles of 4, and the heartbeat + SYS_STATUS at 0 s and at 1 s
     assert f"sent {4 * 50 + 2 * 2} packets" in capsys.readouterr().err
+
+
+def test_export_parquet_holds_the_csv_dumps_table(
+    log_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pq = pytest.importorskip("pyarrow.parquet")  # a test dependency; optional for users
+    out = tmp_path / "run.parquet"
+    assert main(["export", str(log_path), "--parquet", str(out)]) == EXIT_OK
+    capsys.readouterr()
+    assert main(["dump", str(log_path), "--format", "csv"]) == EXIT_OK
+    rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
+    table = pq.read_table(out)
+    assert table.num_rows == len(rows) > 0
+    assert table.column_names == list(rows[0].keys())
+    columns = table.to_pydict()
+    assert Counter(columns["log_topic"]) == Counter(r["log_topic"] for r in rows)
+    truth = [i for i, t in enumerate(columns["log_topic"]) if t == "/sim/truth"]
+    assert [columns["x_m"][i] for i in truth] == [float(rows[i]["x_m"]) for i in truth]
+    heartbeat = [i for i, t in enumerate(columns["log_type"]) if t == "HEARTBEAT"]
+    # HEARTBEAT's own `type` keeps its column: the vehicle's quadrotor (2), the companion's 18
+    kinds = {(columns["hdr_src_component"][i], columns["type"][i]) for i in heartbeat}
+    assert kinds == {(1, 2), (191, 18)}
