@@ -75,17 +75,19 @@ class PredictiveController:
     def step(
         self, t_s: float, x: FloatArray, ref: Reference, theta_rad: float | None = None
     ) -> ControlOutput:
+        t = math.nan  # a time that is not a number at all counts as a non-finite one
         theta_now = 0.0
         try:
-            theta_now = self._pitch_now(float(t_s), theta_rad)
+            t = float(t_s)
+            theta_now = self._pitch_now(t, theta_rad)
             xv = np.asarray(x, dtype=float).reshape(NX)
-            out = self._solve_step(float(t_s), xv, ref, theta_now)
+            out = self._solve_step(t, xv, ref, theta_now)
         except Exception as exc:  # the last line of defence: a control step never raises
             out = self._fallback(
-                t_s, x, ref, SolveStatus.SOLVER_ERROR, 0.0, 0, f"{type(exc).__name__}: {exc}"
+                t, x, ref, SolveStatus.SOLVER_ERROR, 0.0, 0, f"{type(exc).__name__}: {exc}"
             )
-        if self.ocp.attitude_lag and math.isfinite(t_s) and math.isfinite(theta_now):
-            self._last_cmd = (float(t_s), out.command.theta_rad, theta_now)
+        if self.ocp.attitude_lag and math.isfinite(t) and math.isfinite(theta_now):
+            self._last_cmd = (t, out.command.theta_rad, theta_now)
         return out
 
     # --- the attitude-lag state (only with [mpc] attitude_lag_s > 0) -----------------------
