@@ -25,6 +25,7 @@ the autopilot's own recent reasons.
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -262,11 +263,13 @@ class ControlLoop:
         return ""
 
     def _warn_transition(self, problem: str) -> None:
-        if problem and problem != self._hold_reason:
+        # Warned once per kind of problem: the ages in the text change every cycle.
+        kind = re.sub(r"\d+\.\d+", "#", problem)
+        if kind and kind != self._hold_reason:
             self.say(f"warning: {problem} at t={self.t_s:.2f} s: safe hold (level, hover thrust)")
-        elif not problem and self._hold_reason:
+        elif not kind and self._hold_reason:
             self.say(f"telemetry usable again at t={self.t_s:.2f} s: resuming control")
-        self._hold_reason = problem
+        self._hold_reason = kind
 
     def _count_solve(self, out: ControlOutput) -> None:
         d = out.diagnostics
