@@ -97,3 +97,25 @@ def test_bad_scenario_is_explained(tmp_path: Path) -> None:
     )
     with pytest.raises(ConfigError, match=r"phi_rad.*allowed keys are.*phi_deg"):
         load_scenario(p)
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"\xff\xfe[physics]\n", "not UTF-8 text"),
+        (b"[physics\n", "not valid TOML"),
+    ],
+)
+def test_an_unreadable_params_file_is_a_config_error_naming_it(
+    tmp_path: Path, content: bytes, message: str
+) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(content)
+    with pytest.raises(ConfigError, match=message) as info:
+        load_params(bad)
+    assert str(bad) in str(info.value)
+
+
+def test_a_directory_given_as_a_params_file_is_a_config_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="is a directory"):
+        load_params(tmp_path)
