@@ -12,17 +12,14 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
-import threading
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
 from controller_support import compiled_controller
 from fake_autopilot import FakeAutopilot, free_udp_port
+from processes import Proc, offboard_args
 
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.modes import Flavour, FlightMode, wire_mode
@@ -30,7 +27,6 @@ from offboard.app import Terminated, _sigterm_raises
 from offboard.controller_api import Reference, SolveStatus
 from slung_load_model import Params, state
 
-REPO = Path(__file__).resolve().parents[2]
 LOITER = wire_mode(Flavour.PX4, FlightMode.LOITER).custom_mode
 OFFBOARD = wire_mode(Flavour.PX4, FlightMode.OFFBOARD).custom_mode
 
@@ -70,45 +66,6 @@ def test_a_signal_inside_an_nmpc_solve_is_not_swallowed(
 
 
 # -- the process ------------------------------------------------------------------------------
-class _Offboard:
-    def __init__(self, port: int, *extra: str) -> None:
-        self.lines: list[str] = []
-        self.p = subprocess.Popen(
-            [sys.executable, "-m", "offboard", "--connect", f"udpin:127.0.0.1:{port}", *extra],
-            cwd=REPO, env={**os.environ, "PYTHONUNBUFFERED": "1"}, text=True,
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        )  # fmt: skip
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.p.stdout is not None
-        for line in self.p.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    @property
-    def text(self) -> str:
-        return "\n".join(self.lines)
-
-    def wait_for(self, needle: str, timeout_s: float = 90.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and self.p.poll() is None:
-            if any(needle in line for line in self.lines):
-                return
-            time.sleep(0.01)
-        raise AssertionError(f"no {needle!r} from the offboard:\n{self.text}")
-
-    def finish(self, timeout_s: float = 30.0) -> int:
-        try:
-            rc = self.p.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            self.p.kill()
-            self.p.wait(5.0)
-            raise AssertionError(f"the offboard did not exit:\n{self.text}") from None
-        self._reader.join(5.0)
-        return rc
-
-
 @pytest.fixture
 def fake_px4() -> Iterator[FakeAutopilot]:
     fake = FakeAutopilot(free_udp_port(), phi_rad=0.2)
@@ -134,15 +91,14 @@ pytestmark = pytest.mark.slow
 def test_a_signal_mid_flight_with_the_nmpc_hands_back_and_exits_ok(
     fake_px4: FakeAutopilot, signum: int
 ) -> None:
-    off = _Offboard(fake_px4.port, "--controller", "nmpc", "--reference", "0,0")
+    off = Proc(offboard_args(fake_px4.port, "nmpc", "--reference", "0,0"))
     try:
-        off.wait_for("flying")
+        assert off.wait_for("flying", 90.0), off.text
         _wait(lambda: sum(s.engaged for s in fake_px4.setpoints) >= 25, "25 engaged setpoints")
         off.p.send_signal(signum)
-        rc = off.finish()
+        rc = off.wait(30.0)
     finally:
-        if off.p.poll() is None:
-            off.p.kill()
+        off.stop()
     assert rc == ExitCode.OK, off.text
     assert "interrupted: handing the vehicle back" in off.text
     assert "handed back: AUTO.LOITER" in off.text
@@ -158,15 +114,14 @@ def test_a_signal_while_the_offboard_switch_is_unacknowledged_still_hands_back(
     ours, so the interrupted process hands it back before it exits."""
     fake = FakeAutopilot(free_udp_port(), ack_delay_s=1.5, armed=True)
     fake.start()
-    off = _Offboard(fake.port, "--controller", "lqr", "--reference", "0,0")
+    off = Proc(offboard_args(fake.port, "lqr", "--reference", "0,0"))
     try:
-        off.wait_for("switching to OFFBOARD")
+        assert off.wait_for("switching to OFFBOARD", 90.0), off.text
         _wait(lambda: fake.custom_mode == OFFBOARD, "the switch to reach the fake")
         off.p.send_signal(signum)
-        rc = off.finish()
+        rc = off.wait(30.0)
     finally:
-        if off.p.poll() is None:
-            off.p.kill()
+        off.stop()
         fake.stop()
     assert "interrupted before the flight began" in off.text
     assert "handing the vehicle back" in off.text and "handed back: AUTO.LOITER" in off.text
@@ -178,16 +133,15 @@ def test_a_signal_while_the_offboard_switch_is_unacknowledged_still_hands_back(
 def test_a_signal_during_the_hand_back_says_take_over_and_exits_engage(signum: int) -> None:
     fake = FakeAutopilot(free_udp_port(), lockstep=True, phi_rad=0.2)
     fake.start()
-    off = _Offboard(fake.port, "--controller", "lqr", "--reference", "0,0", "--duration", "1")
+    off = Proc(offboard_args(fake.port, "lqr", "--reference", "0,0", "--duration", "1"))
     try:
-        off.wait_for("flying")
+        assert off.wait_for("flying", 90.0), off.text
         fake.ack_delay_s = 5.0  # the hand-back's ACK will be late: the signal lands in the wait
-        off.wait_for("handing the vehicle back")
+        assert off.wait_for("handing the vehicle back", 90.0), off.text
         off.p.send_signal(signum)
-        rc = off.finish()
+        rc = off.wait(30.0)
     finally:
-        if off.p.poll() is None:
-            off.p.kill()
+        off.stop()
         fake.stop()
     assert rc == ExitCode.ENGAGE, off.text
     assert "interrupted before the vehicle was handed back: take over with the RC now" in off.text
