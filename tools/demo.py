@@ -59,82 +59,44 @@ def main(argv: list[str] | None = None) -> int:
     if flight.returncode != 0 or flight.summary is None:
         print(f"demo: the offboard process failed (status {flight.returncode}); see above")
         return flight.returncode or ExitCode.FAILED
-    plot_path = out / "flight.png"
-    plot = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "mavlink_bridge.replay",
-            "plot",
-            str(flight.offboard_log),
-            "-o",
-            str(plot_path),
-        ],
-        cwd=work_dir(),
-        capture_output=True,
-        text=True,
-        timeout=120,
+    plot_path, scene_path, gif_path = (
+        out / "flight.png",
+        out / "flight.foxglove.mcap",
+        out / "flight.gif",
     )
-    scene_path = out / "flight.foxglove.mcap"
-    scene = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "mavlink_bridge.replay",
-            "foxglove",
-            str(flight.plant_log),
-            "--offboard",
-            str(flight.offboard_log),
-            "--out",
-            str(scene_path),
-        ],
-        cwd=work_dir(),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    gif_path = out / "flight.gif"
-    gif = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "mavlink_bridge.replay",
-            "animate",
-            str(flight.plant_log),
-            "--offboard",
-            str(flight.offboard_log),
-            "--out",
-            str(gif_path),
-            "--fps",
-            str(DEMO_GIF_FPS),
-        ],
-        cwd=work_dir(),
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    logs = [str(flight.plant_log), "--offboard", str(flight.offboard_log)]
+    plot = _replay(["plot", str(flight.offboard_log), "-o", str(plot_path)], 120)
+    scene = _replay(["foxglove", *logs, "--out", str(scene_path)], 120)
+    gif = _replay(["animate", *logs, "--out", str(gif_path), "--fps", str(DEMO_GIF_FPS)], 300)
     summary = flight.summary
     print("\n=== demo summary ===")
     print(summary.to_json(), end="")
     print(f"wall time: {flight.wall_s:.1f} s for {summary.duration_s:.1f} s of flight ({mode})")
     print(f"flight logs: {flight.offboard_log}")
     print(f"             {flight.plant_log}")
-    if plot.returncode == 0 and plot_path.exists():
-        print(f"plot:        {plot_path}")
-    else:
-        print(f"plot failed: {plot.stderr.strip() or plot.stdout.strip()}")
-        return ExitCode.FAILED
-    if scene.returncode == 0 and scene_path.exists():
-        print(f"3-D view:    {scene_path} (Foxglove; layout docs/foxglove-layout.json)")
-    else:
-        print(f"3-D view failed: {scene.stderr.strip() or scene.stdout.strip()}")
-        return ExitCode.FAILED
-    if gif.returncode == 0 and gif_path.exists():
-        print(f"animation:   {gif_path}")
-    else:
-        print(f"animation failed: {gif.stderr.strip() or gif.stdout.strip()}")
-        return ExitCode.FAILED
+    outputs = (
+        ("plot:        ", "plot", plot, plot_path, ""),
+        (
+            "3-D view:    ",
+            "3-D view",
+            scene,
+            scene_path,
+            " (Foxglove; layout docs/foxglove-layout.json)",
+        ),
+        ("animation:   ", "animation", gif, gif_path, ""),
+    )
+    for label, name, run, path, note in outputs:
+        if run.returncode != 0 or not path.exists():
+            print(f"{name} failed: {run.stderr.strip() or run.stdout.strip()}")
+            return ExitCode.FAILED
+        print(f"{label}{path}{note}")
     return ExitCode.OK
+
+
+def _replay(args: list[str], timeout_s: float) -> subprocess.CompletedProcess[str]:
+    """`slung-replay ARGS` in a child process (its output kept for the error message)."""
+    cmd = [sys.executable, "-m", "mavlink_bridge.replay", *args]
+    return subprocess.run(cmd, cwd=work_dir(), capture_output=True, text=True, timeout=timeout_s)
 
 
 if __name__ == "__main__":
