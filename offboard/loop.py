@@ -264,7 +264,7 @@ class ControlLoop:
 
     def _warn_transition(self, problem: str) -> None:
         # Warned once per kind of problem: the ages in the text change every cycle.
-        kind = re.sub(r"\d+\.\d+", "#", problem)
+        kind = re.sub(r"\d+\.\d+", "#", problem) if problem else ""
         if kind and kind != self._hold_reason:
             self.say(f"warning: {problem} at t={self.t_s:.2f} s: safe hold (level, hover thrust)")
         elif not kind and self._hold_reason:
