@@ -3,11 +3,20 @@
 URLs are pymavlink's: ``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT`` (send to),
 ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, or a serial device (``/dev/ttyUSB0[,BAUD]``).
 The same interface serves a live link and a replayed log (see `replay`).
+
+Who is talking (docs/security.md): a ``udpin`` socket is bound exclusively (pymavlink sets
+SO_REUSEADDR, which lets a second process bind the same port and receive its traffic; here a
+second bind fails with "port in use by another process"); on UDP every received message
+carries the address of the datagram it came from (`source_of`), and `pin_peer` sends from
+then on to that one address only (pymavlink's udpin answers every address that ever sent).
+With a `SigningSession` every frame sent is signed and every frame received must be signed
+with the same key; the refused ones are counted by reason in `stats`.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import select
 import socket
 import time
@@ -17,6 +26,7 @@ from typing import Any, Literal, Protocol
 
 from .dialect import mavlink, mavutil
 from .errors import LinkError
+from .signing import Signer, SigningSession, Verdict
 
 Direction = Literal["rx", "tx"]
 MAVLINK_V1_MAGIC = 0xFE
@@ -34,6 +44,26 @@ class LinkStats:
     rx_bad: int = 0  # garbage, bad CRC, truncated frames (pymavlink BAD_DATA)
     rx_mavlink1: int = 0
     tx_packets: int = 0
+    rx_unsigned: int = 0  # with signing: refused, no signature (or MAVLink 1)
+    rx_bad_signature: int = 0  # with signing: refused, signed with another key or altered
+    rx_replayed: int = 0  # with signing: refused, a timestamp already used (a replay)
+
+    @property
+    def rx_refused(self) -> int:
+        """Frames refused by the signing check, whatever the reason."""
+        return self.rx_unsigned + self.rx_bad_signature + self.rx_replayed
+
+    def add(self, other: LinkStats) -> None:
+        for name in (
+            "rx_packets", "rx_bad", "rx_mavlink1", "tx_packets",
+            "rx_unsigned", "rx_bad_signature", "rx_replayed",
+        ):  # fmt: skip
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+
+
+Address = tuple[str, int]
+_SOURCE_ATTR = "_slung_source_address"
+PORT_IN_USE = "port in use by another process"
 
 
 class MavLink:
@@ -52,12 +82,17 @@ class MavLink:
         source_component: int,
         log: PacketLog | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
+        signing: SigningSession | None = None,
+        link_id: int = 0,
     ) -> None:
         self.url = url
         self.log = log
         self._clock_ns = clock_ns
         self.stats = LinkStats()
+        self._pinned: Address | None = None
+        self._rx_address: Address | None = None
         _check_host(url)
+        _check_udpin_free(url)
         try:
             self.conn = mavutil.mavlink_connection(
                 url,
@@ -74,26 +109,89 @@ class MavLink:
             ) from exc
         self.conn.mav.robust_parsing = True
         self.mav: mavlink.MAVLink = self.conn.mav
+        self._udp_socket: socket.socket | None = getattr(self.conn, "port", None)
+        if not isinstance(self._udp_socket, socket.socket):
+            self._udp_socket = None
+        if self._udp_socket is not None:
+            if getattr(self.conn, "udp_server", False):
+                # bound: from now on no other socket can bind this port (see module docstring)
+                self._udp_socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
+            self.conn.recv = self._recv_datagram  # remembers each datagram's sender
+        self.signing = signing
+        self.signer: Signer | None = None
+        if signing is not None:
+            self.signer = signing.signer(link_id)
+            self.signer.attach(self.conn.mav)
+
+    # -- who is talking ----------------------------------------------------------------------
+    def _recv_datagram(self, n: int | None = None) -> bytes:
+        """pymavlink's UDP receive, keeping the sender: one datagram's bytes are never
+        parsed together with another sender's (a partial frame left by one is dropped)."""
+        sock = self._udp_socket
+        assert sock is not None
+        try:
+            data, address = sock.recvfrom(65535)
+        except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+            return b""
+        address = (str(address[0]), int(address[1]))
+        mav = self.conn.mav
+        if address != self._rx_address and mav.buf_len() > 0:
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        self._rx_address = address
+        if self.conn.udp_server and self._pinned is None:
+            self.conn.clients.add(address)
+            self.conn.clients_last_alive[address] = time.time()
+        return data
+
+    @staticmethod
+    def source_of(msg: Any) -> Address | None:
+        """The (host, port) a message came from (UDP links), None where there is none."""
+        address = getattr(msg, _SOURCE_ATTR, None)
+        return address if isinstance(address, tuple) else None
+
+    def pin_peer(self, address: Address | None) -> None:
+        """Send to `address` only from now on (a udpin link's engaged peer)."""
+        self._pinned = address
+        if address is not None and getattr(self.conn, "udp_server", False):
+            self.conn.clients = {address}
+            self.conn.clients_last_alive = {address: time.time()}
+
+    @property
+    def pinned_peer(self) -> Address | None:
+        return self._pinned
 
     # -- sending -----------------------------------------------------------------------------
     def send(self, msg: Any) -> bytes:
         """Encode and send one message (MAVLink 2, this link's system/component ids)."""
         mav = self.conn.mav
+        if self.signer is not None:
+            self.signer.before_send()
         buf = bytes(msg.pack(mav))
         mav.seq = (mav.seq + 1) % 256
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(buf)
         if self.log is not None:
             self.log.packet("tx", buf, self._clock_ns(), msg)
-        self.conn.write(buf)
+        self._write(buf)
         self.stats.tx_packets += 1
+        if self.signing is not None:
+            self.signing.save_if_due()
         return buf
+
+    def _write(self, buf: bytes) -> None:
+        if self._pinned is not None and self._udp_socket is not None:
+            with contextlib.suppress(OSError):
+                self._udp_socket.sendto(buf, self._pinned)
+            return
+        self.conn.write(buf)
 
     def send_raw(self, data: bytes) -> None:
         """Send bytes as they are (used by replay); logged as tx without a decoded message."""
         if self.log is not None:
             self.log.packet("tx", data, self._clock_ns(), None)
-        self.conn.write(data)
+        self._write(data)
         self.stats.tx_packets += 1
 
     # -- receiving ---------------------------------------------------------------------------
@@ -118,7 +216,7 @@ class MavLink:
             frames += 1
             t_ns = self._clock_ns()
             if msg.get_type() == "BAD_DATA":
-                self.stats.rx_bad += 1
+                self._count_bad(msg)
                 if self.log is not None:
                     self.log.packet("rx", bytes(msg.data), t_ns, None)
                 continue
@@ -128,8 +226,22 @@ class MavLink:
                 self.stats.rx_mavlink1 += 1
             if self.log is not None:
                 self.log.packet("rx", raw, t_ns, msg)
+            if self._rx_address is not None:
+                setattr(msg, _SOURCE_ATTR, self._rx_address)
             out.append(msg)
         return out
+
+    def _count_bad(self, msg: Any) -> None:
+        if self.signer is None or getattr(msg, "reason", "") != "Invalid signature":
+            self.stats.rx_bad += 1
+            return
+        verdict = self.signer.take_verdict()
+        if verdict is Verdict.REPLAYED:
+            self.stats.rx_replayed += 1
+        elif verdict is Verdict.BAD_SIGNATURE:
+            self.stats.rx_bad_signature += 1
+        else:
+            self.stats.rx_unsigned += 1
 
     def _wait_readable(self, timeout_s: float) -> None:
         fd = getattr(self.conn, "fd", None)
@@ -145,8 +257,12 @@ class MavLink:
         return getattr(self.conn, "fd", None)
 
     def close(self) -> None:
-        with contextlib.suppress(OSError):
-            self.conn.close()
+        try:
+            if self.signing is not None:
+                self.signing.save()
+        finally:
+            with contextlib.suppress(OSError):
+                self.conn.close()
 
 
 _NETWORK_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:")
@@ -166,3 +282,28 @@ def _check_host(url: str) -> None:
             f"cannot resolve the host {host!r} of MAVLink link {url!r} ({exc}); use an IP "
             "address such as 127.0.0.1 or a name this machine can resolve"
         ) from None
+
+
+def _check_udpin_free(url: str) -> None:
+    """A udpin port another socket holds (with or without SO_REUSEADDR) is refused."""
+    if not url.startswith("udpin:"):
+        return
+    host, _, port = url[len("udpin:") :].rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        return  # pymavlink's own error names the URL
+    if not 0 <= number <= 65535:
+        raise LinkError(f"MAVLink link {url!r}: port {number} is not in 0..65535")
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host or "0.0.0.0", number))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise LinkError(
+                f"cannot listen on {url!r}: {PORT_IN_USE} (another offboard process or "
+                "ground station is bound to it; stop it or choose another port)"
+            ) from None
+        raise LinkError(f"cannot listen on {url!r}: {exc.strerror}") from None
+    finally:
+        probe.close()

@@ -6,6 +6,9 @@ computer, 14550 for a ground station), each its own `MavLink` with its own seque
 message came from. The flight log records every packet received on any link and every
 answer, but a broadcast only as the primary link (index 0) sent it, so a log of a
 one-link run and of a several-link run read the same.
+
+With a `SigningSession` every link signs (link id = its index, as the spec keys a sender's
+streams by link) and refuses what is not signed with the key.
 """
 
 from __future__ import annotations
@@ -15,7 +18,8 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from .link import Direction, LinkStats, MavLink, PacketLog
+from .link import Address, Direction, LinkStats, MavLink, PacketLog
+from .signing import SigningSession
 
 
 class _GatedLog:
@@ -38,6 +42,7 @@ class MultiLink:
         source_system: int,
         source_component: int,
         log: PacketLog | None = None,
+        signing: SigningSession | None = None,
     ) -> None:
         if not urls:
             raise ValueError("at least one link URL is needed")
@@ -55,6 +60,8 @@ class MultiLink:
                         source_system=source_system,
                         source_component=source_component,
                         log=link_log,
+                        signing=signing,
+                        link_id=i,
                     )
                 )
         except BaseException:
@@ -74,11 +81,18 @@ class MultiLink:
     def stats(self) -> LinkStats:
         total = LinkStats()
         for link in self.links:
-            total.rx_packets += link.stats.rx_packets
-            total.rx_bad += link.stats.rx_bad
-            total.rx_mavlink1 += link.stats.rx_mavlink1
-            total.tx_packets += link.stats.tx_packets
+            total.add(link.stats)
         return total
+
+    @staticmethod
+    def source_of(msg: Any) -> Address | None:
+        """The (host, port) a message came from (UDP links), None where there is none."""
+        return MavLink.source_of(msg)
+
+    @staticmethod
+    def sender_of(msg: Any) -> tuple[Address | None, int, int]:
+        """Who sent a message: (host, port) or None, system id, component id."""
+        return MavLink.source_of(msg), int(msg.get_srcSystem()), int(msg.get_srcComponent())
 
     def send(self, msg: Any) -> None:
         """To every link; logged once (the primary link's copy)."""

@@ -21,6 +21,14 @@ keep-alive setpoint follows the receipt of an ACK within the same `pump()`: in l
 caller turns it off on the ACK and the plant's first engaged bundle is answered by the
 controller only.
 
+**Only the vehicle talks.** The first heartbeat of the target system that `wait_for_vehicle`
+sees locks the client onto that sender (its address on UDP, and its system id): from then
+on messages from any other address or system are dropped before decoding, counted and
+announced (rate-limited), and the link sends to the locked address only. A watched safety
+parameter (`SAFETY_PARAMS`) whose value the vehicle announces changed (PARAM_VALUE, as PX4
+sends on a change) without this process having asked is reported (`param_changes`, and as
+a notice). See docs/security.md.
+
 The heartbeat is not awaited: PX4 sends it at 1 Hz, and a second without setpoints is already
 a failsafe. The control loop checks the heartbeats received after the ACK instead
 (`engagement`, `heartbeats_after`). Every refusal or timeout raises `EngagementError` with a
@@ -32,7 +40,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -71,6 +79,13 @@ STREAM_GAP_S = 0.5  # PX4's "faster than 2 Hz": a longer gap restarts its stream
 REASON_WINDOW_S = 3.0  # the autopilot's messages this recent explain a refusal or a failsafe
 REASON_SETTLE_S = 0.3  # texts often arrive just after the refusing ACK: listen this long
 WARNING_LEVEL = 4  # syslog / MAV_SEVERITY warning: this or worse is a reason
+ANNOUNCE_EVERY_S = 5.0  # strangers and refused (unsigned) frames: one warning per this
+# Parameters that change how the vehicle flies or fails safe: a change is reported.
+SAFETY_PARAMS = frozenset({
+    "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MPC_THR_HOVER", "SIM_STEP_HZ", "SIM_LOCKSTEP",
+    "SIM_SPEED", "MOT_THST_HOVER", "GUID_OPTIONS", "GUID_TIMEOUT", "WPNAV_SPEED_UP",
+    "WPNAV_SPEED_DN",
+})  # fmt: skip
 
 
 class EngagementError(BridgeError):
@@ -125,6 +140,32 @@ class Engagement:
     target: str  # OFFBOARD / GUIDED_NOGPS
 
 
+@dataclass(frozen=True)
+class VehicleLock:
+    """The one sender this client listens to: its address (None on serial / TCP) and system."""
+
+    address: tuple[str, int] | None
+    system: int
+
+    def describe(self) -> str:
+        where = "" if self.address is None else f" at {self.address[0]}:{self.address[1]}"
+        return f"system {self.system}{where}"
+
+
+@dataclass(frozen=True)
+class ParamChange:
+    """A safety parameter the vehicle announced with a new value nobody here asked for."""
+
+    wall_s: float
+    name: str
+    old_value: float | None  # None: its value was not known before
+    new_value: float
+
+    def describe(self) -> str:
+        old = "?" if self.old_value is None else f"{self.old_value:g}"
+        return f"{self.name} changed from {old} to {self.new_value:g} (not by this process)"
+
+
 class VehicleClient:
     """One autopilot over one link (see module docstring)."""
 
@@ -173,6 +214,14 @@ class VehicleClient:
         self._keepalive_on = False
         self._last_setpoint_s = -math.inf
         self._stream_start_s = math.inf
+        self.lock: VehicleLock | None = None
+        self._heartbeat_source: VehicleLock | None = None
+        self.strangers: Counter[str] = Counter()  # messages ignored, by sender
+        self._stranger_said_s: dict[str, float] = {}
+        self._asking: set[str] = set()  # parameters being read or set by this process
+        self.param_changes: list[ParamChange] = []
+        self._refused_said = 0
+        self._refused_said_s = -math.inf
 
     # -- receiving ---------------------------------------------------------------------------
     def pump(self, timeout_s: float = 0.0) -> int:
@@ -183,6 +232,10 @@ class VehicleClient:
             timeout_s = min(timeout_s, max(0.0, self._keepalive_due_s() - self._now()))
         n = 0
         for msg in self.link.poll(timeout_s):
+            sender = self._sender(msg)
+            if self.lock is not None and sender != self.lock:
+                self._ignore_stranger(sender, msg)
+                continue
             rec = self.decoder.decode(msg)
             if rec is None:
                 continue
@@ -192,14 +245,78 @@ class VehicleClient:
                 self.bundles.append(ReceivedBundle(rec, self._now(), self.rx_seq))
                 n += 1
             else:
+                heartbeats = self.heartbeats_received
                 self._take(rec)
+                if self.heartbeats_received > heartbeats and self.lock is None:
+                    self._heartbeat_source = sender
+        self._say_refused_frames()
         return n
+
+    # -- who is talking ----------------------------------------------------------------------
+    def _sender(self, msg: Any) -> VehicleLock:
+        source_of = getattr(self.link, "source_of", None)
+        address = source_of(msg) if source_of is not None else None
+        return VehicleLock(address, int(msg.get_srcSystem()))
+
+    def lock_on_vehicle(self) -> VehicleLock | None:
+        """Listen (and, on udpin, send) only to the sender of the vehicle's heartbeat."""
+        if self.lock is None and self._heartbeat_source is not None:
+            self.lock = self._heartbeat_source
+            pin = getattr(self.link, "pin_peer", None)
+            if pin is not None and self.lock.address is not None:  # UDP: say where it is
+                pin(self.lock.address)
+                self.say(f"locked onto the vehicle: {self.lock.describe()} (others ignored)")
+        return self.lock
+
+    def _ignore_stranger(self, sender: VehicleLock, msg: Any) -> None:
+        who = sender.describe()
+        if who not in self.strangers and len(self.strangers) >= 64:
+            who = "others"
+        self.strangers[who] += 1
+        now = self._now()
+        if now - self._stranger_said_s.get(who, -math.inf) >= ANNOUNCE_EVERY_S:
+            self._stranger_said_s[who] = now
+            assert self.lock is not None
+            self.say(
+                f"warning: ignoring {msg.get_type()} from {who}: not the vehicle "
+                f"({self.lock.describe()}); {self.strangers[who]} ignored from it so far"
+            )
+
+    @property
+    def strangers_ignored(self) -> int:
+        return sum(self.strangers.values())
+
+    def _say_refused_frames(self) -> None:
+        stats = getattr(self.link, "stats", None)
+        refused = getattr(stats, "rx_refused", 0)
+        if stats is None or refused == self._refused_said:
+            return
+        if self._now() - self._refused_said_s < ANNOUNCE_EVERY_S:
+            return
+        self.say(
+            f"warning: {refused - self._refused_said} frames not trusted: not signed with the "
+            f"key (so far {stats.rx_unsigned} unsigned, {stats.rx_bad_signature} bad "
+            f"signature, {stats.rx_replayed} replayed)"
+        )
+        self._refused_said, self._refused_said_s = refused, self._now()
+
+    def _take_param(self, rec: ParamValue) -> None:
+        old = self.params.get(rec.name)
+        self.params[rec.name] = rec
+        if rec.name not in SAFETY_PARAMS or rec.name in self._asking:
+            return
+        if old is not None and old.value == rec.value:
+            return
+        change = ParamChange(self._now(), rec.name, None if old is None else old.value, rec.value)
+        self.param_changes.append(change)
+        self.say(f"warning: the vehicle's {change.describe()}")
+        self._notice(f"parameter {change.describe()}", WARNING_LEVEL, "param")
 
     def _take(self, rec: Any) -> None:
         if isinstance(rec, Heartbeat):
             self._take_heartbeat(rec)
         elif isinstance(rec, ParamValue):
-            self.params[rec.name] = rec
+            self._take_param(rec)
         elif isinstance(rec, CommandAck):
             self.acks[rec.command] = rec
             self.ack_seq[rec.command] = self.rx_seq
@@ -326,6 +443,7 @@ class VehicleClient:
                 )
             self.pump(0.05)
         hb = self.heartbeat
+        self.lock_on_vehicle()
         if hb.is_ardupilot != (self.autopilot is Flavour.ARDUPILOT):
             seen = "ArduPilot" if hb.is_ardupilot else "PX4 (or another autopilot)"
             self.say(
@@ -476,15 +594,19 @@ class VehicleClient:
         self, name: str, request: Any, timeout_s: float, retries: int
     ) -> float | None:
         """Send `request` until a PARAM_VALUE for `name` arrives; its value, or None."""
-        for _ in range(retries):
-            self.params.pop(name, None)
-            self.link.send(request)
-            deadline = self._now() + timeout_s
-            while self._now() < deadline:
-                self.pump(0.02)
-                if name in self.params:
-                    return self.params[name].value
-        return None
+        self._asking.add(name)
+        try:
+            for _ in range(retries):
+                self.params.pop(name, None)
+                self.link.send(request)
+                deadline = self._now() + timeout_s
+                while self._now() < deadline:
+                    self.pump(0.02)
+                    if name in self.params:
+                        return self.params[name].value
+            return None
+        finally:
+            self._asking.discard(name)
 
     # -- setpoints ---------------------------------------------------------------------------
     def send_setpoint(self, theta_rad: float, thrust_n: float, stamp_ms: int) -> bool:

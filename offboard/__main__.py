@@ -97,6 +97,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="at the end, land (the autopilot's landing) and wait until landed and disarmed, "
         "instead of handing back to a hold mode",
     )
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing with this shared key file (64 hex digits, mode 600; create one "
+        "with `slung-signing-key new FILE`): everything sent is signed, telemetry not signed "
+        "with the key is not trusted (counted). Give the plant / autopilot the same key",
+    )
     return p
 
 
@@ -124,6 +132,7 @@ def parse_options(argv: list[str] | None) -> Options:
         params_path=a.params,
         takeoff_height_m=a.takeoff_height,
         land=a.land,
+        signing_key=a.signing_key,
     )
 
 

@@ -30,6 +30,7 @@ from mavlink_bridge.errors import BridgeError, FlightLogError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.link import MavLink
 from mavlink_bridge.modes import Flavour
+from mavlink_bridge.signing import open_session
 from mavlink_bridge.vehicle_client import (
     OFFBOARD_COMPONENT_ID,
     OFFBOARD_SYSTEM_ID,
@@ -67,6 +68,7 @@ class Options:
     params_path: Path | None = None  # system parameters (default: the packaged Table I file)
     takeoff_height_m: float = 3.0  # above the take-off point, when the vehicle starts landed
     land: bool = False  # end with the autopilot's landing instead of a hand-back to a hold
+    signing_key: Path | None = None  # MAVLink 2 signing key file (docs/security.md)
 
 
 TAKEOFF_CLEARANCE_M = 0.5  # the load must clear the ground: height >= cable + this
@@ -231,6 +233,7 @@ class _Flight:
             source_system=OFFBOARD_SYSTEM_ID,
             source_component=OFFBOARD_COMPONENT_ID,
             log=self.log,
+            signing=open_session(opts.signing_key, "offboard"),
         )
         on_notice = self.events.vehicle if self.events is not None else None
         client = VehicleClient(self.link, autopilot=opts.autopilot, say=self.say,
@@ -338,6 +341,7 @@ class _Flight:
     def _report(self, code: int) -> int:
         """Summary (printed, logged, written), then close the log and the link."""
         opts, log = self.opts, self.log
+        self._report_link()
         summary = _summary(opts, self.mission, self.result)
         if summary is not None:
             if log is not None:
@@ -357,6 +361,28 @@ class _Flight:
         if self.link is not None:
             self.link.close()
         return code
+
+    def _report_link(self) -> None:
+        """Who else talked, what was not trusted, which safety parameters changed."""
+        link, client = self.link, self.client
+        if link is None or client is None:
+            return
+        st = link.stats
+        lines = []
+        if link.signing is not None:
+            lines.append(
+                f"link signed (key {link.signing.key.fingerprint}): not trusted "
+                f"{st.rx_unsigned} unsigned, {st.rx_bad_signature} bad signature, "
+                f"{st.rx_replayed} replayed"
+            )
+        if client.strangers:
+            who = ", ".join(f"{n} from {w}" for w, n in client.strangers.most_common(4))
+            lines.append(f"ignored {client.strangers_ignored} messages not from the vehicle: {who}")
+        lines += [f"safety parameter {c.describe()}" for c in client.param_changes]
+        for line in lines:
+            self.say(line)
+            if self.events is not None:
+                self.events.offboard(line)
 
 
 def _summary(opts: Options, mission: Mission, result: LoopResult | None) -> RunSummary | None:

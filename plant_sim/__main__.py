@@ -11,6 +11,7 @@ from types import FrameType
 from mavlink_bridge.errors import BridgeError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.modes import Flavour
+from mavlink_bridge.signing import SigningError
 from slung_load_model import ConfigError, load_params, load_scenario, scenario_names
 from slung_load_model.params import DEFAULT_PARAMS_FILE
 from slung_load_model.scenario import resolve_scenario_path
@@ -44,6 +45,12 @@ examples:
   python -m plant_sim --link udpin:0.0.0.0:14550 --scenario my_scenario.toml --speed 5
   python -m plant_sim --scenario damping --link udpout:127.0.0.1:14540 --link udpout:127.0.0.1:14550
 
+security (docs/security.md): with --signing-key the vehicle signs everything it sends and
+  acts on no message that is not signed with the same key (counted in the exit summary).
+  After the first engagement it takes setpoints and mode / arm / parameter commands only from
+  the controller that engaged it and from --allow-sysid systems; a forced disarm in flight
+  (MAV_CMD_COMPONENT_ARM_DISARM, param2 21196) is refused unless --allow-forced-disarm.
+
 setpoints: SET_ATTITUDE_TARGET, q = [w, x, y, z] NED -> FRD, thrust normalised 0..1 with
   T [N] = thrust * (M + m) g / MPC_THR_HOVER (ArduCopter: MOT_THST_HOVER, GUID_OPTIONS bit 3).
 lockstep: per step the plant sends the state bundle (ATTITUDE, ATTITUDE_QUATERNION,
@@ -69,6 +76,16 @@ def _positive(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not v > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return v
+
+
+def _system_id(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a system id (1..255)") from None
+    if not 1 <= v <= 255:
+        raise argparse.ArgumentTypeError(f"system id must be in 1..255, got {v}")
     return v
 
 
@@ -150,6 +167,27 @@ def build_parser() -> argparse.ArgumentParser:
         default=100.0,
         help="ground-truth logging rate [Hz] (default %(default)s)",
     )
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="FILE",
+        help="MAVLink 2 signing: the shared key file (64 hex digits, mode 600; create one with "
+        "`slung-signing-key new FILE`); unsigned or wrongly signed messages are not acted on",
+    )
+    p.add_argument(
+        "--allow-sysid",
+        action="append",
+        type=_system_id,
+        default=[],
+        metavar="N",
+        help="also take commands and setpoints from system N after the engagement (e.g. 255, a "
+        "ground station); repeatable. Default: only the controller that engaged",
+    )
+    p.add_argument(
+        "--allow-forced-disarm",
+        action="store_true",
+        help="let a forced disarm (param2 21196) stop the motors in flight (default: refused)",
+    )
     return p
 
 
@@ -179,9 +217,12 @@ def main(argv: list[str] | None = None) -> int:
             param_overrides=dict(args.param),
             scenario_text=scenario_source_bytes(str(resolve_scenario_path(args.scenario))),
             params_text=scenario_source_bytes(str(args.params or DEFAULT_PARAMS_FILE)),
+            signing_key=args.signing_key,
+            allowed_sysids=tuple(args.allow_sysid),
+            allow_forced_disarm=args.allow_forced_disarm,
         )
         app = PlantApp(cfg)
-    except (ConfigError, PlantError) as exc:
+    except (ConfigError, PlantError, SigningError) as exc:
         print(f"plant_sim: error: {exc}", file=sys.stderr)
         return ExitCode.CONFIG
     except LinkError as exc:

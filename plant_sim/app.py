@@ -30,6 +30,7 @@ from mavlink_bridge.autopilot_side.ftp import answer_ftp
 from mavlink_bridge.flight_log import FlightLogWriter
 from mavlink_bridge.modes import Flavour, mode_label
 from mavlink_bridge.multilink import MultiLink
+from mavlink_bridge.signing import open_session
 from mavlink_bridge.vehicle_events import (
     BUNDLE,
     ArmRequest,
@@ -45,6 +46,7 @@ from mavlink_bridge.vehicle_events import (
     Peer,
     PeerBeacon,
     Result,
+    Severity,
     Stream,
     StreamIntervalRequest,
     StreamRequest,
@@ -59,13 +61,37 @@ from .clock import PlantClock
 from .errors import PlantConfigError
 from .params import ParamStore
 from .physics import PlantPhysics, Truth
+from .source_rules import Source, SourceRules
 from .truth_log import EVENTS_TOPIC, TRUTH_TOPIC, register_channels, truth_record
 
 REALTIME_CHUNK_S = 0.02  # the autopilot's own controllers update at least at 50 Hz
 MAX_MESSAGES_PER_TURN = 200
 POLL_MAX_S = 0.005
+SIGNING_WARNING_EVERY_S = 5.0  # wall time between warnings about refused (unsigned) frames
 MAX_IGNORED_KINDS = 32  # distinct ignored message kinds counted by name; the rest as "other"
 AIR_START_HOME_BELOW_ORIGIN_M = 10.0  # an air start hovers 10 m above home
+
+
+# What steers the vehicle: taken only from the engaged controller and allowed systems
+# (`source_rules`); everything else (reading parameters, one message, echo) from anyone.
+STEERING = (
+    AttitudeSetpoint,
+    ArmRequest,
+    ModeRequest,
+    TakeoffRequest,
+    LandRequest,
+    ParamSetRequest,
+    StreamIntervalRequest,
+)
+STEERING_NAMES: dict[type, str] = {
+    AttitudeSetpoint: "setpoint",
+    ArmRequest: "arm/disarm",
+    ModeRequest: "mode change",
+    TakeoffRequest: "takeoff",
+    LandRequest: "land",
+    ParamSetRequest: "param set",
+    StreamIntervalRequest: "stream rate",
+}
 
 
 class Phase(Enum):
@@ -94,6 +120,9 @@ class SimConfig:
     ground_start: bool = False  # start landed and disarmed (PX4 SITL's way), else in the air
     load_sensor: bool = True  # send the load angle (DEBUG_VECT "LOAD"); real autopilots don't
     extra_links: tuple[str, ...] = ()  # further links (a ground station's): telemetry to all
+    signing_key: Path | None = None  # MAVLink 2 signing: sign all, act on signed only
+    allowed_sysids: tuple[int, ...] = ()  # besides the engaged controller (docs/security.md)
+    allow_forced_disarm: bool = False  # a forced disarm in flight stops the motors
 
     @property
     def link_urls(self) -> tuple[str, ...]:
@@ -121,6 +150,7 @@ class PlantApp:
     def __init__(self, cfg: SimConfig, out: TextIO = sys.stderr) -> None:
         self.cfg = cfg
         self.out = out
+        self.signing = open_session(cfg.signing_key, "plant")  # before any file is written
         self.store = ParamStore(cfg.flavour)
         self.store.set("SIM_LOCKSTEP", 1.0 if cfg.lockstep else 0.0, force=True)
         self.store.set("SIM_SPEED", cfg.speed, force=True)
@@ -141,6 +171,7 @@ class PlantApp:
             component_id=cfg.component_id,
             ground_start=cfg.ground_start,
             home=self.home,
+            allow_forced_disarm=cfg.allow_forced_disarm,
         )
         self.clock = PlantClock(cfg.speed)
         self.log: FlightLogWriter | None = None
@@ -164,7 +195,12 @@ class PlantApp:
             source_system=cfg.system_id,
             source_component=cfg.component_id,
             log=self.log,
+            signing=self.signing,
         )
+        self.sources = SourceRules(cfg.allowed_sysids)
+        self.current_source: Source | None = None  # the sender of the message being handled
+        self._refused_warned = 0  # signing refusals already warned about
+        self._refused_warned_wall_s = -math.inf
         self.reply_link = 0  # the link the message being handled came from
         self.decoder = VehicleDecoder(
             cfg.flavour,
@@ -261,6 +297,7 @@ class PlantApp:
             timeout = POLL_MAX_S
         for index, msg in self.link.poll_from(timeout, max_messages=MAX_MESSAGES_PER_TURN):
             self.reply_link = index
+            self.current_source = Source(index, *self.link.sender_of(msg))
             try:
                 reply = answer_ftp(msg, self.cfg.system_id, self.cfg.component_id)
                 if reply is not None:  # no files: NAK at once, so a GCS falls back to params
@@ -274,6 +311,8 @@ class PlantApp:
                 self.handler_errors += 1
                 if self.handler_errors <= 5:
                     self.say(f"could not handle {type(msg).__name__}: {exc}")
+        self.current_source = None
+        self.warn_refused_signing()
         self.autopilot.tick(self.boot_s(), self.physics.truth())
         self.after_autopilot()
         if self.phase is Phase.REALTIME:
@@ -358,6 +397,9 @@ class PlantApp:
             self.to_realtime()
 
     def on_engaged(self) -> None:
+        if self.sources.engaged_by(self.current_source):
+            assert self.sources.controller is not None
+            self.say(f"controller: {self.sources.controller.describe()} (the first to engage)")
         first = self.physics.scenario_t0_s is None or not self.clock.started
         if not self.clock.started:
             self.clock.start()
@@ -391,6 +433,9 @@ class PlantApp:
     def handle(self, ev: Event) -> None:
         now = self.boot_s()
         truth = self.physics.truth()
+        if isinstance(ev, STEERING) and not self.sources.allows(self.current_source):
+            self.refuse_stranger(ev)
+            return
         if isinstance(ev, AttitudeSetpoint):
             ok = self.autopilot.on_setpoint(ev, now)
             if (
@@ -463,6 +508,40 @@ class PlantApp:
         elif isinstance(ev, Ignored):
             known = ev.kind in self.ignored or len(self.ignored) < MAX_IGNORED_KINDS
             self.ignored[ev.kind if known else "other"] += 1
+
+    def refuse_stranger(self, ev: Event) -> None:
+        """Not the controller, not allowed: not acted on, not answered (an answer would go
+        to the link's peer, the controller, and could be taken for its own), counted and
+        announced (STATUSTEXT and stderr, rate-limited)."""
+        source = self.current_source
+        assert source is not None
+        kind = STEERING_NAMES.get(type(ev), type(ev).__name__)
+        if self.sources.refuse(source, kind, self.clock.wall_s()):
+            controller = self.sources.controller
+            assert controller is not None
+            text = f"Refused {kind} from system {source.system}/{source.component}"
+            self.link.send(self.encoder.text(Severity.WARNING, text[:50]))
+            self.say(
+                f"refused {kind} from {source.describe()}: not the engaged controller "
+                f"({controller.describe()}); --allow-sysid {source.system} would allow it "
+                f"({self.sources.refused_total} refused so far)"
+            )
+            self.event("stranger", f"{kind} from {source.describe()}")
+
+    def warn_refused_signing(self) -> None:
+        """Frames refused by the signing check: a warning at most every few seconds."""
+        st = self.link.stats
+        if st.rx_refused == self._refused_warned:
+            return
+        wall = self.clock.wall_s()
+        if wall - self._refused_warned_wall_s < SIGNING_WARNING_EVERY_S:
+            return
+        self.say(
+            f"warning: {st.rx_refused - self._refused_warned} frames not acted on: not signed "
+            f"with the key (so far: {st.rx_unsigned} unsigned, {st.rx_bad_signature} bad "
+            f"signature, {st.rx_replayed} replayed)"
+        )
+        self._refused_warned, self._refused_warned_wall_s = st.rx_refused, wall
 
     def ack(self, command: int, result: Result, peer: Peer) -> None:
         """To the link the command came from."""
@@ -551,6 +630,14 @@ class PlantApp:
             "ignored_messages": dict(self.ignored),
             "ftp_answers": self.ftp_answers,
             "handler_errors": self.handler_errors,
+            "signing": self.signing is not None,
+            "rx_unsigned": st.rx_unsigned,
+            "rx_bad_signature": st.rx_bad_signature,
+            "rx_replayed": st.rx_replayed,
+            "controller": None if (ctl := self.sources.controller) is None else ctl.describe(),
+            "refused_from_strangers": dict(self.sources.refused),
+            "strangers": list(self.sources.strangers),
+            "forced_disarms_refused": c.forced_disarms_refused,
         }
 
     def finish(self, wall_s: float) -> None:

@@ -4,7 +4,8 @@ It decides what the physics flies; it knows nothing of sockets, clocks or the wi
 the vehicle's boot clock in seconds, passed in by the caller.
 
 PX4 flavour
-- arm / disarm (disarm in flight is denied unless forced; a forced disarm stops the motors);
+- arm / disarm (disarm in flight is denied unless forced; a forced disarm stops the motors,
+  and is itself refused unless `allow_forced_disarm`: `--allow-forced-disarm`);
 - mode requests; OFFBOARD is accepted only after valid setpoints have streamed faster than
   2 Hz (gaps <= 0.5 s) for >= 1 s, otherwise TEMPORARILY_REJECTED with a message;
 - in OFFBOARD, no valid setpoint for COM_OF_LOSS_T -> failsafe to the COM_OBL_RC_ACT mode
@@ -99,6 +100,7 @@ class Counters:
     setpoints_ignored: int = 0  # valid but not acted on (ArduCopter outside GUIDED)
     failsafes: int = 0
     engagements: int = 0
+    forced_disarms_refused: int = 0  # in flight, without allow_forced_disarm
     rejected_reasons: dict[str, int] = field(default_factory=dict)
 
 
@@ -115,8 +117,10 @@ class Autopilot:
         component_id: int = 1,
         ground_start: bool = False,
         home: Home | None = None,
+        allow_forced_disarm: bool = False,
     ) -> None:
         self.flavour = flavour
+        self.allow_forced_disarm = allow_forced_disarm  # a forced disarm in flight stops motors
         self.params = params
         self.store = store
         self.system_id = system_id
@@ -257,6 +261,10 @@ class Autopilot:
                 "Disarming denied: not landed",
                 "commander_disarm_denied_not_landed",
             )
+            return Result.DENIED
+        if airborne and not self.allow_forced_disarm:
+            self.counters.forced_disarms_refused += 1
+            self._say(Severity.CRITICAL, "Forced disarm refused in flight")
             return Result.DENIED
         if airborne:
             self.armed = False

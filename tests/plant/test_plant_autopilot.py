@@ -149,11 +149,24 @@ def test_thrust_mapping_is_linear_through_zero_with_the_hover_parameter(params: 
 
 def test_disarm_in_flight_is_denied_unless_forced(params: Params) -> None:
     ap = _ap(params)
+    ap.allow_forced_disarm = True
     ap.on_arm(ArmRequest(True, False, GCS, 400), 0.0, None, True)
     assert ap.on_arm(ArmRequest(False, False, GCS, 400), 0.1, None, True) is Result.DENIED
     assert ap.armed
     assert ap.on_arm(ArmRequest(False, True, GCS, 400), 0.2, None, True) is Result.ACCEPTED
     assert not ap.armed and ap.motors_stopped
+
+
+def test_forced_disarm_in_flight_is_refused_unless_allowed(params: Params) -> None:
+    ap = _ap(params)  # allow_forced_disarm is off by default (--allow-forced-disarm)
+    ap.on_arm(ArmRequest(True, False, GCS, 400), 0.0, None, True)
+    assert ap.on_arm(ArmRequest(False, True, GCS, 400), 0.1, None, True) is Result.DENIED
+    assert ap.armed and not ap.motors_stopped
+    assert ap.counters.forced_disarms_refused == 1
+    assert any("Forced disarm refused" in n.text for n in ap.take_notices())
+    # on the ground a forced disarm is an ordinary disarm
+    assert ap.on_arm(ArmRequest(False, True, GCS, 400), 0.2, None, False) is Result.ACCEPTED
+    assert not ap.armed and not ap.motors_stopped
 
 
 def test_ardupilot_guided_nogps_climb_rate_and_thrust_modes(params: Params) -> None:

@@ -154,7 +154,7 @@ def test_px4_says_what_it_does_in_its_own_words(
     """The STATUSTEXT (and, for PX4, the event) an operator and the offboard process read:
     PX4's words, PX4's severities."""
     info, critical, warning = Severity.INFO, Severity.CRITICAL, Severity.WARNING
-    ap = _ap(params)
+    ap = _ap(params, allow_forced_disarm=True)
     assert ap.on_arm(ARM, 0.0, hover, True) is Result.ACCEPTED
     armed = "Armed by external command"
     assert _said(ap) == [(info, armed, armed)]
