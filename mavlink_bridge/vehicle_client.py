@@ -158,12 +158,14 @@ class ParamChange:
 
     wall_s: float
     name: str
-    old_value: float | None  # None: its value was not known before
+    old_value: float
     new_value: float
 
     def describe(self) -> str:
-        old = "?" if self.old_value is None else f"{self.old_value:g}"
-        return f"{self.name} changed from {old} to {self.new_value:g} (not by this process)"
+        return (
+            f"{self.name} changed from {self.old_value:g} to {self.new_value:g} (not by this "
+            "process)"
+        )
 
 
 class VehicleClient:
@@ -305,9 +307,9 @@ class VehicleClient:
         self.params[rec.name] = rec
         if rec.name not in SAFETY_PARAMS or rec.name in self._asking:
             return
-        if old is not None and old.value == rec.value:
+        if old is None or old.value == rec.value:  # a first value (a parameter list) is no change
             return
-        change = ParamChange(self._now(), rec.name, None if old is None else old.value, rec.value)
+        change = ParamChange(self._now(), rec.name, old.value, rec.value)
         self.param_changes.append(change)
         self.say(f"warning: the vehicle's {change.describe()}")
         self._notice(f"parameter {change.describe()}", WARNING_LEVEL, "param")
