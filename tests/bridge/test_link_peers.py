@@ -65,7 +65,7 @@ def test_a_port_held_by_a_reuseaddr_socket_is_refused() -> None:
             MavLink(f"udpin:127.0.0.1:{port}", source_system=1, source_component=191)
     finally:
         holder.close()
-    with pytest.raises(LinkError, match="not in 0..65535"):
+    with pytest.raises(LinkError, match=r"not in 0\.\.65535"):
         MavLink("udpin:127.0.0.1:70000", source_system=1, source_component=191)
 
 

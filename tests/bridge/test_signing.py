@@ -4,6 +4,7 @@ the timestamp rules (wall clock, never backwards, persisted)."""
 
 from __future__ import annotations
 
+import itertools
 import os
 import socket
 import struct
@@ -61,9 +62,7 @@ def receiver(key_file: Path) -> Iterator[tuple[MavLink, int]]:
 
 def _sender(port: int, key_file: Path | None, role: str = "plant") -> MavLink:
     session = None if key_file is None else SigningSession(load_key(key_file), role)
-    return MavLink(
-        f"udpout:127.0.0.1:{port}", source_system=1, source_component=1, signing=session
-    )
+    return MavLink(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1, signing=session)
 
 
 def _poll_all(link: MavLink, rounds: int = 3) -> list[object]:
@@ -100,7 +99,9 @@ def test_key_file_errors_say_what_is_wrong(tmp_path: Path) -> None:
         load_key(tmp_path)
 
 
-def test_signing_key_cli_creates_checks_and_refuses(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_signing_key_cli_creates_checks_and_refuses(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     path = tmp_path / "k"
     assert signing_key_main(["new", str(path)]) == ExitCode.OK
     assert os.stat(path).st_mode & 0o777 == 0o600
@@ -219,7 +220,7 @@ def test_timestamps_follow_the_wall_clock_and_never_go_backwards(key_file: Path)
     after = timestamp_now()
     sender.close()
     assert before <= stamps[0] and stamps[-1] <= after + 5
-    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+    assert all(b > a for a, b in itertools.pairwise(stamps))
     saved = SigningState.read(key.state_path("plant")).timestamp
     assert saved >= stamps[-1]
     # A state file ahead of the clock (the clock was set back, or a previous run signed into
@@ -242,5 +243,5 @@ def test_timestamps_follow_the_wall_clock_and_never_go_backwards(key_file: Path)
 def test_a_damaged_state_file_is_a_clear_error(key_file: Path) -> None:
     key = load_key(key_file)
     key.state_path("plant").write_text("{not json")
-    with pytest.raises(SigningError, match="signing state .* is damaged"):
+    with pytest.raises(SigningError, match=r"signing state .* is damaged"):
         SigningSession(key, "plant")
