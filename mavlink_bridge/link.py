@@ -109,9 +109,9 @@ class MavLink:
             ) from exc
         self.conn.mav.robust_parsing = True
         self.mav: mavlink.MAVLink = self.conn.mav
-        self._udp_socket: socket.socket | None = getattr(self.conn, "port", None)
-        if not isinstance(self._udp_socket, socket.socket):
-            self._udp_socket = None
+        self._udp_socket: socket.socket | None = None
+        if isinstance(self.conn, mavutil.mavudp):  # not TCP, serial or a log
+            self._udp_socket = self.conn.port
         if self._udp_socket is not None:
             if getattr(self.conn, "udp_server", False):
                 # bound: from now on no other socket can bind this port (see module docstring)

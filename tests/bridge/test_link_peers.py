@@ -108,3 +108,23 @@ def test_a_partial_frame_of_one_sender_is_not_completed_by_another(
     finally:
         a.close()
         b.close()
+
+
+def test_a_tcp_link_is_left_as_pymavlink_reads_it() -> None:
+    """Sender addresses are a UDP matter: TCP is one peer, and its stream is not touched."""
+    server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    link = MavLink(f"tcp:127.0.0.1:{server.getsockname()[1]}", source_system=1,
+                   source_component=191)  # fmt: skip
+    peer, _ = server.accept()
+    try:
+        frame = _heartbeat_bytes(1)
+        peer.sendall(frame[:10])  # a stream may split a frame anywhere
+        peer.sendall(frame[10:])
+        got = link.poll(POLL_S) + link.poll(POLL_S)
+        assert [(m.get_srcSystem(), link.source_of(m)) for m in got] == [(1, None)]
+    finally:
+        peer.close()
+        link.close()
+        server.close()
