@@ -257,12 +257,10 @@ class MavLink:
         return getattr(self.conn, "fd", None)
 
     def close(self) -> None:
-        try:
-            if self.signing is not None:
-                self.signing.save()
-        finally:
-            with contextlib.suppress(OSError):
-                self.conn.close()
+        if self.signing is not None:
+            self.signing.save_quietly()
+        with contextlib.suppress(OSError):
+            self.conn.close()
 
 
 _NETWORK_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:")

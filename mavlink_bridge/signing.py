@@ -208,6 +208,7 @@ class SigningSession:
         self.state = SigningState.read(self.state_path)
         self.signers: list[Signer] = []
         self._saved_wall_s = -float("inf")
+        self.last_save_error: str | None = None  # a failed save in flight (kept, not raised)
         self.save()  # fails now (clear error) rather than at the end of a flight
 
     def signer(self, link_id: int) -> Signer:
@@ -219,7 +220,17 @@ class SigningSession:
 
     def save_if_due(self) -> None:
         if self._clock() - self._saved_wall_s >= SAVE_PERIOD_S:
+            self.save_quietly()
+
+    def save_quietly(self) -> None:
+        """Save; a failure (a full disk) is kept in `last_save_error`, never raised: the
+        flight goes on, and the process reports it at the end."""
+        try:
             self.save()
+            self.last_save_error = None
+        except SigningError as exc:
+            self.last_save_error = str(exc)
+            self._saved_wall_s = self._clock()  # retry at the next period, not every frame
 
     def save(self) -> None:
         stamps = [self.state.timestamp] + [s.timestamp for s in self.signers]

@@ -379,6 +379,8 @@ class _Flight:
             who = ", ".join(f"{n} from {w}" for w, n in client.strangers.most_common(4))
             lines.append(f"ignored {client.strangers_ignored} messages not from the vehicle: {who}")
         lines += [f"safety parameter {c.describe()}" for c in client.param_changes]
+        if link.signing is not None and link.signing.last_save_error is not None:
+            lines.append(f"warning: {link.signing.last_save_error}")
         for line in lines:
             self.say(line)
             if self.events is not None:

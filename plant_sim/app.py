@@ -651,6 +651,8 @@ class PlantApp:
                 self.say(f"log: {self.log.path}")
         finally:
             self.link.close()
+            if self.signing is not None and self.signing.last_save_error is not None:
+                self.say(f"warning: {self.signing.last_save_error}")
 
 
 def _attachments(cfg: SimConfig) -> dict[str, bytes]:

@@ -245,3 +245,23 @@ def test_a_damaged_state_file_is_a_clear_error(key_file: Path) -> None:
     key.state_path("plant").write_text("{not json")
     with pytest.raises(SigningError, match=r"signing state .* is damaged"):
         SigningSession(key, "plant")
+
+
+def test_a_state_file_that_cannot_be_written_in_flight_is_kept_as_an_error(
+    key_file: Path,
+) -> None:
+    key = load_key(key_file)
+    session = SigningSession(key, "plant")
+    link = MavLink(f"udpout:127.0.0.1:{free_udp_port()}", source_system=1, source_component=1,
+                   signing=session)  # fmt: skip
+    state = key.state_path("plant")
+    state.unlink()
+    state.mkdir()  # the file cannot be replaced now (as a full disk would refuse it)
+    try:
+        session.save_quietly()
+        assert session.last_save_error is not None and "signing state" in session.last_save_error
+        link.send(_heartbeat())  # the flight goes on
+        link.close()  # and the exit too
+        assert session.last_save_error is not None
+    finally:
+        state.rmdir()
