@@ -4,11 +4,15 @@ JSON form (every key always present; numbers may be null when undefined, e.g. no
 
     {"scenario": str, "controller": str, "duration_s": float,
      "metrics": {"rms_x_m", "rms_phi_paper_deg", "rms_phi_dev_deg", "rms_theta_deg",
-                 "ce_deg_s", "max_abs_x_m", "settle_5deg_s", "final_abs_phi_deg"},
+                 "ce_deg_s", "window_start_s", "window_end_s", "max_abs_x_m",
+                 "max_abs_phi_deg", "max_abs_theta_deg", "settle_5deg_s",
+                 "final_abs_phi_deg", "final_abs_x_m"},
      "solver": {"calls", "median_ms", "p99_ms", "max_ms", "failures"},
      "loop": {"latency_p99_ms", "overruns"}}
 
-Metrics are `slung_load_model.compute_metrics` over the recorded trajectory.
+Metrics are `slung_load_model.compute_metrics` over the recorded trajectory (its docstring
+says which window each figure uses: RMS and CE over window_start_s..window_end_s, settle from
+the window start, maxima over the whole run, finals over the last 2 s, angles wrapped).
 """
 
 from __future__ import annotations
@@ -45,9 +49,14 @@ class RunMetrics:
     rms_phi_dev_deg: float | None
     rms_theta_deg: float | None
     ce_deg_s: float | None
+    window_start_s: float | None
+    window_end_s: float | None
     max_abs_x_m: float | None
+    max_abs_phi_deg: float | None
+    max_abs_theta_deg: float | None
     settle_5deg_s: float | None
     final_abs_phi_deg: float | None
+    final_abs_x_m: float | None
 
 
 @dataclass(frozen=True)
@@ -194,11 +203,17 @@ def format_summary(summary: RunSummary) -> str:
     return "\n".join(
         [
             f"summary: {summary.scenario} / {summary.controller}, {f(summary.duration_s, '.2f')} s",
-            f"  RMS x {f(m.rms_x_m)} m | RMS phi (paper) {f(m.rms_phi_paper_deg, '.1f')} deg"
+            f"  over {f(m.window_start_s, '.1f')}-{f(m.window_end_s, '.1f')} s: RMS x "
+            f"{f(m.rms_x_m)} m | RMS phi (paper) {f(m.rms_phi_paper_deg, '.1f')} deg"
             f" | RMS phi dev {f(m.rms_phi_dev_deg, '.2f')} deg | RMS theta "
             f"{f(m.rms_theta_deg, '.2f')} deg | CE {f(m.ce_deg_s, '.2f')} deg s",
-            f"  max |x| {f(m.max_abs_x_m)} m | settle (5 deg) {f(m.settle_5deg_s, '.2f')} s"
-            f" | final |phi| {f(m.final_abs_phi_deg, '.2f')} deg",
+            f"  settle (5 deg) {f(m.settle_5deg_s, '.2f')} s after t = "
+            f"{f(m.window_start_s, '.1f')} s",
+            f"  whole run: max |x| {f(m.max_abs_x_m)} m | max |phi| "
+            f"{f(m.max_abs_phi_deg, '.1f')} deg | max |theta cmd| "
+            f"{f(m.max_abs_theta_deg, '.1f')} deg",
+            f"  last 2 s: |phi| <= {f(m.final_abs_phi_deg, '.2f')} deg | |x error| <= "
+            f"{f(m.final_abs_x_m)} m",
             f"  solver: {s.calls} calls, median {f(s.median_ms)} ms, p99 "
             f"{f(s.p99_ms)} ms, max {f(s.max_ms)} ms, {s.failures} failures",
             f"  loop: latency p99 {f(lp.latency_p99_ms)} ms, {lp.overruns} overruns",

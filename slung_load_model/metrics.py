@@ -1,7 +1,18 @@
 """Closed-loop metrics as the paper defines them (Section V), from a sampled trajectory.
 
-All metrics use the window of the scenario (first 6 s; step: 1-6 s) except `max_abs_x_m`,
-`settle_5deg_s` and `final_abs_phi_deg`, which look at the whole run.
+Windows (every figure says which it uses):
+
+- the **metric window** of the scenario (`window_start_s`..`window_end_s`: first 6 s; the step
+  1-6 s): `rms_*` and `ce_deg_s`, as in the paper's Tables II-IV;
+- **from the event** (the window start: the step, or the onset of the disturbance or release):
+  `settle_5deg_s`, the seconds from the event until |phi| stays under the threshold for the
+  rest of the run (0 = never above it after the event; None = still above it at the end);
+- the **whole run**: `max_abs_x_m`, `max_abs_phi_deg`, `max_abs_theta_deg`;
+- the **last `final_span_s`** (2 s): `final_abs_phi_deg`, `final_abs_x_m`.
+
+Load angles are wrapped to (-180, 180] deg before the settle test, the maxima and the final
+values: a load that looped over the top and hangs again reads 0, not 360 deg. The RMS columns
+keep the raw angle (the paper's RMS phi_p of a looping load is not bounded by 180 deg).
 """
 
 from __future__ import annotations
@@ -15,6 +26,9 @@ from numpy.typing import ArrayLike
 from .layout import S
 from .scenario import MetricWindow
 
+SETTLE_THRESHOLD_DEG = 5.0
+FINAL_SPAN_S = 2.0
+
 
 @dataclass(frozen=True)
 class Metrics:
@@ -23,9 +37,14 @@ class Metrics:
     rms_phi_dev_deg: float
     rms_theta_deg: float
     ce_deg_s: float
+    window_start_s: float
+    window_end_s: float
     max_abs_x_m: float
+    max_abs_phi_deg: float
+    max_abs_theta_deg: float
     settle_5deg_s: float | None
     final_abs_phi_deg: float
+    final_abs_x_m: float
 
     def as_dict(self) -> dict[str, float | None]:
         return asdict(self)
@@ -35,14 +54,36 @@ def _rms(v: np.ndarray) -> float:
     return float(np.sqrt(np.mean(v**2))) if v.size else math.nan
 
 
+def wrap_deg(angle_deg: ArrayLike) -> np.ndarray:
+    """Angles wrapped to [-180, 180) deg (0 = hanging)."""
+    return (np.asarray(angle_deg, dtype=float) + 180.0) % 360.0 - 180.0
+
+
+def settle_time_s(
+    t_s: np.ndarray, phi_deg: np.ndarray, event_s: float, threshold_deg: float
+) -> float | None:
+    """Seconds from `event_s` until |wrapped phi| stays under `threshold_deg` to the end of the
+    samples; 0 if it never reaches the threshold after the event, None if it ends above it."""
+    after = t_s >= event_s - 1e-9
+    t, phi = t_s[after], np.abs(wrap_deg(phi_deg[after]))
+    if t.size == 0:
+        return None
+    above = np.nonzero(phi >= threshold_deg)[0]
+    if above.size == 0:
+        return 0.0
+    if above[-1] == t.size - 1:
+        return None
+    return float(t[above[-1] + 1] - event_s)
+
+
 def compute_metrics(
     t_s: ArrayLike,
     states: ArrayLike,
     theta_cmd_rad: ArrayLike,
     x_ref_m: ArrayLike,
     window: MetricWindow,
-    settle_threshold_deg: float = 5.0,
-    final_span_s: float = 2.0,
+    settle_threshold_deg: float = SETTLE_THRESHOLD_DEG,
+    final_span_s: float = FINAL_SPAN_S,
 ) -> Metrics:
     """`states` is (n, 6) in the model layout, sampled at times `t_s` (uniform or not)."""
     t = np.asarray(t_s, dtype=float)
@@ -50,18 +91,11 @@ def compute_metrics(
     th = np.degrees(np.asarray(theta_cmd_rad, dtype=float))
     xr = np.asarray(x_ref_m, dtype=float)
     phi_deg = np.degrees(xs[:, S.PHI])
+    phi_wrapped = wrap_deg(phi_deg)
     ex = xs[:, S.X] - xr
     w = (t >= window.start_s - 1e-9) & (t <= window.end_s + 1e-9)
     tw = t[w]
     ce = float(np.trapezoid(th[w], tw)) if tw.size > 1 else 0.0
-
-    above = np.nonzero(np.abs(phi_deg) >= settle_threshold_deg)[0]
-    if above.size == 0:
-        settle: float | None = float(t[0])
-    elif above[-1] == len(t) - 1:
-        settle = None
-    else:
-        settle = float(t[above[-1] + 1])
     final = t >= t[-1] - final_span_s
     return Metrics(
         rms_x_m=_rms(ex[w]),
@@ -69,7 +103,12 @@ def compute_metrics(
         rms_phi_dev_deg=_rms(phi_deg[w]),
         rms_theta_deg=_rms(th[w]),
         ce_deg_s=ce,
+        window_start_s=float(window.start_s),
+        window_end_s=float(window.end_s),
         max_abs_x_m=float(np.max(np.abs(ex))),
-        settle_5deg_s=settle,
-        final_abs_phi_deg=float(np.max(np.abs(phi_deg[final]))),
+        max_abs_phi_deg=float(np.max(np.abs(phi_wrapped))),
+        max_abs_theta_deg=float(np.max(np.abs(th))),
+        settle_5deg_s=settle_time_s(t, phi_deg, window.start_s, settle_threshold_deg),
+        final_abs_phi_deg=float(np.max(np.abs(phi_wrapped[final]))),
+        final_abs_x_m=float(np.max(np.abs(ex[final]))),
     )

@@ -6,6 +6,13 @@ command until the next 1/3 s re-solve), advance the plant one control period. Th
 process in lockstep does the same over MAVLink. By default the values also go through the
 wire's encoders and decoders (`wire_roundtrip`), so both paths compute the same trajectory;
 `wire=False` keeps everything in float64 (the metrics then use the plant's truth).
+
+Model mismatch: `plant_params` (default: the controller's `params`) is what the plant flies.
+Thrust reaches the plant as PX4 reads it, normalised by the hover throttle; with
+`hover_calibrated` (default) that throttle is right for the plant, so the plant's autopilot
+scales the normalised thrust to the plant's own hover thrust: the controller's nominal hover
+command holds the real vehicle up, and a heavier vehicle looks nominal in the vertical. With
+`hover_calibrated=False` the thrust arrives in newtons, as the controller meant it.
 """
 
 from __future__ import annotations
@@ -18,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from offboard.controller_api import Command, ControlOutput, Reference, SolveStatus
+from offboard.controller_api import Command, ControlOutput, Controller, Reference, SolveStatus
 from offboard.controllers import make_controller
 from offboard.summary import LoopStats, RunSummary, build_summary
 from plant_sim.physics import PlantPhysics
@@ -51,6 +58,7 @@ class ClosedLoopResult:
     statuses: list[str] = field(default_factory=list)
     failures: int = 0
     wall_s: float = 0.0
+    plant_params: Params | None = None  # None: the plant flew the controller's parameters
 
     def summary(self) -> RunSummary:
         return build_summary(
@@ -79,15 +87,28 @@ def run_closed_loop(
     controller_options: dict[str, Any] | None = None,
     progress: Callable[[float, float], None] | None = None,
     wire: bool = True,
+    plant_params: Params | None = None,
+    hover_calibrated: bool = True,
+    controller: Controller | None = None,
 ) -> ClosedLoopResult:
+    """Fly `scenario`: `controller_name` built on `params` (or `controller`, reset first, e.g.
+    one built once and reused across flights), the plant on `plant_params` (default
+    `params`)."""
     duration = scenario.duration_s if duration_s is None else duration_s
+    plant_p = params if plant_params is None else plant_params
+    # the thrust the autopilot reads the hover throttle as: the plant's if calibrated
+    plant_hover_n = (plant_p if hover_calibrated else params).physics.hover_thrust_n
+    thrust_scale = plant_hover_n / params.physics.hover_thrust_n
     period = 1.0 / rate_hz
     n = round(duration * rate_hz)
     # the autopilot stamps whole milliseconds; the offboard clock counts from the first bundle
     period_ms = round(1000.0 * period)
-    link = WireRoundTrip(params) if wire else None
-    controller = make_controller(controller_name, params, **(controller_options or {}))
-    plant = PlantPhysics(params, scenario)
+    link = WireRoundTrip(params, plant_hover_thrust_n=plant_hover_n) if wire else None
+    if controller is None:
+        controller = make_controller(controller_name, params, **(controller_options or {}))
+    else:
+        controller.reset()
+    plant = PlantPhysics(plant_p, scenario)
     resolve_every = max(1, round(PAPER_RESOLVE_PERIOD_S * rate_hz)) if paper_timing else 1
 
     t = (
@@ -111,6 +132,7 @@ def run_closed_loop(
         theta_cmd,
         thrust_cmd,
         x_ref,
+        plant_params=plant_params,
     )
     cmd = Command(0.0, params.physics.hover_thrust_n)
     wall0 = time.perf_counter()
@@ -140,10 +162,11 @@ def run_closed_loop(
         if k < n:
             if not (math.isfinite(cmd.theta_rad) and math.isfinite(cmd.thrust_n)):
                 raise FloatingPointError(f"{controller_name} returned a non-finite command")
-            theta_sp, thrust_sp = cmd.theta_rad, cmd.thrust_n
-            if link is not None:
+            if link is not None:  # the plant side of the link applies the hover throttle
                 stamp_ms = BOOT_AT_ENGAGEMENT_MS + k * period_ms
-                theta_sp, thrust_sp = link.command(theta_sp, thrust_sp, stamp_ms)
+                theta_sp, thrust_sp = link.command(cmd.theta_rad, cmd.thrust_n, stamp_ms)
+            else:
+                theta_sp, thrust_sp = cmd.theta_rad, cmd.thrust_n * thrust_scale
             plant.advance(period, theta_sp, thrust_sp)
         if progress is not None and k % round(rate_hz) == 0:
             progress(tk, duration)

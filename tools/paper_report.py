@@ -5,7 +5,10 @@
 Writes `results.json`, `tables.md`, `fig5_disturbance.png`, `fig6_step.png`,
 `fig7_damping.png` and `traces/*.npz` (the sampled trajectories) into --out.
 `--via mavlink` flies each cell through the plant simulator and offboard processes in
-lockstep over loopback UDP instead of in process.
+lockstep over loopback UDP instead of in process. `--plant-params` / `--plant-set` fly a plant
+that differs from the controllers' `--params` (docs/campaigns.md). For a scenario that starts
+unsettled (damping) the tables show the physical limit (`tools/min_time.py`, on the plant's
+parameters, x free and |x| <= `--limit-max-x-m`) and the settle time's ratio to it.
 """
 
 from __future__ import annotations
@@ -24,15 +27,19 @@ import numpy as np
 
 from mavlink_bridge.exit_codes import ExitCode
 from offboard.summary import RunSummary
-from slung_load_model import load_params, load_scenario
+from slung_load_model import ModelError, Params, load_params, load_scenario
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .closed_loop import run_closed_loop
+    from .min_time import already_settled, minimum_time_s
     from .paper_values import FIGURES, PAPER_TABLES, TABLE_TITLES
+    from .plant_params import add_plant_arguments, differences, plant_params, write_params
     from .two_process import fly
 else:  # run as a script (python tools/<name>.py) or imported by the tests
     from closed_loop import run_closed_loop
+    from min_time import already_settled, minimum_time_s
     from paper_values import FIGURES, PAPER_TABLES, TABLE_TITLES
+    from plant_params import add_plant_arguments, differences, plant_params, write_params
     from two_process import fly
 
 SCENARIOS = ("disturbance", "step", "damping")
@@ -50,6 +57,8 @@ class CellSpec:
     params_file: str | None
     via: str
     out_dir: str
+    plant_params_file: str | None = None  # None: the plant flies the controller's params
+    hover_calibrated: bool = True
 
 
 @dataclass(frozen=True)
@@ -75,6 +84,7 @@ def run_cell(spec: CellSpec) -> CellResult:
         trace_file = _save_trace(spec, *trace)
     else:
         params = load_params(spec.params_file)
+        plant = None if spec.plant_params_file is None else load_params(spec.plant_params_file)
         result = run_closed_loop(
             params,
             load_scenario(spec.scenario),
@@ -82,6 +92,8 @@ def run_cell(spec: CellSpec) -> CellResult:
             duration_s=spec.duration_s,
             rate_hz=spec.rate_hz,
             paper_timing=spec.paper_timing,
+            plant_params=plant,
+            hover_calibrated=spec.hover_calibrated,
         )
         summary = result.summary()
         trace_file = _save_trace(
@@ -103,7 +115,8 @@ def _fly_via_mavlink(spec: CellSpec) -> tuple[RunSummary, tuple[np.ndarray, ...]
     cell = f"{spec.scenario}_{spec.controller}"
     flight = fly(spec.scenario, spec.controller, Path(spec.out_dir) / "logs", name=cell,
                  lockstep=True, paper_timing=spec.paper_timing, rate_hz=spec.rate_hz,
-                 duration_s=spec.duration_s, params_file=spec.params_file)  # fmt: skip
+                 duration_s=spec.duration_s, params_file=spec.params_file,
+                 plant_params_file=spec.plant_params_file)  # fmt: skip
     if flight.returncode != 0 or flight.summary is None:
         raise RuntimeError(
             f"{cell} via MAVLink failed (offboard exit {flight.returncode}):\n"
@@ -125,8 +138,23 @@ def _fmt(v: float | None, spec: str = ".2f") -> str:
     return "n/a" if v is None else format(v, spec)
 
 
+def _limit_cells(metrics: dict[str, Any], limit: dict[str, float] | None) -> str:
+    """'limit [s]' and 'settle / limit' cells: x free, then with the |x| bound."""
+    if not limit:
+        return " - | - |"
+    free, bounded = limit["x_free_s"], limit["x_bounded_s"]
+    settle = metrics["settle_5deg_s"]
+    ratios = "n/a" if settle is None else f"{settle / free:.2f} / {settle / bounded:.2f}"
+    return f" {free:.2f} / {bounded:.2f} | {ratios} |"
+
+
 def tables_markdown(
-    runs: dict[str, dict[str, Any]], scenarios: Sequence[str], controllers: Sequence[str], note: str
+    runs: dict[str, dict[str, Any]],
+    scenarios: Sequence[str],
+    controllers: Sequence[str],
+    note: str,
+    limits: dict[str, dict[str, float]] | None = None,
+    limit_max_x_m: float = 0.5,
 ) -> str:
     lines = [
         "# Paper reproduction: Tables II-IV",
@@ -135,8 +163,13 @@ def tables_markdown(
         "",
         "Each cell: **this project** / paper. phi_p is the paper's angle (pi - phi, "
         "hanging = 180 deg); 'phi dev' is the RMS deviation from hanging. CE is the signed "
-        "integral of the pitch command. Settle = time after which |phi| stays under 5 deg "
-        "(whole run); max |x| = largest position error over the whole run.",
+        "integral of the pitch command. RMS and CE over the table's window; settle = time "
+        "from the window start (the step, the release) after which |phi| stays under 5 deg; "
+        "max |x|, max |phi| = largest position error and (wrapped) swing over the whole run. "
+        "Limit = the minimum time to a settled swing (tools/min_time.py: exact model, ideal "
+        "pitch, the controllers' input bounds; x free / |x| <= "
+        f"{limit_max_x_m:g} m) and settle / limit "
+        "for both; '-' where the swing starts settled.",
         "",
     ]
     for s in scenarios:
@@ -144,8 +177,9 @@ def tables_markdown(
             f"## {TABLE_TITLES[s]}",
             "",
             "| controller | RMS x [m] | RMS phi_p [deg] | RMS phi dev [deg] | "
-            "RMS theta [deg] | CE [deg s] | settle 5 deg [s] | max abs x [m] | failures |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "RMS theta [deg] | CE [deg s] | settle 5 deg [s] | max abs x [m] | "
+            "max abs phi [deg] | limit [s] | settle / limit | failures |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for c in controllers:
             key = f"{s}/{c}"
@@ -158,7 +192,8 @@ def tables_markdown(
                 f"**{_fmt(m['rms_phi_paper_deg'], '.1f')}** / {pphi} | "
                 f"**{_fmt(m['rms_phi_dev_deg'], '.1f')}** | **{_fmt(m['rms_theta_deg'], '.1f')}**"
                 f" / {pth} | **{_fmt(m['ce_deg_s'])}** / {pce} | {_fmt(m['settle_5deg_s'])} | "
-                f"{_fmt(m['max_abs_x_m'])} | {sv['failures']} |"
+                f"{_fmt(m['max_abs_x_m'])} | {_fmt(m['max_abs_phi_deg'], '.1f')} |"
+                f"{_limit_cells(m, (limits or {}).get(s))} {sv['failures']} |"
             )
         lines.append("")
     return "\n".join(lines)
@@ -243,8 +278,36 @@ def build_parser() -> argparse.ArgumentParser:
         default=",".join(CONTROLLERS),
         help="comma-separated subset of " + ",".join(CONTROLLERS),
     )
-    p.add_argument("--params", help="parameter file (default: Table I)")
+    p.add_argument(
+        "--params",
+        help="the controllers' parameter file (default: Table I); the plant flies the same "
+        "unless --plant-params / --plant-set say otherwise",
+    )
+    add_plant_arguments(p)
+    p.add_argument(
+        "--limit-max-x-m",
+        type=float,
+        default=0.5,
+        help="the |x| bound of the limit column's second figure [m] (default 0.5)",
+    )
     return p
+
+
+def scenario_limits(
+    plant: Params, scenarios: Sequence[str], max_x_m: float
+) -> dict[str, dict[str, float]]:
+    """The physical limit of each scenario that starts unsettled, x free and |x| bounded."""
+    out: dict[str, dict[str, float]] = {}
+    for name in scenarios:
+        sc = load_scenario(name)
+        if already_settled(plant, sc):
+            continue
+        out[name] = {
+            "x_free_s": minimum_time_s(plant, sc),
+            "x_bounded_s": minimum_time_s(plant, sc, max_x_m=max_x_m),
+            "max_x_m": max_x_m,
+        }
+    return out
 
 
 def _subset(arg: str, allowed: Sequence[str], what: str) -> list[str]:
@@ -259,13 +322,40 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     scenarios = _subset(args.scenarios, SCENARIOS, "scenario")
     controllers = _subset(args.controllers, CONTROLLERS, "controller")
-    if args.jobs < 1 or args.duration <= 0 or args.rate <= 0:
-        print("paper_report.py: --jobs, --duration and --rate must be positive", file=sys.stderr)
+    if args.jobs < 1 or args.duration <= 0 or args.rate <= 0 or not args.limit_max_x_m > 0:
+        print("paper_report.py: --jobs, --duration, --rate and --limit-max-x-m must be "
+              "positive", file=sys.stderr)  # fmt: skip
         return ExitCode.USAGE
+    if args.uncalibrated_hover and args.via == "mavlink":
+        print("paper_report.py: --uncalibrated-hover is in process only (over MAVLink the "
+              "plant's autopilot reads its own MPC_THR_HOVER)", file=sys.stderr)  # fmt: skip
+        return ExitCode.USAGE
+    try:
+        params = load_params(args.params)
+        plant = plant_params(params, args.plant_params, args.plant_set)
+    except ModelError as exc:
+        print(f"paper_report.py: {exc}", file=sys.stderr)
+        return ExitCode.CONFIG
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
+    plant_file = None
+    if plant != params:
+        plant_file = str(write_params(plant, out / "plant_params.toml"))
+        for line in differences(params, plant):
+            print(f"paper_report: plant differs: {line}", file=sys.stderr)
     specs = [
-        CellSpec(s, c, args.duration, args.rate, args.paper_timing, args.params, args.via, str(out))
+        CellSpec(
+            s,
+            c,
+            args.duration,
+            args.rate,
+            args.paper_timing,
+            args.params,
+            args.via,
+            str(out),
+            plant_file,
+            not args.uncalibrated_hover,
+        )  # fmt: skip
         for s in scenarios
         for c in controllers
     ]
@@ -300,7 +390,13 @@ def main(argv: list[str] | None = None) -> int:
         f"{r.spec.scenario}/{r.spec.controller}": r.summary.to_dict()
         for r in sorted(results, key=lambda r: specs.index(r.spec))
     }
-    (out / "results.json").write_text(json.dumps({"runs": runs}, indent=2, allow_nan=False))
+    limits = scenario_limits(plant, scenarios, args.limit_max_x_m)
+    for name, lim in limits.items():
+        print(f"  limit: {name}: {lim['x_free_s']:.3f} s (x free), {lim['x_bounded_s']:.3f} s "
+              f"(|x| <= {lim['max_x_m']:g} m)", file=sys.stderr)  # fmt: skip
+    (out / "results.json").write_text(
+        json.dumps({"runs": runs, "limits": limits}, indent=2, allow_nan=False)
+    )
     timing = (
         "paper timing (re-solve every 1/3 s)"
         if args.paper_timing
@@ -310,7 +406,12 @@ def main(argv: list[str] | None = None) -> int:
         f"Generated by `python tools/paper_report.py` via {args.via}, {args.duration:g} s "
         f"per cell, {timing}."
     )
-    (out / "tables.md").write_text(tables_markdown(runs, scenarios, controllers, note) + "\n")
+    if plant_file is not None:
+        note += f" Plant parameters: {'; '.join(differences(params, plant))} (controllers: "
+        note += f"{args.params or 'Table I'})."
+    (out / "tables.md").write_text(
+        tables_markdown(runs, scenarios, controllers, note, limits, args.limit_max_x_m) + "\n"
+    )
     for s in scenarios:
         traces = {}
         for r in results:

@@ -4,7 +4,10 @@ No sockets, as fast as the machine allows:
 
     python tools/simulate.py --scenario damping --controller nmpc --plot damping.png
 
-The summary JSON has the same schema as the offboard process's `--summary`.
+The summary JSON has the same schema as the offboard process's `--summary`. The plant may
+differ from what the controller predicts (`--plant-params`, `--plant-set`; docs/campaigns.md):
+
+    python tools/simulate.py --scenario hover --controller lqr --plant-set physics.load_mass_kg=1.3
 """
 
 from __future__ import annotations
@@ -21,8 +24,10 @@ from slung_load_model import ModelError, load_params, load_scenario, scenario_na
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .closed_loop import ClosedLoopResult, run_closed_loop
+    from .plant_params import add_plant_arguments, differences, plant_params
 else:  # run as a script (python tools/<name>.py) or imported by the tests
     from closed_loop import ClosedLoopResult, run_closed_loop
+    from plant_params import add_plant_arguments, differences, plant_params
 
 
 def plot_result(result: ClosedLoopResult, path: Path, hover_n: float | None = None) -> Path:
@@ -88,7 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="re-solve every 1/3 s as the paper does, holding the command in between",
     )
-    p.add_argument("--params", help="parameter file (default: the packaged Table I values)")
+    p.add_argument(
+        "--params",
+        help="the controller's parameter file (default: the packaged Table I values); the "
+        "plant flies the same unless --plant-params / --plant-set say otherwise",
+    )
+    add_plant_arguments(p)
     p.add_argument(
         "--float64",
         action="store_true",
@@ -106,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         params = load_params(args.params)
+        plant = plant_params(params, args.plant_params, args.plant_set)
         scenario = load_scenario(args.scenario)
     except ModelError as exc:
         print(f"simulate.py: {exc}", file=sys.stderr)
@@ -129,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         controller_options=options,
         progress=progress,
         wire=not args.float64,
+        plant_params=plant,
+        hover_calibrated=not args.uncalibrated_hover,
     )
     if not args.quiet:
         print(
@@ -136,6 +149,11 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
     summary = result.summary()
+    for line in differences(params, plant):
+        print(f"plant differs: {line}")
+    if plant != params:
+        calibration = "controller's mass" if args.uncalibrated_hover else "plant's mass"
+        print(f"plant hover throttle calibrated for the {calibration}")
     print(format_summary(summary))
     if args.summary:
         print(f"summary: {summary.write(args.summary)}")

@@ -109,10 +109,15 @@ def fly(
     rate_hz: float | None = None,
     duration_s: float | None = None,
     params_file: str | None = None,
+    plant_params_file: str | None = None,
     echo: Echo | None = None,
     timeout_s: float = OFFBOARD_TIMEOUT_S,
 ) -> Flight:
-    """Run plant + offboard to the end of the offboard's flight; logs and summary in out_dir."""
+    """Run plant + offboard to the end of the offboard's flight; logs and summary in out_dir.
+
+    `params_file` is the controller's (and, by default, the plant's) parameter file;
+    `plant_params_file` gives the plant process its own (model mismatch). The plant's autopilot
+    scales the normalised thrust to its own hover thrust (MPC_THR_HOVER right for the plant)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = f"{name}_" if name else ""
     plant_log, offboard_log = out_dir / f"{stem}plant.mcap", out_dir / f"{stem}offboard.mcap"
@@ -132,8 +137,10 @@ def fly(
         offboard_args += ["--rate", str(rate_hz)]
     if duration_s is not None:
         offboard_args += ["--duration", str(duration_s)]
+    plant_file = plant_params_file if plant_params_file is not None else params_file
+    if plant_file is not None:
+        plant_args += ["--params", plant_file]
     if params_file is not None:
-        plant_args += ["--params", params_file]
         offboard_args += ["--params", params_file]
     summary_path.unlink(missing_ok=True)
     t0 = time.monotonic()

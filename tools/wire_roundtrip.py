@@ -31,8 +31,18 @@ PX4_DEFAULT_HOVER_THROTTLE = 0.5  # MPC_THR_HOVER
 
 
 class WireRoundTrip:
-    def __init__(self, params: Params, hover_throttle: float = PX4_DEFAULT_HOVER_THROTTLE) -> None:
+    def __init__(
+        self,
+        params: Params,
+        hover_throttle: float = PX4_DEFAULT_HOVER_THROTTLE,
+        plant_hover_thrust_n: float | None = None,
+    ) -> None:
+        """`params`: the controller's (its thrust scale); `plant_hover_thrust_n`: the thrust
+        the plant's autopilot reads the hover throttle as (default: the controller's)."""
         self.hover_thrust_n = params.physics.hover_thrust_n
+        self.plant_hover_thrust_n = (
+            self.hover_thrust_n if plant_hover_thrust_n is None else plant_hover_thrust_n
+        )
         self.hover_throttle = hover_throttle
         self._vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self._offboard = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
@@ -60,4 +70,4 @@ class WireRoundTrip:
         sp = self._bytes(self._vehicle, msg)
         return quaternion_to_theta(
             list(sp.q)
-        ), sp.thrust * self.hover_thrust_n / self.hover_throttle
+        ), sp.thrust * self.plant_hover_thrust_n / self.hover_throttle
