@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from offboard.controller_api import Command, ControlOutput, Controller, Reference, SolveStatus
+from offboard.controller_api import Command, Controller, ControlOutput, Reference, SolveStatus
 from offboard.controllers import make_controller
 from offboard.summary import LoopStats, RunSummary, build_summary
 from plant_sim.physics import PlantPhysics

@@ -32,14 +32,25 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from mavlink_bridge.exit_codes import ExitCode
 from offboard.controllers import input_bounds
-from slung_load_model import FloatArray, ModelError, ModelKind, Params, S, Scenario, build_model
-from slung_load_model import load_params, load_scenario, scenario_names
+from slung_load_model import (
+    FloatArray,
+    ModelError,
+    ModelKind,
+    Params,
+    S,
+    Scenario,
+    build_model,
+    load_params,
+    load_scenario,
+    scenario_names,
+)
 from slung_load_model.layout import ND, NX
 from slung_load_model.metrics import SETTLE_THRESHOLD_DEG
 
@@ -68,7 +79,7 @@ class MinTimeProblem:
     """A minimum-time problem x' = f(x, u), x(0) = x0, u_min <= u <= u_max,
     terminal(x(t_f)) <= 0 elementwise (and = 0 for `terminal_eq`), optional state bounds."""
 
-    f: Callable[[ca.MX, ca.MX], ca.MX]
+    f: Callable[[Any, Any], Any]  # (x, u) -> xdot on CasADi MX or DM
     x0: FloatArray
     u_min: FloatArray
     u_max: FloatArray
@@ -160,7 +171,7 @@ def coasting_guess(problem: MinTimeProblem, nodes: int, t_f_s: float) -> MinTime
     xs = [x]
 
     def f(xv: FloatArray) -> FloatArray:
-        return np.asarray(problem.f(ca.DM(xv), ca.DM(u)), dtype=float).reshape(-1)
+        return np.asarray(problem.f(ca.DM(xv), ca.DM(u)), dtype=np.float64).reshape(-1)
 
     for _ in range(nodes):
         for _ in range(problem.rk4_substeps):

@@ -355,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
             str(out),
             plant_file,
             not args.uncalibrated_hover,
-        )  # fmt: skip
+        )
         for s in scenarios
         for c in controllers
     ]
