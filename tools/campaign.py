@@ -203,7 +203,8 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[Any]:
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
-            raise ConnectionError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+            msg = f"cannot reach the Dask scheduler at {scheduler}: {exc}"
+            raise ConnectionError(msg) from None
         try:
             yield client
         finally:
@@ -431,7 +432,9 @@ def main(argv: list[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     wall0 = time.perf_counter()
     try:
-        flown = run_flights(config, todo, path, args.scheduler, args.workers, args.quiet) if todo else 0
+        flown = (
+            run_flights(config, todo, path, args.scheduler, args.workers, args.quiet) if todo else 0
+        )
     except ConnectionError as exc:
         print(f"campaign.py: {exc}", file=sys.stderr)
         return ExitCode.CONFIG

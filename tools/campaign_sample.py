@@ -52,10 +52,19 @@ SPREADS: dict[str, Spread] = {
         Spread("cable_length", 2, 0.95, "cable length x (1 + u)"),
         Spread("vehicle_mass", 3, 0.95, "vehicle mass x (1 + u)"),
         Spread("inner_gains", 4, 0.95, "the inner pitch PID's Kp, Ki, Kd, each x (1 + u) (one u)"),
-        Spread("wind", 5, 1.0, "a constant horizontal force Fx = u x the plant's weight (M + m) g, "
-                               "added to the scenario's"),  # fmt: skip
-        Spread("swing", 6, 0.95, "the scenario's initial swing phi0 x (1 + u) (none if it "
-                                 "starts hanging)"),  # fmt: skip
+        Spread(
+            "wind",
+            5,
+            1.0,
+            "a constant horizontal force Fx = u x the plant's weight (M + m) g, "
+            "added to the scenario's",
+        ),
+        Spread(
+            "swing",
+            6,
+            0.95,
+            "the scenario's initial swing phi0 x (1 + u) (none if it starts hanging)",
+        ),
     )
 }
 # Unstable: the swing still above the settle threshold, or the vehicle this far from its
@@ -163,8 +172,8 @@ def draw_sample(config: CampaignConfig, index: int) -> Sample:
     if "wind" in u:
         d = scenario.disturbance
         fx = d.fx_n + u["wind"] * sampled.physics.hover_thrust_n
-        scenario = dataclasses.replace(scenario, disturbance=Disturbance(
-            fx, d.fz_n, d.tphi_n_m, d.gusts))  # fmt: skip
+        wind = Disturbance(fx, d.fz_n, d.tphi_n_m, d.gusts)
+        scenario = dataclasses.replace(scenario, disturbance=wind)
     if "swing" in u:
         x0 = scenario.initial_state.copy()
         x0[S.PHI] = float(np.clip(x0[S.PHI] * (1.0 + u["swing"]), -math.pi + 1e-6, math.pi - 1e-6))
