@@ -214,7 +214,7 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[Any]:
         n_workers=workers,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",  # a free port: never collide with another cluster
         silence_logs=logging.ERROR,
     )
     client = Client(cluster)
@@ -266,10 +266,11 @@ def run_flights(
 def _stats(values: list[float]) -> dict[str, float] | None:
     if not values:
         return None
+    # empirical quantiles (a sample's value, no interpolation: a never-settled flight is inf)
     v = np.asarray(values, dtype=float)
     return {
-        "p50": float(np.percentile(v, 50)),
-        "p95": float(np.percentile(v, 95)),
+        "p50": float(np.percentile(v, 50, method="inverted_cdf")),
+        "p95": float(np.percentile(v, 95, method="inverted_cdf")),
         "max": float(np.max(v)),
     }
 
