@@ -454,11 +454,18 @@ def main(argv: list[str] | None = None) -> int:
     report = build_report([records[i] for i in sorted(records)], args.worst)
     report["wall_s"] = wall
     report["flown"] = flown
+    cpu = [r["cpu_s"] for r in records.values() if "cpu_s" in r]
+    report["cpu_s"] = float(sum(cpu))
     print(format_report(report, records, args))
     print(
         f"campaign: {flown} flights in {wall:.1f} s wall "
         f"({wall / max(flown, 1):.2f} s per flight); results: {path}"
     )
+    if cpu:
+        print(
+            f"  flights' own CPU: {sum(cpu):.1f} s ({sum(cpu) / len(cpu):.2f} s per flight; "
+            f"{sum(cpu) / args.workers:.1f} s over {args.workers} idle cores)"
+        )
     if args.report:
         args.report.parent.mkdir(parents=True, exist_ok=True)
         args.report.write_text(json.dumps(report, indent=2, default=_json_default) + "\n")

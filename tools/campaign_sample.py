@@ -214,7 +214,7 @@ def is_unstable(metrics: dict[str, float | None]) -> bool:
 
 def fly_sample(config: CampaignConfig, index: int) -> dict[str, Any]:
     """Fly sample `index`; a JSON-ready record (see docs/campaigns.md for the fields)."""
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     record: dict[str, Any] = {"index": index}
     try:
         sample = draw_sample(config, index)
@@ -247,4 +247,5 @@ def fly_sample(config: CampaignConfig, index: int) -> dict[str, Any]:
             traceback=traceback.format_exc(limit=6),
         )
     record["wall_s"] = time.perf_counter() - wall0
+    record["cpu_s"] = time.process_time() - cpu0  # this process's CPU: the flight's own cost
     return record

@@ -37,7 +37,7 @@ def config(spread: str = SPREAD, seed: int = 7) -> CampaignConfig:
 
 def comparable(rec: dict[str, Any]) -> dict[str, Any]:
     """A record without what depends on the machine (wall time) or the solver's timing."""
-    return {k: v for k, v in rec.items() if k not in ("wall_s", "solver_median_ms")}
+    return {k: v for k, v in rec.items() if k not in ("wall_s", "cpu_s", "solver_median_ms")}
 
 
 def lines(path: Path) -> list[dict[str, Any]]:
