@@ -439,6 +439,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConnectionError as exc:
         print(f"campaign.py: {exc}", file=sys.stderr)
         return ExitCode.CONFIG
+    except OSError as exc:  # the results file, or the cluster's connection lost mid-campaign
+        print(f"campaign.py: {type(exc).__name__}: {exc} (finished flights are in {path}; "
+              "rerun with --resume)", file=sys.stderr)  # fmt: skip
+        return ExitCode.FILE
     except (KeyboardInterrupt, Terminated):
         kept = len(read_results(path, config))
         print(
