@@ -69,6 +69,10 @@ class Terminated(BaseException):
     """SIGTERM: stop like Ctrl-C (what finished is already in the file)."""
 
 
+class SchedulerUnreachable(Exception):
+    """--scheduler names no scheduler that answers."""
+
+
 class CampaignFileError(Exception):
     """The results file cannot be used (unreadable, or another campaign's)."""
 
@@ -204,7 +208,7 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[Any]:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
             msg = f"cannot reach the Dask scheduler at {scheduler}: {exc}"
-            raise ConnectionError(msg) from None
+            raise SchedulerUnreachable(msg) from None
         try:
             yield client
         finally:
@@ -436,7 +440,7 @@ def main(argv: list[str] | None = None) -> int:
         flown = (
             run_flights(config, todo, path, args.scheduler, args.workers, args.quiet) if todo else 0
         )
-    except ConnectionError as exc:
+    except SchedulerUnreachable as exc:
         print(f"campaign.py: {exc}", file=sys.stderr)
         return ExitCode.CONFIG
     except OSError as exc:  # the results file, or the cluster's connection lost mid-campaign
