@@ -32,13 +32,13 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
 from mavlink_bridge.exit_codes import ExitCode
-from offboard.controllers import input_bounds
+from offboard.controllers import CONTROLLER_NAMES, input_bounds
 from slung_load_model import (
     FloatArray,
     ModelError,
@@ -323,6 +323,12 @@ def build_parser() -> argparse.ArgumentParser:
         "definition, default); 'rest': also phi = omega = 0",
     )
     p.add_argument(
+        "--controller",
+        choices=CONTROLLER_NAMES,
+        help="also fly this controller on the scenario (in process, 50 Hz) and print its "
+        "settle time beside the limit, as a ratio",
+    )
+    p.add_argument(
         "--threshold-deg",
         type=float,
         default=SETTLE_THRESHOLD_DEG,
@@ -394,7 +400,21 @@ def main(argv: list[str] | None = None) -> int:
         f"minimum time: {best.t_f_s:.3f} s on {best.nodes} nodes "
         f"(last refinement changed it by {100.0 * rel:.3f} %)"
     )
+    if args.controller:
+        _compare(params, scenario, args.controller, best.t_f_s)
     return ExitCode.OK
+
+
+def _compare(params: Params, scenario: Scenario, controller: str, limit_s: float) -> None:
+    if TYPE_CHECKING or __package__:
+        from .closed_loop import run_closed_loop
+    else:
+        from closed_loop import run_closed_loop
+    m = run_closed_loop(params, scenario, controller).summary().metrics
+    settle = m.settle_5deg_s
+    ratio = "n/a (never settled)" if settle is None else f"{settle / limit_s:.2f}"
+    shown = "never" if settle is None else f"{settle:.2f} s"
+    print(f"{controller}: settle {shown}, max |x| {m.max_abs_x_m:.2f} m; settle / limit = {ratio}")
 
 
 if __name__ == "__main__":

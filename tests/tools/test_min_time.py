@@ -107,3 +107,6 @@ def test_cli(capsys: pytest.CaptureFixture[str]) -> None:
     assert min_time.main(["--scenario", "nope"]) == ExitCode.CONFIG
     assert "unknown scenario" in capsys.readouterr().err
     assert min_time.main(["--max-x-m", "-1"]) == ExitCode.USAGE
+    # beside a controller: the hover LQR from 75 deg loops the load (docs/paper-reproduction.md)
+    assert min_time.main(["--nodes", "20", "--controller", "lqr"]) == ExitCode.OK
+    assert "lqr: settle never" in capsys.readouterr().out
