@@ -340,6 +340,10 @@ def _fmt(v: float | None, spec: str = ".3f") -> str:
     return "never" if math.isinf(v) else format(v, spec)
 
 
+def _settle_text(settle_s: float | None) -> str:
+    return "never settled" if settle_s is None else f"settle {settle_s:.2f} s"
+
+
 def format_report(
     report: dict[str, Any], records: dict[int, dict[str, Any]], args: argparse.Namespace
 ) -> str:
@@ -363,7 +367,7 @@ def format_report(
         if r.get("status") == "ok":
             m = r["metrics"]
             what = (
-                f"settle {_fmt(m['settle_5deg_s'], '.2f')} s, final |phi| "
+                f"{_settle_text(m['settle_5deg_s'])}, final |phi| "
                 f"{m['final_abs_phi_deg']:.2f} deg, max |x| {m['max_abs_x_m']:.2f} m"
                 + (", UNSTABLE" if r["unstable"] else "")
             )
