@@ -6,7 +6,9 @@ a hand-back to a hold mode.
 
 Exit codes (`mavlink_bridge.exit_codes.ExitCode`): OK the mission ran to its end (or was
 interrupted by the user) and the vehicle was handed back; CONFIG bad parameters, mission or
-controller; FILE the log or summary cannot be written; LINK the link cannot be opened or no
+controller; FILE the log or summary cannot be written (checked before the flight; a log
+write that fails in flight does not stop it: the run exits FILE at the end, saying where the
+incomplete log ends, unless a graver code applies); LINK the link cannot be opened or no
 vehicle answers; ENGAGE the autopilot refused or did not answer a step of engagement or
 hand-back; LOST control was lost during the flight (the vehicle left offboard control, e.g.
 a failsafe, or telemetry stopped).
@@ -30,6 +32,7 @@ from mavlink_bridge.errors import BridgeError, FlightLogError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.link import MavLink
 from mavlink_bridge.modes import Flavour
+from mavlink_bridge.output_paths import OutputPathError, check_output_file
 from mavlink_bridge.vehicle_client import (
     OFFBOARD_COMPONENT_ID,
     OFFBOARD_SYSTEM_ID,
@@ -139,6 +142,14 @@ def _open_log(opts: Options, mission: Mission) -> Any:
     )
 
 
+def check_output_paths(opts: Options) -> None:
+    """Before anything flies: the log and the summary can be created where they are asked."""
+    if opts.log_path is not None:
+        check_output_file(opts.log_path, "--log")
+    if opts.summary_path is not None:
+        check_output_file(opts.summary_path, "--summary")
+
+
 def check_takeoff_height(opts: Options, params: Params) -> None:
     """The load must clear the ground when the vehicle hovers after its take-off."""
     least = params.physics.cable_length_m + TAKEOFF_CLEARANCE_M
@@ -159,6 +170,11 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
     except (ConfigError, OffboardError) as exc:
         say(f"error: {exc}")
         return ExitCode.CONFIG
+    try:
+        check_output_paths(opts)
+    except OutputPathError as exc:
+        say(f"error: {exc}")
+        return ExitCode.FILE
     t_start = time.monotonic()
     say(f"controller {opts.controller}: building ...")
     try:
@@ -353,7 +369,11 @@ class _Flight:
                     code = code or ExitCode.FILE
         if log is not None:
             log.close()
-            self.say(f"flight log: {opts.log_path}")
+            if log.failure is not None:
+                self.say(f"error: {log.failure.at_exit()}")
+                code = code or ExitCode.FILE
+            else:
+                self.say(f"flight log: {opts.log_path}")
         if self.link is not None:
             self.link.close()
         return code

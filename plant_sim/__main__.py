@@ -11,6 +11,7 @@ from types import FrameType
 from mavlink_bridge.errors import BridgeError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.modes import Flavour
+from mavlink_bridge.output_paths import OutputPathError, check_output_file
 from slung_load_model import ConfigError, load_params, load_scenario, scenario_names
 from slung_load_model.params import DEFAULT_PARAMS_FILE
 from slung_load_model.scenario import resolve_scenario_path
@@ -159,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
         return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
     try:
+        if args.log is not None:
+            check_output_file(args.log, "--log")
         scenario = load_scenario(args.scenario)
         params = load_params(args.params)
         links = args.link or [DEFAULT_LINK]
@@ -187,6 +190,9 @@ def main(argv: list[str] | None = None) -> int:
     except LinkError as exc:
         print(f"plant_sim: error: {exc}", file=sys.stderr)
         return ExitCode.LINK
+    except OutputPathError as exc:
+        print(f"plant_sim: error: {exc}", file=sys.stderr)
+        return ExitCode.FILE
     except (BridgeError, OSError) as exc:
         print(f"plant_sim: error: {exc}", file=sys.stderr)
         return ExitCode.FILE

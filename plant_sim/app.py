@@ -27,6 +27,7 @@ from typing import Any, TextIO
 
 from mavlink_bridge.autopilot_side import VehicleDecoder, VehicleEncoder
 from mavlink_bridge.autopilot_side.ftp import answer_ftp
+from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.flight_log import FlightLogWriter
 from mavlink_bridge.modes import Flavour, mode_label
 from mavlink_bridge.multilink import MultiLink
@@ -157,6 +158,7 @@ class PlantApp:
                     "physics_rate_hz": str(cfg.params.inner_loop.physics_rate_hz),
                 },
                 attachments=_attachments(cfg),
+                warn=_say_on_stderr,
             )
             register_channels(self.log)
         self.link = MultiLink(
@@ -246,7 +248,9 @@ class PlantApp:
             self.exit_reason = self.exit_reason or "interrupted"
         finally:
             self.finish(time.monotonic() - wall0)
-        return 0
+        if self.log is not None and self.log.failure is not None:
+            return ExitCode.FILE  # the flight ran; its log is incomplete (said at exit)
+        return ExitCode.OK
 
     def request_stop(self, reason: str) -> None:
         self.exit_reason = self.exit_reason or reason
@@ -561,9 +565,17 @@ class PlantApp:
                 self.log_truth()
                 self.event("exit", json.dumps(summary))
                 self.log.close()
-                self.say(f"log: {self.log.path}")
+                if self.log.failure is not None:
+                    self.say(f"error: {self.log.failure.at_exit()}")
+                else:
+                    self.say(f"log: {self.log.path}")
         finally:
             self.link.close()
+
+
+def _say_on_stderr(text: str) -> None:
+    """A flight-log write failure: said at once on stderr, beside the plant's own lines."""
+    print(f"plant_sim: {text}", file=sys.stderr, flush=True)
 
 
 def _attachments(cfg: SimConfig) -> dict[str, bytes]:

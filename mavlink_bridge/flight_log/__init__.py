@@ -7,6 +7,7 @@ from .schema import message_json_schema
 from .shutdown import install_shutdown_handlers
 from .stats import CostSummary, WriterStats
 from .topics import bad_topic, decoded_topic, parse_mavlink_topic, raw_topic
+from .write_failure import LogWriteFailure
 from .writer import FlightLogWriter
 
 __all__ = [
@@ -16,6 +17,7 @@ __all__ = [
     "FlightLog",
     "FlightLogWriter",
     "LogMessage",
+    "LogWriteFailure",
     "WriterStats",
     "bad_topic",
     "decoded_topic",

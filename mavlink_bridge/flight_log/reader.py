@@ -1,31 +1,29 @@
-"""`open_flight_log`: read a flight log, complete or truncated (writer killed before finish).
+"""`open_flight_log`: read a flight log, complete, truncated (writer killed before finish, or
+its disk full) or corrupted (a damaged chunk).
 
 The stock seeking reader needs the summary at the end of the file; a killed writer leaves none.
-This reader streams the records from the start (like `NonSeekingReader(log_time_order=False)`)
-and stops at the first incomplete record, so every complete chunk is recovered. Messages come
-in file order, which is the order the writer logged them.
+This reader walks the records from the start (`record_walk.walk_records`: mcap's own record
+classes, one record at a time), so every complete chunk of a truncated file is recovered, and
+a damaged chunk is stepped over (by its length, or with the summary's chunk index) and
+reported (`corrupted`: which chunk, its time range, how many messages) while the rest is read.
+Messages come in file order, which is the order the writer logged them.
 """
 
 from __future__ import annotations
 
 import json
-import struct
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
 
 from ..errors import FlightLogError
 from . import topics
-
-# A torn file fails in many ways: mcap's EndOfFile/McapError, zstandard's ZstdError, a CRC
-# mismatch, struct.error or UnicodeDecodeError in a half-written record. All mean "stop here".
-_TRUNCATION_ERRORS: tuple[type[Exception], ...] = (McapError, Exception)
+from .record_walk import CorruptChunk, walk_records
+from .write_failure import utc_text
 
 
 @dataclass(frozen=True)
@@ -66,10 +64,11 @@ class ScanResult:
     last_ns: int | None
     metadata: dict[str, dict[str, str]]
     attachments: dict[str, bytes]
-    complete: bool
+    complete: bool  # read to the footer
     error: str  # why reading stopped early ("" when complete)
     bytes_read: int  # up to the end of the last complete record
     file_size: int
+    corrupted: tuple[CorruptChunk, ...]  # damaged chunks stepped over
 
 
 @dataclass
@@ -97,8 +96,9 @@ def _channel_info(record: Channel, schemas: dict[int, Schema]) -> ChannelInfo:
 
 
 class FlightLog:
-    """A flight log opened for reading. `truncated` and `recovery_message` say how much of a
-    damaged file could be read; `messages()` iterates (again, from the file) in logged order."""
+    """A flight log opened for reading. `truncated` (the file ends early), `corrupted` (damaged
+    chunks stepped over) and `recovery_message` say how much of a damaged file could be read;
+    `messages()` iterates (again, from the file) in logged order."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
@@ -108,6 +108,7 @@ class FlightLog:
         self.metadata = scan.metadata
         self.attachments = scan.attachments
         self.truncated = not scan.complete
+        self.corrupted = scan.corrupted
         self.first_time_ns = scan.first_ns
         self.last_time_ns = scan.last_ns
         self.bytes_read = scan.bytes_read
@@ -122,16 +123,40 @@ class FlightLog:
         return (self.last_time_ns - self.first_time_ns) / 1e9
 
     @property
+    def damaged(self) -> bool:
+        """Truncated or corrupted: some of what was logged could not be read."""
+        return self.truncated or bool(self.corrupted)
+
+    @property
+    def messages_lost(self) -> int | None:
+        """Messages in the corrupted chunks (None if a damaged stretch had no index to say)."""
+        counts = [c.messages_lost for c in self.corrupted]
+        return None if None in counts else sum(c or 0 for c in counts)
+
+    @property
     def recovery_message(self) -> str:
-        if not self.truncated:
+        if not self.damaged:
             return f"{self.path}: complete, {self.message_count} messages, {self.duration_s:.3f} s"
-        lost = self.file_size - self.bytes_read
-        return (
-            f"{self.path}: TRUNCATED (the writer did not finish: killed, crashed or still "
-            f"running). Recovered {self.message_count} messages over {self.duration_s:.3f} s "
-            f"from every complete chunk; the last {lost} of {self.file_size} bytes could not "
-            f"be read ({self.error})"
-        )
+        parts: list[str] = []
+        if self.corrupted:
+            lost = self.messages_lost
+            parts.append(
+                f"{self.path}: CORRUPTED: {len(self.corrupted)} damaged chunk(s) skipped, "
+                f"{'an unknown number of' if lost is None else lost} messages lost: "
+                + "; ".join(c.describe() for c in self.corrupted)
+                + f". Read on past the damage: recovered {self.message_count} messages over "
+                f"{self.duration_s:.3f} s"
+            )
+        if self.truncated:
+            lost_bytes = self.file_size - self.bytes_read
+            parts.append(
+                f"{self.path}: TRUNCATED (the writer did not finish: killed, crashed, its disk "
+                f"full or still running). Recovered {self.message_count} messages over "
+                f"{self.duration_s:.3f} s from every complete chunk, the last at "
+                f"{_seconds(self.last_time_ns)}; the last {lost_bytes} of {self.file_size} "
+                f"bytes could not be read ({self.error})"
+            )
+        return "\n".join(parts)
 
     def topics(self) -> list[str]:
         return sorted({c.topic for c in self.channels.values()})
@@ -169,11 +194,14 @@ def _open(path: Path) -> IO[bytes]:
         raise FlightLogError(f"cannot open flight log {path}: {exc.strerror}") from exc
 
 
-def _records(stream: IO[bytes]) -> Iterator[tuple[Any, int]]:
-    """(record, bytes consumed so far) until the footer or the first unreadable record."""
-    reader = StreamReader(stream, validate_crcs=True, record_size_limit=1 << 31)
-    for record in reader.records:
-        yield record, stream.tell()
+def _seconds(t_ns: int | None) -> str:
+    return "n/a" if t_ns is None else utc_text(t_ns)
+
+
+def _file_size(stream: IO[bytes]) -> int:
+    size = stream.seek(0, 2)
+    stream.seek(0)
+    return size
 
 
 def _register(scan: _Scan, record: Any) -> bool:
@@ -189,29 +217,24 @@ def _register(scan: _Scan, record: Any) -> bool:
 
 def iter_records(path: str | Path) -> Iterator[Any]:
     """Every MCAP record of the file (Header, Schema, Channel, Message, Attachment, Metadata,
-    ...) in file order, up to the end or the first unreadable record (a truncated file):
-    what a tool needs to copy a log record by record."""
+    ...) in file order, up to the end or where a truncated file ends, stepping over damaged
+    chunks: what a tool needs to copy a log record by record."""
     with _open(Path(path)) as stream:
-        try:
-            for record, _ in _records(stream):
-                yield record
-        except _TRUNCATION_ERRORS:
-            return
+        records, _ = walk_records(stream, _file_size(stream))
+        yield from records
 
 
 def _iter_messages(path: Path) -> Iterator[tuple[Message, ChannelInfo]]:
     scan = _Scan()
     with _open(path) as stream:
-        try:
-            for record, _ in _records(stream):
-                if _register(scan, record):
-                    continue
-                if isinstance(record, Message):
-                    channel = scan.channels.get(record.channel_id)
-                    if channel is not None:
-                        yield record, channel
-        except _TRUNCATION_ERRORS:
-            return
+        records, _ = walk_records(stream, _file_size(stream))
+        for record in records:
+            if _register(scan, record):
+                continue
+            if isinstance(record, Message):
+                channel = scan.channels.get(record.channel_id)
+                if channel is not None:
+                    yield record, channel
 
 
 def _scan(path: Path) -> ScanResult:
@@ -221,32 +244,24 @@ def _scan(path: Path) -> ScanResult:
     last: int | None = None
     metadata: dict[str, dict[str, str]] = {}
     attachments: dict[str, bytes] = {}
-    footer_seen = False
-    error = ""
-    bytes_read = 0
     with _open(path) as stream:
-        file_size = stream.seek(0, 2)
-        stream.seek(0)
-        try:
-            for record, position in _records(stream):
-                bytes_read = position
-                if _register(scan, record):
-                    continue
-                if isinstance(record, Message):
-                    channel = scan.channels.get(record.channel_id)
-                    if channel is not None:
-                        counts[channel.topic] += 1
-                    first = record.log_time if first is None else min(first, record.log_time)
-                    last = record.log_time if last is None else max(last, record.log_time)
-                elif isinstance(record, Metadata):
-                    metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Attachment):
-                    attachments[record.name] = bytes(record.data)
-                elif isinstance(record, Footer):
-                    footer_seen = True
-        except _TRUNCATION_ERRORS as exc:
-            error = _describe(exc)
-    complete = footer_seen and not error
+        file_size = _file_size(stream)
+        records, walk = walk_records(stream, file_size)
+        for record in records:
+            if _register(scan, record):
+                continue
+            if isinstance(record, Message):
+                channel = scan.channels.get(record.channel_id)
+                if channel is not None:
+                    counts[channel.topic] += 1
+                first = record.log_time if first is None else min(first, record.log_time)
+                last = record.log_time if last is None else max(last, record.log_time)
+            elif isinstance(record, Metadata):
+                metadata[record.name] = dict(record.metadata)
+            elif isinstance(record, Attachment):
+                attachments[record.name] = bytes(record.data)
+    end = walk.end
+    complete, error, bytes_read = end.complete, end.error, end.bytes_read
     if bytes_read == 0 and not complete:
         raise FlightLogError(f"{path} is not a flight log (MCAP): {error or 'empty file'}")
     return ScanResult(
@@ -260,13 +275,8 @@ def _scan(path: Path) -> ScanResult:
         error=error,
         bytes_read=bytes_read,
         file_size=file_size,
+        corrupted=tuple(walk.damage),
     )
-
-
-def _describe(exc: Exception) -> str:
-    if isinstance(exc, EndOfFile | struct.error):
-        return "the file ends inside a record"
-    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
 
 def open_flight_log(path: str | Path) -> FlightLog:

@@ -47,6 +47,7 @@ class WriterStats:
     app_records: int
     flushes: int
     dropped_after_close: int
+    dropped_after_failure: int  # records not written because a write had failed (disk full)
     packet_cost: CostSummary  # per `packet()` call, decode + JSON + MCAP + lock
     write_cost: CostSummary  # per `write()` call
     flush_cost: CostSummary  # per timed flush (chunk compression + write)
@@ -80,6 +81,7 @@ class StatsCounters:
     app_records: int = 0
     flushes: int = 0
     dropped_after_close: int = 0
+    dropped_after_failure: int = 0
     packet_cost_ns: deque[int] = field(default_factory=lambda: deque(maxlen=COST_SAMPLES_KEPT))
     write_cost_ns: deque[int] = field(default_factory=lambda: deque(maxlen=COST_SAMPLES_KEPT))
     flush_cost_ns: deque[int] = field(default_factory=lambda: deque(maxlen=COST_SAMPLES_KEPT))
@@ -96,6 +98,7 @@ class StatsCounters:
             app_records=self.app_records,
             flushes=self.flushes,
             dropped_after_close=self.dropped_after_close,
+            dropped_after_failure=self.dropped_after_failure,
             packet_cost=CostSummary.of(list(self.packet_cost_ns)),
             write_cost=CostSummary.of(list(self.write_cost_ns)),
             flush_cost=CostSummary.of(list(self.flush_cost_ns)),

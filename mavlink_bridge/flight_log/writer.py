@@ -4,6 +4,12 @@ Thread-safe (one lock around the MCAP writer); a background thread flushes the o
 least every `flush_interval_s`, so a process killed with SIGKILL loses at most that much.
 `close()` (also on interpreter exit, and on SIGINT/SIGTERM once `install_shutdown_handlers` was
 called) finishes the file with its summary and index.
+
+A write that fails (disk full, I/O error, file size limit) never reaches the caller: the flight
+must go on. The writer says so at once on stderr (one line: the error and the time of the last
+record the file holds), stops writing, counts what it drops (said again at most every
+`FAILURE_REMINDER_EVERY_S`), and `failure` tells the program, which exits saying the log is
+incomplete. Whatever was written stays readable up to the failure (`open_flight_log`).
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ import atexit
 import importlib
 import json
 import mimetypes
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
@@ -23,16 +30,20 @@ from typing import IO, Any
 from mcap.writer import CompressionType, Writer
 
 from ..errors import FlightLogError
+from ..rate_limit import RateLimitedSay
 from . import topics
 from .jsonsafe import dumps_json
 from .run_info import PACKAGE_DISTRIBUTION, run_metadata
 from .schema import message_json_schema, message_record
 from .stats import StatsCounters, WriterStats
 from .topics import Direction
+from .write_failure import LogWriteFailure, error_text
 
 DEFAULT_FLUSH_INTERVAL_S = 0.5
 DEFAULT_CHUNK_SIZE = 256 * 1024
 SIGNAL_LOCK_TIMEOUT_S = 0.5
+FAILURE_REMINDER_EVERY_S = 10.0
+NO_CHANNEL = -1
 _MAIN_THREAD = threading.main_thread()
 
 
@@ -66,6 +77,7 @@ class FlightLogWriter:
         flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
         chunk_size: int = DEFAULT_CHUNK_SIZE,
         clock_ns: Callable[[], int] = time.time_ns,
+        warn: Callable[[str], None] | None = None,
     ) -> None:
         if flush_interval_s <= 0:
             raise FlightLogError(f"flush_interval_s must be > 0, got {flush_interval_s}")
@@ -92,6 +104,11 @@ class FlightLogWriter:
         self._mavlink_schemas: dict[str, int] = {}
         self._app_channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, schema json)
         self._pending_signal: int | None = None
+        self._failure: LogWriteFailure | None = None
+        self._first_ns: int | None = None
+        self._last_added_ns: int | None = None
+        self._last_flushed_ns: int | None = None
+        self._warn = RateLimitedSay(warn or _to_stderr, every_s=FAILURE_REMINDER_EVERY_S)
         self._signal_callback: Callable[[int], None] | None = None
         try:
             self._start(metadata or {}, records or {}, attachments or {}, clock_ns())
@@ -158,15 +175,57 @@ class FlightLogWriter:
         self._sequences[channel_id] = (seq + 1) & 0xFFFFFFFF
         return seq
 
-    def _add(self, channel_id: int, t_ns: int, data: bytes) -> None:
-        self._mcap.add_message(
-            channel_id=channel_id,
-            log_time=t_ns,
-            data=data,
-            publish_time=t_ns,
-            sequence=self._next_sequence(channel_id),
-        )
+    def _add(self, channel_id: int, t_ns: int, data: bytes) -> bool:
+        """Add one message; False (and the failure recorded) if the file cannot be written."""
+        try:
+            self._mcap.add_message(
+                channel_id=channel_id,
+                log_time=t_ns,
+                data=data,
+                publish_time=t_ns,
+                sequence=self._next_sequence(channel_id),
+            )
+        except OSError as exc:  # a chunk was due and could not be written
+            self._fail(exc)
+            return False
         self._dirty = True
+        if self._first_ns is None:
+            self._first_ns = t_ns
+        self._last_added_ns = t_ns
+        return True
+
+    # -- write failures ----------------------------------------------------------------------
+    def _fail(self, exc: BaseException) -> None:
+        """Record the first write failure and say it; the writer writes nothing after it."""
+        if self._failure is None:
+            self._failure = LogWriteFailure(
+                path=str(self.path),
+                error=error_text(exc),
+                failed_at_ns=time.time_ns(),
+                first_ns=self._first_ns,
+                last_written_ns=self._last_flushed_ns,
+            )
+            self._warn(self._failure.describe(), kind="failed")
+            self._warn.hold("dropped")  # the first reminder FAILURE_REMINDER_EVERY_S later
+
+    def _dropped(self) -> bool:
+        """True (counted, and a reminder said at most every FAILURE_REMINDER_EVERY_S) when a
+        record cannot be written because of an earlier failure (lock held)."""
+        if self._failure is None:
+            return False
+        self._counters.dropped_after_failure += 1
+        self._warn(
+            f"flight log {self.path}: not writing since the failure ({self._failure.error}); "
+            f"{self._counters.dropped_after_failure} records dropped so far "
+            f"(the log: {self._failure.where_it_ends()})",
+            kind="dropped",
+        )
+        return True
+
+    @property
+    def failure(self) -> LogWriteFailure | None:
+        """The first write failure (None while every write succeeded)."""
+        return self._failure
 
     # -- MAVLink packets (PacketLog protocol) ------------------------------------------------
     def packet(self, direction: Direction, data: bytes, t_ns: int, msg: Any | None) -> None:
@@ -182,11 +241,16 @@ class FlightLogWriter:
             if self._closed:
                 self._counters.dropped_after_close += 1
                 return
+            if self._dropped():
+                return
             if is_bad:
-                self._add(self._bad_channel(direction), t_ns, data)
+                bad_channel = self._bad_channel(direction)
+                if bad_channel is None or not self._add(bad_channel, t_ns, data):
+                    return
                 self._counters.bad_packets += 1
             else:
-                self._add(self._raw_channels[direction], t_ns, data)
+                if not self._add(self._raw_channels[direction], t_ns, data):
+                    return
                 if direction == "rx":
                     self._counters.rx_packets += 1
                 else:
@@ -195,7 +259,9 @@ class FlightLogWriter:
                     self._counters.undecoded_packets += 1
                 else:
                     message_class, payload = decoded
-                    self._add(self._decoded_channel(direction, message_class), t_ns, payload)
+                    channel_id = self._decoded_channel(direction, message_class)
+                    if channel_id is None or not self._add(channel_id, t_ns, payload):
+                        return
                     self._counters.decoded_records += 1
             self._counters.raw_bytes += len(data)
             self._counters.packet_cost_ns.append(time.perf_counter_ns() - start)
@@ -215,18 +281,34 @@ class FlightLogWriter:
         except (TypeError, ValueError, AttributeError):
             return None
 
-    def _bad_channel(self, direction: Direction) -> int:
+    def _bad_channel(self, direction: Direction) -> int | None:
+        # A registration goes into the open chunk and may complete it, so it can meet a full
+        # disk like a message: None then (the failure recorded).
         channel_id = self._bad_channels.get(direction)
         if channel_id is None:
-            channel_id = self._register_binary(topics.bad_topic(direction))
+            try:
+                channel_id = self._register_binary(topics.bad_topic(direction))
+            except OSError as exc:
+                self._fail(exc)
+                return None
             self._bad_channels[direction] = channel_id
         return channel_id
 
-    def _decoded_channel(self, direction: Direction, message_class: Any) -> int:
+    def _decoded_channel(self, direction: Direction, message_class: Any) -> int | None:
         name: str = message_class.msgname
         channel_id = self._decoded_channels.get((direction, name))
         if channel_id is not None:
             return channel_id
+        try:
+            channel_id = self._register_decoded(direction, message_class)
+        except OSError as exc:
+            self._fail(exc)
+            return None
+        self._decoded_channels[(direction, name)] = channel_id
+        return channel_id
+
+    def _register_decoded(self, direction: Direction, message_class: Any) -> int:
+        name: str = message_class.msgname
         schema_id = self._mavlink_schemas.get(name)
         if schema_id is None:
             schema = message_json_schema(message_class, self.dialect)
@@ -244,7 +326,6 @@ class FlightLogWriter:
             schema_id=schema_id,
             metadata=meta,
         )
-        self._decoded_channels[(direction, name)] = channel_id
         return channel_id
 
     # -- application channels ----------------------------------------------------------------
@@ -267,16 +348,24 @@ class FlightLogWriter:
                 return
             if self._closed:
                 raise FlightLogError(f"{self.path}: flight log is closed")
-            schema_id = self._mcap.register_schema(
-                name=schema_name, encoding=topics.JSON_SCHEMA_ENCODING, data=schema_text.encode()
-            )
-            channel_id = self._mcap.register_channel(
-                topic=topic,
-                message_encoding=topics.JSON_MESSAGE_ENCODING,
-                schema_id=schema_id,
-                metadata=self._channel_metadata(None),
-            )
+            channel_id = NO_CHANNEL  # after a write failure: known, so `write` only drops
+            if self._failure is None:
+                try:
+                    channel_id = self._register_app(topic, schema_name, schema_text)
+                except OSError as exc:
+                    self._fail(exc)
             self._app_channels[topic] = (channel_id, schema_text)
+
+    def _register_app(self, topic: str, schema_name: str, schema_text: str) -> int:
+        schema_id = self._mcap.register_schema(
+            name=schema_name, encoding=topics.JSON_SCHEMA_ENCODING, data=schema_text.encode()
+        )
+        return self._mcap.register_channel(
+            topic=topic,
+            message_encoding=topics.JSON_MESSAGE_ENCODING,
+            schema_id=schema_id,
+            metadata=self._channel_metadata(None),
+        )
 
     def write(self, topic: str, record: Mapping[str, Any], t_ns: int) -> None:
         """Write one JSON record to a registered application channel (NaN/inf -> null)."""
@@ -291,7 +380,8 @@ class FlightLogWriter:
             if self._closed:
                 self._counters.dropped_after_close += 1
                 return
-            self._add(known[0], t_ns, payload)
+            if self._dropped() or not self._add(known[0], t_ns, payload):
+                return
             self._counters.app_records += 1
             self._counters.write_cost_ns.append(time.perf_counter_ns() - start)
 
@@ -302,11 +392,16 @@ class FlightLogWriter:
             self._flush_unlocked()
 
     def _flush_unlocked(self) -> None:
-        if self._closed or not self._dirty:
+        if self._closed or not self._dirty or self._failure is not None:
             return
         start = time.perf_counter_ns()
-        self._mcap.flush()
+        try:
+            self._mcap.flush()
+        except OSError as exc:  # disk full, I/O error, file size limit: said at once
+            self._fail(exc)
+            return
         self._dirty = False
+        self._last_flushed_ns = self._last_added_ns
         self._counters.flushes += 1
         self._counters.flush_cost_ns.append(time.perf_counter_ns() - start)
 
@@ -314,8 +409,8 @@ class FlightLogWriter:
         while not self._stop.wait(interval_s):
             try:
                 self.flush()
-            except (OSError, ValueError):  # disk full, file closed under us: keep the process
-                continue
+            except ValueError:  # the file was closed under us (interpreter exit)
+                return
 
     @property
     def stats(self) -> WriterStats:
@@ -335,18 +430,28 @@ class FlightLogWriter:
             self._finish_unlocked()
 
     def _finish_unlocked(self) -> None:
+        """Write the summary and index (unless a write failed before) and close the file. A
+        failure here is recorded like any other (`failure`), never raised."""
         if self._closed:
             return
         self._closed = True
         atexit.unregister(self.close)
         try:
-            stats = self._counters.snapshot(str(self.path), closed=True)
-            self._mcap.add_metadata(topics.STATS_METADATA_NAME, stats.as_metadata())
-            self._mcap.finish()
+            if self._failure is None:
+                if self._dirty:
+                    self._flush_unlocked()  # so a failure in finish() knows what was written
+                if self._failure is None:
+                    stats = self._counters.snapshot(str(self.path), closed=True)
+                    self._mcap.add_metadata(topics.STATS_METADATA_NAME, stats.as_metadata())
+                    self._mcap.finish()
+                    self._file.flush()
         except OSError as exc:
-            raise FlightLogError(f"cannot finish flight log {self.path}: {exc}") from exc
+            self._fail(exc)
         finally:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError as exc:  # the last buffered bytes: the same failure again
+                self._fail(exc)
 
     def close_from_signal(self, signum: int) -> bool:
         """Close if the lock can be taken; False (deferred to the end of the current write)
@@ -375,6 +480,10 @@ class FlightLogWriter:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def _to_stderr(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
 
 
 def _is_bad(msg: Any) -> bool:

@@ -227,7 +227,7 @@ def convert(
         with_offboard(inputs, open_flight_log(offboard_path))
     times, clock_text = _choose_clock(log, clock)
     result = ConvertResult(out_path, 0, clock_text, inputs.frame, warnings=list(inputs.warnings))
-    if log.truncated:
+    if log.damaged:
         result.warnings.append(log.recovery_message)
     stream = _open_out(out_path)
     try:

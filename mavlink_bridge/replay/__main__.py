@@ -138,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _open(path: Path) -> FlightLog:
     log = open_flight_log(path)
-    if log.truncated:
+    if log.damaged:
         print(f"warning: {log.recovery_message}", file=sys.stderr)
     return log
 

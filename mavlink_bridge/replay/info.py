@@ -49,7 +49,10 @@ def summary(log: FlightLog) -> dict[str, Any]:
     return {
         "file": str(log.path),
         "file_size": log.file_size,
-        "complete": not log.truncated,
+        "complete": not log.damaged,
+        "truncated": log.truncated,
+        "corrupted_chunks": [c.describe() for c in log.corrupted],
+        "messages_lost": log.messages_lost,
         "status": log.recovery_message,
         "run": log.metadata.get(RUN_METADATA_NAME, {}),
         "config": log.metadata.get(CONFIG_METADATA_NAME, {}),

@@ -81,6 +81,7 @@ def plot_flight(log: FlightLog, output: Path) -> FlightSeries:
             else "autopilot time since the first message [s] (no engagement in the log)"
         )
         status = " (TRUNCATED)" if log.truncated else ""
+        status += " (CORRUPTED)" if log.corrupted else ""
         fig.suptitle(
             f"{log.path.name}{status}: state (solid), setpoints (dashed), reference (dotted)"
         )

@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         log = open_flight_log(args.file)
-        if log.truncated:
+        if log.damaged:
             print(f"warning: {log.recovery_message}", file=sys.stderr)
         r = rerun(log, args.controller, args.hover_thrust)
     except FlightLogError as exc:
