@@ -26,8 +26,6 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-import numpy as np
-
 from mavlink_bridge.errors import BridgeError, FlightLogError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.link import MavLink
@@ -383,15 +381,16 @@ def _summary(opts: Options, mission: Mission, result: LoopResult | None) -> RunS
     if result is None:
         return None
     r = result.record
+    trajectory = r.trajectory()  # bounded: the samples the metrics need (flight_record.py)
     return build_summary(
         mission.name,
         opts.controller,
         result.duration_s,
-        np.asarray(r.t_s),
-        r.state_array(),
-        np.asarray(r.theta_cmd_rad),
-        np.asarray(r.x_ref_m),
-        r.solve_times_s,
+        trajectory[:, 0],
+        trajectory[:, 1:7],
+        trajectory[:, 7],
+        trajectory[:, 9],
+        r.solve_times,
         r.failures,
         result.timer.stats(),
         window=mission.window,

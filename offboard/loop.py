@@ -28,19 +28,21 @@ import math
 import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
 from mavlink_bridge.codec import StateEstimate
+from mavlink_bridge.rate_limit import RateLimitedSay
 from mavlink_bridge.vehicle_client import ReceivedBundle, VehicleClient
 from slung_load_model import FloatArray, Params
 
 from .controller_api import Command, Controller, ControlOutput, SolveStatus
 from .diagnostics import DiagnosticsLog
 from .errors import OffboardError
+from .flight_record import FlightRecord
 from .mission import Mission, shift_to_mission_frame
 from .timing import LoopTimer
 from .watch import OffboardWatch
@@ -75,24 +77,6 @@ class LoopConfig:
 
 
 @dataclass
-class FlightRecord:
-    """The samples the summary is computed from (one per cycle that had a usable state)."""
-
-    t_s: list[float] = field(default_factory=list)
-    states: list[FloatArray] = field(default_factory=list)
-    theta_cmd_rad: list[float] = field(default_factory=list)
-    thrust_cmd_n: list[float] = field(default_factory=list)
-    x_ref_m: list[float] = field(default_factory=list)
-    solve_times_s: list[float] = field(default_factory=list)
-    failures: int = 0
-    hold_cycles: int = 0
-    thrust_clamped: int = 0
-
-    def state_array(self) -> FloatArray:
-        return np.array(self.states, dtype=float).reshape(-1, 6)
-
-
-@dataclass
 class LoopResult:
     reason: StopReason
     record: FlightRecord
@@ -122,8 +106,9 @@ class ControlLoop:
         self.diagnostics = diagnostics
         self.say = say
         self._now = wall_clock_s
+        self._say_limited = RateLimitedSay(say, clock_s=wall_clock_s)  # per-cycle warnings
         self.hold = Command(theta_rad=0.0, thrust_n=params.physics.hover_thrust_n)
-        self.record = FlightRecord()
+        self.record = FlightRecord(window=mission.window)
         self.timer = LoopTimer(period_s=config.period_s)
         self._t0_boot_us: int | None = None
         self._offset_xz_m = (0.0, 0.0)
@@ -264,16 +249,20 @@ class ControlLoop:
 
     def _warn_transition(self, problem: str) -> None:
         # Warned once per kind of problem: the ages in the text change every cycle.
+        # A link that flickers (usable, stale, usable ...) would say both lines every cycle:
+        # each kind of line is said at most every few seconds, with the count of repeats.
         kind = re.sub(r"\d+\.\d+", "#", problem) if problem else ""
         if kind and kind != self._hold_reason:
-            self.say(f"warning: {problem} at t={self.t_s:.2f} s: safe hold (level, hover thrust)")
+            self._say_limited(
+                f"warning: {problem} at t={self.t_s:.2f} s: safe hold (level, hover thrust)"
+            )
         elif not kind and self._hold_reason:
-            self.say(f"telemetry usable again at t={self.t_s:.2f} s: resuming control")
+            self._say_limited(f"telemetry usable again at t={self.t_s:.2f} s: resuming control")
         self._hold_reason = kind
 
     def _count_solve(self, out: ControlOutput) -> None:
         d = out.diagnostics
-        self.record.solve_times_s.append(d.solve_time_s)
+        self.record.solve_times.append(d.solve_time_s)
         if d.status is not SolveStatus.OK:
             self.record.failures += 1
             if self.record.failures <= 3:
@@ -283,12 +272,8 @@ class ControlLoop:
                 )
 
     def _record_sample(self, t_s: float, x: FloatArray, cmd: Command) -> None:
-        r = self.record
-        r.t_s.append(t_s)
-        r.states.append(x)
-        r.theta_cmd_rad.append(cmd.theta_rad)
-        r.thrust_cmd_n.append(cmd.thrust_n)
-        r.x_ref_m.append(self.mission.reference_xz_m(t_s)[0])
+        x_ref_m = self.mission.reference_xz_m(t_s)[0]
+        self.record.add(t_s, x, cmd.theta_rad, cmd.thrust_n, x_ref_m)
 
     def _progress(self, t_s: float, x: FloatArray, cmd: Command, out: ControlOutput | None) -> None:
         if t_s - self._last_progress_t_s < self.config.progress_every_s - 1e-9:
@@ -304,9 +289,9 @@ class ControlLoop:
 
 def describe_record(record: FlightRecord) -> dict[str, Any]:
     return {
-        "samples": len(record.t_s),
+        "samples": record.samples,
         "hold_cycles": record.hold_cycles,
         "thrust_clamped": record.thrust_clamped,
-        "solver_calls": len(record.solve_times_s),
+        "solver_calls": record.solve_times.count,
         "solver_failures": record.failures,
     }

@@ -27,6 +27,8 @@ from numpy.typing import ArrayLike
 from slung_load_model import compute_metrics
 from slung_load_model.scenario import MetricWindow
 
+from .sample_reservoir import SampleReservoir
+
 
 @dataclass(frozen=True)
 class LoopStats:
@@ -133,7 +135,11 @@ def _finite_or_none(value: float | None) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def solver_stats(solve_times_s: Sequence[float], failures: int) -> SolverStats:
+def solver_stats(solve_times_s: Sequence[float] | SampleReservoir, failures: int) -> SolverStats:
+    """Count, median, p99 and max of the solve times. From a `SampleReservoir` (the offboard's
+    bounded record) they are exact for up to its capacity of solves; the max always is."""
+    if isinstance(solve_times_s, SampleReservoir):
+        return _reservoir_solver_stats(solve_times_s, failures)
     ms = np.asarray(solve_times_s, dtype=float) * 1e3
     ms = ms[np.isfinite(ms)]
     if ms.size == 0:
@@ -147,6 +153,19 @@ def solver_stats(solve_times_s: Sequence[float], failures: int) -> SolverStats:
     )
 
 
+def _reservoir_solver_stats(times: SampleReservoir, failures: int) -> SolverStats:
+    ms = times.finite_values() * 1e3
+    if ms.size == 0:
+        return SolverStats(0, None, None, None, int(failures))
+    return SolverStats(
+        calls=times.count,
+        median_ms=float(np.median(ms)),
+        p99_ms=float(np.percentile(ms, 99)),
+        max_ms=times.max * 1e3,
+        failures=int(failures),
+    )
+
+
 def build_summary(
     scenario: str,
     controller_name: str,
@@ -155,7 +174,7 @@ def build_summary(
     states: ArrayLike,
     theta_cmd_rad: ArrayLike,
     x_ref_m: ArrayLike,
-    solve_times_s: Sequence[float],
+    solve_times_s: Sequence[float] | SampleReservoir,
     failures: int,
     loop_stats: LoopStats | None,
     window: MetricWindow | None = None,

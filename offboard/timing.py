@@ -1,4 +1,8 @@
-"""Loop timing: telemetry-to-setpoint latency, period jitter and overruns (wall clock)."""
+"""Loop timing: telemetry-to-setpoint latency, period jitter and overruns (wall clock).
+
+Per-cycle figures go to `SampleReservoir`s: bounded memory in a long flight, exact
+percentiles for up to 65 536 cycles (21.8 min at 50 Hz), estimates after that; the jitter's
+standard deviation and maximum stay exact."""
 
 from __future__ import annotations
 
@@ -7,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .sample_reservoir import SampleReservoir
 from .summary import LoopStats
 
 
@@ -23,8 +28,8 @@ class LoopTimer:
     """
 
     period_s: float
-    latencies_s: list[float] = field(default_factory=list)
-    intervals_s: list[float] = field(default_factory=list)
+    latencies: SampleReservoir = field(default_factory=SampleReservoir)
+    intervals: SampleReservoir = field(default_factory=SampleReservoir)
     overruns: int = 0
     skipped_bundles: int = 0
     resends: int = 0
@@ -34,27 +39,39 @@ class LoopTimer:
         """Record one cycle; returns its latency (telemetry age at send for a re-send)."""
         latency = sent_s - received_s
         if math.isfinite(self._last_send_s):
-            self.intervals_s.append(sent_s - self._last_send_s)
+            self.intervals.append(sent_s - self._last_send_s)
         self._last_send_s = sent_s
         if not fresh:
             self.resends += 1
             return latency
-        self.latencies_s.append(latency)
+        self.latencies.append(latency)
         if latency > self.period_s:
             self.overruns += 1
         return latency
 
+    @property
+    def latencies_s(self) -> list[float]:
+        """The kept latencies (every one while `latencies.exact`)."""
+        return [float(v) for v in self.latencies.values()]
+
+    @property
+    def intervals_s(self) -> list[float]:
+        return [float(v) for v in self.intervals.values()]
+
     def latency_ms(self, q: float) -> float | None:
-        if not self.latencies_s:
+        if not self.latencies.count:
             return None
-        return float(np.percentile(np.asarray(self.latencies_s) * 1e3, q))
+        if q >= 100.0:
+            return self.latencies.max * 1e3
+        return float(np.percentile(self.latencies.values() * 1e3, q))
 
     def jitter_ms(self) -> tuple[float | None, float | None]:
-        """(std, max abs) of the period's deviation from nominal, in ms."""
-        if not self.intervals_s:
+        """(std, max abs) of the period's deviation from nominal, in ms (exact, streaming)."""
+        iv = self.intervals
+        if not iv.count or iv.std is None:
             return None, None
-        dev = (np.asarray(self.intervals_s) - self.period_s) * 1e3
-        return float(np.std(dev)), float(np.max(np.abs(dev)))
+        worst = max(abs(iv.max - self.period_s), abs(iv.min - self.period_s))
+        return iv.std * 1e3, worst * 1e3
 
     def stats(self) -> LoopStats:
         return LoopStats(latency_p99_ms=self.latency_ms(99), overruns=self.overruns)
@@ -66,7 +83,7 @@ class LoopTimer:
         std, worst = self.jitter_ms()
         pace = " (lockstep: the plant sets the pace)" if lockstep else ""
         return (
-            f"loop: {len(self.latencies_s)} cycles, latency median {f(self.latency_ms(50))} ms "
+            f"loop: {self.latencies.count} cycles, latency median {f(self.latency_ms(50))} ms "
             f"p99 {f(self.latency_ms(99))} ms max {f(self.latency_ms(100))} ms; period jitter "
             f"std {f(std)} ms max {f(worst)} ms{pace}; {self.overruns} overruns, "
             f"{self.skipped_bundles} superseded telemetry bundles, {self.resends} re-sends "

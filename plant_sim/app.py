@@ -31,6 +31,7 @@ from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.flight_log import FlightLogWriter
 from mavlink_bridge.modes import Flavour, mode_label
 from mavlink_bridge.multilink import MultiLink
+from mavlink_bridge.rate_limit import RateLimitedSay
 from mavlink_bridge.vehicle_events import (
     BUNDLE,
     ArmRequest,
@@ -122,6 +123,7 @@ class PlantApp:
     def __init__(self, cfg: SimConfig, out: TextIO = sys.stderr) -> None:
         self.cfg = cfg
         self.out = out
+        self._say_limited = RateLimitedSay(self.say)
         self.store = ParamStore(cfg.flavour)
         self.store.set("SIM_LOCKSTEP", 1.0 if cfg.lockstep else 0.0, force=True)
         self.store.set("SIM_SPEED", cfg.speed, force=True)
@@ -214,6 +216,10 @@ class PlantApp:
     def say(self, text: str) -> None:
         print(f"plant_sim: {text}", file=self.out, flush=True)
 
+    def say_limited(self, text: str) -> None:
+        """`say` for what can repeat every turn: each kind at most every few seconds."""
+        self._say_limited(text)
+
     def event(self, kind: str, text: str) -> None:
         if self.log is not None:
             record = {
@@ -276,8 +282,7 @@ class PlantApp:
                     self.handle(ev)
             except Exception as exc:  # a malformed message must never stop the vehicle
                 self.handler_errors += 1
-                if self.handler_errors <= 5:
-                    self.say(f"could not handle {type(msg).__name__}: {exc}")
+                self.say_limited(f"could not handle {type(msg).__name__}: {exc}")
         self.autopilot.tick(self.boot_s(), self.physics.truth())
         self.after_autopilot()
         if self.phase is Phase.REALTIME:
@@ -354,7 +359,7 @@ class PlantApp:
             self.link.send(self.encoder.text(notice.severity, notice.text + tab))
             if notice.event is not None:
                 self.link.send(self.encoder.event(notice.event, self.boot_ms()))
-            self.say(notice.text)
+            self.say_limited(notice.text)  # the console; the wire and the log get every one
             self.event("notice", notice.text)
         if self.autopilot.take_engagement():
             self.on_engaged()
