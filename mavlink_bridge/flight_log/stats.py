@@ -2,10 +2,33 @@
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, field
 
+import numpy as np
+
 COST_SAMPLES_KEPT = 65536
+
+
+class CostRing:
+    """The last `COST_SAMPLES_KEPT` costs [ns] in one preallocated int64 array (512 kB): a
+    flight log of any length costs the same memory (a deque of Python ints took 4.5 times as
+    much and kept growing for the first 65 536 calls)."""
+
+    def __init__(self, capacity: int = COST_SAMPLES_KEPT) -> None:
+        self._values = np.zeros(capacity, dtype=np.int64)
+        self._count = 0
+
+    def append(self, cost_ns: int) -> None:
+        self._values[self._count % self._values.size] = cost_ns
+        self._count += 1
+
+    def __len__(self) -> int:
+        return min(self._count, self._values.size)
+
+    def values(self) -> list[int]:
+        """The kept costs (order is not kept once the ring wrapped: none of the figures
+        depends on it)."""
+        return self._values[: len(self)].tolist()
 
 
 @dataclass(frozen=True)
@@ -82,9 +105,9 @@ class StatsCounters:
     flushes: int = 0
     dropped_after_close: int = 0
     dropped_after_failure: int = 0
-    packet_cost_ns: deque[int] = field(default_factory=lambda: deque(maxlen=COST_SAMPLES_KEPT))
-    write_cost_ns: deque[int] = field(default_factory=lambda: deque(maxlen=COST_SAMPLES_KEPT))
-    flush_cost_ns: deque[int] = field(default_factory=lambda: deque(maxlen=COST_SAMPLES_KEPT))
+    packet_cost_ns: CostRing = field(default_factory=CostRing)
+    write_cost_ns: CostRing = field(default_factory=CostRing)
+    flush_cost_ns: CostRing = field(default_factory=CostRing)
 
     def snapshot(self, path: str, closed: bool) -> WriterStats:
         return WriterStats(
@@ -99,8 +122,8 @@ class StatsCounters:
             flushes=self.flushes,
             dropped_after_close=self.dropped_after_close,
             dropped_after_failure=self.dropped_after_failure,
-            packet_cost=CostSummary.of(list(self.packet_cost_ns)),
-            write_cost=CostSummary.of(list(self.write_cost_ns)),
-            flush_cost=CostSummary.of(list(self.flush_cost_ns)),
+            packet_cost=CostSummary.of(self.packet_cost_ns.values()),
+            write_cost=CostSummary.of(self.write_cost_ns.values()),
+            flush_cost=CostSummary.of(self.flush_cost_ns.values()),
             closed=closed,
         )

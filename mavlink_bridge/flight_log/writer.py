@@ -15,6 +15,7 @@ incomplete. Whatever was written stays readable up to the failure (`open_flight_
 from __future__ import annotations
 
 import atexit
+import contextlib
 import importlib
 import json
 import mimetypes
@@ -113,8 +114,9 @@ class FlightLogWriter:
         try:
             self._start(metadata or {}, records or {}, attachments or {}, clock_ns())
         except OSError as exc:
-            self._file.close()
-            raise FlightLogError(f"cannot write flight log {self.path}: {exc}") from exc
+            with contextlib.suppress(OSError):  # the buffered bytes fail the same way
+                self._file.close()
+            raise FlightLogError(f"cannot write flight log {self.path}: {error_text(exc)}") from exc
         self._stop = threading.Event()
         self._flusher = threading.Thread(
             target=self._flush_loop, args=(flush_interval_s,), name="flight-log-flush", daemon=True

@@ -16,6 +16,7 @@ from pathlib import Path
 from ..errors import FlightLogError, LinkError
 from ..exit_codes import ExitCode
 from ..flight_log import FlightLog, open_flight_log
+from ..link_url import link_url
 from .selection import DIRECTION_CHOICES, TimeWindow, directions, json_topics, raw_topics
 
 EXIT_OK = ExitCode.OK
@@ -84,7 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     send = sub.add_parser("send", help="re-send the raw packets onto a MAVLink link")
     send.add_argument("file", type=Path)
-    send.add_argument("--to", required=True, metavar="URL", help="e.g. udpout:127.0.0.1:14540")
+    send.add_argument("--to", required=True, type=link_url, metavar="URL",
+                      help="e.g. udpout:127.0.0.1:14540")  # fmt: skip
     send.add_argument("--speed", type=float, default=1.0, help="time scale; 0 = fast as possible")
     send.add_argument("--direction", choices=DIRECTION_CHOICES, default="rx")
     send.add_argument("--include-bad", action="store_true", help="also re-send bad data bytes")
