@@ -49,3 +49,18 @@ def _first_file(parent: Path) -> Path:
         if candidate.exists() and not candidate.is_dir():
             return candidate
     return parent
+
+
+def check_output_dir(path: Path, option: str) -> Path:
+    """Return `path` once it is (created as) a writable directory; OutputPathError if not."""
+    if path.exists() and not path.is_dir():
+        raise OutputPathError(f"{option} {path} is a file, not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputPathError(
+            f"{option} {path}: cannot create the directory ({exc.strerror})"
+        ) from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{option} {path}: the directory is not writable")
+    return path

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mavlink_bridge.exit_codes import ExitCode
+from mavlink_bridge.output_paths import OutputPathError, check_output_dir
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .two_process import fly, work_dir
@@ -46,6 +47,11 @@ def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     out = (a.out or work_dir() / "runs" / time.strftime("demo-%Y%m%d-%H%M%S")).resolve()
     mode = "real time" if a.realtime else "lockstep"
+    try:
+        check_output_dir(out, "--out")
+    except OutputPathError as exc:
+        print(f"demo: error: {exc}", file=sys.stderr)
+        return ExitCode.FILE
     print(f"demo: {a.scenario} scenario, {a.controller}, {mode}, over loopback UDP")
     print(f"demo: outputs in {out}")
 

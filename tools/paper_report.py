@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mavlink_bridge.exit_codes import ExitCode
+from mavlink_bridge.output_paths import OutputPathError, check_output_dir
 from offboard.summary import RunSummary
 from slung_load_model import load_params, load_scenario
 
@@ -263,7 +264,11 @@ def main(argv: list[str] | None = None) -> int:
         print("paper_report.py: --jobs, --duration and --rate must be positive", file=sys.stderr)
         return ExitCode.USAGE
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        check_output_dir(out, "--out")
+    except OutputPathError as exc:
+        print(f"paper_report.py: error: {exc}", file=sys.stderr)
+        return ExitCode.FILE
     specs = [
         CellSpec(s, c, args.duration, args.rate, args.paper_timing, args.params, args.via, str(out))
         for s in scenarios

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mavlink_bridge.exit_codes import ExitCode
+from mavlink_bridge.output_paths import OutputPathError, check_output_file
 from offboard.controllers import CONTROLLER_NAMES
 from offboard.summary import format_summary
 from slung_load_model import ModelError, load_params, load_scenario, scenario_names
@@ -113,6 +114,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.rate <= 0 or (args.duration is not None and args.duration <= 0):
         print("simulate.py: --rate and --duration must be positive", file=sys.stderr)
         return ExitCode.USAGE
+    try:  # before the run, not after it
+        for option, path in (("--summary", args.summary), ("--plot", args.plot)):
+            if path:
+                check_output_file(Path(path), option)
+    except OutputPathError as exc:
+        print(f"simulate.py: error: {exc}", file=sys.stderr)
+        return ExitCode.FILE
     options = {"solver": args.solver} if args.solver and args.controller != "lqr" else {}
 
     def progress(t: float, total: float) -> None:
