@@ -13,7 +13,7 @@ from enum import IntEnum
 class ExitCode(IntEnum):
     OK = 0  # done; or stopped by the user after a clean hand-back
     FAILED = 1  # ran, but the result is a failure (rerun differs, a flight in a tool failed)
-    USAGE = 2  # bad command line (argparse's own code), also a malformed link URL
+    USAGE = 2  # bad command line (argparse's own code)
     CONFIG = 3  # bad configuration: parameter / scenario file, option value, controller
     FILE = 4  # a file cannot be read or written (log, summary, output directory); or the log
     # failed in flight (disk full): the flight went on, the log is incomplete

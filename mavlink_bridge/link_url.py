@@ -1,22 +1,29 @@
-"""`link_url`: check a MAVLink URL's form when the command line is read.
+"""`check_link_url`: check a MAVLink URL's form before anything starts.
 
 pymavlink accepts `udpout:HOST:70000` and fails only at the first send, deep inside a flight
-(an OverflowError traceback). The command-line programs use this as the argparse `type` of
-their `--connect` / `--link` / `--to` options, so a malformed URL is a usage error (exit 2)
-with a one-line message before anything starts. A host that does not resolve is found when
-the link opens (`MavLink`: exit LINK); a serial device that does not exist likewise.
+(an OverflowError traceback). The command-line programs check their `--connect` / `--link` /
+`--to` URLs first thing, so a malformed URL is a LINK error (exit 5) with a one-line message
+before a controller is built or a socket opened. A host that does not resolve is found when
+the link opens (`MavLink`, also LINK); a serial device that does not exist likewise.
 """
 
 from __future__ import annotations
 
-import argparse
+from .errors import LinkError
 
 NETWORK_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
 PORT_RANGE = (0, 65535)
 
 
 def check_link_url(url: str) -> str:
-    """`url` if it is well formed; ValueError naming what is wrong otherwise."""
+    """`url` if it is well formed; LinkError naming what is wrong otherwise."""
+    try:
+        return _check(url)
+    except ValueError as exc:
+        raise LinkError(f"cannot open MAVLink link {exc}") from None
+
+
+def _check(url: str) -> str:
     scheme, sep, rest = url.partition(":")
     if not sep or scheme not in NETWORK_SCHEMES:
         device, _, baud = url.partition(",")
@@ -36,11 +43,3 @@ def check_link_url(url: str) -> str:
     if scheme in ("udpout", "tcp") and not host:
         raise ValueError(f"{url!r}: {scheme} needs a host to send to ({scheme}:HOST:PORT)")
     return url
-
-
-def link_url(text: str) -> str:
-    """argparse `type` for a MAVLink URL option."""
-    try:
-        return check_link_url(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None

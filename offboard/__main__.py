@@ -7,7 +7,6 @@ import math
 from pathlib import Path
 
 from mavlink_bridge.exit_codes import ExitCode
-from mavlink_bridge.link_url import link_url
 from mavlink_bridge.modes import Flavour
 
 from .app import Options, main_run
@@ -40,7 +39,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--connect",
         default=DEFAULT_CONNECT,
-        type=link_url,
         metavar="URL",
         help=f"MAVLink URL: udpin:/udpout:/tcp:HOST:PORT or a serial device (default "
         f"{DEFAULT_CONNECT}, where PX4 SITL's onboard link sends)",

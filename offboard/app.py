@@ -29,6 +29,7 @@ from typing import Any
 from mavlink_bridge.errors import BridgeError, FlightLogError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.link import MavLink
+from mavlink_bridge.link_url import check_link_url
 from mavlink_bridge.modes import Flavour
 from mavlink_bridge.output_paths import OutputPathError, check_output_file
 from mavlink_bridge.vehicle_client import (
@@ -168,6 +169,11 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
     except (ConfigError, OffboardError) as exc:
         say(f"error: {exc}")
         return ExitCode.CONFIG
+    try:
+        check_link_url(opts.connect)
+    except LinkError as exc:
+        say(f"error: {exc}")
+        return ExitCode.LINK
     try:
         check_output_paths(opts)
     except OutputPathError as exc:

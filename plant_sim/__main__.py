@@ -10,7 +10,7 @@ from types import FrameType
 
 from mavlink_bridge.errors import BridgeError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
-from mavlink_bridge.link_url import link_url
+from mavlink_bridge.link_url import check_link_url
 from mavlink_bridge.modes import Flavour
 from mavlink_bridge.output_paths import OutputPathError, check_output_file
 from slung_load_model import ConfigError, load_params, load_scenario, scenario_names
@@ -84,7 +84,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--link",
         action="append",
-        type=link_url,
         metavar="URL",
         help="pymavlink URL (udpout:HOST:PORT, udpin:HOST:PORT, tcp:..., serial); repeatable: "
         "each is its own link (telemetry to all, answers to the link that asked; the first is "
@@ -166,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
             check_output_file(args.log, "--log")
         scenario = load_scenario(args.scenario)
         params = load_params(args.params)
-        links = args.link or [DEFAULT_LINK]
+        links = [check_link_url(url) for url in args.link or [DEFAULT_LINK]]
         cfg = SimConfig(
             link_url=links[0],
             extra_links=tuple(links[1:]),

@@ -164,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="the controller flown (default lqr: the fastest, so the soak is quick; the "
         "record and timing memory are the same for every controller)",
     )
+    p.add_argument("--fit-from", type=_positive, default=WARM_UP_S / 60.0, metavar="MIN",
+                   help="measure the growth from this minute of flight on (default 1: after "
+                   "start-up; later to see the bounded buffers full)")  # fmt: skip
     p.add_argument("--no-log", action="store_true",
                    help="fly without the offboard's MCAP flight log")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("runs/memory_soak"), metavar="DIR",
@@ -186,20 +189,21 @@ def main(argv: list[str] | None = None) -> int:
     for s in result.samples:
         if s.t_flight_s % 60.0 < 1e-6:
             print(f"  t = {s.t_flight_s / 60.0:4.1f} min  RSS {s.rss_kb / 1024.0:7.2f} MB")
-    growth = result.growth_kb_per_min()
+    fit_from_s = args.fit_from * 60.0
+    growth = result.growth_kb_per_min(fit_from_s)
     if result.returncode != ExitCode.OK:
         print(f"error: the offboard exited {result.returncode}:\n{result.output_tail}")
         return ExitCode.FAILED
     if growth is None:
-        print("error: too few memory samples after the first minute (fly longer)")
+        print(f"error: too few memory samples after {fit_from_s:.0f} s (fly longer)")
         return ExitCode.FAILED
-    first = next((s for s in result.samples if s.t_flight_s >= WARM_UP_S), result.samples[0])
+    first = next((s for s in result.samples if s.t_flight_s >= fit_from_s), result.samples[0])
     last = result.samples[-1]
     print(
         f"memory: offboard RSS {first.rss_kb / 1024.0:.2f} MB at {first.t_flight_s:.0f} s, "
         f"{last.rss_kb / 1024.0:.2f} MB at {last.t_flight_s:.0f} s of flight; growth "
-        f"{growth:+.1f} kB/min (least squares over {len(result.samples)} samples after "
-        f"{WARM_UP_S:.0f} s); {result.wall_s:.0f} s wall time"
+        f"{growth:+.1f} kB/min (least squares over the samples from {fit_from_s:.0f} s on); "
+        f"{result.wall_s:.0f} s wall time"
     )
     return ExitCode.OK
 

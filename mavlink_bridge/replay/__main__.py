@@ -16,7 +16,7 @@ from pathlib import Path
 from ..errors import FlightLogError, LinkError
 from ..exit_codes import ExitCode
 from ..flight_log import FlightLog, open_flight_log
-from ..link_url import link_url
+from ..link_url import check_link_url
 from .selection import DIRECTION_CHOICES, TimeWindow, directions, json_topics, raw_topics
 
 EXIT_OK = ExitCode.OK
@@ -85,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     send = sub.add_parser("send", help="re-send the raw packets onto a MAVLink link")
     send.add_argument("file", type=Path)
-    send.add_argument("--to", required=True, type=link_url, metavar="URL",
+    send.add_argument("--to", required=True, type=str, metavar="URL",
                       help="e.g. udpout:127.0.0.1:14540")  # fmt: skip
     send.add_argument("--speed", type=float, default=1.0, help="time scale; 0 = fast as possible")
     send.add_argument("--direction", choices=DIRECTION_CHOICES, default="rx")
@@ -208,6 +208,7 @@ def _send(args: argparse.Namespace) -> int:
 
     if args.speed < 0:
         raise _UsageError(f"--speed must be >= 0, got {args.speed}")
+    check_link_url(args.to)  # before reading the log: a port above 65535 is said at once
     log = _open(args.file)
     topics = raw_topics(log, directions(args.direction), args.include_bad)
     if not topics:

@@ -51,7 +51,7 @@ def _run(main: Main, argv: list[str], capsys: pytest.CaptureFixture[str]) -> tup
 OFFBOARD = ["--controller", "lqr"]
 CASES: list[tuple[str, Main, Callable[[dict[str, Path]], list[str]], int, str]] = [
     ("offboard port", offboard_main, lambda p: [*OFFBOARD, "--connect", BAD_PORT],
-     ExitCode.USAGE, "the port 70000 is outside 0..65535"),
+     ExitCode.LINK, "the port 70000 is outside 0..65535"),
     ("offboard log is a dir", offboard_main, lambda p: [*OFFBOARD, "--log", str(p["dir"])],
      ExitCode.FILE, "is a directory; give a file name in it"),
     ("offboard summary under a file", offboard_main,
@@ -62,7 +62,7 @@ CASES: list[tuple[str, Main, Callable[[dict[str, Path]], list[str]], int, str]] 
     ("offboard params is a dir", offboard_main,
      lambda p: [*OFFBOARD, "--params", str(p["dir"])], ExitCode.CONFIG, "a_dir"),
     ("plant port", plant_main, lambda p: ["--scenario", "hover", "--link", BAD_PORT],
-     ExitCode.USAGE, "the port 70000 is outside 0..65535"),
+     ExitCode.LINK, "the port 70000 is outside 0..65535"),
     ("plant host", plant_main, lambda p: ["--scenario", "hover", "--link", BAD_HOST],
      ExitCode.LINK, "cannot resolve the host 'no-such-host.invalid'"),
     ("plant log is a dir", plant_main,
@@ -81,7 +81,7 @@ CASES: list[tuple[str, Main, Callable[[dict[str, Path]], list[str]], int, str]] 
     ("replay info not mcap", replay_main, lambda p: ["info", str(p["file"])],
      ExitCode.FILE, "is not a flight log (MCAP)"),
     ("replay send port", replay_main, lambda p: ["send", str(p["file"]), "--to", BAD_PORT],
-     ExitCode.USAGE, "the port 70000 is outside 0..65535"),
+     ExitCode.LINK, "the port 70000 is outside 0..65535"),
     ("rerun missing", rerun_main, lambda p: [str(p["missing"])],
      ExitCode.FILE, "No such file or directory"),
     ("rerun dir", rerun_main, lambda p: [str(p["dir"])], ExitCode.FILE, "Is a directory"),
