@@ -28,6 +28,7 @@ from typing import Any
 
 from mavlink_bridge.errors import BridgeError, FlightLogError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
+from mavlink_bridge.internal_error import internal_error
 from mavlink_bridge.link import MavLink
 from mavlink_bridge.link_url import check_link_url
 from mavlink_bridge.modes import Flavour
@@ -423,5 +424,7 @@ def main_run(opts: Options) -> int:
         return run(opts, say)
     except KeyboardInterrupt:
         return ExitCode.OK
+    except Exception as exc:  # a bug (the flight was handed back in `_Flight.run`'s finally)
+        return internal_error("slung-offboard", exc)
     finally:
         sys.stdout.flush()

@@ -10,6 +10,7 @@ from types import FrameType
 
 from mavlink_bridge.errors import BridgeError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
+from mavlink_bridge.internal_error import internal_error
 from mavlink_bridge.link_url import check_link_url
 from mavlink_bridge.modes import Flavour
 from mavlink_bridge.output_paths import OutputPathError, check_output_file
@@ -203,7 +204,10 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    return app.run()
+    try:
+        return app.run()
+    except Exception as exc:  # a bug: one line and INTERNAL, not a traceback
+        return internal_error("slung-plant-sim", exc)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from pathlib import Path
 from ..errors import FlightLogError, LinkError
 from ..exit_codes import ExitCode
 from ..flight_log import FlightLog, open_flight_log
+from ..internal_error import internal_error
 from ..link_url import check_link_url
 from .selection import DIRECTION_CHOICES, TimeWindow, directions, json_topics, raw_topics
 
@@ -310,6 +311,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # `dump ... | head`
         sys.stderr.close()
         return EXIT_OK
+    except Exception as exc:  # a bug: one line and INTERNAL, not a traceback
+        return internal_error(f"{parser.prog} {args.command}", exc)
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from pathlib import Path
 from mavlink_bridge.errors import FlightLogError
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.flight_log import open_flight_log
+from mavlink_bridge.internal_error import internal_error
 
 from ..errors import OffboardError
 
@@ -56,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("slung-rerun: interrupted", file=sys.stderr)
         return ExitCode.INTERRUPTED
+    except Exception as exc:  # a bug: one line and INTERNAL, not a traceback
+        return internal_error("slung-rerun", exc)
     print(
         f"{args.file}: {r.cycles} controller cycles compared with the logged setpoints\n"
         f"  theta  max {r.max_theta_deg:.4f} deg (t={r.worst_t_s:.2f} s), "

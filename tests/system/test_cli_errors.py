@@ -157,3 +157,30 @@ def test_a_read_only_log_directory_is_refused_before_the_flight(
     assert "Traceback" not in text
     assert f"--log {ro / 'flight.mcap'}: the directory {ro} is not writable" in text
     assert "building" not in text  # said before the controller was even built
+
+
+def _divide(a: float, b: float) -> float:
+    return a / b
+
+
+def test_a_bug_is_one_line_naming_where_and_internal(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mavlink_bridge.internal_error import TRACEBACK_ENV, internal_error
+
+    monkeypatch.delenv(TRACEBACK_ENV, raising=False)
+    try:
+        _divide(1.0, 0.0)
+    except ZeroDivisionError as exc:
+        code = internal_error("slung-test", exc)
+    err = capsys.readouterr().err
+    assert code == ExitCode.INTERNAL == 70
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith("slung-test: internal error: ZeroDivisionError: float division by zero")
+    assert "at test_cli_errors.py:" in err and "(in _divide)" in err
+    monkeypatch.setenv(TRACEBACK_ENV, "1")
+    try:
+        _divide(1.0, 0.0)
+    except ZeroDivisionError as exc:
+        internal_error("slung-test", exc)
+    assert "Traceback" in capsys.readouterr().err  # asked for, for a bug report
