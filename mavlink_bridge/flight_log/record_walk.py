@@ -179,13 +179,16 @@ class _Walk:
         if known is not None:
             number, chunk = known
             self.visited.add(chunk.chunk_start_offset)
+            self.chunk_number = number + 1
             self.damage.append(
                 CorruptChunk(number, chunk.chunk_start_offset, chunk.chunk_length,
                              chunk.message_start_time, chunk.message_end_time, None, error)
             )  # fmt: skip
             return chunk.chunk_start_offset + chunk.chunk_length
         if opcode in _OPCODES and self._believable(pos, length):
-            place = self.chunk_number if opcode == Opcode.CHUNK else None
+            place = None
+            if opcode == Opcode.CHUNK:
+                place, self.chunk_number = self.chunk_number, self.chunk_number + 1
             self.damage.append(
                 CorruptChunk(place, pos, _FRAME.size + length, None, None, None, error)
             )
@@ -257,8 +260,6 @@ class _Walk:
                 if resume is None:
                     self.end = WalkEnd(False, True, error, pos)
                     return
-                if opcode == Opcode.CHUNK:
-                    self.chunk_number += 1
                 pos, after_damage = resume, True
                 continue
             if opcode == Opcode.CHUNK:

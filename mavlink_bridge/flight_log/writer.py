@@ -440,13 +440,10 @@ class FlightLogWriter:
         atexit.unregister(self.close)
         try:
             if self._failure is None:
-                if self._dirty:
-                    self._flush_unlocked()  # so a failure in finish() knows what was written
-                if self._failure is None:
-                    stats = self._counters.snapshot(str(self.path), closed=True)
-                    self._mcap.add_metadata(topics.STATS_METADATA_NAME, stats.as_metadata())
-                    self._mcap.finish()
-                    self._file.flush()
+                stats = self._counters.snapshot(str(self.path), closed=True)
+                self._mcap.add_metadata(topics.STATS_METADATA_NAME, stats.as_metadata())
+                self._mcap.finish()
+                self._file.flush()
         except OSError as exc:
             self._fail(exc)
         finally:

@@ -9,8 +9,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
-from mcap.records import ChunkIndex
+from mcap.records import Chunk, ChunkIndex, Message
+from mcap.stream_reader import breakup_chunk
 
 from mavlink_bridge.flight_log import FlightLogWriter, open_flight_log
 from mavlink_bridge.flight_log.traffic import offboard_traffic
@@ -44,15 +46,19 @@ def _damaged(path: Path, out: Path, where: Callable[[ChunkIndex], int], keep: fl
     return out
 
 
-def _raw_in_chunk(path: Path, chunk: ChunkIndex) -> int:
-    """Raw packets logged in a chunk (from the intact file's message indexes)."""
+def _in_chunk(path: Path, chunk: ChunkIndex, topics: list[str] | None = None) -> int:
+    """Messages in one chunk of the intact file (read with mcap's own records)."""
     with open(path, "rb") as f:
-        reader = make_reader(f)
-        return sum(
-            1
-            for _, channel, msg in reader.iter_messages(topics=RAW_TOPICS, log_time_order=False)
-            if chunk.message_start_time <= msg.log_time <= chunk.message_end_time
-        )
+        summary = make_reader(f).get_summary()
+        assert summary is not None
+        f.seek(chunk.chunk_start_offset + 9)  # opcode + length
+        records = breakup_chunk(Chunk.read(ReadDataStream(f)))
+    wanted = {i for i, c in summary.channels.items() if topics is None or c.topic in topics}
+    return sum(1 for r in records if isinstance(r, Message) and r.channel_id in wanted)
+
+
+def _raw_in_chunk(path: Path, chunk: ChunkIndex) -> int:
+    return _in_chunk(path, chunk, RAW_TOPICS)
 
 
 @pytest.mark.parametrize(
@@ -114,3 +120,26 @@ def test_replay_info_says_corrupted_not_truncated(
     assert "CORRUPTED" in captured.err and "TRUNCATED" not in captured.err
     assert '"complete": false' in captured.out and '"truncated": false' in captured.out
     assert '"messages_lost": ' in captured.out
+
+
+@pytest.mark.parametrize("keep", [1.0, 0.97], ids=["complete", "truncated"])
+def test_two_damaged_chunks_are_both_named(
+    clean_log: tuple[Path, list[bytes]], tmp_path: Path, keep: float
+) -> None:
+    """With the index (complete file) or without it (truncated: numbered as met), each
+    damaged chunk is named by its place and costs its own messages only."""
+    path, _ = clean_log
+    chunks = _chunks(path)
+    data = bytearray(path.read_bytes())
+    for k in (5, 20):
+        data[chunks[k].chunk_start_offset + chunks[k].chunk_length // 2] ^= 0x01
+    bad_path = tmp_path / "two.mcap"
+    bad_path.write_bytes(bytes(data[: int(len(data) * keep)]))
+    bad = open_flight_log(bad_path)
+    assert [c.number for c in bad.corrupted] == [5, 20]
+    assert bad.truncated == (keep < 1.0)
+    raw = sum(_raw_in_chunk(path, chunks[k]) for k in (5, 20))
+    clean_raw = sum(1 for _ in open_flight_log(path).messages(RAW_TOPICS))
+    if keep == 1.0:
+        assert sum(1 for _ in bad.messages(RAW_TOPICS)) == clean_raw - raw
+    assert bad.messages_lost == sum(_in_chunk(path, chunks[k]) for k in (5, 20))
