@@ -6,7 +6,9 @@ a hand-back to a hold mode.
 
 Exit codes (`mavlink_bridge.exit_codes.ExitCode`): OK the mission ran to its end (or was
 interrupted by the user) and the vehicle was handed back; CONFIG bad parameters, mission or
-controller; FILE the log or summary cannot be written; LINK the link cannot be opened or no
+controller; FILE the log or summary cannot be written (checked before the flight; a log
+write that fails in flight does not stop it: the run exits FILE at the end, saying where the
+incomplete log ends, unless a graver code applies); LINK the link cannot be opened or no
 vehicle answers; ENGAGE the autopilot refused or did not answer a step of engagement or
 hand-back; LOST control was lost during the flight (the vehicle left offboard control, e.g.
 a failsafe, or telemetry stopped).
@@ -24,12 +26,13 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-import numpy as np
-
 from mavlink_bridge.errors import BridgeError, FlightLogError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
+from mavlink_bridge.internal_error import internal_error
 from mavlink_bridge.link import MavLink
+from mavlink_bridge.link_url import check_link_url
 from mavlink_bridge.modes import Flavour
+from mavlink_bridge.output_paths import OutputPathError, check_output_file
 from mavlink_bridge.signing import open_session
 from mavlink_bridge.vehicle_client import (
     OFFBOARD_COMPONENT_ID,
@@ -141,6 +144,14 @@ def _open_log(opts: Options, mission: Mission) -> Any:
     )
 
 
+def check_output_paths(opts: Options) -> None:
+    """Before anything flies: the log and the summary can be created where they are asked."""
+    if opts.log_path is not None:
+        check_output_file(opts.log_path, "--log")
+    if opts.summary_path is not None:
+        check_output_file(opts.summary_path, "--summary")
+
+
 def check_takeoff_height(opts: Options, params: Params) -> None:
     """The load must clear the ground when the vehicle hovers after its take-off."""
     least = params.physics.cable_length_m + TAKEOFF_CLEARANCE_M
@@ -161,6 +172,16 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
     except (ConfigError, OffboardError) as exc:
         say(f"error: {exc}")
         return ExitCode.CONFIG
+    try:
+        check_link_url(opts.connect)
+    except LinkError as exc:
+        say(f"error: {exc}")
+        return ExitCode.LINK
+    try:
+        check_output_paths(opts)
+    except OutputPathError as exc:
+        say(f"error: {exc}")
+        return ExitCode.FILE
     t_start = time.monotonic()
     say(f"controller {opts.controller}: building ...")
     try:
@@ -357,7 +378,11 @@ class _Flight:
                     code = code or ExitCode.FILE
         if log is not None:
             log.close()
-            self.say(f"flight log: {opts.log_path}")
+            if log.failure is not None:
+                self.say(f"error: {log.failure.at_exit()}")
+                code = code or ExitCode.FILE
+            else:
+                self.say(f"flight log: {opts.log_path}")
         if self.link is not None:
             self.link.close()
         return code
@@ -391,15 +416,16 @@ def _summary(opts: Options, mission: Mission, result: LoopResult | None) -> RunS
     if result is None:
         return None
     r = result.record
+    trajectory = r.trajectory()  # bounded: the samples the metrics need (flight_record.py)
     return build_summary(
         mission.name,
         opts.controller,
         result.duration_s,
-        np.asarray(r.t_s),
-        r.state_array(),
-        np.asarray(r.theta_cmd_rad),
-        np.asarray(r.x_ref_m),
-        r.solve_times_s,
+        trajectory[:, 0],
+        trajectory[:, 1:7],
+        trajectory[:, 7],
+        trajectory[:, 9],
+        r.solve_times,
         r.failures,
         result.timer.stats(),
         window=mission.window,
@@ -426,5 +452,7 @@ def main_run(opts: Options) -> int:
         return run(opts, say)
     except KeyboardInterrupt:
         return ExitCode.OK
+    except Exception as exc:  # a bug (the flight was handed back in `_Flight.run`'s finally)
+        return internal_error("slung-offboard", exc)
     finally:
         sys.stdout.flush()

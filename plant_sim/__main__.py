@@ -10,7 +10,10 @@ from types import FrameType
 
 from mavlink_bridge.errors import BridgeError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
+from mavlink_bridge.internal_error import internal_error
+from mavlink_bridge.link_url import check_link_url
 from mavlink_bridge.modes import Flavour
+from mavlink_bridge.output_paths import OutputPathError, check_output_file
 from mavlink_bridge.signing import SigningError
 from slung_load_model import ConfigError, load_params, load_scenario, scenario_names
 from slung_load_model.params import DEFAULT_PARAMS_FILE
@@ -197,9 +200,11 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
         return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
     try:
+        if args.log is not None:
+            check_output_file(args.log, "--log")
         scenario = load_scenario(args.scenario)
         params = load_params(args.params)
-        links = args.link or [DEFAULT_LINK]
+        links = [check_link_url(url) for url in args.link or [DEFAULT_LINK]]
         cfg = SimConfig(
             link_url=links[0],
             extra_links=tuple(links[1:]),
@@ -228,6 +233,9 @@ def main(argv: list[str] | None = None) -> int:
     except LinkError as exc:
         print(f"plant_sim: error: {exc}", file=sys.stderr)
         return ExitCode.LINK
+    except OutputPathError as exc:
+        print(f"plant_sim: error: {exc}", file=sys.stderr)
+        return ExitCode.FILE
     except (BridgeError, OSError) as exc:
         print(f"plant_sim: error: {exc}", file=sys.stderr)
         return ExitCode.FILE
@@ -237,7 +245,10 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    return app.run()
+    try:
+        return app.run()
+    except Exception as exc:  # a bug: one line and INTERNAL, not a traceback
+        return internal_error("slung-plant-sim", exc)
 
 
 if __name__ == "__main__":

@@ -27,9 +27,11 @@ from typing import Any, TextIO
 
 from mavlink_bridge.autopilot_side import VehicleDecoder, VehicleEncoder
 from mavlink_bridge.autopilot_side.ftp import answer_ftp
+from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.flight_log import FlightLogWriter
 from mavlink_bridge.modes import Flavour, mode_label
 from mavlink_bridge.multilink import MultiLink
+from mavlink_bridge.rate_limit import RateLimitedSay
 from mavlink_bridge.signing import open_session
 from mavlink_bridge.vehicle_events import (
     BUNDLE,
@@ -151,6 +153,7 @@ class PlantApp:
         self.cfg = cfg
         self.out = out
         self.signing = open_session(cfg.signing_key, "plant")  # before any file is written
+        self._say_limited = RateLimitedSay(self.say)
         self.store = ParamStore(cfg.flavour)
         self.store.set("SIM_LOCKSTEP", 1.0 if cfg.lockstep else 0.0, force=True)
         self.store.set("SIM_SPEED", cfg.speed, force=True)
@@ -188,6 +191,7 @@ class PlantApp:
                     "physics_rate_hz": str(cfg.params.inner_loop.physics_rate_hz),
                 },
                 attachments=_attachments(cfg),
+                warn=_say_on_stderr,
             )
             register_channels(self.log)
         self.link = MultiLink(
@@ -248,6 +252,10 @@ class PlantApp:
     def say(self, text: str) -> None:
         print(f"plant_sim: {text}", file=self.out, flush=True)
 
+    def say_limited(self, text: str) -> None:
+        """`say` for what can repeat every turn: each kind at most every few seconds."""
+        self._say_limited(text)
+
     def event(self, kind: str, text: str) -> None:
         if self.log is not None:
             record = {
@@ -282,7 +290,9 @@ class PlantApp:
             self.exit_reason = self.exit_reason or "interrupted"
         finally:
             self.finish(time.monotonic() - wall0)
-        return 0
+        if self.log is not None and self.log.failure is not None:
+            return ExitCode.FILE  # the flight ran; its log is incomplete (said at exit)
+        return ExitCode.OK
 
     def request_stop(self, reason: str) -> None:
         self.exit_reason = self.exit_reason or reason
@@ -309,8 +319,7 @@ class PlantApp:
                     self.handle(ev)
             except Exception as exc:  # a malformed message must never stop the vehicle
                 self.handler_errors += 1
-                if self.handler_errors <= 5:
-                    self.say(f"could not handle {type(msg).__name__}: {exc}")
+                self.say_limited(f"could not handle {type(msg).__name__}: {exc}")
         self.current_source = None
         self.warn_refused_signing()
         self.autopilot.tick(self.boot_s(), self.physics.truth())
@@ -389,7 +398,7 @@ class PlantApp:
             self.link.send(self.encoder.text(notice.severity, notice.text + tab))
             if notice.event is not None:
                 self.link.send(self.encoder.event(notice.event, self.boot_ms()))
-            self.say(notice.text)
+            self.say_limited(notice.text)  # the console; the wire and the log get every one
             self.event("notice", notice.text)
         if self.autopilot.take_engagement():
             self.on_engaged()
@@ -648,11 +657,19 @@ class PlantApp:
                 self.log_truth()
                 self.event("exit", json.dumps(summary))
                 self.log.close()
-                self.say(f"log: {self.log.path}")
+                if self.log.failure is not None:
+                    self.say(f"error: {self.log.failure.at_exit()}")
+                else:
+                    self.say(f"log: {self.log.path}")
         finally:
             self.link.close()
             if self.signing is not None and self.signing.last_save_error is not None:
                 self.say(f"warning: {self.signing.last_save_error}")
+
+
+def _say_on_stderr(text: str) -> None:
+    """A flight-log write failure: said at once on stderr, beside the plant's own lines."""
+    print(f"plant_sim: {text}", file=sys.stderr, flush=True)
 
 
 def _attachments(cfg: SimConfig) -> dict[str, bytes]:

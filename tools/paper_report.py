@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mavlink_bridge.exit_codes import ExitCode
+from mavlink_bridge.output_paths import OutputPathError, check_output_dir
 from offboard.summary import RunSummary
 from slung_load_model import ModelError, Params, load_params, load_scenario
 
@@ -337,7 +338,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"paper_report.py: {exc}", file=sys.stderr)
         return ExitCode.CONFIG
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        check_output_dir(out, "--out")
+    except OutputPathError as exc:
+        print(f"paper_report.py: error: {exc}", file=sys.stderr)
+        return ExitCode.FILE
     plant_file = None
     if plant != params:
         plant_file = str(write_params(plant, out / "plant_params.toml"))

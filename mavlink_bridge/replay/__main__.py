@@ -16,6 +16,8 @@ from pathlib import Path
 from ..errors import FlightLogError, LinkError
 from ..exit_codes import ExitCode
 from ..flight_log import FlightLog, open_flight_log
+from ..internal_error import internal_error
+from ..link_url import check_link_url
 from .selection import DIRECTION_CHOICES, TimeWindow, directions, json_topics, raw_topics
 
 EXIT_OK = ExitCode.OK
@@ -84,7 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     send = sub.add_parser("send", help="re-send the raw packets onto a MAVLink link")
     send.add_argument("file", type=Path)
-    send.add_argument("--to", required=True, metavar="URL", help="e.g. udpout:127.0.0.1:14540")
+    send.add_argument("--to", required=True, type=str, metavar="URL",
+                      help="e.g. udpout:127.0.0.1:14540")  # fmt: skip
     send.add_argument("--speed", type=float, default=1.0, help="time scale; 0 = fast as possible")
     send.add_argument("--direction", choices=DIRECTION_CHOICES, default="rx")
     send.add_argument("--include-bad", action="store_true", help="also re-send bad data bytes")
@@ -138,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _open(path: Path) -> FlightLog:
     log = open_flight_log(path)
-    if log.truncated:
+    if log.damaged:
         print(f"warning: {log.recovery_message}", file=sys.stderr)
     return log
 
@@ -206,6 +209,7 @@ def _send(args: argparse.Namespace) -> int:
 
     if args.speed < 0:
         raise _UsageError(f"--speed must be >= 0, got {args.speed}")
+    check_link_url(args.to)  # before reading the log: a port above 65535 is said at once
     log = _open(args.file)
     topics = raw_topics(log, directions(args.direction), args.include_bad)
     if not topics:
@@ -307,6 +311,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # `dump ... | head`
         sys.stderr.close()
         return EXIT_OK
+    except Exception as exc:  # a bug: one line and INTERNAL, not a traceback
+        return internal_error(f"{parser.prog} {args.command}", exc)
 
 
 if __name__ == "__main__":
