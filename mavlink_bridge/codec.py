@@ -254,6 +254,7 @@ class TelemetryDecoder:
     load: _Part = field(default_factory=_Part)
     bundles: int = 0
     first_position_t_s: float | None = None
+    quaternion_stamp_ms: int = -1  # the newest ATTITUDE_QUATERNION's (-1: none ever came)
 
     def _from_vehicle(self, msg: Any) -> bool:
         return bool(msg.get_srcSystem() == self.target_system)
@@ -278,6 +279,7 @@ class TelemetryDecoder:
             q = (msg.q1, msg.q2, msg.q3, msg.q4)
             pitch = frames.quaternion_to_euler(q)[1] if frames.quaternion_norm(q) > 0 else math.nan
             self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (pitch,))
+            self.quaternion_stamp_ms = int(msg.time_boot_ms)
         elif kind == "LOCAL_POSITION_NED":
             t_ms = int(msg.time_boot_ms)
             self.position = _Part(t_ms / 1e3, t_ms, (msg.x, msg.z, msg.vx, msg.vz), t_ms * 1000)
@@ -354,9 +356,12 @@ class TelemetryDecoder:
             position_age_s=max(0.0, t_s - pos.t_s),
             load_age_s=max(0.0, t_s - load.t_s) if have_load else math.inf,
             load_valid=load_valid,
+            # A vehicle that sends quaternions sent this bundle's attitude as one too: the
+            # Euler copy alone rounds differently (lockstep answers complete bundles only).
             bundle_complete=closer is load
             and abs(att.t_s - t_s) < 1e-3 + 1e-9
-            and abs(pos.t_s - t_s) < 1e-3 + 1e-9,
+            and abs(pos.t_s - t_s) < 1e-3 + 1e-9
+            and self.quaternion_stamp_ms in (-1, att.stamp_ms),
         )
 
 

@@ -10,7 +10,10 @@ engagement, so control and staleness logic work unchanged when the simulator run
 than real time.
 
 - Lockstep: every bundle is answered, in order, as soon as it arrives (the plant waits); the
-  client's keep-alive is off, so only the controller answers.
+  client's keep-alive is off, so only the controller answers. A bundle with a part missing
+  (a lost datagram) is not answered: the plant re-sends it. A bundle already answered (the
+  plant's re-send after a lost answer, or a duplicate) gets the same setpoint again without a
+  new solve, and an older one nothing, so a lossy link gives the clean link's flight.
 - Real time: cycles run at `rate_hz` phase-locked to telemetry: a new bundle starts a cycle
   once 0.75 period has passed since the previous one; without a new bundle a cycle runs at
   1.5 periods and re-sends the held command (or hold once the telemetry is 0.5 s old), so the
@@ -93,6 +96,19 @@ class FlightRecord:
 
 
 @dataclass
+class LockstepRepairs:
+    """What the lockstep loop did about a lossy link (all zero on a clean one)."""
+
+    incomplete: int = 0  # bundles with a part missing: not answered (the plant re-sends)
+    answered_again: int = 0  # bundles already answered: the same setpoint again, no solve
+    stale: int = 0  # bundles older than the last answered one: ignored
+
+    @property
+    def total(self) -> int:
+        return self.incomplete + self.answered_again + self.stale
+
+
+@dataclass
 class LoopResult:
     reason: StopReason
     record: FlightRecord
@@ -136,11 +152,19 @@ class ControlLoop:
         self._last_progress_t_s = -math.inf
         self.t_s = 0.0
         self.stop_message = ""
+        self.lockstep_repairs = LockstepRepairs()
+        self._answered: tuple[int, Command] | None = None  # lockstep: (bundle time, answer)
+        self._last_sent = self.hold
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopResult:
         """Fly from the engagement (`client.engage()` must have returned) to a stop."""
         reason = self._run(should_stop)
+        if (r := self.lockstep_repairs).total:
+            self.say(
+                f"lockstep repairs: {r.incomplete} incomplete bundles waited for, "
+                f"{r.answered_again} re-sent bundles answered again, {r.stale} stale ignored"
+            )
         return LoopResult(reason, self.record, self.timer, self.t_s, self.stop_message)
 
     def _stop(self, reason: StopReason, message: str) -> StopReason:
@@ -172,7 +196,7 @@ class ControlLoop:
                 return self._stop(StopReason.VEHICLE_LEFT, message)
             if cfg.lockstep:
                 for b in new:
-                    if self._cycle(b, fresh=True):
+                    if self._lockstep_answer(b):
                         return StopReason.DURATION
             else:
                 if new:
@@ -196,6 +220,26 @@ class ControlLoop:
                     f"no telemetry for {cfg.telemetry_lost_after_s:.0f} s: stopping. Check the "
                     "link and that the autopilot (or simulator) is still running",
                 )
+
+    # -- lockstep repairs ----------------------------------------------------------------------
+    def _lockstep_answer(self, bundle: ReceivedBundle) -> bool:
+        """Answer one lockstep bundle once (see the module docstring); True at the duration."""
+        est = bundle.estimate
+        if not est.bundle_complete:
+            self.lockstep_repairs.incomplete += 1  # a part was lost: the plant sends it again
+            return False
+        answered = self._answered
+        if answered is not None and est.t_boot_us <= answered[0]:
+            if est.t_boot_us == answered[0]:
+                self.lockstep_repairs.answered_again += 1
+                self.client.send_setpoint(answered[1].theta_rad, answered[1].thrust_n,
+                                          est.stamp_ms)  # fmt: skip
+            else:
+                self.lockstep_repairs.stale += 1
+            return False
+        done = self._cycle(bundle, fresh=True)
+        self._answered = (est.t_boot_us, self._last_sent)
+        return done
 
     # -- one cycle ---------------------------------------------------------------------------
     def _cycle(self, bundle: ReceivedBundle, *, fresh: bool) -> bool:
@@ -229,6 +273,7 @@ class ControlLoop:
                 # 50 Hz), with half a cycle of tolerance for real-time stamps.
                 self._next_solve_t_s = t_s + (cfg.resolve_every - 0.5) / cfg.rate_hz
         self._warn_transition(problem)
+        self._last_sent = cmd
         if self.client.send_setpoint(cmd.theta_rad, cmd.thrust_n, est.stamp_ms):
             self.record.thrust_clamped += 1
             if self.record.thrust_clamped == 1:

@@ -9,8 +9,13 @@ Phases of the physics:
 - REALTIME: sim time follows wall time x speed.
 - LOCKSTEP (with --lockstep, while engaged): each step emits the state bundle stamped t_k,
   waits for a valid setpoint stamped >= that bundle's stamp, applies it and advances
-  1 / SIM_STEP_HZ. No valid answer within the setpoint timeout of *wall* time -> failsafe and
-  REALTIME from there (re-engaging resumes lockstep).
+  1 / SIM_STEP_HZ. A lost datagram (a part of the bundle, or the answer) is repaired by
+  re-sending the same bundle every LOCKSTEP_RESEND_S of wall time without an answer (the
+  offboard answers a bundle it has already answered with the same setpoint, without a new
+  solve); a setpoint stamped before the awaited bundle (a duplicate, a late copy) is counted
+  and dropped, so it can neither release a step nor replace the answer. No valid answer
+  within the setpoint timeout of *wall* time -> failsafe and REALTIME from there
+  (re-engaging resumes lockstep).
 """
 
 from __future__ import annotations
@@ -66,6 +71,10 @@ MAX_MESSAGES_PER_TURN = 200
 POLL_MAX_S = 0.005
 MAX_IGNORED_KINDS = 32  # distinct ignored message kinds counted by name; the rest as "other"
 AIR_START_HOME_BELOW_ORIGIN_M = 10.0  # an air start hovers 10 m above home
+# Lockstep: re-send the awaited bundle after this much wall time without an answer. Far above
+# a normal answer (a solve, ~1-10 ms) so a clean link sees no re-send, far below the setpoint
+# timeout (COM_OF_LOSS_T, 1 s) so a lost datagram costs one re-send, not a failsafe.
+LOCKSTEP_RESEND_S = 0.15
 
 
 class Phase(Enum):
@@ -192,12 +201,15 @@ class PlantApp:
             self.phase = Phase.REALTIME
         self.awaiting_stamp_ms: int | None = None
         self.awaiting_since_wall_s = 0.0
+        self._resends_this_step = 0
         self.released = False
         self.ignored: Counter[str] = Counter()
         self.handler_errors = 0
         self.ftp_answers = 0
         self.peers: set[Peer] = set()
         self.lockstep_steps = 0
+        self.lockstep_resends = 0  # bundles sent again: no answer within LOCKSTEP_RESEND_S
+        self.lockstep_stale_setpoints = 0  # stamped before the awaited bundle: dropped
         self.stop_requested = False
         self.exit_reason = ""
 
@@ -310,6 +322,15 @@ class PlantApp:
     def run_lockstep(self) -> None:
         if self.awaiting_stamp_ms is not None and not self.released:
             waited = self.clock.wall_s() - self.awaiting_since_wall_s
+            if waited <= self.autopilot.setpoint_timeout_s and waited >= LOCKSTEP_RESEND_S * (
+                self._resends_this_step + 1
+            ):
+                # The bundle or its answer was lost: the same bundle again (same stamp, the
+                # physics has not moved), as often as the setpoint timeout allows.
+                self._resends_this_step += 1
+                self.lockstep_resends += 1
+                self.send_bundle()
+                return
             if waited > self.autopilot.setpoint_timeout_s:
                 self.autopilot.failsafe_now(
                     self.boot_s(), self.physics.truth(), "lockstep: no answer"
@@ -331,6 +352,7 @@ class PlantApp:
         self.send_bundle()
         self.awaiting_stamp_ms = self.boot_ms()
         self.awaiting_since_wall_s = self.clock.wall_s()
+        self._resends_this_step = 0
 
     def to_realtime(self) -> None:
         self.phase = Phase.REALTIME
@@ -392,6 +414,15 @@ class PlantApp:
         now = self.boot_s()
         truth = self.physics.truth()
         if isinstance(ev, AttitudeSetpoint):
+            if (
+                self.phase is Phase.LOCKSTEP
+                and self.awaiting_stamp_ms is not None
+                and ev.stamp_ms < self.awaiting_stamp_ms
+            ):
+                # A duplicate or late copy of an earlier answer: it must not replace the
+                # answer to the awaited bundle (nor release a step).
+                self.lockstep_stale_setpoints += 1
+                return
             ok = self.autopilot.on_setpoint(ev, now)
             if (
                 ok
@@ -536,6 +567,8 @@ class PlantApp:
             "wall_time_s": round(wall_s, 3),
             "physics_steps": self.physics.steps,
             "lockstep_steps": self.lockstep_steps,
+            "lockstep_resends": self.lockstep_resends,
+            "lockstep_stale_setpoints": self.lockstep_stale_setpoints,
             "mode": mode_label(self.cfg.flavour, self.autopilot.mode),
             "armed": self.autopilot.armed,
             "engagements": c.engagements,
