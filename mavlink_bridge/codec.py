@@ -11,8 +11,8 @@ The only module on the offboard side that spells MAVLink message and field names
   offboard keeps its clock and its (hold) setpoints going;
 - HEARTBEAT, PARAM_VALUE, COMMAND_ACK, STATUSTEXT (trailing whitespace stripped: PX4's
   copies of its events end in a tab), EXTENDED_SYS_STATE (landed state), HOME_POSITION and
-  GLOBAL_POSITION_INT (altitudes) into small typed records, and PX4's EVENT (410) into a
-  `px4_events.Event`;
+  GLOBAL_POSITION_INT (altitudes) and TIMESYNC answers (the round trip) into small typed
+  records, and PX4's EVENT (410) into a `px4_events.Event`;
 - a command (theta [rad], T [N]) into SET_ATTITUDE_TARGET: the quaternion from the pitch,
   the thrust normalised so that the vehicle's hover thrust maps to the autopilot's hover
   throttle (MPC_THR_HOVER / MOT_THST_HOVER), linear through zero, clamped to [0, 1].
@@ -197,8 +197,17 @@ class GlobalPosition:
         return self.altitude_amsl_m - self.relative_altitude_m
 
 
+@dataclass(frozen=True)
+class TimesyncReply:
+    """The vehicle's answer to our TIMESYNC: its time and our request's time, echoed."""
+
+    vehicle_ns: int  # tc1: the autopilot's clock when it answered
+    request_ns: int  # ts1: what we sent (our clock), so now - request = the round trip
+
+
 Decoded = (
     StateEstimate
+    | TimesyncReply
     | Heartbeat
     | ParamValue
     | CommandAck
@@ -310,6 +319,8 @@ class TelemetryDecoder:
             )
         elif kind == "COMMAND_ACK":
             return CommandAck(command=int(msg.command), result=int(msg.result))
+        elif kind == "TIMESYNC" and int(msg.tc1) != 0:
+            return TimesyncReply(vehicle_ns=int(msg.tc1), request_ns=int(msg.ts1))
         return _decode_status(kind, msg)
 
     @property
@@ -487,6 +498,11 @@ def encode_heartbeat() -> Any:
         system_status=mavlink.MAV_STATE_ACTIVE,
         mavlink_version=3,
     )
+
+
+def encode_timesync_request(now_ns: int) -> Any:
+    """A TIMESYNC request (tc1 = 0) carrying our clock; the vehicle echoes it in ts1."""
+    return mavlink.MAVLink_timesync_message(tc1=0, ts1=now_ns)
 
 
 def encode_command_long(

@@ -19,5 +19,6 @@ class ExitCode(IntEnum):
     LINK = 5  # the MAVLink link cannot be opened, or no vehicle answers on it
     ENGAGE = 6  # the autopilot refused, or did not answer, taking or handing back control
     LOST = 7  # control was lost in flight (the vehicle left offboard control, telemetry lost)
+    DEGRADED = 8  # the link was too slow, or the vehicle did not follow the model: handed back
     INTERNAL = 70  # a bug: an unexpected error (the message says where)
     INTERRUPTED = 130  # Ctrl-C / SIGTERM before anything could be finished cleanly

@@ -48,6 +48,7 @@ from .codec import (
     StateEstimate,
     StatusText,
     ThrustScale,
+    TimesyncReply,
 )
 from .errors import BridgeError, LinkError
 from .link import MavLink
@@ -159,6 +160,8 @@ class VehicleClient:
         self.ack_seq: dict[int, int] = {}
         self.heartbeat_history: deque[tuple[int, Heartbeat]] = deque(maxlen=64)
         self.bundles: deque[ReceivedBundle] = deque(maxlen=1000)
+        # TIMESYNC round trips (wall time of the answer, round trip [s]), newest last
+        self.round_trips: deque[tuple[float, float]] = deque(maxlen=64)
         self.notices: deque[VehicleNotice] = deque(maxlen=200)
         self.landed_state: LandedState | None = None
         self.landed_state_seq = 0  # receive order of the newest landed state
@@ -203,6 +206,11 @@ class VehicleClient:
         elif isinstance(rec, CommandAck):
             self.acks[rec.command] = rec
             self.ack_seq[rec.command] = self.rx_seq
+        elif isinstance(rec, TimesyncReply):
+            now = self._now()
+            rtt = now - rec.request_ns / 1e9
+            if 0.0 <= rtt < 60.0:  # an answer to another process's request is not ours
+                self.round_trips.append((now, rtt))
         elif isinstance(rec, StatusText):
             self._notice(rec.text, rec.severity, "text")
             self.say(f"[vehicle {rec.severity_name}] {rec.text}")
@@ -246,6 +254,10 @@ class VehicleClient:
         out = list(self.bundles)
         self.bundles.clear()
         return out
+
+    def send_timesync(self) -> None:
+        """Ask the vehicle for a TIMESYNC answer: its round trip lands in `round_trips`."""
+        self.link.send(codec.encode_timesync_request(round(self._now() * 1e9)))
 
     def send_heartbeat_if_due(self) -> None:
         now = self._now()

@@ -10,6 +10,8 @@ from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.modes import Flavour
 
 from .app import Options, main_run
+from .delay_compensation import CompensationMode
+from .link_guard import GuardConfig
 from .mission import parse_reference
 
 DEFAULT_CONNECT = "udpin:127.0.0.1:14540"
@@ -97,7 +99,79 @@ def build_parser() -> argparse.ArgumentParser:
         help="at the end, land (the autopilot's landing) and wait until landed and disarmed, "
         "instead of handing back to a hold mode",
     )
+    _add_link_options(p)
     return p
+
+
+def _compensation(text: str) -> CompensationMode:
+    try:
+        return CompensationMode.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _add_link_options(p: argparse.ArgumentParser) -> None:
+    """The delay guard and the delay compensation (docs/faults.md), real time only."""
+    d = GuardConfig()
+    g = p.add_argument_group(
+        "degraded links (real time only; docs/faults.md)",
+        "The delay guard hands the vehicle back to hold and exits 8 (DEGRADED) when one of "
+        "its limits stays exceeded for --guard-trip-after seconds of autopilot time.",
+    )
+    g.add_argument(
+        "--no-delay-guard",
+        action="store_true",
+        help="measure, but never stop the flight for a slow link",
+    )
+    g.add_argument(
+        "--max-excess-delay-ms",
+        type=_positive,
+        default=d.max_excess_delay_s * 1e3,
+        metavar="MS",
+        help="telemetry delay above its running minimum "
+        f"(queueing, a link that slowed down; default {d.max_excess_delay_s * 1e3:g})",
+    )
+    g.add_argument(
+        "--max-round-trip-ms",
+        type=_positive,
+        default=d.max_round_trip_s * 1e3,
+        metavar="MS",
+        help=f"TIMESYNC round trip to the vehicle (default {d.max_round_trip_s * 1e3:g})",
+    )
+    g.add_argument(
+        "--max-prediction-error",
+        type=_positive,
+        default=d.max_prediction_error_rad_s,
+        metavar="RAD_S",
+        help="the model's one-cycle prediction error of the load's angular rate, "
+        f"smoothed (default {d.max_prediction_error_rad_s:g} rad/s)",
+    )
+    g.add_argument(
+        "--guard-trip-after",
+        type=_positive,
+        default=d.trip_after_s,
+        metavar="S",
+        help=f"how long a limit must stay exceeded (default {d.trip_after_s:g} s)",
+    )
+    g.add_argument(
+        "--delay-compensation",
+        type=_compensation,
+        default=CompensationMode(),
+        metavar="auto|off|MS",
+        help="predict the measured state over the latency (auto: the measured round "
+        "trip + compute time; or a fixed end-to-end latency in ms) before the "
+        "controller sees it (default off)",
+    )
+
+
+def _guard_config(a: argparse.Namespace) -> GuardConfig:
+    return GuardConfig(
+        enabled=not a.no_delay_guard,
+        max_excess_delay_s=a.max_excess_delay_ms / 1e3,
+        max_round_trip_s=a.max_round_trip_ms / 1e3,
+        max_prediction_error_rad_s=a.max_prediction_error,
+        trip_after_s=a.guard_trip_after,
+    )
 
 
 def parse_options(argv: list[str] | None) -> Options:
@@ -124,6 +198,8 @@ def parse_options(argv: list[str] | None) -> Options:
         params_path=a.params,
         takeoff_height_m=a.takeoff_height,
         land=a.land,
+        guard=_guard_config(a),
+        compensation=a.delay_compensation,
     )
 
 

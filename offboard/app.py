@@ -19,7 +19,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -41,10 +41,12 @@ from slung_load_model import ConfigError, Params, load_params, state
 from slung_load_model.params import DEFAULT_PARAMS_FILE
 
 from .controller_api import Controller, Reference
+from .delay_compensation import CompensationMode
 from .diagnostics import DiagnosticsLog
 from .errors import ConfigurationError, OffboardError
 from .events_log import EventsLog
 from .ground import GroundPhases
+from .link_guard import GuardConfig
 from .loop import ControlLoop, LoopConfig, LoopResult, StopReason
 from .mission import Mission
 from .summary import RunSummary, build_summary, format_summary
@@ -67,6 +69,8 @@ class Options:
     params_path: Path | None = None  # system parameters (default: the packaged Table I file)
     takeoff_height_m: float = 3.0  # above the take-off point, when the vehicle starts landed
     land: bool = False  # end with the autopilot's landing instead of a hand-back to a hold
+    guard: GuardConfig = field(default_factory=GuardConfig)  # the delay guard's limits
+    compensation: CompensationMode = field(default_factory=CompensationMode)
 
 
 TAKEOFF_CLEARANCE_M = 0.5  # the load must clear the ground: height >= cable + this
@@ -279,6 +283,8 @@ class _Flight:
             self.say(f"warning: thrust clamped to 0..1 in {result.record.thrust_clamped} cycles")
         if result.reason in (StopReason.VEHICLE_LEFT, StopReason.TELEMETRY_LOST):
             return ExitCode.LOST
+        if result.reason is StopReason.LINK_DEGRADED:
+            return ExitCode.DEGRADED
         return ExitCode.OK
 
     def _describe_setup(self, setup: VehicleSetup) -> None:
@@ -300,6 +306,8 @@ class _Flight:
             solve_period_s=self.params.mpc.step_s,
             duration_s=self._duration_s(),
             progress_every_s=5.0 if setup.lockstep else 2.0,
+            guard=opts.guard,
+            compensation=opts.compensation,
         )
 
     def _duration_s(self) -> float | None:

@@ -20,6 +20,13 @@ than real time.
   autopilot's setpoint stream never stops. Bundles superseded by a newer one are counted.
   The client's keep-alive stays on and fills any gap (before the first bundle, say).
 
+Real time only (lockstep has no delay to guard or compensate: the plant waits):
+- the delay guard (`link_guard.LinkGuard`: excess telemetry delay, TIMESYNC round trip,
+  the model's one-cycle prediction error) stops the loop with LINK_DEGRADED when the link is
+  too slow or the vehicle does not follow the model; the caller hands back to hold;
+- the known-delay compensation (`delay_compensation.DelayCompensator`, off by default)
+  hands the controller the state predicted over the latency instead of the measured one.
+
 Control holds while the heartbeats received after the accepted switch show the vehicle
 armed in the offboard mode (`watch.OffboardWatch`); when it is lost, the stop message names
 the autopilot's own recent reasons.
@@ -42,9 +49,12 @@ from mavlink_bridge.vehicle_client import ReceivedBundle, VehicleClient
 from slung_load_model import FloatArray, Params
 
 from .controller_api import Command, Controller, ControlOutput, SolveStatus
+from .delay_compensation import CompensationMode, DelayCompensator
 from .diagnostics import DiagnosticsLog
 from .errors import OffboardError
+from .link_guard import GuardConfig, LinkGuard
 from .mission import Mission, shift_to_mission_frame
+from .state_prediction import StatePredictor
 from .timing import LoopTimer
 from .watch import OffboardWatch
 
@@ -54,6 +64,7 @@ class StopReason(StrEnum):
     INTERRUPTED = "interrupted"
     VEHICLE_LEFT = "vehicle_left_offboard"
     TELEMETRY_LOST = "telemetry_lost"
+    LINK_DEGRADED = "link_degraded"  # the delay guard: too slow, or not following the model
 
 
 @dataclass(frozen=True)
@@ -66,6 +77,8 @@ class LoopConfig:
     stale_after_s: float = 0.5
     telemetry_lost_after_s: float = 5.0  # wall seconds without any bundle: give up
     progress_every_s: float = 5.0  # scenario seconds between progress lines
+    guard: GuardConfig = field(default_factory=GuardConfig)
+    compensation: CompensationMode = field(default_factory=CompensationMode)
 
     @property
     def period_s(self) -> float:
@@ -155,6 +168,18 @@ class ControlLoop:
         self.lockstep_repairs = LockstepRepairs()
         self._answered: tuple[int, Command] | None = None  # lockstep: (bundle time, answer)
         self._last_sent = self.hold
+        predictor = None if config.lockstep else StatePredictor(params)
+        # In real time the guard always measures (the compensation needs its round trip);
+        # it stops the flight only when enabled.
+        self.guard = LinkGuard(config.guard, predictor) if predictor is not None else None
+        self.compensator = (
+            DelayCompensator(config.compensation, predictor)
+            if predictor is not None and not config.compensation.off
+            else None
+        )
+        self._next_timesync_s = -math.inf
+        self._round_trips_seen_s = -math.inf
+        self._degraded = ""
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopResult:
@@ -165,7 +190,29 @@ class ControlLoop:
                 f"lockstep repairs: {r.incomplete} incomplete bundles waited for, "
                 f"{r.answered_again} re-sent bundles answered again, {r.stale} stale ignored"
             )
+        if self.guard is not None or self.compensator is not None:
+            self.say(self.describe_link())
         return LoopResult(reason, self.record, self.timer, self.t_s, self.stop_message)
+
+    def describe_link(self) -> str:
+        """One line: what the guard measured and what the compensation did."""
+        parts = []
+        if self.guard is not None:
+            g = self.guard.stats()
+            rtt = "n/a" if g.round_trip_s is None else f"{g.round_trip_s * 1e3:.1f} ms"
+            top = "" if g.max_round_trip_s is None else f" (max {g.max_round_trip_s * 1e3:.1f} ms)"
+            parts.append(
+                f"link guard: excess telemetry delay max {g.max_excess_delay_s * 1e3:.1f} ms, "
+                f"round trip {rtt}{top}, load rate prediction error max "
+                f"{g.max_prediction_error_rad_s:.3f} rad/s"
+                + (f"; TRIPPED: {g.tripped}" if g.tripped else "")
+            )
+        if (c := self.compensator) is not None:
+            parts.append(
+                f"delay compensation {c.mode.describe()}: {c.compensated} cycles, horizon "
+                f"last {c.last_horizon_s * 1e3:.1f} ms, max {c.max_horizon_s * 1e3:.1f} ms"
+            )
+        return "; ".join(parts)
 
     def _stop(self, reason: StopReason, message: str) -> StopReason:
         self.stop_message = message
@@ -187,6 +234,7 @@ class ControlLoop:
             else:
                 wait = self._last_cycle_s + 0.75 * cfg.period_s - self._now()
                 self.client.pump(min(max(wait, 0.0), 0.005) if pending else 0.002)
+                self._timesync()
             new = self.client.take_bundles()
             now = self._now()
             if new:
@@ -208,6 +256,11 @@ class ControlLoop:
                     b, pending = pending, None
                     if self._cycle(b, fresh=True):
                         return StopReason.DURATION
+                    if self._degraded:
+                        return self._stop(
+                            StopReason.LINK_DEGRADED,
+                            f"{self._degraded}: stopping, handing the vehicle back to hold",
+                        )
                 elif (
                     self._newest is not None
                     and now >= self._last_cycle_s + 1.5 * cfg.period_s
@@ -220,6 +273,24 @@ class ControlLoop:
                     f"no telemetry for {cfg.telemetry_lost_after_s:.0f} s: stopping. Check the "
                     "link and that the autopilot (or simulator) is still running",
                 )
+
+    def _timesync(self) -> None:
+        """Ask for the round trip every so often; hand new answers to the guard."""
+        if self.guard is None:
+            return
+        now = self._now()
+        if now >= self._next_timesync_s:
+            self.client.send_timesync()
+            self._next_timesync_s = now + self.config.guard.timesync_period_s
+        fresh = [rtt for t, rtt in self.client.round_trips if t > self._round_trips_seen_s]
+        if fresh:
+            self._round_trips_seen_s = self.client.round_trips[-1][0]
+            if self.guard is None:  # compensation alone still needs the round trip
+                self.guard = LinkGuard(
+                    GuardConfig(enabled=False),
+                    self.compensator.predictor,  # type: ignore[union-attr]
+                )
+            self.guard.add_round_trips(fresh)
 
     # -- lockstep repairs ----------------------------------------------------------------------
     def _lockstep_answer(self, bundle: ReceivedBundle) -> bool:
@@ -264,10 +335,19 @@ class ControlLoop:
         elif cfg.paper_timing and self._held is not None and t_s < self._next_solve_t_s:
             cmd = self._held
         else:
-            out = self.controller.step(t_s, x, self.mission.reference(t_s), theta_rad=est.theta_rad)
+            x_ctrl, theta_ctrl = x, est.theta_rad
+            if self.compensator is not None:
+                rtt = self.guard.round_trip_s if self.guard is not None else None
+                x_ctrl, theta_ctrl = self.compensator.compensate(
+                    x, est.theta_rad, bundle.received_s, self._now(), rtt
+                )
+            out = self.controller.step(t_s, x_ctrl, self.mission.reference(t_s),
+                                       theta_rad=theta_ctrl)  # fmt: skip
             cmd = out.command
             self._held = cmd
             self._count_solve(out)
+            if self.compensator is not None:
+                self.compensator.note_solve(out.diagnostics.solve_time_s)
             if cfg.paper_timing:
                 # Every round(period * rate) cycles, as the in-process simulator does (17 at
                 # 50 Hz), with half a cycle of tolerance for real-time stamps.
@@ -282,6 +362,12 @@ class ControlLoop:
                     "range and was clamped (counted; see the end of the run)"
                 )
         sent_s = self._now()
+        if self.compensator is not None:
+            self.compensator.note_sent(sent_s, cmd)
+        if fresh and not problem and self.guard is not None:
+            self._degraded = self.guard.on_cycle(
+                t_s, bundle.received_s, x, est.theta_rad, cmd, cfg.period_s
+            )
         latency_s = self.timer.record(bundle.received_s, sent_s, fresh=fresh)
         self._last_cycle_s = sent_s
         if fresh and not problem:

@@ -57,6 +57,7 @@ from mavlink_bridge.exit_codes import ExitCode
 MAX_DATAGRAM = 65535
 DEFAULT_REORDER_MS = 30.0
 Address = tuple[str, int]
+_NUMBER_KEYS = ("loss", "delay_ms", "jitter_ms", "dup", "reorder", "reorder_ms")
 
 
 class FaultSpecError(ValueError):
@@ -142,8 +143,19 @@ def parse_fault_spec(text: str, base: FaultSpec | None = None) -> FaultSpec:
                 spec = replace(spec, blackouts=(*spec.blackouts, b))
             elif key == "drop":
                 spec = replace(spec, drop=(*spec.drop, int(value)))
-            elif key in ("loss", "delay_ms", "jitter_ms", "dup", "reorder", "reorder_ms"):
-                spec = replace(spec, **{key: float(value)})
+            elif key in _NUMBER_KEYS:
+                numbers = {k: float(getattr(spec, k)) for k in _NUMBER_KEYS}
+                numbers[key] = float(value)
+                spec = FaultSpec(
+                    loss=numbers["loss"],
+                    delay_ms=numbers["delay_ms"],
+                    jitter_ms=numbers["jitter_ms"],
+                    dup=numbers["dup"],
+                    reorder=numbers["reorder"],
+                    reorder_ms=numbers["reorder_ms"],
+                    blackouts=spec.blackouts,
+                    drop=spec.drop,
+                )
             else:
                 raise FaultSpecError(
                     f"unknown fault key {key!r} (loss, delay_ms, jitter_ms, dup, reorder, "

@@ -1,0 +1,116 @@
+"""Known-delay compensation: hand the controller the state the vehicle will be in when the
+command it computes reaches it, instead of the state it was in when it was measured (pure).
+
+A bundle stamped t_k reaches us after the downlink delay; the command we compute for it
+reaches the vehicle after our compute time and the uplink delay. So the command acts from
+t_k + L + c on, where L = downlink + uplink is the link's round trip and c the time from the
+bundle's arrival to the send. Until then the vehicle flies the commands already sent: the
+one sent at wall time w acts from vehicle time (w - received) + L after t_k. The compensator
+keeps those commands (bounded), and predicts the measured state over L + c with the model
+(`StatePredictor`) and them.
+
+Modes (`--delay-compensation`): `off`; `auto`, L = the measured TIMESYNC round trip (median)
+and c = the time already spent plus the median solve time; or a fixed end-to-end latency in
+ms (L + c given), e.g. a link measured by other means.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import deque
+from dataclasses import dataclass
+
+from slung_load_model import FloatArray
+
+from .controller_api import Command
+from .state_prediction import Segment, StatePredictor
+
+HISTORY = 64  # commands kept: far more than any latency the guard lets through covers
+
+
+@dataclass(frozen=True)
+class CompensationMode:
+    """off, auto, or a fixed end-to-end latency."""
+
+    auto: bool = False
+    fixed_s: float | None = None
+
+    @property
+    def off(self) -> bool:
+        return not self.auto and self.fixed_s is None
+
+    @staticmethod
+    def parse(text: str) -> CompensationMode:
+        """`auto`, `off` or a latency in ms (ValueError with a one-line reason otherwise)."""
+        t = text.strip().lower()
+        if t == "auto":
+            return CompensationMode(auto=True)
+        if t == "off":
+            return CompensationMode()
+        try:
+            ms = float(t.removesuffix("ms"))
+        except ValueError:
+            raise ValueError(f"expected auto, off or a latency in ms, got {text!r}") from None
+        if not 0.0 <= ms <= 2000.0:
+            raise ValueError(f"a latency of {ms:g} ms is outside 0..2000 ms")
+        return CompensationMode(fixed_s=ms / 1e3)
+
+    def describe(self) -> str:
+        if self.auto:
+            return "auto (measured round trip + compute time)"
+        if self.fixed_s is not None:
+            return f"{self.fixed_s * 1e3:g} ms"
+        return "off"
+
+
+class DelayCompensator:
+    def __init__(self, mode: CompensationMode, predictor: StatePredictor) -> None:
+        self.mode = mode
+        self.predictor = predictor
+        self._sent: deque[tuple[float, Command]] = deque(maxlen=HISTORY)
+        self._solve_s: deque[float] = deque(maxlen=25)
+        self.last_horizon_s = 0.0
+        self.max_horizon_s = 0.0
+        self.compensated = 0
+
+    def note_sent(self, wall_s: float, command: Command) -> None:
+        self._sent.append((wall_s, command))
+
+    def note_solve(self, solve_s: float) -> None:
+        self._solve_s.append(solve_s)
+
+    def horizon_s(self, received_s: float, now_s: float, round_trip_s: float | None) -> float:
+        """L + c (see the module docstring); 0 when off or nothing is measured yet."""
+        if self.mode.fixed_s is not None:
+            return self.mode.fixed_s
+        if not self.mode.auto or round_trip_s is None:
+            return 0.0
+        solve = statistics.median(self._solve_s) if self._solve_s else 0.0
+        return round_trip_s + max(0.0, now_s - received_s) + solve
+
+    def compensate(
+        self,
+        x: FloatArray,
+        theta_rad: float,
+        received_s: float,
+        now_s: float,
+        round_trip_s: float | None,
+    ) -> tuple[FloatArray, float]:
+        """(state, pitch) the next command will meet (the measurement itself when off)."""
+        horizon = self.horizon_s(received_s, now_s, round_trip_s)
+        self.last_horizon_s = horizon
+        if horizon <= 0.0 or not self._sent:
+            return x, theta_rad
+        link_s = horizon - max(0.0, now_s - received_s)  # L: the part the link adds
+        segments: list[Segment] = []
+        for wall_s, cmd in self._sent:
+            start = wall_s - received_s + link_s  # when this command reaches the vehicle
+            if start <= 0.0:
+                segments = [Segment(0.0, cmd)]  # the newest one in effect at t_k
+            elif start < horizon:
+                segments.append(Segment(start, cmd))
+        if not segments:  # every known command acts later: the oldest one is the best guess
+            segments = [Segment(0.0, self._sent[0][1])]
+        self.compensated += 1
+        self.max_horizon_s = max(self.max_horizon_s, horizon)
+        return self.predictor.predict(x, theta_rad, segments, horizon)
