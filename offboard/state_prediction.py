@@ -7,7 +7,9 @@ says the next bundle should show, against what it shows) and the known-delay com
 The model is the controllers' exact planar model (`slung_load_model.build_model`); the pitch
 follows its command with the first-order lag of `[mpc] attitude_lag_s` (the X-4 inner loop,
 tau ~0.1 s; 0 = instantly), starting from the measured pitch. Integration: classic RK4 with
-steps of at most `max_step_s`, the pitch taken at each step's midpoint (exact for the lag).
+steps of at most `max_step_s`, the pitch held at its exact value at each step's midpoint;
+one step is one call of a CasADi function (x, u, h) -> x_next (~80 us with the Python around
+it: 600 ms of horizon in 20 ms steps cost ~2.5 ms; error vs 1 ms steps ~1e-4).
 """
 
 from __future__ import annotations
@@ -16,13 +18,14 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from slung_load_model import FloatArray, ModelKind, Params, build_model
 
 from .controller_api import Command
 
-MAX_STEP_S = 0.01
+MAX_STEP_S = 0.02  # RK4 on a ~2 s pendulum and a 0.1 s lag: far inside its accuracy
 
 
 @dataclass(frozen=True)
@@ -38,10 +41,15 @@ class StatePredictor:
         self.model = build_model(ModelKind.EXACT, params.physics)
         self.attitude_lag_s = params.mpc.attitude_lag_s
         self.max_step_s = max_step_s
-        self._d = np.zeros(3)
-
-    def _xdot(self, x: FloatArray, theta_rad: float, thrust_n: float) -> FloatArray:
-        return self.model.xdot(x, np.array([theta_rad, thrust_n]), self._d)
+        f = self.model.f
+        xs, us, hs = ca.SX.sym("x", 6), ca.SX.sym("u", 2), ca.SX.sym("h")
+        d = ca.DM.zeros(3)
+        k1 = f(xs, us, d)
+        k2 = f(xs + hs / 2 * k1, us, d)
+        k3 = f(xs + hs / 2 * k2, us, d)
+        k4 = f(xs + hs * k3, us, d)
+        step = xs + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self._step = ca.Function("predict_rk4", [xs, us, hs], [step])
 
     def _pitch_after(self, theta0_rad: float, cmd_rad: float, t_s: float) -> float:
         if self.attitude_lag_s <= 0.0:
@@ -60,10 +68,10 @@ class StatePredictor:
         `segments` (start times ascending; the first at or before 0) say which command is in
         effect when; a horizon of 0 or less returns the measurement unchanged.
         """
-        x = np.asarray(x, dtype=float).copy()
         theta = float(theta_rad)
         if horizon_s <= 0.0 or not segments:
-            return x, theta
+            return np.asarray(x, dtype=float).copy(), theta
+        xk = ca.DM(np.asarray(x, dtype=float))
         t = 0.0
         for i, seg in enumerate(segments):
             end = segments[i + 1].start_s if i + 1 < len(segments) else horizon_s
@@ -74,13 +82,9 @@ class StatePredictor:
             while t < end - 1e-12:
                 h = min(self.max_step_s, end - t)
                 theta_mid = self._pitch_after(theta, cmd.theta_rad, h / 2)
-                k1 = self._xdot(x, theta_mid, cmd.thrust_n)
-                k2 = self._xdot(x + h / 2 * k1, theta_mid, cmd.thrust_n)
-                k3 = self._xdot(x + h / 2 * k2, theta_mid, cmd.thrust_n)
-                k4 = self._xdot(x + h * k3, theta_mid, cmd.thrust_n)
-                x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                xk = self._step(xk, ca.DM([theta_mid, cmd.thrust_n]), h)
                 theta = self._pitch_after(theta, cmd.theta_rad, h)
                 t += h
             if t >= horizon_s - 1e-12:
                 break
-        return x, theta
+        return np.asarray(xk, dtype=float).reshape(6), theta
