@@ -72,6 +72,10 @@ STREAM_GAP_S = 0.5  # PX4's "faster than 2 Hz": a longer gap restarts its stream
 REASON_WINDOW_S = 3.0  # the autopilot's messages this recent explain a refusal or a failsafe
 REASON_SETTLE_S = 0.3  # texts often arrive just after the refusing ACK: listen this long
 WARNING_LEVEL = 4  # syslog / MAV_SEVERITY warning: this or worse is a reason
+# Arming and the switch to offboard control are tried this often (other commands 3 times):
+# on a lossy link a command and its ACK both have to arrive (20 % loss each way: 64 % a try;
+# 3 tries fail 4.7 % of the time, 8 tries 0.03 %; 50 % loss one way: 12.5 % and 0.4 %).
+ENGAGE_RETRIES = 8
 
 
 class EngagementError(BridgeError):
@@ -411,7 +415,7 @@ class VehicleClient:
     def arm(self) -> None:
         """Arm; EngagementError naming the autopilot's reasons if it refuses."""
         self.say("arming ...")
-        ack = self.command(codec.CMD_ARM_DISARM, (1.0,))
+        ack = self.command(codec.CMD_ARM_DISARM, (1.0,), retries=ENGAGE_RETRIES)
         if not ack.accepted:
             raise EngagementError(
                 self.explain(
@@ -648,7 +652,9 @@ class VehicleClient:
         # the plant's engagement in lockstep.
         self.send_hold()
         self.offboard_requested = True
-        ack = self.command(codec.CMD_DO_SET_MODE, (1.0, *offboard.command_params))
+        ack = self.command(
+            codec.CMD_DO_SET_MODE, (1.0, *offboard.command_params), retries=ENGAGE_RETRIES
+        )
         if not ack.accepted:
             raise EngagementError(self._mode_refusal(offboard.name, ack))
         if lockstep:

@@ -11,7 +11,7 @@ from mavlink_bridge.modes import Flavour
 
 from .app import Options, main_run
 from .delay_compensation import CompensationMode
-from .link_guard import GuardConfig
+from .link_guard import ROUND_TRIP_LIMIT_S, GuardConfig
 from .mission import parse_reference
 
 DEFAULT_CONNECT = "udpin:127.0.0.1:14540"
@@ -134,9 +134,11 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--max-round-trip-ms",
         type=_positive,
-        default=d.max_round_trip_s * 1e3,
+        default=None,
         metavar="MS",
-        help=f"TIMESYNC round trip to the vehicle (default {d.max_round_trip_s * 1e3:g})",
+        help="TIMESYNC round trip to the vehicle (default "
+        f"{ROUND_TRIP_LIMIT_S[False] * 1e3:g}, with --delay-compensation "
+        f"{ROUND_TRIP_LIMIT_S[True] * 1e3:g})",
     )
     g.add_argument(
         "--max-prediction-error",
@@ -168,7 +170,7 @@ def _guard_config(a: argparse.Namespace) -> GuardConfig:
     return GuardConfig(
         enabled=not a.no_delay_guard,
         max_excess_delay_s=a.max_excess_delay_ms / 1e3,
-        max_round_trip_s=a.max_round_trip_ms / 1e3,
+        max_round_trip_s=None if a.max_round_trip_ms is None else a.max_round_trip_ms / 1e3,
         max_prediction_error_rad_s=a.max_prediction_error,
         trip_after_s=a.guard_trip_after,
     )

@@ -70,6 +70,7 @@ class DelayCompensator:
         self._sent: deque[tuple[float, Command]] = deque(maxlen=HISTORY)
         self._solve_s: deque[float] = deque(maxlen=25)
         self.last_horizon_s = 0.0
+        self.last_link_s = 0.0  # the link's part of the newest horizon (L)
         self.max_horizon_s = 0.0
         self.compensated = 0
 
@@ -102,15 +103,22 @@ class DelayCompensator:
         if horizon <= 0.0 or not self._sent:
             return x, theta_rad
         link_s = horizon - max(0.0, now_s - received_s)  # L: the part the link adds
+        self.last_link_s = link_s
+        self.compensated += 1
+        self.max_horizon_s = max(self.max_horizon_s, horizon)
+        return self.predictor.predict(x, theta_rad, self.segments(received_s, link_s, horizon),
+                                      horizon)  # fmt: skip
+
+    def segments(self, received_s: float, link_s: float, until_s: float) -> list[Segment]:
+        """The commands acting on the vehicle from the measured bundle's time on (0 = the
+        stamp of the bundle received at wall time `received_s`), up to `until_s`."""
         segments: list[Segment] = []
         for wall_s, cmd in self._sent:
             start = wall_s - received_s + link_s  # when this command reaches the vehicle
             if start <= 0.0:
-                segments = [Segment(0.0, cmd)]  # the newest one in effect at t_k
-            elif start < horizon:
+                segments = [Segment(0.0, cmd)]  # the newest one in effect at the stamp
+            elif start < until_s:
                 segments.append(Segment(start, cmd))
-        if not segments:  # every known command acts later: the oldest one is the best guess
+        if not segments and self._sent:  # every known command acts later: the oldest is best
             segments = [Segment(0.0, self._sent[0][1])]
-        self.compensated += 1
-        self.max_horizon_s = max(self.max_horizon_s, horizon)
-        return self.predictor.predict(x, theta_rad, segments, horizon)
+        return segments

@@ -12,7 +12,9 @@ autopilot time trips the guard, and the loop hands the vehicle back to hold (exi
 - **round trip**: the vehicle answers TIMESYNC requests (sent every `timesync_period_s`); the
   round trip is measured on our clock alone. It bounds the delay our setpoints add.
 - **prediction error**: the model (the NMPC's own, with the pitch lag) predicts the next
-  bundle from this one and the command sent; the error is compared with the measured state.
+  bundle from this one and the commands the controller expects to act (the one just sent,
+  at once; with delay compensation, those still on their way, as the compensation assumes);
+  the error is compared with the measured state.
   A slow link (the command arrives late), a vehicle that does not do what it is told, or a
   wrong model all show here. The measure is the load's angular rate error [rad/s], the
   quantity the damping depends on, smoothed over `error_smoothing_s` (exponential RMS).
@@ -25,7 +27,7 @@ from __future__ import annotations
 import math
 import statistics
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,14 +44,20 @@ class GuardConfig:
 
     enabled: bool = True
     max_excess_delay_s: float = 0.1
-    max_round_trip_s: float = 0.25
-    max_prediction_error_rad_s: float = 0.25
+    max_round_trip_s: float | None = None  # None: ROUND_TRIP_LIMIT_S (compensated or not)
+    max_prediction_error_rad_s: float = 0.06
     trip_after_s: float = 1.0  # autopilot seconds a limit must stay exceeded
     offset_window_s: float = 30.0
     timesync_period_s: float = 0.5
     error_smoothing_s: float = 0.5
     round_trip_samples: int = 5  # the median of the newest ones counts
     grace_s: float = 0.5  # no prediction-error judgement right after engagement
+
+
+# The default round-trip limits [s] without and with the delay compensation: a little above
+# the largest round trip measured to settle the damping scenario within 10 % of the clean
+# link's time (docs/faults.md: 150 ms without, 620 ms with).
+ROUND_TRIP_LIMIT_S = {False: 0.16, True: 0.65}
 
 
 class RunningMinimum:
@@ -113,14 +121,21 @@ class GuardStats:
 class LinkGuard:
     """Feed it every fresh cycle (`on_cycle`); it returns why to stop, or ""."""
 
-    def __init__(self, config: GuardConfig, predictor: StatePredictor) -> None:
+    def __init__(
+        self, config: GuardConfig, predictor: StatePredictor, *, compensated: bool = False
+    ) -> None:
         self.config = config
+        self.max_round_trip_s = (
+            config.max_round_trip_s
+            if config.max_round_trip_s is not None
+            else ROUND_TRIP_LIMIT_S[compensated]
+        )
         self.predictor = predictor
         self.delay = DelayEstimator(config.offset_window_s)
         self._rtts: deque[float] = deque(maxlen=config.round_trip_samples)
         self.round_trip_s: float | None = None
-        self.max_round_trip_s: float | None = None
-        self._pending: tuple[float, FloatArray, float, Command] | None = None
+        self.worst_round_trip_s: float | None = None
+        self._pending: tuple[float, FloatArray, float, tuple[Segment, ...]] | None = None
         self._error_ms = 0.0  # exponentially smoothed squared error
         self.prediction_error_rad_s = 0.0
         self.max_prediction_error_rad_s = 0.0
@@ -133,7 +148,7 @@ class LinkGuard:
             self._rtts.append(rtt)
         if self._rtts:
             self.round_trip_s = statistics.median(self._rtts)
-            self.max_round_trip_s = max(self.max_round_trip_s or 0.0, self.round_trip_s)
+            self.worst_round_trip_s = max(self.worst_round_trip_s or 0.0, self.round_trip_s)
 
     def on_cycle(
         self,
@@ -143,23 +158,29 @@ class LinkGuard:
         theta_rad: float,
         sent: Command,
         period_s: float,
+        acting: Sequence[Segment] | None = None,
     ) -> str:
-        """One fresh bundle (autopilot time `t_s`, state `x`) and the command sent for it."""
+        """One fresh bundle (autopilot time `t_s`, state `x`) and the command sent for it.
+
+        `acting`: the commands the controller expects to act from this bundle's stamp on
+        (with delay compensation: those still on their way); default the one sent, at once.
+        """
         cfg = self.config
         if self._t0_s is None:
             self._t0_s = t_s
         excess = self.delay.observe(t_s, received_wall_s)
         self._judge_prediction(t_s, x, period_s)
-        self._pending = (t_s, np.array(x, dtype=float), theta_rad, sent)
+        segments = tuple(acting) if acting else (Segment(0.0, sent),)
+        self._pending = (t_s, np.array(x, dtype=float), theta_rad, segments)
         if not cfg.enabled or self.tripped:
             return self.tripped
         checks = (
             ("delay", excess, cfg.max_excess_delay_s,
              f"telemetry arrives {excess * 1e3:.0f} ms later than its best (limit "
              f"{cfg.max_excess_delay_s * 1e3:.0f} ms)"),
-            ("rtt", self.round_trip_s or 0.0, cfg.max_round_trip_s,
+            ("rtt", self.round_trip_s or 0.0, self.max_round_trip_s,
              f"the round trip to the vehicle is {(self.round_trip_s or 0.0) * 1e3:.0f} ms "
-             f"(limit {cfg.max_round_trip_s * 1e3:.0f} ms)"),
+             f"(limit {self.max_round_trip_s * 1e3:.0f} ms)"),
             ("model", self.prediction_error_rad_s, cfg.max_prediction_error_rad_s,
              f"the vehicle does not follow the model: load rate prediction error "
              f"{self.prediction_error_rad_s:.2f} rad/s (limit "
@@ -175,11 +196,11 @@ class LinkGuard:
     def _judge_prediction(self, t_s: float, x: FloatArray, period_s: float) -> None:
         if self._pending is None:
             return
-        t_prev, x_prev, theta_prev, cmd = self._pending
+        t_prev, x_prev, theta_prev, segments = self._pending
         dt = t_s - t_prev
         if not 0.0 < dt <= 3.0 * period_s or not np.all(np.isfinite(x)):
             return  # a gap: no judgement across it
-        x_pred, _ = self.predictor.predict(x_prev, theta_prev, (Segment(0.0, cmd),), dt)
+        x_pred, _ = self.predictor.predict(x_prev, theta_prev, segments, dt)
         err = float(x[S.OMEGA] - x_pred[S.OMEGA])
         if not math.isfinite(err):
             return
@@ -196,7 +217,7 @@ class LinkGuard:
         return GuardStats(
             max_excess_delay_s=self.delay.max_excess_s,
             round_trip_s=self.round_trip_s,
-            max_round_trip_s=self.max_round_trip_s,
+            max_round_trip_s=self.worst_round_trip_s,
             max_prediction_error_rad_s=self.max_prediction_error_rad_s,
             tripped=self.tripped,
         )

@@ -171,7 +171,11 @@ class ControlLoop:
         predictor = None if config.lockstep else StatePredictor(params)
         # In real time the guard always measures (the compensation needs its round trip);
         # it stops the flight only when enabled.
-        self.guard = LinkGuard(config.guard, predictor) if predictor is not None else None
+        self.guard = (
+            LinkGuard(config.guard, predictor, compensated=not config.compensation.off)
+            if predictor is not None
+            else None
+        )
         self.compensator = (
             DelayCompensator(config.compensation, predictor)
             if predictor is not None and not config.compensation.off
@@ -365,8 +369,11 @@ class ControlLoop:
         if self.compensator is not None:
             self.compensator.note_sent(sent_s, cmd)
         if fresh and not problem and self.guard is not None:
+            acting = None
+            if (c := self.compensator) is not None and c.last_horizon_s > 0.0:
+                acting = c.segments(bundle.received_s, c.last_link_s, 3.0 * cfg.period_s)
             self._degraded = self.guard.on_cycle(
-                t_s, bundle.received_s, x, est.theta_rad, cmd, cfg.period_s
+                t_s, bundle.received_s, x, est.theta_rad, cmd, cfg.period_s, acting
             )
         latency_s = self.timer.record(bundle.received_s, sent_s, fresh=fresh)
         self._last_cycle_s = sent_s
