@@ -8,7 +8,8 @@ autopilot time trips the guard, and the loop hands the vehicle back to hold (exi
   running minimum over `offset_window_s` estimates the offset plus the smallest delay seen,
   so the difference is the *excess* delay: queueing, a link that slowed down, a stalled
   sender. A constant delay present from the start is invisible to it (no clock can tell a
-  constant delay from an offset); the next two catch that.
+  constant delay from an offset); the next two catch that. It needs an autopilot clock at
+  wall-clock rate (measured over the first 3 s; off otherwise, e.g. `--speed 2`).
 - **round trip**: the vehicle answers TIMESYNC requests (sent every `timesync_period_s`); the
   round trip is measured on our clock alone. It bounds the delay our setpoints add.
 - **prediction error**: the model (the NMPC's own, with the pitch lag) predicts the next
@@ -80,16 +81,42 @@ class RunningMinimum:
 
 
 class DelayEstimator:
-    """Excess one-way delay of telemetry: (received - stamped) above its running minimum."""
+    """Excess one-way delay of telemetry: (received - stamped) above its running minimum.
 
-    def __init__(self, window_s: float = 30.0) -> None:
+    Only for an autopilot clock that runs at wall-clock rate (a real autopilot; the plant
+    simulator at speed 1): a clock running at another rate (a simulation speed, a slow test
+    double) drifts against ours, and its drift would read as delay. The rate is measured over
+    the first `calibration_s` of wall time; off by more than `rate_tolerance`, the estimator
+    stays at 0 and says so (`clock_rate`, `active`); the round trip still guards the link.
+    """
+
+    def __init__(
+        self, window_s: float = 30.0, calibration_s: float = 3.0, rate_tolerance: float = 0.02
+    ) -> None:
         self._min = RunningMinimum(window_s)
+        self.calibration_s = calibration_s
+        self.rate_tolerance = rate_tolerance
+        self._first: tuple[float, float] | None = None
+        self.clock_rate: float | None = None  # autopilot seconds per wall second, once known
         self.excess_s = 0.0
         self.max_excess_s = 0.0
 
+    @property
+    def active(self) -> bool:
+        rate = self.clock_rate
+        return rate is not None and abs(rate - 1.0) <= self.rate_tolerance
+
     def observe(self, autopilot_s: float, received_wall_s: float) -> float:
+        if self._first is None:
+            self._first = (autopilot_s, received_wall_s)
+        if self.clock_rate is None:
+            span = received_wall_s - self._first[1]
+            if span >= self.calibration_s:
+                self.clock_rate = (autopilot_s - self._first[0]) / span
         offset = received_wall_s - autopilot_s
         self.excess_s = offset - self._min.push(received_wall_s, offset)
+        if not self.active:
+            self.excess_s = 0.0
         self.max_excess_s = max(self.max_excess_s, self.excess_s)
         return self.excess_s
 

@@ -77,7 +77,9 @@ class LoopConfig:
     stale_after_s: float = 0.5
     telemetry_lost_after_s: float = 5.0  # wall seconds without any bundle: give up
     progress_every_s: float = 5.0  # scenario seconds between progress lines
-    guard: GuardConfig = field(default_factory=GuardConfig)
+    # None: no guard, no TIMESYNC, no model (the loop alone, as its unit tests drive it);
+    # the offboard process passes its options' (enabled by default).
+    guard: GuardConfig | None = None
     compensation: CompensationMode = field(default_factory=CompensationMode)
 
     @property
@@ -168,11 +170,17 @@ class ControlLoop:
         self.lockstep_repairs = LockstepRepairs()
         self._answered: tuple[int, Command] | None = None  # lockstep: (bundle time, answer)
         self._last_sent = self.hold
-        predictor = None if config.lockstep else StatePredictor(params)
+        realtime = not config.lockstep
+        wanted = config.guard is not None or not config.compensation.off
+        predictor = StatePredictor(params) if realtime and wanted else None
         # In real time the guard always measures (the compensation needs its round trip);
         # it stops the flight only when enabled.
         self.guard = (
-            LinkGuard(config.guard, predictor, compensated=not config.compensation.off)
+            LinkGuard(
+                config.guard or GuardConfig(enabled=False),
+                predictor,
+                compensated=not config.compensation.off,
+            )
             if predictor is not None
             else None
         )
@@ -285,7 +293,7 @@ class ControlLoop:
         now = self._now()
         if now >= self._next_timesync_s:
             self.client.send_timesync()
-            self._next_timesync_s = now + self.config.guard.timesync_period_s
+            self._next_timesync_s = now + self.guard.config.timesync_period_s
         fresh = [rtt for t, rtt in self.client.round_trips if t > self._round_trips_seen_s]
         if fresh:
             self._round_trips_seen_s = self.client.round_trips[-1][0]
@@ -300,8 +308,10 @@ class ControlLoop:
     def _lockstep_answer(self, bundle: ReceivedBundle) -> bool:
         """Answer one lockstep bundle once (see the module docstring); True at the duration."""
         est = bundle.estimate
-        if not est.bundle_complete:
-            self.lockstep_repairs.incomplete += 1  # a part was lost: the plant sends it again
+        if not est.bundle_complete and est.load_valid:
+            # A part was lost (the position, the quaternion): the plant sends it again. (A
+            # bundle without a valid load is answered: with the safe hold, see _problem.)
+            self.lockstep_repairs.incomplete += 1
             return False
         answered = self._answered
         if answered is not None and est.t_boot_us <= answered[0]:

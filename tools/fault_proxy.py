@@ -55,6 +55,7 @@ from typing import Any
 from mavlink_bridge.exit_codes import ExitCode
 
 MAX_DATAGRAM = 65535
+RECEIVE_BUFFER_BYTES = 1 << 20
 DEFAULT_REORDER_MS = 30.0
 Address = tuple[str, int]
 _NUMBER_KEYS = ("loss", "delay_ms", "jitter_ms", "dup", "reorder", "reorder_ms")
@@ -283,6 +284,8 @@ class FaultProxy:
         self.stats = ProxyStats(self.forward.stats, self.back.stats)
         self._listen = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._upstream = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for sock in (self._listen, self._upstream):  # room for bursts (the kernel may cap it)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         try:
             self._listen.bind(listen)
             self._upstream.bind((listen[0], 0))
