@@ -192,7 +192,8 @@ def test_the_proxy_as_a_process_forwards_and_writes_its_summary(tmp_path: Path) 
     summary = tmp_path / "proxy.json"
     args = [sys.executable, "-m", "tools.fault_proxy", "--listen", f"127.0.0.1:{listen_port}",
             "--target", f"127.0.0.1:{target.getsockname()[1]}", "--forward", "drop=2",
-            "--seed", "1", "--duration-s", "60", "--max-packets", "5", "--json", str(summary)]  # fmt: skip
+            "--seed", "1", "--duration-s", "60", "--max-packets", "5",
+            "--json", str(summary)]  # fmt: skip
     proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)  # fmt: skip
     vehicle = _udp()
