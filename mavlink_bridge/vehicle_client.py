@@ -177,6 +177,7 @@ class VehicleClient:
         self.offboard_requested = False
         self.engagement: Engagement | None = None
         self._hold_thrust_n: float | None = None
+        self._hold_stamp_ms: int | None = None  # frozen keep-alive stamp (lockstep switch)
         self._keepalive_on = False
         self._last_setpoint_s = -math.inf
         self._stream_start_s = math.inf
@@ -523,10 +524,12 @@ class VehicleClient:
         return clamped
 
     def send_hold(self) -> None:
-        """The hold setpoint: level, the hold thrust, the newest received stamp."""
+        """The hold setpoint: level, the hold thrust, the newest received stamp (during a
+        lockstep switch: a stamp older than any bundle after it, see `engage`)."""
         if self._hold_thrust_n is None:
             raise EngagementError("no hold thrust: start_keepalive() must run first")
-        self.send_setpoint(0.0, self._hold_thrust_n, self.newest_stamp_ms)
+        stamp = self.newest_stamp_ms if self._hold_stamp_ms is None else self._hold_stamp_ms
+        self.send_setpoint(0.0, self._hold_thrust_n, stamp)
 
     def start_keepalive(self, hold_thrust_n: float) -> None:
         """Keep the setpoint stream alive in every `pump()` (unless keepalive_hz is None)."""
@@ -649,12 +652,19 @@ class VehicleClient:
         self.say(f"switching to {offboard.name} ...")
         # A fresh setpoint just before the switch: on a fast link the keep-alive is then not
         # due again before the ACK, so nothing of ours but the controller's answers follows
-        # the plant's engagement in lockstep.
-        self.send_hold()
-        self.offboard_requested = True
-        ack = self.command(
-            codec.CMD_DO_SET_MODE, (1.0, *offboard.command_params), retries=ENGAGE_RETRIES
-        )
+        # the plant's engagement in lockstep. In lockstep the keep-alive's stamp is frozen
+        # before the switch (older than any bundle after it), so when the ACK is lost and
+        # the switch retried, the keep-alive cannot answer (release) the plant's first steps.
+        if lockstep:
+            self._hold_stamp_ms = max(0, self.newest_stamp_ms - 1)
+        try:
+            self.send_hold()
+            self.offboard_requested = True
+            ack = self.command(
+                codec.CMD_DO_SET_MODE, (1.0, *offboard.command_params), retries=ENGAGE_RETRIES
+            )
+        finally:
+            self._hold_stamp_ms = None
         if not ack.accepted:
             raise EngagementError(self._mode_refusal(offboard.name, ack))
         if lockstep:

@@ -56,9 +56,10 @@ class GuardConfig:
 
 
 # The default round-trip limits [s] without and with the delay compensation: a little above
-# the largest round trip measured to settle the damping scenario within 10 % of the clean
-# link's time (docs/faults.md: 150 ms without, 620 ms with).
-ROUND_TRIP_LIMIT_S = {False: 0.16, True: 0.65}
+# the largest round trip with which the damping scenario still settled (docs/faults.md:
+# 150 ms without, within 10 % of the clean time; 620 ms with, 3.8 s against 3.05 s; 400 ms
+# without and 800 ms with lost the load), with room for a busy machine's own delays.
+ROUND_TRIP_LIMIT_S = {False: 0.16, True: 0.7}
 
 
 class RunningMinimum:
