@@ -263,7 +263,8 @@ class TelemetryDecoder:
     load: _Part = field(default_factory=_Part)
     bundles: int = 0
     first_position_t_s: float | None = None
-    quaternion_stamp_ms: int = -1  # the newest ATTITUDE_QUATERNION's (-1: none ever came)
+    quaternions_seen: bool = False  # the vehicle sends ATTITUDE_QUATERNION
+    attitude_from_quaternion: bool = False  # the newest attitude part came from one
 
     def _from_vehicle(self, msg: Any) -> bool:
         return bool(msg.get_srcSystem() == self.target_system)
@@ -284,11 +285,12 @@ class TelemetryDecoder:
             return None
         if kind == "ATTITUDE":
             self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (msg.pitch,))
+            self.attitude_from_quaternion = False
         elif kind == "ATTITUDE_QUATERNION":
             q = (msg.q1, msg.q2, msg.q3, msg.q4)
             pitch = frames.quaternion_to_euler(q)[1] if frames.quaternion_norm(q) > 0 else math.nan
             self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (pitch,))
-            self.quaternion_stamp_ms = int(msg.time_boot_ms)
+            self.quaternions_seen = self.attitude_from_quaternion = True
         elif kind == "LOCAL_POSITION_NED":
             t_ms = int(msg.time_boot_ms)
             self.position = _Part(t_ms / 1e3, t_ms, (msg.x, msg.z, msg.vx, msg.vz), t_ms * 1000)
@@ -372,7 +374,7 @@ class TelemetryDecoder:
             bundle_complete=closer is load
             and abs(att.t_s - t_s) < 1e-3 + 1e-9
             and abs(pos.t_s - t_s) < 1e-3 + 1e-9
-            and self.quaternion_stamp_ms in (-1, att.stamp_ms),
+            and (self.attitude_from_quaternion or not self.quaternions_seen),
         )
 
 

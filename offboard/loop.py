@@ -18,7 +18,9 @@ than real time.
   once 0.75 period has passed since the previous one; without a new bundle a cycle runs at
   1.5 periods and re-sends the held command (or hold once the telemetry is 0.5 s old), so the
   autopilot's setpoint stream never stops. Bundles superseded by a newer one are counted.
-  The client's keep-alive stays on and fills any gap (before the first bundle, say).
+  The client's keep-alive stays on and fills any gap (before the first bundle, say). A
+  bundle no newer than one already taken (a duplicate, or one overtaken on the link) is
+  dropped and counted.
 
 Real time only (lockstep has no delay to guard or compensate: the plant waits):
 - the delay guard (`link_guard.LinkGuard`: excess telemetry delay, TIMESYNC round trip,
@@ -192,6 +194,7 @@ class ControlLoop:
         self._next_timesync_s = -math.inf
         self._round_trips_seen_s = -math.inf
         self._degraded = ""
+        self.out_of_order_bundles = 0  # real time: duplicates and overtaken bundles dropped
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopResult:
@@ -219,6 +222,8 @@ class ControlLoop:
                 f"{g.max_prediction_error_rad_s:.3f} rad/s"
                 + (f"; TRIPPED: {g.tripped}" if g.tripped else "")
             )
+        if self.out_of_order_bundles:
+            parts.append(f"{self.out_of_order_bundles} duplicate or out-of-order bundles dropped")
         if (c := self.compensator) is not None:
             parts.append(
                 f"delay compensation {c.mode.describe()}: {c.compensated} cycles, horizon "
@@ -259,6 +264,7 @@ class ControlLoop:
                     if self._lockstep_answer(b):
                         return StopReason.DURATION
             else:
+                new = self._in_order(new, pending)
                 if new:
                     if pending is not None:
                         self.timer.skipped_bundles += 1
@@ -285,6 +291,22 @@ class ControlLoop:
                     f"no telemetry for {cfg.telemetry_lost_after_s:.0f} s: stopping. Check the "
                     "link and that the autopilot (or simulator) is still running",
                 )
+
+    def _in_order(
+        self, new: list[ReceivedBundle], pending: ReceivedBundle | None
+    ) -> list[ReceivedBundle]:
+        """Real time: only bundles newer than any taken so far (a duplicate or a bundle
+        overtaken on the link is dropped and counted, never flown: it would step the
+        controller back in time)."""
+        newest = pending or self._newest
+        kept = []
+        for b in new:
+            if newest is not None and b.estimate.t_boot_us <= newest.estimate.t_boot_us:
+                self.out_of_order_bundles += 1
+                continue
+            kept.append(b)
+            newest = b
+        return kept
 
     def _timesync(self) -> None:
         """Ask for the round trip every so often; hand new answers to the guard."""

@@ -53,6 +53,11 @@ def test_a_bundle_missing_a_part_is_not_complete() -> None:
     # the position lost: the bundle carries the previous one's
     assert not _decode(dec, 1060, skip="position").bundle_complete
     assert _decode(dec, 1080).bundle_complete
+    # a re-sent bundle whose quaternion is lost this time, after the first copy's came: the
+    # Euler copy of the re-send overwrote it, so still not complete
+    assert not _decode(dec, 1100, skip="position").bundle_complete
+    assert not _decode(dec, 1100, skip="quaternion").bundle_complete
+    assert _decode(dec, 1100).bundle_complete
     # a vehicle that never sends quaternions completes bundles with the Euler attitude
     euler_only = codec.TelemetryDecoder()
     assert _decode(euler_only, 1000, skip="quaternion").bundle_complete

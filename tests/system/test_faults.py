@@ -101,7 +101,10 @@ def test_20_percent_loss_and_50_ms_each_way_settle_like_the_clean_link(
         assert 0.1 < d.dropped_loss / d.packets_in < 0.3 and d.delayed == d.packets_out
     assert "link guard:" in offboard.text and "TRIPPED" not in offboard.text
     clean, degraded = settle_s(clean_real_time), settle_s(summary)
-    assert abs(degraded - clean) <= SETTLE_TOLERANCE * clean, (clean, degraded)
+    # Not later than 10 % after the clean link (measured: +3 %). Earlier is no degradation:
+    # the settle time moves in steps of a fraction of the swing period (a peak just under or
+    # over 5 deg), and a perturbed run has been seen to settle a step earlier (2.5 s).
+    assert degraded <= (1.0 + SETTLE_TOLERANCE) * clean, (clean, degraded)
     assert summary["metrics"]["final_abs_phi_deg"] < 5.0
     assert plant.exit_summary()["failsafes"] == 0
 
@@ -175,10 +178,10 @@ def clean_lockstep(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, 
 def test_lockstep_with_lost_and_doubled_datagrams_equals_the_clean_run(
     tmp_path: Path, clean_lockstep: tuple[dict[str, Any], Proc]
 ) -> None:
-    # a chosen telemetry datagram and a chosen setpoint lost, plus 2 % loss and 2 %
-    # duplicates each way
-    forward = FaultSpec(loss=0.02, dup=0.02, drop=(300,))
-    back = FaultSpec(loss=0.02, dup=0.02, drop=(40,))
+    # a chosen telemetry datagram and a chosen setpoint lost, plus 5 % loss and 2 %
+    # duplicates each way (10 % was measured equal too: docs/faults.md)
+    forward = FaultSpec(loss=0.05, dup=0.02, drop=(300,))
+    back = FaultSpec(loss=0.05, dup=0.02, drop=(40,))
     rc, summary, plant, offboard, proxy = fly_through(tmp_path, "ls-lossy", forward, back,
                                                       plant_extra=("--lockstep",))  # fmt: skip
     assert rc == ExitCode.OK, offboard.text
