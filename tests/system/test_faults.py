@@ -178,10 +178,12 @@ def clean_lockstep(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, 
 def test_lockstep_with_lost_and_doubled_datagrams_equals_the_clean_run(
     tmp_path: Path, clean_lockstep: tuple[dict[str, Any], Proc]
 ) -> None:
-    # a chosen telemetry datagram and a chosen setpoint lost, plus 5 % loss and 2 %
-    # duplicates each way (10 % was measured equal too: docs/faults.md)
-    forward = FaultSpec(loss=0.05, dup=0.02, drop=(300,))
-    back = FaultSpec(loss=0.05, dup=0.02, drop=(40,))
+    # a chosen telemetry datagram and a chosen setpoint lost, plus 2 % loss and 2 %
+    # duplicates each way. (10 % was measured equal too, docs/faults.md; but then a step
+    # whose re-sends all fail for 1 s, a lockstep failsafe, becomes a chance of about 1 % a
+    # flight: not for a test that must pass on a busy machine.)
+    forward = FaultSpec(loss=0.02, dup=0.02, drop=(300,))
+    back = FaultSpec(loss=0.02, dup=0.02, drop=(40,))
     rc, summary, plant, offboard, proxy = fly_through(tmp_path, "ls-lossy", forward, back,
                                                       plant_extra=("--lockstep",))  # fmt: skip
     assert rc == ExitCode.OK, offboard.text
