@@ -319,11 +319,6 @@ class ControlLoop:
         fresh = [rtt for t, rtt in self.client.round_trips if t > self._round_trips_seen_s]
         if fresh:
             self._round_trips_seen_s = self.client.round_trips[-1][0]
-            if self.guard is None:  # compensation alone still needs the round trip
-                self.guard = LinkGuard(
-                    GuardConfig(enabled=False),
-                    self.compensator.predictor,  # type: ignore[union-attr]
-                )
             self.guard.add_round_trips(fresh)
 
     # -- lockstep repairs ----------------------------------------------------------------------
