@@ -463,7 +463,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, message printed)
+        return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
     try:
         both = FaultSpec()
         for text in args.both:

@@ -171,9 +171,10 @@ def test_cli_usage_errors_are_one_line_with_exit_2(capsys: pytest.CaptureFixture
     assert main(["--listen", "127.0.0.1:0", "--target", "127.0.0.1:9", "--both", "loss=2"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "loss = 2.0 is not a probability" in err
-    with pytest.raises(SystemExit) as exc:
-        main(["--listen", "127.0.0.1:70000", "--target", "127.0.0.1:9"])
-    assert exc.value.code == ExitCode.USAGE
+    assert main(["--listen", "127.0.0.1:70000", "--target", "127.0.0.1:9"]) == ExitCode.USAGE
+    assert "the port must be 0..65535" in capsys.readouterr().err
+    assert main(["--help"]) == ExitCode.OK
+    assert "degrades a MAVLink link on purpose" in capsys.readouterr().out
 
 
 def test_cli_cannot_bind_a_used_port_exit_5(capsys: pytest.CaptureFixture[str]) -> None:
