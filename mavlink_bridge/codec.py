@@ -11,8 +11,8 @@ The only module on the offboard side that spells MAVLink message and field names
   offboard keeps its clock and its (hold) setpoints going;
 - HEARTBEAT, PARAM_VALUE, COMMAND_ACK, STATUSTEXT (trailing whitespace stripped: PX4's
   copies of its events end in a tab), EXTENDED_SYS_STATE (landed state), HOME_POSITION and
-  GLOBAL_POSITION_INT (altitudes) into small typed records, and PX4's EVENT (410) into a
-  `px4_events.Event`;
+  GLOBAL_POSITION_INT (altitudes) and TIMESYNC answers (the round trip) into small typed
+  records, and PX4's EVENT (410) into a `px4_events.Event`;
 - a command (theta [rad], T [N]) into SET_ATTITUDE_TARGET: the quaternion from the pitch,
   the thrust normalised so that the vehicle's hover thrust maps to the autopilot's hover
   throttle (MPC_THR_HOVER / MOT_THST_HOVER), linear through zero, clamped to [0, 1].
@@ -197,8 +197,17 @@ class GlobalPosition:
         return self.altitude_amsl_m - self.relative_altitude_m
 
 
+@dataclass(frozen=True)
+class TimesyncReply:
+    """The vehicle's answer to our TIMESYNC: its time and our request's time, echoed."""
+
+    vehicle_ns: int  # tc1: the autopilot's clock when it answered
+    request_ns: int  # ts1: what we sent (our clock), so now - request = the round trip
+
+
 Decoded = (
     StateEstimate
+    | TimesyncReply
     | Heartbeat
     | ParamValue
     | CommandAck
@@ -254,6 +263,8 @@ class TelemetryDecoder:
     load: _Part = field(default_factory=_Part)
     bundles: int = 0
     first_position_t_s: float | None = None
+    quaternions_seen: bool = False  # the vehicle sends ATTITUDE_QUATERNION
+    attitude_from_quaternion: bool = False  # the newest attitude part came from one
 
     def _from_vehicle(self, msg: Any) -> bool:
         return bool(msg.get_srcSystem() == self.target_system)
@@ -274,10 +285,12 @@ class TelemetryDecoder:
             return None
         if kind == "ATTITUDE":
             self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (msg.pitch,))
+            self.attitude_from_quaternion = False
         elif kind == "ATTITUDE_QUATERNION":
             q = (msg.q1, msg.q2, msg.q3, msg.q4)
             pitch = frames.quaternion_to_euler(q)[1] if frames.quaternion_norm(q) > 0 else math.nan
             self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (pitch,))
+            self.quaternions_seen = self.attitude_from_quaternion = True
         elif kind == "LOCAL_POSITION_NED":
             t_ms = int(msg.time_boot_ms)
             self.position = _Part(t_ms / 1e3, t_ms, (msg.x, msg.z, msg.vx, msg.vz), t_ms * 1000)
@@ -308,6 +321,8 @@ class TelemetryDecoder:
             )
         elif kind == "COMMAND_ACK":
             return CommandAck(command=int(msg.command), result=int(msg.result))
+        elif kind == "TIMESYNC" and int(msg.tc1) != 0:
+            return TimesyncReply(vehicle_ns=int(msg.tc1), request_ns=int(msg.ts1))
         return _decode_status(kind, msg)
 
     @property
@@ -354,9 +369,12 @@ class TelemetryDecoder:
             position_age_s=max(0.0, t_s - pos.t_s),
             load_age_s=max(0.0, t_s - load.t_s) if have_load else math.inf,
             load_valid=load_valid,
+            # A vehicle that sends quaternions sent this bundle's attitude as one too: the
+            # Euler copy alone rounds differently (lockstep answers complete bundles only).
             bundle_complete=closer is load
             and abs(att.t_s - t_s) < 1e-3 + 1e-9
-            and abs(pos.t_s - t_s) < 1e-3 + 1e-9,
+            and abs(pos.t_s - t_s) < 1e-3 + 1e-9
+            and (self.attitude_from_quaternion or not self.quaternions_seen),
         )
 
 
@@ -482,6 +500,11 @@ def encode_heartbeat() -> Any:
         system_status=mavlink.MAV_STATE_ACTIVE,
         mavlink_version=3,
     )
+
+
+def encode_timesync_request(now_ns: int) -> Any:
+    """A TIMESYNC request (tc1 = 0) carrying our clock; the vehicle echoes it in ts1."""
+    return mavlink.MAVLink_timesync_message(tc1=0, ts1=now_ns)
 
 
 def encode_command_long(

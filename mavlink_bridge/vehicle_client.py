@@ -56,6 +56,7 @@ from .codec import (
     StateEstimate,
     StatusText,
     ThrustScale,
+    TimesyncReply,
 )
 from .errors import BridgeError, LinkError
 from .link import MavLink
@@ -86,6 +87,10 @@ SAFETY_PARAMS = frozenset({
     "SIM_SPEED", "MOT_THST_HOVER", "GUID_OPTIONS", "GUID_TIMEOUT", "WPNAV_SPEED_UP",
     "WPNAV_SPEED_DN",
 })  # fmt: skip
+# Arming and the switch to offboard control are tried this often (other commands 3 times):
+# on a lossy link a command and its ACK both have to arrive (20 % loss each way: 64 % a try;
+# 3 tries fail 4.7 % of the time, 8 tries 0.03 %; 50 % loss one way: 12.5 % and 0.4 %).
+ENGAGE_RETRIES = 8
 
 
 class EngagementError(BridgeError):
@@ -202,6 +207,8 @@ class VehicleClient:
         self.ack_seq: dict[int, int] = {}
         self.heartbeat_history: deque[tuple[int, Heartbeat]] = deque(maxlen=64)
         self.bundles: deque[ReceivedBundle] = deque(maxlen=1000)
+        # TIMESYNC round trips (wall time of the answer, round trip [s]), newest last
+        self.round_trips: deque[tuple[float, float]] = deque(maxlen=64)
         self.notices: deque[VehicleNotice] = deque(maxlen=200)
         self.landed_state: LandedState | None = None
         self.landed_state_seq = 0  # receive order of the newest landed state
@@ -213,6 +220,7 @@ class VehicleClient:
         self.offboard_requested = False
         self.engagement: Engagement | None = None
         self._hold_thrust_n: float | None = None
+        self._hold_stamp_ms: int | None = None  # frozen keep-alive stamp (lockstep switch)
         self._keepalive_on = False
         self._last_setpoint_s = -math.inf
         self._stream_start_s = math.inf
@@ -322,6 +330,11 @@ class VehicleClient:
         elif isinstance(rec, CommandAck):
             self.acks[rec.command] = rec
             self.ack_seq[rec.command] = self.rx_seq
+        elif isinstance(rec, TimesyncReply):
+            now = self._now()
+            rtt = now - rec.request_ns / 1e9
+            if 0.0 <= rtt < 60.0:  # an answer to another process's request is not ours
+                self.round_trips.append((now, rtt))
         elif isinstance(rec, StatusText):
             self._notice(rec.text, rec.severity, "text")
             self.say(f"[vehicle {rec.severity_name}] {rec.text}")
@@ -365,6 +378,10 @@ class VehicleClient:
         out = list(self.bundles)
         self.bundles.clear()
         return out
+
+    def send_timesync(self) -> None:
+        """Ask the vehicle for a TIMESYNC answer: its round trip lands in `round_trips`."""
+        self.link.send(codec.encode_timesync_request(round(self._now() * 1e9)))
 
     def send_heartbeat_if_due(self) -> None:
         now = self._now()
@@ -519,7 +536,7 @@ class VehicleClient:
     def arm(self) -> None:
         """Arm; EngagementError naming the autopilot's reasons if it refuses."""
         self.say("arming ...")
-        ack = self.command(codec.CMD_ARM_DISARM, (1.0,))
+        ack = self.command(codec.CMD_ARM_DISARM, (1.0,), retries=ENGAGE_RETRIES)
         if not ack.accepted:
             raise EngagementError(
                 self.explain(
@@ -631,10 +648,12 @@ class VehicleClient:
         return clamped
 
     def send_hold(self) -> None:
-        """The hold setpoint: level, the hold thrust, the newest received stamp."""
+        """The hold setpoint: level, the hold thrust, the newest received stamp (during a
+        lockstep switch: a stamp older than any bundle after it, see `engage`)."""
         if self._hold_thrust_n is None:
             raise EngagementError("no hold thrust: start_keepalive() must run first")
-        self.send_setpoint(0.0, self._hold_thrust_n, self.newest_stamp_ms)
+        stamp = self.newest_stamp_ms if self._hold_stamp_ms is None else self._hold_stamp_ms
+        self.send_setpoint(0.0, self._hold_thrust_n, stamp)
 
     def start_keepalive(self, hold_thrust_n: float) -> None:
         """Keep the setpoint stream alive in every `pump()` (unless keepalive_hz is None)."""
@@ -757,10 +776,19 @@ class VehicleClient:
         self.say(f"switching to {offboard.name} ...")
         # A fresh setpoint just before the switch: on a fast link the keep-alive is then not
         # due again before the ACK, so nothing of ours but the controller's answers follows
-        # the plant's engagement in lockstep.
-        self.send_hold()
-        self.offboard_requested = True
-        ack = self.command(codec.CMD_DO_SET_MODE, (1.0, *offboard.command_params))
+        # the plant's engagement in lockstep. In lockstep the keep-alive's stamp is frozen
+        # before the switch (older than any bundle after it), so when the ACK is lost and
+        # the switch retried, the keep-alive cannot answer (release) the plant's first steps.
+        if lockstep:
+            self._hold_stamp_ms = max(0, self.newest_stamp_ms - 1)
+        try:
+            self.send_hold()
+            self.offboard_requested = True
+            ack = self.command(
+                codec.CMD_DO_SET_MODE, (1.0, *offboard.command_params), retries=ENGAGE_RETRIES
+            )
+        finally:
+            self._hold_stamp_ms = None
         if not ack.accepted:
             raise EngagementError(self._mode_refusal(offboard.name, ack))
         if lockstep:

@@ -10,12 +10,24 @@ engagement, so control and staleness logic work unchanged when the simulator run
 than real time.
 
 - Lockstep: every bundle is answered, in order, as soon as it arrives (the plant waits); the
-  client's keep-alive is off, so only the controller answers.
+  client's keep-alive is off, so only the controller answers. A bundle with a part missing
+  (a lost datagram) is not answered: the plant re-sends it. A bundle already answered (the
+  plant's re-send after a lost answer, or a duplicate) gets the same setpoint again without a
+  new solve, and an older one nothing, so a lossy link gives the clean link's flight.
 - Real time: cycles run at `rate_hz` phase-locked to telemetry: a new bundle starts a cycle
   once 0.75 period has passed since the previous one; without a new bundle a cycle runs at
   1.5 periods and re-sends the held command (or hold once the telemetry is 0.5 s old), so the
   autopilot's setpoint stream never stops. Bundles superseded by a newer one are counted.
-  The client's keep-alive stays on and fills any gap (before the first bundle, say).
+  The client's keep-alive stays on and fills any gap (before the first bundle, say). A
+  bundle no newer than one already taken (a duplicate, or one overtaken on the link) is
+  dropped and counted.
+
+Real time only (lockstep has no delay to guard or compensate: the plant waits):
+- the delay guard (`link_guard.LinkGuard`: excess telemetry delay, TIMESYNC round trip,
+  the model's one-cycle prediction error) stops the loop with LINK_DEGRADED when the link is
+  too slow or the vehicle does not follow the model; the caller hands back to hold;
+- the known-delay compensation (`delay_compensation.DelayCompensator`, off by default)
+  hands the controller the state predicted over the latency instead of the measured one.
 
 Control holds while the heartbeats received after the accepted switch show the vehicle
 armed in the offboard mode (`watch.OffboardWatch`); when it is lost, the stop message names
@@ -28,7 +40,7 @@ import math
 import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
@@ -40,10 +52,13 @@ from mavlink_bridge.vehicle_client import ReceivedBundle, VehicleClient
 from slung_load_model import FloatArray, Params
 
 from .controller_api import Command, Controller, ControlOutput, SolveStatus
+from .delay_compensation import CompensationMode, DelayCompensator
 from .diagnostics import DiagnosticsLog
 from .errors import OffboardError
 from .flight_record import FlightRecord
+from .link_guard import GuardConfig, LinkGuard
 from .mission import Mission, shift_to_mission_frame
+from .state_prediction import StatePredictor
 from .timing import LoopTimer
 from .watch import OffboardWatch
 
@@ -53,6 +68,7 @@ class StopReason(StrEnum):
     INTERRUPTED = "interrupted"
     VEHICLE_LEFT = "vehicle_left_offboard"
     TELEMETRY_LOST = "telemetry_lost"
+    LINK_DEGRADED = "link_degraded"  # the delay guard: too slow, or not following the model
 
 
 @dataclass(frozen=True)
@@ -65,6 +81,10 @@ class LoopConfig:
     stale_after_s: float = 0.5
     telemetry_lost_after_s: float = 5.0  # wall seconds without any bundle: give up
     progress_every_s: float = 5.0  # scenario seconds between progress lines
+    # None: no guard, no TIMESYNC, no model (the loop alone, as its unit tests drive it);
+    # the offboard process passes its options' (enabled by default).
+    guard: GuardConfig | None = None
+    compensation: CompensationMode = field(default_factory=CompensationMode)
 
     @property
     def period_s(self) -> float:
@@ -74,6 +94,19 @@ class LoopConfig:
     def resolve_every(self) -> int:
         """Cycles between solves with paper timing."""
         return max(1, round(self.solve_period_s * self.rate_hz))
+
+
+@dataclass
+class LockstepRepairs:
+    """What the lockstep loop did about a lossy link (all zero on a clean one)."""
+
+    incomplete: int = 0  # bundles with a part missing: not answered (the plant re-sends)
+    answered_again: int = 0  # bundles already answered: the same setpoint again, no solve
+    stale: int = 0  # bundles older than the last answered one: ignored
+
+    @property
+    def total(self) -> int:
+        return self.incomplete + self.answered_again + self.stale
 
 
 @dataclass
@@ -121,12 +154,67 @@ class ControlLoop:
         self._last_progress_t_s = -math.inf
         self.t_s = 0.0
         self.stop_message = ""
+        self.lockstep_repairs = LockstepRepairs()
+        self._answered: tuple[int, Command] | None = None  # lockstep: (bundle time, answer)
+        self._last_sent = self.hold
+        realtime = not config.lockstep
+        wanted = config.guard is not None or not config.compensation.off
+        predictor = StatePredictor(params) if realtime and wanted else None
+        # In real time the guard always measures (the compensation needs its round trip);
+        # it stops the flight only when enabled.
+        self.guard = (
+            LinkGuard(
+                config.guard or GuardConfig(enabled=False),
+                predictor,
+                compensated=not config.compensation.off,
+            )
+            if predictor is not None
+            else None
+        )
+        self.compensator = (
+            DelayCompensator(config.compensation, predictor)
+            if predictor is not None and not config.compensation.off
+            else None
+        )
+        self._next_timesync_s = -math.inf
+        self._round_trips_seen_s = -math.inf
+        self._degraded = ""
+        self.out_of_order_bundles = 0  # real time: duplicates and overtaken bundles dropped
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopResult:
         """Fly from the engagement (`client.engage()` must have returned) to a stop."""
         reason = self._run(should_stop)
+        if (r := self.lockstep_repairs).total:
+            self.say(
+                f"lockstep repairs: {r.incomplete} incomplete bundles waited for, "
+                f"{r.answered_again} re-sent bundles answered again, {r.stale} stale ignored"
+            )
+        if self.guard is not None or self.compensator is not None:
+            self.say(self.describe_link())
         return LoopResult(reason, self.record, self.timer, self.t_s, self.stop_message)
+
+    def describe_link(self) -> str:
+        """One line: what the guard measured and what the compensation did."""
+        parts = []
+        if self.guard is not None:
+            g = self.guard.stats()
+            rtt = "n/a" if g.round_trip_s is None else f"{g.round_trip_s * 1e3:.1f} ms"
+            top = "" if g.max_round_trip_s is None else f" (max {g.max_round_trip_s * 1e3:.1f} ms)"
+            parts.append(
+                f"link guard: excess telemetry delay max {g.max_excess_delay_s * 1e3:.1f} ms, "
+                f"round trip {rtt}{top}, load rate prediction error max "
+                f"{g.max_prediction_error_rad_s:.3f} rad/s"
+                + (f"; TRIPPED: {g.tripped}" if g.tripped else "")
+            )
+        if self.out_of_order_bundles:
+            parts.append(f"{self.out_of_order_bundles} duplicate or out-of-order bundles dropped")
+        if (c := self.compensator) is not None:
+            parts.append(
+                f"delay compensation {c.mode.describe()}: {c.compensated} cycles, horizon "
+                f"last {c.last_horizon_s * 1e3:.1f} ms, max {c.max_horizon_s * 1e3:.1f} ms"
+            )
+        return "; ".join(parts)
 
     def _stop(self, reason: StopReason, message: str) -> StopReason:
         self.stop_message = message
@@ -148,6 +236,7 @@ class ControlLoop:
             else:
                 wait = self._last_cycle_s + 0.75 * cfg.period_s - self._now()
                 self.client.pump(min(max(wait, 0.0), 0.005) if pending else 0.002)
+                self._timesync()
             new = self.client.take_bundles()
             now = self._now()
             if new:
@@ -157,9 +246,10 @@ class ControlLoop:
                 return self._stop(StopReason.VEHICLE_LEFT, message)
             if cfg.lockstep:
                 for b in new:
-                    if self._cycle(b, fresh=True):
+                    if self._lockstep_answer(b):
                         return StopReason.DURATION
             else:
+                new = self._in_order(new, pending)
                 if new:
                     if pending is not None:
                         self.timer.skipped_bundles += 1
@@ -169,6 +259,11 @@ class ControlLoop:
                     b, pending = pending, None
                     if self._cycle(b, fresh=True):
                         return StopReason.DURATION
+                    if self._degraded:
+                        return self._stop(
+                            StopReason.LINK_DEGRADED,
+                            f"{self._degraded}: stopping, handing the vehicle back to hold",
+                        )
                 elif (
                     self._newest is not None
                     and now >= self._last_cycle_s + 1.5 * cfg.period_s
@@ -181,6 +276,57 @@ class ControlLoop:
                     f"no telemetry for {cfg.telemetry_lost_after_s:.0f} s: stopping. Check the "
                     "link and that the autopilot (or simulator) is still running",
                 )
+
+    def _in_order(
+        self, new: list[ReceivedBundle], pending: ReceivedBundle | None
+    ) -> list[ReceivedBundle]:
+        """Real time: only bundles newer than any taken so far (a duplicate or a bundle
+        overtaken on the link is dropped and counted, never flown: it would step the
+        controller back in time)."""
+        newest = pending or self._newest
+        kept = []
+        for b in new:
+            if newest is not None and b.estimate.t_boot_us <= newest.estimate.t_boot_us:
+                self.out_of_order_bundles += 1
+                continue
+            kept.append(b)
+            newest = b
+        return kept
+
+    def _timesync(self) -> None:
+        """Ask for the round trip every so often; hand new answers to the guard."""
+        if self.guard is None:
+            return
+        now = self._now()
+        if now >= self._next_timesync_s:
+            self.client.send_timesync()
+            self._next_timesync_s = now + self.guard.config.timesync_period_s
+        fresh = [rtt for t, rtt in self.client.round_trips if t > self._round_trips_seen_s]
+        if fresh:
+            self._round_trips_seen_s = self.client.round_trips[-1][0]
+            self.guard.add_round_trips(fresh)
+
+    # -- lockstep repairs ----------------------------------------------------------------------
+    def _lockstep_answer(self, bundle: ReceivedBundle) -> bool:
+        """Answer one lockstep bundle once (see the module docstring); True at the duration."""
+        est = bundle.estimate
+        if not est.bundle_complete and est.load_valid:
+            # A part was lost (the position, the quaternion): the plant sends it again. (A
+            # bundle without a valid load is answered: with the safe hold, see _problem.)
+            self.lockstep_repairs.incomplete += 1
+            return False
+        answered = self._answered
+        if answered is not None and est.t_boot_us <= answered[0]:
+            if est.t_boot_us == answered[0]:
+                self.lockstep_repairs.answered_again += 1
+                self.client.send_setpoint(answered[1].theta_rad, answered[1].thrust_n,
+                                          est.stamp_ms)  # fmt: skip
+            else:
+                self.lockstep_repairs.stale += 1
+            return False
+        done = self._cycle(bundle, fresh=True)
+        self._answered = (est.t_boot_us, self._last_sent)
+        return done
 
     # -- one cycle ---------------------------------------------------------------------------
     def _cycle(self, bundle: ReceivedBundle, *, fresh: bool) -> bool:
@@ -205,15 +351,25 @@ class ControlLoop:
         elif cfg.paper_timing and self._held is not None and t_s < self._next_solve_t_s:
             cmd = self._held
         else:
-            out = self.controller.step(t_s, x, self.mission.reference(t_s), theta_rad=est.theta_rad)
+            x_ctrl, theta_ctrl = x, est.theta_rad
+            if self.compensator is not None:
+                rtt = self.guard.round_trip_s if self.guard is not None else None
+                x_ctrl, theta_ctrl = self.compensator.compensate(
+                    x, est.theta_rad, bundle.received_s, self._now(), rtt
+                )
+            out = self.controller.step(t_s, x_ctrl, self.mission.reference(t_s),
+                                       theta_rad=theta_ctrl)  # fmt: skip
             cmd = out.command
             self._held = cmd
             self._count_solve(out)
+            if self.compensator is not None:
+                self.compensator.note_solve(out.diagnostics.solve_time_s)
             if cfg.paper_timing:
                 # Every round(period * rate) cycles, as the in-process simulator does (17 at
                 # 50 Hz), with half a cycle of tolerance for real-time stamps.
                 self._next_solve_t_s = t_s + (cfg.resolve_every - 0.5) / cfg.rate_hz
         self._warn_transition(problem)
+        self._last_sent = cmd
         if self.client.send_setpoint(cmd.theta_rad, cmd.thrust_n, est.stamp_ms):
             self.record.thrust_clamped += 1
             if self.record.thrust_clamped == 1:
@@ -222,6 +378,15 @@ class ControlLoop:
                     "range and was clamped (counted; see the end of the run)"
                 )
         sent_s = self._now()
+        if self.compensator is not None:
+            self.compensator.note_sent(sent_s, cmd)
+        if fresh and not problem and self.guard is not None:
+            acting = None
+            if (c := self.compensator) is not None and c.last_horizon_s > 0.0:
+                acting = c.segments(bundle.received_s, c.last_link_s, 3.0 * cfg.period_s)
+            self._degraded = self.guard.on_cycle(
+                t_s, bundle.received_s, x, est.theta_rad, cmd, cfg.period_s, acting
+            )
         latency_s = self.timer.record(bundle.received_s, sent_s, fresh=fresh)
         self._last_cycle_s = sent_s
         if fresh and not problem:
