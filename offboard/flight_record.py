@@ -2,8 +2,9 @@
 
 The summary's metrics (`slung_load_model.compute_metrics`) need all samples only inside the
 metric window (RMS, control effort); outside it they need just a few: the first sample, the
-sample with the largest |x - x_ref|, the last sample with |phi| above the settling threshold
-and the one after it, and the samples of the final span. The record keeps exactly those
+samples with the largest |x - x_ref|, |phi| and |theta_cmd|, the last sample with |phi| above
+the settling threshold and the one after it (phi wrapped, as the metrics wrap it), and the
+samples of the final span. The record keeps exactly those
 (each sample once), so the metrics of the kept samples equal those of the whole flight, while
 memory is bounded by (window length + final span) x loop rate samples: for the damping
 scenario (window 0..10 s, 50 Hz) at most ~600 rows of 10 floats (~48 kB), however long the
@@ -20,13 +21,13 @@ import numpy as np
 
 from slung_load_model import FloatArray
 from slung_load_model.layout import S
+
+# compute_metrics' own defaults (what the summary asks for) and its angle wrapping
+from slung_load_model.metrics import FINAL_SPAN_S, SETTLE_THRESHOLD_DEG, wrap_deg
 from slung_load_model.scenario import MetricWindow
 
 from .sample_reservoir import SampleReservoir
 
-# compute_metrics' own defaults (slung_load_model/metrics.py): what the summary asks for.
-SETTLE_THRESHOLD_DEG = 5.0
-FINAL_SPAN_S = 2.0
 DEFAULT_WINDOW = MetricWindow(0.0, 6.0)
 _ROW = 10  # t, state (6), theta_cmd, thrust_cmd, x_ref
 
@@ -49,7 +50,7 @@ class FlightRecord:
     _kept: dict[int, FloatArray] = field(default_factory=dict)  # sample number -> row
     _tail: deque[int] = field(default_factory=deque)  # sample numbers of the final span
     _first: int | None = None
-    _max_ex: tuple[float, int] | None = None
+    _maxima: dict[str, tuple[float, int]] = field(default_factory=dict)  # name -> (value, n)
     _last_above: int | None = None
     _after_above: int | None = None
     _rows: dict[int, FloatArray] = field(default_factory=dict)  # final span + special samples
@@ -68,15 +69,13 @@ class FlightRecord:
             self._kept[n] = row
         if self._first is None:
             self._first = n
-        ex = abs(float(x[S.X]) - x_ref_m)
-        if self._max_ex is None or ex > self._max_ex[0]:
-            old = self._max_ex
-            self._max_ex = (ex, n)
-            if old is not None:
-                self._release(old[1])
+        self._track_max("x", abs(float(x[S.X]) - x_ref_m), n)
+        phi_deg = abs(float(wrap_deg(math.degrees(float(x[S.PHI])))))
+        self._track_max("phi", phi_deg, n)
+        self._track_max("theta", abs(math.degrees(theta_cmd_rad)), n)
         if self._last_above is not None and self._after_above is None:
             self._after_above = n
-        if abs(math.degrees(float(x[S.PHI]))) >= SETTLE_THRESHOLD_DEG:
+        if phi_deg >= SETTLE_THRESHOLD_DEG:
             old_above, old_after = self._last_above, self._after_above
             self._last_above, self._after_above = n, None
             for k in (old_above, old_after):
@@ -85,12 +84,20 @@ class FlightRecord:
         while self._tail and self._rows[self._tail[0]][0] < t_s - FINAL_SPAN_S - 1e-9:
             self._release(self._tail.popleft())
 
+    def _track_max(self, name: str, value: float, n: int) -> None:
+        old = self._maxima.get(name)
+        if old is None or value > old[0]:
+            self._maxima[name] = (value, n)
+            if old is not None:
+                self._release(old[1])
+
     def _needed(self, k: int) -> bool:
         """Sample k is still needed: in the final span or one of the special samples."""
         if self._tail and k >= self._tail[0]:
             return True
-        max_ex = self._max_ex[1] if self._max_ex is not None else None
-        return k in (self._first, max_ex, self._last_above, self._after_above)
+        if any(k == n for _, n in self._maxima.values()):
+            return True
+        return k in (self._first, self._last_above, self._after_above)
 
     def _release(self, k: int) -> None:
         if not self._needed(k):
