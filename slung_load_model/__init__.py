@@ -8,12 +8,14 @@ from .dynamics import Linearisation, Model, ModelKind, build_model, hover_input,
 from .errors import ConfigError, ModelError
 from .layout import NU, NX, D, FloatArray, S, U, phi_paper_rad, state
 from .metrics import Metrics, compute_metrics
+from .params import PRESETS as PARAM_PRESETS
 from .params import Params, default_params, load_params
 from .scenario import Scenario, load_scenario, scenario_names
 
 __all__ = [
     "NU",
     "NX",
+    "PARAM_PRESETS",
     "ConfigError",
     "D",
     "FloatArray",

@@ -16,6 +16,12 @@ from ._toml import check_keys, load_table, read_toml
 from .errors import ConfigError
 
 DEFAULT_PARAMS_FILE = Path(__file__).with_name("params.toml")
+# Named configurations shipped with the package: "paper" is Table I (params.toml, the
+# default), "tuned" the NMPC tuned for 50 Hz near the limit (docs/controllers.md).
+PRESETS: dict[str, Path] = {
+    "paper": DEFAULT_PARAMS_FILE,
+    "tuned": Path(__file__).with_name("params_tuned.toml"),
+}
 
 
 @dataclass(frozen=True)
@@ -40,6 +46,11 @@ class Physics:
 class Limits:
     pitch_limit_rad: float
     thrust_margin_fraction: float
+    # Soft state bounds of the OCP (beyond the paper; 0 = no bound): |x - x_ref| and |phi|.
+    # Soft: the violation is a slack variable priced by the [mpc] slack weights, so a state
+    # that starts outside (a 75 deg swing) never makes the problem infeasible.
+    x_error_soft_limit_m: float = 0.0
+    swing_soft_limit_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -53,15 +64,37 @@ class MpcWeights:
     # First-order time constant of the autopilot's attitude loop in the prediction model;
     # 0 = pitch follows the command instantly, as the paper's model assumes.
     attitude_lag_s: float = 0.0
+    # Non-uniform grid (beyond the paper): the first `fine_steps` of the horizon_steps
+    # intervals last fine_step_s, the rest step_s. 0 = the uniform grid of Table I.
+    fine_steps: int = 0
+    fine_step_s: float = 0.02
+    # Price of the soft bounds' slacks ([limits] *_soft_limit_*): an exact L1 penalty (above
+    # the largest multiplier, the bound holds whenever it can) plus a small quadratic one
+    # (keeps the slack's Hessian positive definite). Per unit of violation, per 1/3 s step.
+    x_slack_l1_per_m: float = 1000.0
+    x_slack_l2_per_m2: float = 100.0
+    swing_slack_l1_per_rad: float = 1000.0
+    swing_slack_l2_per_rad2: float = 100.0
 
     def __post_init__(self) -> None:
         for name, n in (("q_diag", 6), ("r_diag", 2), ("p_diag", 6)):
             if len(getattr(self, name)) != n:
                 raise ConfigError(f"{name} must have {n} entries, has {len(getattr(self, name))}")
+        if self.fine_steps > self.horizon_steps:
+            raise ConfigError(
+                f"fine_steps ({self.fine_steps}) must not exceed horizon_steps "
+                f"({self.horizon_steps})"
+            )
+
+    @property
+    def steps_s(self) -> tuple[float, ...]:
+        """The length of every interval of the horizon, first to last."""
+        fine = (self.fine_step_s,) * self.fine_steps
+        return fine + (self.step_s,) * (self.horizon_steps - self.fine_steps)
 
     @property
     def horizon_s(self) -> float:
-        return self.horizon_steps * self.step_s
+        return sum(self.steps_s)
 
 
 @dataclass(frozen=True)
@@ -128,7 +161,12 @@ _RANGES: dict[str, dict[str, tuple[float, float]]] = {
         "cable_length_m": (0.01, 100.0),
         "swing_damping_per_s": (0.0, 100.0),
     },
-    "limits": {"pitch_limit_rad": (0.01, 1.5), "thrust_margin_fraction": (0.0, 1.0)},
+    "limits": {
+        "pitch_limit_rad": (0.01, 1.5),
+        "thrust_margin_fraction": (0.0, 1.0),
+        "x_error_soft_limit_m": (0.0, 1000.0),
+        "swing_soft_limit_rad": (0.0, 1.5),
+    },
     "mpc": {
         "horizon_steps": (1, 1000),
         "step_s": (1e-3, 10.0),
@@ -137,6 +175,12 @@ _RANGES: dict[str, dict[str, tuple[float, float]]] = {
         "r_diag": (1e-15, 1e12),
         "p_diag": (0.0, 1e12),
         "attitude_lag_s": (0.0, 2.0),
+        "fine_steps": (0, 1000),
+        "fine_step_s": (1e-3, 10.0),
+        "x_slack_l1_per_m": (0.0, 1e9),
+        "x_slack_l2_per_m2": (1e-9, 1e9),
+        "swing_slack_l1_per_rad": (0.0, 1e9),
+        "swing_slack_l2_per_rad2": (1e-9, 1e9),
     },
     "airframe": {
         "inertia_yy_kg_m2": (1e-5, 1e3),
@@ -174,8 +218,14 @@ def params_from_dict(data: dict[str, Any], where: str = "<dict>") -> Params:
 
 
 def load_params(path: str | Path | None = None) -> Params:
-    """Load parameters from `path` (default: the packaged Table I file)."""
-    p = Path(path) if path is not None else DEFAULT_PARAMS_FILE
+    """Load parameters from `path`: a TOML file, or a preset name of PRESETS ("paper",
+    "tuned"); default: the packaged Table I file."""
+    if path is None:
+        p = DEFAULT_PARAMS_FILE
+    elif isinstance(path, str) and path in PRESETS:
+        p = PRESETS[path]
+    else:
+        p = Path(path)
     return params_from_dict(read_toml(p), str(p))
 
 

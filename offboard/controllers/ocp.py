@@ -1,9 +1,20 @@
 """The optimal control problem of the paper's eq. (7) as a multiple-shooting NLP.
 
-Decision variables are ordered per stage, w = [x_0, u_0, x_1, u_1, ..., x_{N-1}, u_{N-1}, x_N]
-(fatrop detects its stage structure from this order). Constraints: x_0 - p_x0 = 0 first, then
-x_{k+1} - F(x_k, u_k) = 0 with F = RK4 over one step. Input bounds live in lbw/ubw.
+Decision variables are ordered per stage, w = [x_0, u_0, s_0, x_1, u_1, s_1, ..., x_N]
+(fatrop detects its stage structure from this order); s_k are the slacks of the soft state
+bounds (none without them). Constraints: x_0 - p_x0 = 0 first, then per stage k the soft
+bounds of x_k (if any) and x_{k+1} - F_k(x_k, u_k) = 0 with F_k = RK4 over interval k. Input
+bounds and s_k >= 0 live in lbw/ubw.
 Parameters p = [x_0 (nx), x_ref (6), u_ref (2)]; the prediction assumes no disturbance.
+
+Beyond the paper (all off in Table I's configuration, which gives the paper's NLP exactly):
+- a non-uniform grid ([mpc] fine_steps intervals of fine_step_s, then step_s). Stage k's
+  running cost is weighted by dt_k / step_s, so the cost keeps its meaning (a Riemann sum in
+  units of the regular step) whatever the grid; the RK4 sub-steps of a short interval are
+  reduced in proportion (never longer than the regular step's).
+- soft bounds |x_k - x_ref| <= b_x + s_x,k and |phi_k| <= b_phi + s_phi,k ([limits]
+  x_error_soft_limit_m, swing_soft_limit_rad), s >= 0 priced by an exact L1 penalty plus a
+  small quadratic one: l1 s + 1/2 l2 s^2 (weighted by dt_k / step_s like the running cost).
 
 With `[mpc] attitude_lag_s` = tau > 0 (beyond the paper) the OCP state is augmented with the
 actual pitch, nx = 7: theta_dot = (theta_cmd - theta) / tau, and the model is driven by the
@@ -23,78 +34,184 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from slung_load_model import NU, NX, FloatArray, ModelKind, Params, build_model, rk4_step
+from slung_load_model import NU, NX, FloatArray, ModelKind, Params, S, build_model, rk4_step
 from slung_load_model.layout import ND
 
 
 @dataclass(frozen=True)
 class Ocp:
-    horizon_steps: int
-    step_s: float
+    steps_s: tuple[float, ...]  # length of each interval, k = 0..N-1
+    step_s: float  # the regular (Table I) step: the unit of the stage-cost weights
     nx: int  # OCP state size: 6, or 7 with the attitude lag (last = actual pitch)
+    n_soft: int  # soft bounds per stage (slack variables per stage); 0, 1 or 2
     nlp: dict[str, ca.SX]  # x, p, f, g: the nlpsol problem
-    step: ca.Function  # F(x, u, d) -> x_next over one OCP step (the shooting constraint)
+    step_functions: tuple[ca.Function, ...]  # F_k(x, u, d) -> x_next over interval k
     lbw: FloatArray
     ubw: FloatArray
+    lbg: FloatArray
+    ubg: FloatArray
     u_min: FloatArray
     u_max: FloatArray
 
     @property
+    def horizon_steps(self) -> int:
+        return len(self.steps_s)
+
+    @property
+    def node_times_s(self) -> FloatArray:
+        """Time of each node from the start of the plan, N + 1 values."""
+        return np.concatenate([[0.0], np.cumsum(self.steps_s)])
+
+    @property
+    def horizon_s(self) -> float:
+        return float(sum(self.steps_s))
+
+    @property
+    def stage_size(self) -> int:
+        return self.nx + NU + self.n_soft
+
+    @property
     def n_w(self) -> int:
-        return self.horizon_steps * (self.nx + NU) + self.nx
+        return self.horizon_steps * self.stage_size + self.nx
+
+    @property
+    def n_path(self) -> int:
+        """Soft-bound constraints per stage (two per bound: upper and lower side)."""
+        return 2 * self.n_soft
 
     @property
     def n_g(self) -> int:
-        return (self.horizon_steps + 1) * self.nx
+        return self.nx + self.horizon_steps * (self.n_path + self.nx)
+
+    @property
+    def equality(self) -> list[bool]:
+        """Which constraints are equalities (fatrop's structure detection needs it)."""
+        stage = [False] * self.n_path + [True] * self.nx
+        return [True] * self.nx + stage * self.horizon_steps
 
     @property
     def attitude_lag(self) -> bool:
         return self.nx > NX
 
+    @property
+    def step(self) -> ca.Function:
+        """F over the first interval (the only one on a uniform grid)."""
+        return self.step_functions[0]
+
     @staticmethod
     def parameters(x0: FloatArray, x_ref: FloatArray, u_ref: FloatArray) -> FloatArray:
         return np.concatenate([x0, x_ref, u_ref]).astype(float)
 
+    def interval_at(self, t_s: float) -> int:
+        """The interval that holds time `t_s` after the plan's start (clipped to the grid)."""
+        k = int(np.searchsorted(self.node_times_s, t_s + 1e-9, side="right")) - 1
+        return min(max(k, 0), self.horizon_steps - 1)
+
+    def _stages(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
+        n, size = self.horizon_steps, self.stage_size
+        flat = np.asarray(w, dtype=float)
+        return flat[: n * size].reshape(n, size), flat[n * size :]
+
     def unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
         """w -> (states (N + 1, nx), inputs (N, 2))."""
-        n, nx = self.horizon_steps, self.nx
-        stages = np.asarray(w, dtype=float)[: n * (nx + NU)].reshape(n, nx + NU)
-        states = np.vstack([stages[:, :nx], np.asarray(w, dtype=float)[n * (nx + NU) :]])
-        return states, stages[:, nx:].copy()
+        stages, last = self._stages(w)
+        states = np.vstack([stages[:, : self.nx], last])
+        return states, stages[:, self.nx : self.nx + NU].copy()
 
-    def pack(self, states: FloatArray, inputs: FloatArray) -> FloatArray:
-        stages = np.hstack([states[:-1], inputs]).ravel()
+    def unpack_slacks(self, w: FloatArray) -> FloatArray:
+        """w -> slacks (N, n_soft): x error first, then swing (those that are on)."""
+        stages, _ = self._stages(w)
+        return stages[:, self.nx + NU :].copy()
+
+    def pack(
+        self, states: FloatArray, inputs: FloatArray, slacks: FloatArray | None = None
+    ) -> FloatArray:
+        n = self.horizon_steps
+        s = np.zeros((n, self.n_soft)) if slacks is None else np.asarray(slacks, dtype=float)
+        stages = np.hstack([states[:-1], inputs, s.reshape(n, self.n_soft)]).ravel()
         return np.concatenate([stages, states[-1]])
+
+    def split_g(self, g: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Constraint-sized vector -> (per node: the equality that defines it (N + 1, nx),
+        per stage: the soft bounds (N, n_path))."""
+        flat = np.asarray(g, dtype=float)
+        n, nx, npath = self.horizon_steps, self.nx, self.n_path
+        stages = flat[nx:].reshape(n, npath + nx)
+        defining = np.vstack([flat[:nx], stages[:, npath:]])
+        return defining, stages[:, :npath].copy()
+
+    def join_g(self, defining: FloatArray, path: FloatArray) -> FloatArray:
+        n = self.horizon_steps
+        stages = np.hstack([np.asarray(path).reshape(n, self.n_path), defining[1:]])
+        return np.concatenate([defining[0], stages.ravel()])
+
+
+def interval_substeps(dt_s: float, step_s: float, substeps: int) -> int:
+    """RK4 sub-steps of an interval of dt_s: no longer than the regular step's sub-steps."""
+    return max(1, math.ceil(substeps * dt_s / step_s - 1e-9))
 
 
 def build_ocp(kind: ModelKind, params: Params) -> Ocp:
-    mpc = params.mpc
-    n = mpc.horizon_steps
+    mpc, limits = params.mpc, params.limits
+    steps_s = mpc.steps_s
+    n = len(steps_s)
     model = build_model(kind, params.physics)
     tau = mpc.attitude_lag_s
     nx = NX + 1 if tau > 0 else NX
-    if tau > 0:
-        step = _rk4_with_attitude_lag(model.f, tau, mpc.step_s, mpc.rk4_substeps)
-    else:
-        step = rk4_step(model.f, mpc.step_s, mpc.rk4_substeps)
+    functions: dict[float, ca.Function] = {}
+    for dt in steps_s:
+        if dt not in functions:
+            sub = interval_substeps(dt, mpc.step_s, mpc.rk4_substeps)
+            if tau > 0:
+                functions[dt] = _rk4_with_attitude_lag(model.f, tau, dt, sub)
+            else:
+                functions[dt] = rk4_step(model.f, dt, sub)
+    step_functions = tuple(functions[dt] for dt in steps_s)
     q = ca.diag(ca.DM(mpc.q_diag))
     r = ca.diag(ca.DM(mpc.r_diag))
     p_term = ca.diag(ca.DM(mpc.p_diag))
+
+    # Soft bounds: (state index, bound, L1 price, L2 price) of those that are on.
+    soft = [
+        (S.X, limits.x_error_soft_limit_m, mpc.x_slack_l1_per_m, mpc.x_slack_l2_per_m2),
+        (
+            S.PHI,
+            limits.swing_soft_limit_rad,
+            mpc.swing_slack_l1_per_rad,
+            mpc.swing_slack_l2_per_rad2,
+        ),
+    ]
+    soft = [b for b in soft if b[1] > 0.0]
+    n_soft = len(soft)
 
     p = ca.SX.sym("p", nx + NX + NU)
     x0, x_ref, u_ref = p[:nx], p[nx : nx + NX], p[nx + NX :]
     xs = [ca.SX.sym(f"x_{k}", nx) for k in range(n + 1)]
     us = [ca.SX.sym(f"u_{k}", NU) for k in range(n)]
+    ss = [ca.SX.sym(f"s_{k}", n_soft) for k in range(n)]
     no_disturbance = ca.DM.zeros(ND)
 
     w: list[ca.SX] = []
     g: list[ca.SX] = [xs[0] - x0]
+    lbg: list[float] = [0.0] * nx
+    ubg: list[float] = [0.0] * nx
     cost = ca.SX(0.0)
     for k in range(n):
-        w += [xs[k], us[k]]
+        w += [xs[k], us[k], ss[k]]
+        weight = steps_s[k] / mpc.step_s
         ex, eu = xs[k][:NX] - x_ref, us[k] - u_ref
-        cost += 0.5 * ca.bilin(q, ex, ex) + 0.5 * ca.bilin(r, eu, eu)
-        g.append(xs[k + 1] - step(xs[k], us[k], no_disturbance))
+        stage_cost = 0.5 * ca.bilin(q, ex, ex) + 0.5 * ca.bilin(r, eu, eu)
+        cost += stage_cost if weight == 1.0 else weight * stage_cost
+        for j, (index, bound, l1, l2) in enumerate(soft):
+            e = ex[index] if index == S.X else xs[k][index]
+            s = ss[k][j]
+            g += [e - s, e + s]  # e - s <= b and e + s >= -b: |e| <= b + s
+            lbg += [-math.inf, -bound]
+            ubg += [bound, math.inf]
+            cost += weight * (l1 * s + 0.5 * l2 * s * s)
+        g.append(xs[k + 1] - step_functions[k](xs[k], us[k], no_disturbance))
+        lbg += [0.0] * nx
+        ubg += [0.0] * nx
     w.append(xs[n])
     ex = xs[n][:NX] - x_ref
     cost += 0.5 * ca.bilin(p_term, ex, ex)
@@ -102,10 +219,24 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
     u_min = np.array([-params.limits.pitch_limit_rad, params.thrust_min_n])
     u_max = np.array([params.limits.pitch_limit_rad, params.thrust_max_n])
     free = np.full(nx, np.inf)
-    lbw = np.concatenate([*([-free, u_min] * n), -free])
-    ubw = np.concatenate([*([free, u_max] * n), free])
+    s_lo, s_hi = np.zeros(n_soft), np.full(n_soft, np.inf)
+    lbw = np.concatenate([*([-free, u_min, s_lo] * n), -free])
+    ubw = np.concatenate([*([free, u_max, s_hi] * n), free])
     nlp = {"x": ca.vertcat(*w), "p": p, "f": cost, "g": ca.vertcat(*g)}
-    return Ocp(n, mpc.step_s, nx, nlp, step, lbw, ubw, u_min, u_max)
+    return Ocp(
+        steps_s,
+        mpc.step_s,
+        nx,
+        n_soft,
+        nlp,
+        step_functions,
+        lbw,
+        ubw,
+        np.array(lbg),
+        np.array(ubg),
+        u_min,
+        u_max,
+    )
 
 
 def _rk4_with_attitude_lag(f: ca.Function, tau_s: float, dt: float, substeps: int) -> ca.Function:

@@ -125,8 +125,8 @@ class PredictiveController:
                 p=Ocp.parameters(xo, x_ref, u_ref),
                 lbx=self.ocp.lbw,
                 ubx=self.ocp.ubw,
-                lbg=0.0,
-                ubg=0.0,
+                lbg=self.ocp.lbg,
+                ubg=self.ocp.ubg,
                 lam_x0=lam_w0,
                 lam_g0=lam_g0,
             )
@@ -175,40 +175,45 @@ class PredictiveController:
         return ControlOutput(Command(float(u[0]), float(u[1])), diag)
 
     # --- warm start ---------------------------------------------------------------------
-    def _elapsed_nodes(self, t_s: float) -> float | None:
-        """Time since the last good plan in steps, or None when that plan does not apply."""
+    def _elapsed_s(self, t_s: float) -> float | None:
+        """Time since the last good plan, or None when that plan does not apply."""
         if self._plan is None or not math.isfinite(t_s):
             return None
-        elapsed = (t_s - self._plan.t_s) / self.ocp.step_s
-        return elapsed if 0.0 <= elapsed < self.ocp.horizon_steps else None
+        elapsed = t_s - self._plan.t_s
+        return elapsed if 0.0 <= elapsed < self.ocp.horizon_s - 1e-9 else None
 
     def _initial_guess(
         self, t_s: float, x: FloatArray, u_ref: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        n = self.ocp.horizon_steps
-        shift = self._elapsed_nodes(t_s)
-        if shift is None or self._plan is None:
+        ocp = self.ocp
+        n = ocp.horizon_steps
+        elapsed = self._elapsed_s(t_s)
+        if elapsed is None or self._plan is None:
             states = np.tile(x, (n + 1, 1))
-            inputs = np.tile(np.clip(u_ref, self.ocp.u_min, self.ocp.u_max), (n, 1))
-            return self.ocp.pack(states, inputs), np.zeros(self.ocp.n_w), np.zeros(self.ocp.n_g)
-        old_states, old_inputs = self.ocp.unpack(self._plan.w)
+            inputs = np.tile(np.clip(u_ref, ocp.u_min, ocp.u_max), (n, 1))
+            return ocp.pack(states, inputs), np.zeros(ocp.n_w), np.zeros(ocp.n_g)
+        old_states, old_inputs = ocp.unpack(self._plan.w)
+        old_slacks = ocp.unpack_slacks(self._plan.w)
         # Sample the old plan at the new nodes' times (held at its end): states linearly,
-        # inputs piecewise constant as they are applied.
-        tau = shift + np.arange(n + 1, dtype=float)
-        nodes = np.arange(n + 1, dtype=float)
+        # inputs and slacks piecewise constant as they are applied.
+        nodes_s = ocp.node_times_s
+        tau_s = elapsed + nodes_s
         states = np.column_stack(
-            [np.interp(tau, nodes, old_states[:, j]) for j in range(self.ocp.nx)]
+            [np.interp(tau_s, nodes_s, old_states[:, j]) for j in range(ocp.nx)]
         )
         states[0] = x
-        idx = np.minimum(np.floor(tau[:n] + 1e-9).astype(int), n - 1)
-        inputs = old_inputs[idx]
-        whole = round(shift)
-        lam_states, lam_inputs = self.ocp.unpack(self._plan.lam_w)
-        lam_g = self._plan.lam_g.reshape(n + 1, self.ocp.nx)
-        keep_s = np.minimum(np.arange(n + 1) + whole, n)
-        keep_u = np.minimum(np.arange(n) + whole, n - 1)
-        lam_w = self.ocp.pack(lam_states[keep_s], lam_inputs[keep_u])
-        return self.ocp.pack(states, inputs), lam_w, lam_g[keep_s].ravel()
+        idx = np.array([ocp.interval_at(t) for t in tau_s[:n]])
+        inputs, slacks = old_inputs[idx], old_slacks[idx]
+        # Multipliers: each new node takes those of the old node nearest in time (on a
+        # uniform grid, the shift by the whole number of steps elapsed).
+        keep_s = np.abs(nodes_s[None, :] - tau_s[:, None]).argmin(axis=1)
+        keep_u = np.minimum(keep_s[:n], n - 1)
+        lam_states, lam_inputs = ocp.unpack(self._plan.lam_w)
+        lam_slacks = ocp.unpack_slacks(self._plan.lam_w)
+        lam_defining, lam_path = ocp.split_g(self._plan.lam_g)
+        lam_w = ocp.pack(lam_states[keep_s], lam_inputs[keep_u], lam_slacks[keep_u])
+        lam_g = ocp.join_g(lam_defining[keep_s], lam_path[keep_u])
+        return ocp.pack(states, inputs, slacks), lam_w, lam_g
 
     # --- failure policy -----------------------------------------------------------------
     def _fallback(
@@ -235,10 +240,12 @@ class PredictiveController:
 
     def _safe_input(self, t_s: float, x: object, ref: Reference) -> tuple[FloatArray, FallbackKind]:
         try:
-            shift = self._elapsed_nodes(float(t_s))
-            if shift is not None and self._plan is not None:
+            elapsed = self._elapsed_s(float(t_s))
+            if elapsed is not None and self._plan is not None:
                 _, inputs = self.ocp.unpack(self._plan.w)
-                u = np.clip(inputs[int(shift)], self.ocp.u_min, self.ocp.u_max)
+                u = np.clip(
+                    inputs[self.ocp.interval_at(elapsed)], self.ocp.u_min, self.ocp.u_max
+                )
                 if np.all(np.isfinite(u)):
                     return u, FallbackKind.SHIFTED_PLAN
             xv = np.asarray(x, dtype=float).reshape(NX)

@@ -75,7 +75,7 @@ def solver_spec(opts: PredictiveOptions, ocp: Ocp) -> SolverSpec:
         o = {
             **common,
             "structure_detection": "auto",
-            "equality": [True] * ocp.n_g,
+            "equality": ocp.equality,
             "fatrop": fatrop,
             "debug": False,
         }
