@@ -1,6 +1,7 @@
 """Benchmark the NMPC solver configurations in the same closed-loop episodes.
 
     python tools/bench_solver.py [--json FILE] [--rate-hz 50] [--calls 100] [--configs a,b]
+                                 [--params FILE|paper|tuned]
 
 Plant: the EXACT model (no inner loop, no disturbance), integrated with RK4 between calls
 (4 sub-steps per call), the command held over the call period. Closed loop at --rate-hz
@@ -8,6 +9,12 @@ Plant: the EXACT model (no inner loop, no disturbance), integrated with RK4 betw
 optimal and the figures say little). Three episodes (75 deg swing, -60 deg swing, 45 deg swing
 with a position offset), each started by one cold solve that is not counted, then --calls
 warm-started calls. Solve time is the solver's own t_wall_total.
+
+Each configuration's median is printed beside the fastest one's (ratio to the best) and its
+closed-loop cost beside IPOPT's on the same episodes. Where the time goes: the median per
+call of CasADi's own timing statistics of each NLP function (t_wall_nlp_hess_l: the
+Lagrangian Hessian, nlp_jac_g: the constraint Jacobian, ...) and the rest of the solve, the
+solver's own linear algebra.
 
 Also measured for the default configuration: the first compile (empty cache) and a cached
 start in a fresh process (controller construction + first step, interpreter start excluded).
@@ -28,20 +35,25 @@ from typing import Any
 
 import numpy as np
 
+from mavlink_bridge.exit_codes import ExitCode
 from offboard.controller_api import Reference, SolveStatus
 from offboard.controllers import CACHE_ENV_VAR, DEFAULT_SOLVER, make_controller
 from slung_load_model import (
     FloatArray,
+    ModelError,
     ModelKind,
     Params,
     build_model,
-    default_params,
+    load_params,
     rk4_step,
     state,
 )
 
 CONFIGS: dict[str, dict[str, Any]] = {
     "fatrop": {"solver": "fatrop"},
+    "fatrop_no_itref": {"solver": "fatrop", "iterative_refinement": False},
+    "fatrop_mu1e-4": {"solver": "fatrop", "mu_init": 1e-4},
+    "fatrop_mu1e-2": {"solver": "fatrop", "mu_init": 1e-2},
     "sqp_qrqp": {"solver": "sqp_qrqp"},
     "sqp_qrqp_rti": {"solver": "sqp_qrqp", "rti": True},
     "sqp_qpoases": {"solver": "sqp_qpoases"},
@@ -74,8 +86,10 @@ class ConfigResult:
     cost: float
     calls: int
     build_s: float
+    profile_ms: dict[str, float]  # median per call of each function's time, and the rest
     median_ratio_to_ipopt: float = math.nan
     cost_ratio_to_ipopt: float = math.nan
+    median_ratio_to_best: float = math.nan
 
 
 def stage_cost(params: Params, x: FloatArray, u: FloatArray, ref: Reference) -> float:
@@ -95,6 +109,7 @@ def run_config(
     no_disturbance = np.zeros(3)
     ref = Reference.hover_at(params)
     times, iters, failures, cost = [], [], 0, 0.0
+    parts: dict[str, list[float]] = {}
     for episode, x0 in EPISODES.items():
         ctrl.reset()
         x = x0.copy()
@@ -104,6 +119,7 @@ def run_config(
             d = out.diagnostics
             times.append(d.solve_time_s * 1e3)
             iters.append(d.iterations)
+            _record_profile(ctrl, d.solve_time_s, parts)
             failures += d.status is not SolveStatus.OK
             u = out.command.as_array()
             cost += stage_cost(params, x, u, ref) * dt
@@ -124,7 +140,22 @@ def run_config(
         cost=cost,
         calls=len(times),
         build_s=build_s,
+        profile_ms={k: float(np.median(v)) * 1e3 for k, v in parts.items()},
     )
+
+
+def _record_profile(ctrl: Any, total_s: float, parts: dict[str, list[float]]) -> None:
+    """CasADi's per-function wall times of the last solve (t_wall_nlp_*), and the rest."""
+    solver = getattr(getattr(ctrl, "_built", None), "function", None)
+    if solver is None:
+        return
+    stats = solver.stats()
+    used = 0.0
+    for key, value in stats.items():
+        if key.startswith("t_wall_nlp_") and isinstance(value, float):
+            parts.setdefault(key.removeprefix("t_wall_"), []).append(value)
+            used += value
+    parts.setdefault("solver_rest", []).append(max(0.0, total_s - used))
 
 
 _CACHED_START = """
@@ -177,8 +208,14 @@ def _fmt_row(name: str, r: ConfigResult) -> str:
     return (
         f"{name:14s} {r.median_ms:8.3f} {r.p99_ms:8.3f} {r.max_ms:8.3f} "
         f"{r.iterations_median:5.1f} {r.iterations_max:4d} {r.failures:5d} {r.cost:10.4f} "
-        f"{r.median_ratio_to_ipopt:7.3f} {r.cost_ratio_to_ipopt:8.5f}"
+        f"{r.median_ratio_to_best:6.2f} {r.median_ratio_to_ipopt:7.3f} "
+        f"{r.cost_ratio_to_ipopt:8.5f}"
     )
+
+
+def _fmt_profile(name: str, r: ConfigResult) -> str:
+    parts = sorted(r.profile_ms.items(), key=lambda kv: -kv[1])
+    return f"{name:14s} " + ", ".join(f"{k} {v:.3f}" for k, v in parts if v >= 0.0005)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -201,6 +238,11 @@ def main(argv: list[str] | None = None) -> int:
         help=f"comma-separated subset of {', '.join(CONFIGS)}",
     )
     ap.add_argument(
+        "--params",
+        default=None,
+        help="parameter file or preset (paper = Table I, the default; tuned)",
+    )
+    ap.add_argument(
         "--no-compile-check",
         action="store_true",
         help="skip the first-compile / cached-start measurement",
@@ -215,7 +257,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.calls * len(EPISODES) < 300:
         print(f"note: {args.calls * len(EPISODES)} calls per config (< 300)", flush=True)
 
-    params = default_params()
+    try:
+        params = load_params(args.params)
+    except ModelError as exc:
+        print(f"bench_solver.py: {exc}", file=sys.stderr)
+        return ExitCode.CONFIG
     log = sys.stdout
     print(
         f"closed loop at {args.rate_hz:g} Hz, {args.calls} calls x {len(EPISODES)} episodes "
@@ -227,19 +273,25 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{name}] options {CONFIGS[name]}", file=log, flush=True)
         results[name] = run_config(name, CONFIGS[name], params, args.rate_hz, args.calls, log)
     ref = results["ipopt"]
+    converged = [r for r in results.values() if r.failures == 0] or list(results.values())
+    best = min(r.median_ms for r in converged)
     for r in results.values():
         r.median_ratio_to_ipopt = r.median_ms / ref.median_ms
         r.cost_ratio_to_ipopt = r.cost / ref.cost
+        r.median_ratio_to_best = r.median_ms / best
 
     print(
         "\nconfig        median_ms   p99_ms   max_ms it_med it_mx fails       cost "
-        "t/ipopt cost/ipopt"
+        "t/best t/ipopt cost/ipopt"
     )
     for name, r in results.items():
         print(_fmt_row(name, r))
+    print("\nwhere the time goes (median ms per call; solver_rest = the solver's own work):")
+    for name, r in results.items():
+        print(_fmt_profile(name, r))
 
     compile_info: dict[str, float | bool] = {}
-    if not args.no_compile_check:
+    if not args.no_compile_check and args.params is None:
         compile_info = compile_check(params, log)
         print(
             f"\nfirst compile {compile_info['first_compile_s']:.2f} s, cached start "
@@ -274,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.json, "w") as fh:
             json.dump(doc, fh, indent=2)
         print(f"wrote {args.json}")
-    return 0
+    return ExitCode.OK
 
 
 if __name__ == "__main__":

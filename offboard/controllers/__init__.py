@@ -35,7 +35,8 @@ def make_controller(name: str, params: Params, **options: object) -> Controller:
     """A controller by name (one of CONTROLLER_NAMES) with keyword options.
 
     nmpc / mpc options: solver (one of SOLVER_NAMES, default DEFAULT_SOLVER), rti, compiled,
-    max_iter, tol, cache_dir (see `PredictiveOptions`). lqr options: discrete.
+    max_iter, tol, cache_dir, mu_init, iterative_refinement (see `PredictiveOptions`). lqr
+    options: discrete.
     Raises ControllerOptionError on an unknown name or option.
     """
     if name == "lqr":

@@ -2,9 +2,10 @@
 
 Decision variables are ordered per stage, w = [x_0, u_0, s_0, x_1, u_1, s_1, ..., x_N]
 (fatrop detects its stage structure from this order); s_k are the slacks of the soft state
-bounds (none without them). Constraints: x_0 - p_x0 = 0 first, then per stage k the soft
-bounds of x_k (if any) and x_{k+1} - F_k(x_k, u_k) = 0 with F_k = RK4 over interval k. Input
-bounds and s_k >= 0 live in lbw/ubw.
+bounds (none without them). Constraints: x_0 - p_x0 = 0 first, then per stage k
+x_{k+1} - F_k(x_k, u_k) = 0 with F_k = RK4 over interval k, followed by the soft bounds of x_k
+if any (fatrop's stage layout: the gap-closing constraint, then the stage's path
+constraints). Input bounds and s_k >= 0 live in lbw/ubw.
 Parameters p = [x_0 (nx), x_ref (6), u_ref (2)]; the prediction assumes no disturbance.
 
 Beyond the paper (all off in Table I's configuration, which gives the paper's NLP exactly):
@@ -86,7 +87,7 @@ class Ocp:
     @property
     def equality(self) -> list[bool]:
         """Which constraints are equalities (fatrop's structure detection needs it)."""
-        stage = [False] * self.n_path + [True] * self.nx
+        stage = [True] * self.nx + [False] * self.n_path
         return [True] * self.nx + stage * self.horizon_steps
 
     @property
@@ -136,13 +137,13 @@ class Ocp:
         per stage: the soft bounds (N, n_path))."""
         flat = np.asarray(g, dtype=float)
         n, nx, npath = self.horizon_steps, self.nx, self.n_path
-        stages = flat[nx:].reshape(n, npath + nx)
-        defining = np.vstack([flat[:nx], stages[:, npath:]])
-        return defining, stages[:, :npath].copy()
+        stages = flat[nx:].reshape(n, nx + npath)
+        defining = np.vstack([flat[:nx], stages[:, :nx]])
+        return defining, stages[:, nx:].copy()
 
     def join_g(self, defining: FloatArray, path: FloatArray) -> FloatArray:
         n = self.horizon_steps
-        stages = np.hstack([np.asarray(path).reshape(n, self.n_path), defining[1:]])
+        stages = np.hstack([defining[1:], np.asarray(path).reshape(n, self.n_path)])
         return np.concatenate([defining[0], stages.ravel()])
 
 
@@ -202,6 +203,11 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
         ex, eu = xs[k][:NX] - x_ref, us[k] - u_ref
         stage_cost = 0.5 * ca.bilin(q, ex, ex) + 0.5 * ca.bilin(r, eu, eu)
         cost += stage_cost if weight == 1.0 else weight * stage_cost
+        # fatrop's stage layout: the gap-closing constraint of stage k, then its path
+        # constraints (those on x_k, u_k, s_k).
+        g.append(xs[k + 1] - step_functions[k](xs[k], us[k], no_disturbance))
+        lbg += [0.0] * nx
+        ubg += [0.0] * nx
         for j, (index, bound, l1, l2) in enumerate(soft):
             e = ex[index] if index == S.X else xs[k][index]
             s = ss[k][j]
@@ -209,9 +215,6 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
             lbg += [-math.inf, -bound]
             ubg += [bound, math.inf]
             cost += weight * (l1 * s + 0.5 * l2 * s * s)
-        g.append(xs[k + 1] - step_functions[k](xs[k], us[k], no_disturbance))
-        lbg += [0.0] * nx
-        ubg += [0.0] * nx
     w.append(xs[n])
     ex = xs[n][:NX] - x_ref
     cost += 0.5 * ca.bilin(p_term, ex, ex)

@@ -28,6 +28,8 @@ class PredictiveOptions:
     max_iter / tol: override the solver's iteration limit / convergence tolerance.
     cache_dir: override the compiled-code cache directory (else $SLUNG_SOLVER_CACHE, else
     ~/.cache/slung-load-nmpc/solvers).
+    mu_init: fatrop's initial barrier parameter (default 1e-3, see docs/controllers.md).
+    iterative_refinement: fatrop's iterative refinement of each linear solve (default on).
     """
 
     solver: str = DEFAULT_SOLVER
@@ -36,6 +38,8 @@ class PredictiveOptions:
     max_iter: int | None = None
     tol: float | None = None
     cache_dir: str | None = None
+    mu_init: float | None = None
+    iterative_refinement: bool = True
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVER_NAMES:
@@ -50,6 +54,13 @@ class PredictiveOptions:
             raise ControllerOptionError(f"max_iter must be >= 0, got {self.max_iter}")
         if self.tol is not None and not 0.0 < self.tol < 1.0:
             raise ControllerOptionError(f"tol must be in (0, 1), got {self.tol}")
+        if self.mu_init is not None and not 0.0 < self.mu_init <= 1e3:
+            raise ControllerOptionError(f"mu_init must be in (0, 1000], got {self.mu_init}")
+        fatrop_only = self.mu_init is not None or not self.iterative_refinement
+        if fatrop_only and self.solver != "fatrop":
+            raise ControllerOptionError(
+                f"mu_init and iterative_refinement are fatrop options, not {self.solver!r}'s"
+            )
 
 
 @dataclass(frozen=True)
@@ -67,6 +78,8 @@ _TYPES: dict[str, tuple[type, ...]] = {
     "max_iter": (int, type(None)),
     "tol": (float, int, type(None)),
     "cache_dir": (str, type(None)),
+    "mu_init": (float, int, type(None)),
+    "iterative_refinement": (bool,),
     "discrete": (bool,),
 }
 
@@ -90,6 +103,7 @@ def parse_options(cls: type[Any], controller: str, options: Mapping[str, object]
                 f"got {type(value).__name__} {value!r}"
             )
     values = dict(options)
-    if isinstance(values.get("tol"), int):
-        values["tol"] = float(values["tol"])  # type: ignore[arg-type]
+    for key in ("tol", "mu_init"):
+        if isinstance(values.get(key), int):
+            values[key] = float(values[key])  # type: ignore[arg-type]
     return cls(**values)

@@ -243,9 +243,7 @@ class PredictiveController:
             elapsed = self._elapsed_s(float(t_s))
             if elapsed is not None and self._plan is not None:
                 _, inputs = self.ocp.unpack(self._plan.w)
-                u = np.clip(
-                    inputs[self.ocp.interval_at(elapsed)], self.ocp.u_min, self.ocp.u_max
-                )
+                u = np.clip(inputs[self.ocp.interval_at(elapsed)], self.ocp.u_min, self.ocp.u_max)
                 if np.all(np.isfinite(u)):
                     return u, FallbackKind.SHIFTED_PLAN
             xv = np.asarray(x, dtype=float).reshape(NX)

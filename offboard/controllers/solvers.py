@@ -67,9 +67,11 @@ def solver_spec(opts: PredictiveOptions, ocp: Ocp) -> SolverSpec:
         # iterations at the same closed-loop cost).
         fatrop: dict[str, Any] = {
             "print_level": 0,
-            "mu_init": 1e-3,
+            "mu_init": 1e-3 if opts.mu_init is None else opts.mu_init,
             "tol": 1e-6 if opts.tol is None else opts.tol,
         }
+        if not opts.iterative_refinement:
+            fatrop["linsol_it_ref"] = False
         if opts.max_iter is not None:
             fatrop["max_iter"] = opts.max_iter
         o = {

@@ -1,4 +1,5 @@
-"""Every controller in CONTROLLER_NAMES through the `offboard.controller_api` contract."""
+"""Every controller in CONTROLLER_NAMES through the `offboard.controller_api` contract, on
+both packaged configurations: Table I ("paper") and the tuned one ("tuned")."""
 
 from __future__ import annotations
 
@@ -20,15 +21,22 @@ from offboard.controller_api import (
     SolveStatus,
 )
 from offboard.controllers import CONTROLLER_NAMES, input_bounds, make_controller
-from slung_load_model import NU, NX, FloatArray, Params, state
+from slung_load_model import NU, NX, PARAM_PRESETS, FloatArray, Params, load_params, state
 
 pytestmark = pytest.mark.slow  # the first use compiles the NMPC (~10-20 s, then cached)
+
+
+@pytest.fixture(scope="module", params=sorted(PARAM_PRESETS))
+def params(request: pytest.FixtureRequest) -> Params:
+    """Overrides the session's Table I parameters: every test runs on each preset."""
+    return load_params(request.param)
 
 
 def controller(name: str, params: Params) -> Controller:
     if name == "lqr":
         return make_controller("lqr", params)
-    return compiled_controller(name)
+    preset = next(n for n in PARAM_PRESETS if load_params(n) == params)
+    return compiled_controller(name, preset)
 
 
 def assert_bounded(params: Params, out: ControlOutput) -> None:

@@ -16,22 +16,23 @@ from pathlib import Path
 import casadi as ca
 
 from offboard.controllers import CACHE_ENV_VAR, PredictiveController, make_controller
-from slung_load_model import Params, default_params
+from slung_load_model import Params, default_params, load_params
 
 TEST_CACHE_DIR = Path(tempfile.gettempdir()) / f"slung-solver-cache-tests-{os.getuid()}"
 os.environ[CACHE_ENV_VAR] = str(TEST_CACHE_DIR)
 
 
 @cache
-def _compiled(name: str) -> PredictiveController:
-    ctrl = make_controller(name, default_params())
+def _compiled(name: str, preset: str) -> PredictiveController:
+    ctrl = make_controller(name, load_params(preset))
     assert isinstance(ctrl, PredictiveController)
     return ctrl
 
 
-def compiled_controller(name: str) -> PredictiveController:
-    """The default (compiled) `name` controller, reset; built once per process."""
-    ctrl = _compiled(name)
+def compiled_controller(name: str, preset: str = "paper") -> PredictiveController:
+    """The default (compiled) `name` controller on a parameter preset ("paper" = Table I,
+    "tuned"), reset; built once per process."""
+    ctrl = _compiled(name, preset)
     ctrl.reset()
     return ctrl
 
