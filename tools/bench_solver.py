@@ -66,8 +66,8 @@ EPISODES: dict[str, FloatArray] = {
     "swing_45deg_offset": state(x_m=1.0, z_m=-0.5, phi_rad=math.radians(45.0)),
 }
 TARGETS = {
-    "median_ms": 0.5,
-    "p99_ms": 2.0,
+    "median_ms": 0.30,  # issue 13: the acados exact-SQP figure on this machine
+    "p99_ms": 1.0,
     "failures": 0,
     "cost_rel": 0.01,
     "first_compile_s": 20.0,

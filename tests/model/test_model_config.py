@@ -75,7 +75,7 @@ def test_replace_validates(params: Params) -> None:
 
 
 def test_packaged_scenarios() -> None:
-    assert scenario_names() == ["damping", "disturbance", "hover", "step"]
+    assert scenario_names() == ["damping", "disturbance", "hover", "step", "step_10m"]
     damping = load_scenario("damping")
     assert damping.initial_state[S.PHI] == pytest.approx(math.radians(75))
     step = load_scenario("step")
