@@ -75,6 +75,10 @@ class MpcWeights:
     x_slack_l2_per_m2: float = 100.0
     swing_slack_l1_per_rad: float = 1000.0
     swing_slack_l2_per_rad2: float = 100.0
+    # Time-weighted swing cost (beyond the paper): the phi and omega weights of the node at
+    # time t_k along the horizon are multiplied by 1 + swing_weight_growth_per_s * t_k, so a
+    # swing left late costs more than the same swing now (a step toward a settle-time cost).
+    swing_weight_growth_per_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name, n in (("q_diag", 6), ("r_diag", 2), ("p_diag", 6)):
@@ -181,6 +185,7 @@ _RANGES: dict[str, dict[str, tuple[float, float]]] = {
         "x_slack_l2_per_m2": (1e-9, 1e9),
         "swing_slack_l1_per_rad": (0.0, 1e9),
         "swing_slack_l2_per_rad2": (1e-9, 1e9),
+        "swing_weight_growth_per_s": (0.0, 1e3),
     },
     "airframe": {
         "inertia_yy_kg_m2": (1e-5, 1e3),

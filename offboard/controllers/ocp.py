@@ -13,9 +13,12 @@ Beyond the paper (all off in Table I's configuration, which gives the paper's NL
   running cost is weighted by dt_k / step_s, so the cost keeps its meaning (a Riemann sum in
   units of the regular step) whatever the grid; the RK4 sub-steps of a short interval are
   reduced in proportion (never longer than the regular step's).
-- soft bounds |x_k - x_ref| <= b_x + s_x,k and |phi_k| <= b_phi + s_phi,k ([limits]
+- soft bounds |x_k - x_ref| <= max(b_x, |x_0 - x_ref|) + s_x,k (never tighter than the
+  error now, so a step is not rushed) and |phi_k| <= b_phi + s_phi,k ([limits]
   x_error_soft_limit_m, swing_soft_limit_rad), s >= 0 priced by an exact L1 penalty plus a
   small quadratic one: l1 s + 1/2 l2 s^2 (weighted by dt_k / step_s like the running cost).
+- a time-weighted swing cost ([mpc] swing_weight_growth_per_s = c): the phi and omega weights
+  of node k are multiplied by 1 + c t_k, so a swing left for later costs more.
 
 With `[mpc] attitude_lag_s` = tau > 0 (beyond the paper) the OCP state is augmented with the
 actual pitch, nx = 7: theta_dot = (theta_cmd - theta) / tau, and the model is driven by the
@@ -168,9 +171,16 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
             else:
                 functions[dt] = rk4_step(model.f, dt, sub)
     step_functions = tuple(functions[dt] for dt in steps_s)
-    q = ca.diag(ca.DM(mpc.q_diag))
+    node_s = np.concatenate([[0.0], np.cumsum(steps_s)])
+    growth = mpc.swing_weight_growth_per_s
+
+    def q_at(t_s: float, diag: tuple[float, ...]) -> ca.DM:
+        w = np.array(diag, dtype=float)
+        w[[S.PHI, S.OMEGA]] *= 1.0 + growth * t_s
+        return ca.diag(ca.DM(w))
+
     r = ca.diag(ca.DM(mpc.r_diag))
-    p_term = ca.diag(ca.DM(mpc.p_diag))
+    p_term = q_at(float(node_s[-1]), mpc.p_diag)
 
     # Soft bounds: (state index, bound, L1 price, L2 price) of those that are on.
     soft = [
@@ -201,6 +211,7 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
         w += [xs[k], us[k], ss[k]]
         weight = steps_s[k] / mpc.step_s
         ex, eu = xs[k][:NX] - x_ref, us[k] - u_ref
+        q = q_at(float(node_s[k]), mpc.q_diag)
         stage_cost = 0.5 * ca.bilin(q, ex, ex) + 0.5 * ca.bilin(r, eu, eu)
         cost += stage_cost if weight == 1.0 else weight * stage_cost
         # fatrop's stage layout: the gap-closing constraint of stage k, then its path
@@ -209,11 +220,18 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
         lbg += [0.0] * nx
         ubg += [0.0] * nx
         for j, (index, bound, l1, l2) in enumerate(soft):
-            e = ex[index] if index == S.X else xs[k][index]
+            if index == S.X:
+                # Relative to the reference, and never tighter than the error at the start:
+                # a step (an error of metres at once) is not rushed by the bound, only its
+                # overshoot and a hold are bounded. b_eff depends on parameters only.
+                e = ex[index]
+                b_eff = ca.fmax(bound, ca.fabs(x0[S.X] - x_ref[S.X]))
+            else:
+                e, b_eff = xs[k][index], ca.SX(bound)
             s = ss[k][j]
-            g += [e - s, e + s]  # e - s <= b and e + s >= -b: |e| <= b + s
-            lbg += [-math.inf, -bound]
-            ubg += [bound, math.inf]
+            g += [e - s - b_eff, e + s + b_eff]  # |e| <= b_eff + s
+            lbg += [-math.inf, 0.0]
+            ubg += [0.0, math.inf]
             cost += weight * (l1 * s + 0.5 * l2 * s * s)
     w.append(xs[n])
     ex = xs[n][:NX] - x_ref

@@ -92,15 +92,28 @@ def test_soft_x_bound_holds_within_its_slack_where_it_binds(params: Params) -> N
     assert np.max(error) == pytest.approx(bound, abs=1e-6)  # and it is active
 
 
+def test_soft_x_bound_is_never_tighter_than_the_error_now(params: Params) -> None:
+    """A step (an error beyond the bound at once) is not rushed by the bound: it holds at the
+    current error, with no slack, and the plan never goes farther than that."""
+    bound = 0.2
+    ref = Reference.hover_at(params, x_m=1.0)
+    ctrl = uncompiled_controller("nmpc", _x_bounded(params, bound), solver="ipopt", tol=IPOPT_TOL)
+    w = _solve(ctrl, state(), ref)
+    states, _ = ctrl.ocp.unpack(w)
+    slacks = ctrl.ocp.unpack_slacks(w)
+    assert np.max(slacks) <= 1e-6
+    assert np.all(np.abs(states[:-1, S.X] - 1.0) <= 1.0 + FEASIBILITY)
+
+
 def test_soft_bound_gives_way_when_it_cannot_hold(params: Params) -> None:
     """A state that starts outside its bound stays feasible: the slack takes the excess."""
-    bound = 0.2
+    bound = math.radians(20.0)
     ref = Reference.hover_at(params)
-    ctrl = uncompiled_controller("nmpc", _x_bounded(params, bound), solver="ipopt", tol=IPOPT_TOL)
-    x0 = state(x_m=1.0)
-    w = _solve(ctrl, x0, ref)
+    bounded = params.replace(limits={"swing_soft_limit_rad": bound})
+    ctrl = uncompiled_controller("nmpc", bounded, solver="ipopt", tol=IPOPT_TOL)
+    w = _solve(ctrl, SWING_75, ref)
     slacks = ctrl.ocp.unpack_slacks(w)
-    assert slacks[0, 0] == pytest.approx(1.0 - bound, abs=FEASIBILITY)
+    assert slacks[0, 0] == pytest.approx(math.radians(75.0) - bound, abs=FEASIBILITY)
 
 
 def test_soft_swing_bound_holds_within_its_slack_on_a_large_step(params: Params) -> None:
@@ -213,6 +226,36 @@ def _rk4_tolerance(params: Params) -> np.ndarray:
     position, length = velocity * (tau + h), phys.cable_length_m
     return np.array([position, position, velocity, velocity, position / length,
                      velocity / length, 1e-9])  # fmt: skip
+
+
+# --- the time-weighted swing cost ----------------------------------------------------------------
+def test_swing_weight_grows_along_the_horizon(params: Params) -> None:
+    """The OCP's cost at its solution is the documented sum with phi and omega weights
+    multiplied by 1 + c t_k (computed here by hand from the plan)."""
+    growth = 3.0
+    grown = params.replace(mpc={"swing_weight_growth_per_s": growth})
+    ctrl = uncompiled_controller("nmpc", grown, solver="ipopt", tol=IPOPT_TOL)
+    ref = Reference.hover_at(params)
+    out = ctrl.step(0.0, SWING_75, ref)
+    assert out.diagnostics.status is SolveStatus.OK
+    assert ctrl._plan is not None
+    states, inputs = ctrl.ocp.unpack(ctrl._plan.w)
+    times = ctrl.ocp.node_times_s
+    cost = 0.0
+    for k in range(ctrl.ocp.horizon_steps + 1):
+        diag = np.array(grown.mpc.q_diag if k < ctrl.ocp.horizon_steps else grown.mpc.p_diag)
+        diag[[S.PHI, S.OMEGA]] *= 1.0 + growth * times[k]
+        ex = states[k, :6] - ref.state
+        cost += 0.5 * float(ex @ (diag * ex))
+        if k < ctrl.ocp.horizon_steps:
+            eu = inputs[k] - ref.input
+            cost += 0.5 * float(eu @ (np.array(grown.mpc.r_diag) * eu))
+    assert out.diagnostics.cost == pytest.approx(cost, rel=1e-12)
+    # ... and it changes the plan: the swing is damped sooner than without the growth.
+    flat = uncompiled_controller("nmpc", params, solver="ipopt", tol=IPOPT_TOL)
+    flat_states, _ = flat.ocp.unpack(_solve(flat, SWING_75, ref))
+    late = times >= 2.0
+    assert np.max(np.abs(states[late, S.PHI])) < np.max(np.abs(flat_states[late, S.PHI]))
 
 
 # --- the tuned configuration against IPOPT ------------------------------------------------------

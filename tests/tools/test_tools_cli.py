@@ -69,6 +69,12 @@ def test_bench_solver_writes_the_documented_json(tmp_path: Path) -> None:
         for key in ("median_ms", "p99_ms", "max_ms", "failures", "cost"):
             assert key in cfg, (name, key)
         assert cfg["failures"] == 0 and cfg["median_ms"] > 0
+        # where the time goes: the Hessian is one of CasADi's timed functions of each solver
+        assert cfg["profile_ms"]["nlp_hess_l"] > 0 and cfg["profile_ms"]["solver_rest"] >= 0
+    best = min(data["configs"][n]["median_ms"] for n in ("fatrop", "ipopt"))
+    for name in ("fatrop", "ipopt"):
+        cfg = data["configs"][name]
+        assert cfg["median_ratio_to_best"] == pytest.approx(cfg["median_ms"] / best)
     # the same optimum: the closed-loop costs agree to the solvers' tolerance
     assert data["configs"]["fatrop"]["cost"] == pytest.approx(
         data["configs"]["ipopt"]["cost"], rel=1e-3
