@@ -54,6 +54,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "fatrop_no_itref": {"solver": "fatrop", "iterative_refinement": False},
     "fatrop_mu1e-4": {"solver": "fatrop", "mu_init": 1e-4},
     "fatrop_mu1e-2": {"solver": "fatrop", "mu_init": 1e-2},
+    "fatrop_tol1e-5": {"solver": "fatrop", "tol": 1e-5},
+    "fatrop_tol1e-4": {"solver": "fatrop", "tol": 1e-4},
     "sqp_qrqp": {"solver": "sqp_qrqp"},
     "sqp_qrqp_rti": {"solver": "sqp_qrqp", "rti": True},
     "sqp_qpoases": {"solver": "sqp_qpoases"},
