@@ -109,3 +109,38 @@ def pitch_quaternion(theta_rad: float) -> QuatXYZW:
 def load_on_line(x_m: float, z_m: float, phi_rad: float, cable_m: float) -> tuple[float, float]:
     """The load's (x, z) at the end of a taut line: r + l (sin phi, -cos phi)."""
     return x_m + cable_m * math.sin(phi_rad), z_m - cable_m * math.cos(phi_rad)
+
+
+# -- the 3-D model frame (NWU: x North, y West, z up; slung_load_model/layout3d.py) ------------
+# NED is NWU turned half a turn about North: east = -y, down = -z. The same turn maps body FLU
+# to FRD, so roll is unchanged and pitch and yaw change sign: the model's theta (+ = nose down)
+# is -pitch_frd, and a model yaw (from North toward West) is -yaw_ned.
+def model3_to_ned(x_m: float, y_m: float, z_m: float) -> Ned:
+    """A 3-D model position (or velocity, or cable direction) in NED."""
+    return Ned(north_m=x_m, east_m=-y_m, down_m=-z_m)
+
+
+def ned_to_model3(north_m: float, east_m: float, down_m: float) -> Vec3:
+    """A NED position (or velocity, or direction) in the 3-D model frame."""
+    return (north_m, -east_m, -down_m)
+
+
+def attitude3_to_quaternion(
+    roll_rad: float, theta_rad: float, yaw_ned_rad: float
+) -> tuple[float, ...]:
+    """[w, x, y, z] (NED -> FRD) of a model roll and pitch theta at heading `yaw_ned_rad`
+    (NED yaw: from North toward East)."""
+    return euler_to_quaternion(roll_rad, theta_to_pitch_frd(theta_rad), yaw_ned_rad)
+
+
+def quaternion_to_attitude3(q: Sequence[float]) -> tuple[float, float, float]:
+    """(roll, theta, yaw_ned) [rad] of a [w, x, y, z] NED -> FRD quaternion."""
+    roll, pitch, yaw = quaternion_to_euler(q)
+    return roll, pitch_frd_to_theta(pitch), yaw
+
+
+def rotate_about_z(v: Sequence[float], angle_rad: float) -> Vec3:
+    """v turned by `angle_rad` about +z (counter-clockwise seen from above: North toward West
+    in the model frame)."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return (c * v[0] - s * v[1], s * v[0] + c * v[1], float(v[2]))
