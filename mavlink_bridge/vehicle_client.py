@@ -87,7 +87,8 @@ SAFETY_PARAMS = frozenset({
     "SIM_SPEED", "MOT_THST_HOVER", "GUID_OPTIONS", "GUID_TIMEOUT", "WPNAV_SPEED_UP",
     "WPNAV_SPEED_DN",
 })  # fmt: skip
-# Arming and the switch to offboard control are tried this often (other commands 3 times):
+# Arming and the switch to offboard control are tried this often (other commands 3 times;
+# the hand-back falls back to the next hold mode after 3):
 # on a lossy link a command and its ACK both have to arrive (20 % loss each way: 64 % a try;
 # 3 tries fail 4.7 % of the time, 8 tries 0.03 %; 50 % loss one way: 12.5 % and 0.4 %).
 ENGAGE_RETRIES = 8
@@ -708,7 +709,8 @@ class VehicleClient:
         if hover_normalised_override is not None:
             hover, source = hover_normalised_override, "--hover-thrust"
         else:
-            read = self.read_param(hover_param)
+            # required: asked as persistently as the engagement (a busy or lossy link)
+            read = self.read_param(hover_param, retries=ENGAGE_RETRIES)
             if read is None:
                 raise EngagementError(
                     f"cannot read {hover_param} (the hover throttle) from the autopilot; pass "
@@ -716,8 +718,10 @@ class VehicleClient:
                 )
             hover, source = read, hover_param
         self.scale = ThrustScale(hover_thrust_n=hover_thrust_n, hover_normalised=hover)
-        timeout = self.read_param("GUID_TIMEOUT" if ardupilot else "COM_OF_LOSS_T", retries=1)
-        lockstep = self.read_param("SIM_LOCKSTEP", retries=1) == 1.0
+        # Optional parameters (a real autopilot has no SIM_LOCKSTEP and says nothing): asked
+        # twice, so one lost or late answer on a busy machine does not change the mode flown.
+        timeout = self.read_param("GUID_TIMEOUT" if ardupilot else "COM_OF_LOSS_T", retries=2)
+        lockstep = self.read_param("SIM_LOCKSTEP", retries=2) == 1.0
         step_hz: float | None = None
         if lockstep:
             step_hz = self.read_param("SIM_STEP_HZ")

@@ -529,7 +529,8 @@ def test_prepare_refuses_a_step_rate_the_simulator_kept() -> None:
 
 
 def test_prepare_without_lockstep_or_timeout_and_with_the_hover_override() -> None:
-    """The hover override skips the read; COM_OF_LOSS_T and SIM_LOCKSTEP are asked once."""
+    """The hover override skips the read; COM_OF_LOSS_T and SIM_LOCKSTEP, unanswered, are
+    asked twice each (one lost answer must not change the mode flown), 0.4 s a try."""
     ap = ScriptedAutopilot()
     c, _ = client(ap)
     ap.params = {"SIM_STEP_HZ": (250.0, INT32)}
@@ -537,9 +538,9 @@ def test_prepare_without_lockstep_or_timeout_and_with_the_hover_override() -> No
     assert setup.hover_normalised == 0.55 and setup.hover_source == "--hover-thrust"
     assert not setup.lockstep and setup.step_hz is None and setup.setpoint_timeout_s is None
     asked = [m.param_id for _, m in ap.sent_of("PARAM_REQUEST_READ")]
-    assert asked == ["COM_OF_LOSS_T", "SIM_LOCKSTEP"]
+    assert asked == ["COM_OF_LOSS_T", "COM_OF_LOSS_T", "SIM_LOCKSTEP", "SIM_LOCKSTEP"]
     assert ap.sent_of("PARAM_SET") == []
-    assert ap.t - T0 == pytest.approx(0.8, abs=0.03)
+    assert ap.t - T0 == pytest.approx(1.6, abs=0.05)
     # SIM_LOCKSTEP 0 is not lockstep either.
     ap.params = {"SIM_LOCKSTEP": (0.0, INT32), "SIM_STEP_HZ": (250.0, INT32)}
     assert not c.prepare(hover_thrust_n=HOVER_N, hover_normalised_override=0.5).lockstep
