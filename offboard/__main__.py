@@ -8,6 +8,7 @@ from pathlib import Path
 
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.modes import Flavour
+from slung_load_model.params import resolve_params_path
 
 from .app import Options, main_run
 from .delay_compensation import CompensationMode
@@ -72,9 +73,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--params",
-        type=Path,
-        metavar="FILE.toml",
-        help="system parameters and MPC weights (default: the packaged Table I file)",
+        type=resolve_params_path,
+        metavar="FILE.toml|PRESET",
+        help="system parameters and MPC weights: a TOML file or a preset, 'paper' (Table I, the "
+        "default) or 'tuned' (docs/controllers.md)",
     )
     p.add_argument("--log", type=Path, metavar="FILE.mcap", help="write an MCAP flight log")
     p.add_argument("--summary", type=Path, metavar="FILE.json", help="write the summary as JSON")

@@ -16,7 +16,7 @@ from mavlink_bridge.modes import Flavour
 from mavlink_bridge.output_paths import OutputPathError, check_output_file
 from mavlink_bridge.signing import SigningError
 from slung_load_model import ConfigError, load_params, load_scenario, scenario_names
-from slung_load_model.params import DEFAULT_PARAMS_FILE
+from slung_load_model.params import DEFAULT_PARAMS_FILE, resolve_params_path
 from slung_load_model.scenario import resolve_scenario_path
 
 from .app import PlantApp, SimConfig, scenario_source_bytes
@@ -147,8 +147,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--params",
-        type=Path,
-        help="system parameters TOML (default: the packaged slung_load_model/params.toml)",
+        type=resolve_params_path,
+        metavar="FILE.toml|PRESET",
+        help="system parameters: a TOML file or a preset, 'paper' (Table I, the default: the "
+        "packaged slung_load_model/params.toml) or 'tuned'",
     )
     p.add_argument(
         "--param",

@@ -222,15 +222,17 @@ def params_from_dict(data: dict[str, Any], where: str = "<dict>") -> Params:
     return Params(**sections)
 
 
+def resolve_params_path(name_or_file: str | Path) -> Path:
+    """The file of a preset name of PRESETS ("paper", "tuned"), or the path given."""
+    if isinstance(name_or_file, str) and name_or_file in PRESETS:
+        return PRESETS[name_or_file]
+    return Path(name_or_file)
+
+
 def load_params(path: str | Path | None = None) -> Params:
     """Load parameters from `path`: a TOML file, or a preset name of PRESETS ("paper",
     "tuned"); default: the packaged Table I file."""
-    if path is None:
-        p = DEFAULT_PARAMS_FILE
-    elif isinstance(path, str) and path in PRESETS:
-        p = PRESETS[path]
-    else:
-        p = Path(path)
+    p = DEFAULT_PARAMS_FILE if path is None else resolve_params_path(path)
     return params_from_dict(read_toml(p), str(p))
 
 

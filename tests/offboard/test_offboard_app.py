@@ -13,8 +13,10 @@ from fake_autopilot import FakeAutopilot, free_udp_port
 
 from mavlink_bridge.exit_codes import ExitCode
 from offboard.__main__ import main, parse_options
+from offboard.__main__ import parse_options as _parse_cli_options
 from offboard.summary import LoopStats, RunSummary, build_summary
 from slung_load_model import frames, load_scenario, state
+from slung_load_model.params import PRESETS, load_params, resolve_params_path
 
 
 def fly(fake: FakeAutopilot, tmp_path: Path, *extra: str) -> tuple[int, dict[str, object]]:
@@ -124,3 +126,12 @@ def test_loop_timer_counts_latency_overruns_and_resends() -> None:
     assert timer.stats().latency_p99_ms == pytest.approx(24.76, abs=0.01)
     std, worst = timer.jitter_ms()
     assert worst == pytest.approx(24.0) and std is not None
+
+
+def test_a_preset_name_resolves_to_its_packaged_file_in_every_cli() -> None:
+    """`--params tuned` works in the two processes as in the tools (issue 13's presets)."""
+    assert resolve_params_path("tuned") == PRESETS["tuned"]
+    assert resolve_params_path("my.toml") == Path("my.toml")
+    opts = _parse_cli_options(["--controller", "lqr", "--params", "tuned"])
+    assert opts.params_path == PRESETS["tuned"]
+    assert load_params(opts.params_path) == load_params("tuned") != load_params("paper")
