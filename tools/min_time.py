@@ -2,6 +2,10 @@
 
     python tools/min_time.py --scenario damping                 # 75 deg swing, x free
     python tools/min_time.py --scenario damping --max-x-m 0.5   # with |x - x_ref| <= 0.5 m
+    python tools/min_time.py --scenario step --objective rms-x --max-swing-deg 20 [--pitch-lag]
+
+`--objective rms-x` solves the step's limit instead, the least RMS of x - x_ref over the
+metric window (tools/min_rms_x.py); the rest of this docstring is the minimum-time problem.
 
 The problem (docs/paper-reproduction.md, "The physical limit"):
 
@@ -56,6 +60,7 @@ from slung_load_model.metrics import SETTLE_THRESHOLD_DEG
 
 DEFAULT_NODES = (25, 50, 100, 200)
 TERMINALS = ("settled", "rest")
+OBJECTIVES = ("time", "rms-x")
 # Terminal residuals of the constraints are at IPOPT's tolerance; t_f is then exact to ~1e-8.
 IPOPT_TOL = 1e-8
 START_GUESSES_S = (1.5, 2.0, 3.0)  # t_f of the coasting first guesses (best_of_starts)
@@ -293,11 +298,23 @@ def already_settled(
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        description="The physical limit of a scenario: the minimum time, under the "
-        "controllers' input bounds with ideal pitch on the exact model, to a settled swing "
-        "(vehicle at rest, swing energy at most a 5 deg swing's), solved with CasADi + IPOPT "
-        "by multiple shooting on successively finer grids. Prints t_f per grid and the "
-        "change between refinements.",
+        description="The physical limit of a scenario under the controllers' input bounds on "
+        "the exact model, solved with CasADi + IPOPT by multiple shooting on successively "
+        "finer grids. '--objective time' (default): the minimum time, with ideal pitch, to a "
+        "settled swing (vehicle at rest, swing energy at most a 5 deg swing's); prints t_f "
+        "per grid and the change between refinements. '--objective rms-x': the least RMS of "
+        "x - x_ref over the metric window (the step: 1-6 s), optionally with |phi| <= "
+        "--max-swing-deg, |z - z_ref| <= --max-z-m and the params' first-order pitch lag "
+        "(--pitch-lag); prints the RMS per grid, the change between refinements and the max "
+        "swing at the nodes and between them (the optimal inputs re-flown with scipy). "
+        "Exit codes: 0 ok, 2 usage, 3 configuration, 1 solver failure.",
+    )
+    p.add_argument(
+        "--objective",
+        choices=OBJECTIVES,
+        default="time",
+        help="'time': the minimum time to settle (default); 'rms-x': the least RMS x error "
+        "over the metric window",
     )
     p.add_argument(
         "--scenario",
@@ -334,6 +351,22 @@ def build_parser() -> argparse.ArgumentParser:
         default=SETTLE_THRESHOLD_DEG,
         help="settle threshold [deg] (default 5, as the metrics)",
     )
+    p.add_argument(
+        "--max-swing-deg",
+        type=float,
+        help="rms-x only: bound |phi| <= this at every node [deg] (default: swing free)",
+    )
+    p.add_argument(
+        "--max-z-m",
+        type=float,
+        help="rms-x only: bound |z - z_ref| <= this at every node [m] (default: z free)",
+    )
+    p.add_argument(
+        "--pitch-lag",
+        action="store_true",
+        help="rms-x only: the pitch follows its command with the params' first-order "
+        "[mpc] attitude_lag_s (default: ideal pitch)",
+    )
     return p
 
 
@@ -357,12 +390,24 @@ def main(argv: list[str] | None = None) -> int:
     if (args.max_x_m is not None and not args.max_x_m > 0) or not 0 < args.threshold_deg < 90:
         print("min_time.py: --max-x-m must be > 0 and --threshold-deg in (0, 90)", file=sys.stderr)
         return ExitCode.USAGE
+    rms_only = args.max_swing_deg is not None or args.max_z_m is not None or args.pitch_lag
+    if args.objective == "time" and rms_only:
+        print("min_time.py: --max-swing-deg, --max-z-m and --pitch-lag need --objective rms-x",
+              file=sys.stderr)  # fmt: skip
+        return ExitCode.USAGE
+    if (args.max_swing_deg is not None and not 0 < args.max_swing_deg < 180) or (
+        args.max_z_m is not None and not args.max_z_m > 0
+    ):
+        print("min_time.py: --max-swing-deg must be in (0, 180) and --max-z-m > 0", file=sys.stderr)
+        return ExitCode.USAGE
     try:
         params = load_params(args.params)
         scenario = load_scenario(args.scenario)
     except ModelError as exc:
         print(f"min_time.py: {exc}", file=sys.stderr)
         return ExitCode.CONFIG
+    if args.objective == "rms-x":
+        return _rms_x_main(args, params, scenario, nodes)
     u_min, u_max = input_bounds(params)
     x0 = scenario.initial_state
     bound = "x free" if args.max_x_m is None else f"|x - x_ref| <= {args.max_x_m:g} m"
@@ -402,6 +447,86 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.controller:
         _compare(params, scenario, args.controller, best.t_f_s)
+    return ExitCode.OK
+
+
+def _rel(new: float, old: float) -> float:
+    """(new - old) / old, 0 when both are 0 (a scenario that starts on its reference)."""
+    if old == 0.0:
+        return 0.0 if new == 0.0 else math.inf
+    return (new - old) / old
+
+
+def _rms_x_main(
+    args: argparse.Namespace, params: Params, scenario: Scenario, nodes: list[int]
+) -> int:
+    if TYPE_CHECKING or __package__:
+        from . import min_rms_x
+    else:
+        import min_rms_x
+    lag_s = params.mpc.attitude_lag_s if args.pitch_lag else 0.0
+    try:
+        problem = min_rms_x.step_limit_problem(
+            params, scenario, max_swing_deg=args.max_swing_deg, max_z_m=args.max_z_m,
+            lag_s=lag_s,
+        )  # fmt: skip
+    except ValueError as exc:
+        print(f"min_time.py: {exc}", file=sys.stderr)
+        return ExitCode.CONFIG
+    u_min, u_max = input_bounds(params)
+    window = scenario.metric_window
+    swing = "swing free" if args.max_swing_deg is None else f"|phi| <= {args.max_swing_deg:g} deg"
+    height = "z free" if args.max_z_m is None else f"|z - z_ref| <= {args.max_z_m:g} m"
+    pitch = f"pitch lag {lag_s:g} s" if lag_s > 0 else "ideal pitch"
+    print(
+        f"min_time: {scenario.name}, least RMS x over {window.start_s:g}-{window.end_s:g} s, "
+        f"{swing}, {height}, |theta| <= {math.degrees(u_max[0]):.1f} deg, "
+        f"T in [{u_min[1]:.2f}, {u_max[1]:.2f}] N, {pitch}"
+    )
+    sols: list[min_rms_x.TrackingSolution] = []
+    try:
+        for n in nodes:
+            if sols:
+                sol = min_rms_x.solve_tracking(problem, n, sols[-1])
+                change = f"{100.0 * _rel(sol.rms, sols[-1].rms):+.3f} %"
+            else:
+                sol, reached = min_rms_x.best_of_starts(problem, n)
+                change = "-"
+                print(f"  {len(reached)} starts converged on N = {n}: RMS x "
+                      f"{min(reached):.4f}-{max(reached):.4f} m (best kept)")  # fmt: skip
+            sols.append(sol)
+            re = min_rms_x.resimulate(problem, sol)
+            nodes_phi = math.degrees(float(np.max(np.abs(sol.states[:, S.PHI]))))
+            print(
+                f"  N = {n:4d}: RMS x = {sol.rms:.4f} m (change {change}), max |phi| "
+                f"{nodes_phi:.2f} deg at the nodes, {re.max_abs_phi_deg:.2f} deg between; "
+                f"re-flown RMS x {re.rms:.4f} m, max |z| "
+                f"{float(np.max(np.abs(sol.states[:, S.Z]))):.3f} m, "
+                f"{sol.iterations} iterations, {sol.solve_s:.2f} s"
+            )
+    except RuntimeError as exc:
+        print(f"min_time.py: {exc}", file=sys.stderr)
+        return ExitCode.FAILED
+    best = sols[-1]
+    rel = abs(_rel(sols[-2].rms, best.rms)) if len(sols) > 1 else math.nan
+    re = min_rms_x.resimulate(problem, best)
+    print(
+        f"least RMS x: {best.rms:.3f} m over {window.start_s:g}-{window.end_s:g} s, max swing "
+        f"{re.max_abs_phi_deg:.2f} deg (between nodes), on {best.nodes} nodes "
+        f"(last refinement changed it by {100.0 * rel:.3f} %)"
+    )
+    if args.controller:
+        if TYPE_CHECKING or __package__:
+            from .closed_loop import run_closed_loop
+        else:
+            from closed_loop import run_closed_loop
+        m = run_closed_loop(params, scenario, args.controller).summary().metrics
+        rms = math.nan if m.rms_x_m is None else m.rms_x_m
+        print(
+            f"{args.controller}: RMS x {rms:.3f} m over {m.window_start_s:g}-"
+            f"{m.window_end_s:g} s, max swing {m.max_abs_phi_deg:.1f} deg; "
+            f"RMS x / limit = {rms / best.rms:.2f}"
+        )
     return ExitCode.OK
 
 
