@@ -193,7 +193,7 @@ def best_of_starts(problem: TrackingProblem, nodes: int) -> tuple[TrackingSoluti
         if best is None or sol.rms < best.rms:
             best = sol
     if best is None:
-        raise RuntimeError("; ".join(errors))
+        raise RuntimeError("; ".join(dict.fromkeys(errors)))  # each distinct failure once
     return best, reached
 
 
@@ -251,6 +251,11 @@ def step_limit_problem(
 
     rows: list[Callable[[Any], Any]] = []
     if max_swing_deg is not None:
+        if abs(x0[S.PHI]) > math.radians(max_swing_deg):
+            raise ValueError(
+                f"scenario {scenario.name!r}: the swing starts at "
+                f"{math.degrees(abs(x0[S.PHI])):.1f} deg, outside the {max_swing_deg:g} deg bound"
+            )
         bound_rad = math.radians(max_swing_deg)
         rows.append(lambda x: ca.vertcat(x[S.PHI] - bound_rad, -x[S.PHI] - bound_rad))
     if max_z_m is not None:

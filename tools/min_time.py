@@ -391,6 +391,10 @@ def main(argv: list[str] | None = None) -> int:
         print("min_time.py: --max-x-m must be > 0 and --threshold-deg in (0, 90)", file=sys.stderr)
         return ExitCode.USAGE
     rms_only = args.max_swing_deg is not None or args.max_z_m is not None or args.pitch_lag
+    if args.objective == "rms-x" and args.max_x_m is not None:
+        print("min_time.py: --max-x-m is for --objective time (rms-x minimises |x|)",
+              file=sys.stderr)  # fmt: skip
+        return ExitCode.USAGE
     if args.objective == "time" and rms_only:
         print("min_time.py: --max-swing-deg, --max-z-m and --pitch-lag need --objective rms-x",
               file=sys.stderr)  # fmt: skip

@@ -218,6 +218,11 @@ def test_rms_x_cli(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert "--objective rms-x" in capsys.readouterr().err
     assert min_time.main([*argv[:4], "--max-swing-deg", "-5"]) == ExitCode.USAGE
     assert min_time.main([*argv[:4], "--max-z-m", "0"]) == ExitCode.USAGE
+    assert min_time.main([*argv, "--max-x-m", "0.5"]) == ExitCode.USAGE
+    capsys.readouterr()
+    # a swing that starts outside the bound cannot be held inside it: said before solving
+    assert min_time.main(["--objective", "rms-x", "--max-swing-deg", "20"]) == ExitCode.CONFIG
+    assert "outside the 20 deg bound" in capsys.readouterr().err
     moving = tmp_path / "moving.toml"
     moving.write_text(
         'name = "moving"\ndescription = "a reference that moves inside the window"\n'
