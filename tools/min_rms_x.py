@@ -164,9 +164,11 @@ def simulated_guess(problem: TrackingProblem, inputs: FloatArray) -> TrackingSol
     )  # fmt: skip
 
 
-def start_inputs(problem: TrackingProblem, nodes: int) -> list[FloatArray]:
-    """The first guesses of `best_of_starts`: hover, and pitch bang-bang toward the reference
-    (full pitch for a, the opposite for a, then level) for a = 0.3, 0.6, 0.9 and 1.2 s."""
+def start_inputs(problem: TrackingProblem, nodes: int, random_starts: int = 0,
+                 seed: int = 0) -> list[FloatArray]:  # fmt: skip
+    """The first guesses of `best_of_starts`: hover, pitch bang-bang toward the reference (full
+    pitch for a, the opposite for a, then level) for a = 0.3, 0.6, 0.9 and 1.2 s, and
+    `random_starts` input sequences drawn uniformly within the bounds (generator `seed`)."""
     t_mid = (np.arange(nodes) + 0.5) * problem.horizon_s / nodes
     toward = -math.copysign(1.0, float(problem.error(problem.x0)))
     out = [np.tile(problem.u_guess, (nodes, 1))]
@@ -175,15 +177,20 @@ def start_inputs(problem: TrackingProblem, nodes: int) -> list[FloatArray]:
         pitch = np.where(t_mid < a_s, 1.0, np.where(t_mid < 2 * a_s, -1.0, 0.0))
         u[:, 0] = toward * pitch * problem.u_max[0]
         out.append(u)
+    rng = np.random.default_rng(seed)
+    for _ in range(random_starts):
+        out.append(rng.uniform(problem.u_min, problem.u_max, size=(nodes, len(problem.u_min))))
     return out
 
 
-def best_of_starts(problem: TrackingProblem, nodes: int) -> tuple[TrackingSolution, list[float]]:
+def best_of_starts(
+    problem: TrackingProblem, nodes: int, random_starts: int = 0, seed: int = 0
+) -> tuple[TrackingSolution, list[float]]:
     """The problem is not convex: solve from every `start_inputs` guess, keep the least RMS.
     Returns the best and the RMS each converged start reached (the spread of local optima)."""
     best: TrackingSolution | None = None
     reached, errors = [], []
-    for u in start_inputs(problem, nodes):
+    for u in start_inputs(problem, nodes, random_starts, seed):
         try:
             sol = solve_tracking(problem, nodes, simulated_guess(problem, u))
         except RuntimeError as exc:

@@ -362,6 +362,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="rms-x only: bound |z - z_ref| <= this at every node [m] (default: z free)",
     )
     p.add_argument(
+        "--random-starts",
+        type=int,
+        default=0,
+        help="rms-x only: also start the coarsest grid from this many input sequences drawn "
+        "uniformly within the bounds (seeded, 0 by default), to look for other local optima",
+    )
+    p.add_argument(
         "--pitch-lag",
         action="store_true",
         help="rms-x only: the pitch follows its command with the params' first-order "
@@ -390,7 +397,10 @@ def main(argv: list[str] | None = None) -> int:
     if (args.max_x_m is not None and not args.max_x_m > 0) or not 0 < args.threshold_deg < 90:
         print("min_time.py: --max-x-m must be > 0 and --threshold-deg in (0, 90)", file=sys.stderr)
         return ExitCode.USAGE
-    rms_only = args.max_swing_deg is not None or args.max_z_m is not None or args.pitch_lag
+    rms_only = (
+        args.max_swing_deg is not None or args.max_z_m is not None or args.pitch_lag
+        or args.random_starts != 0
+    )  # fmt: skip
     if args.objective == "rms-x" and args.max_x_m is not None:
         print("min_time.py: --max-x-m is for --objective time (rms-x minimises |x|)",
               file=sys.stderr)  # fmt: skip
@@ -399,10 +409,13 @@ def main(argv: list[str] | None = None) -> int:
         print("min_time.py: --max-swing-deg, --max-z-m and --pitch-lag need --objective rms-x",
               file=sys.stderr)  # fmt: skip
         return ExitCode.USAGE
-    if (args.max_swing_deg is not None and not 0 < args.max_swing_deg < 180) or (
-        args.max_z_m is not None and not args.max_z_m > 0
+    if (
+        (args.max_swing_deg is not None and not 0 < args.max_swing_deg < 180)
+        or (args.max_z_m is not None and not args.max_z_m > 0)
+        or args.random_starts < 0
     ):
-        print("min_time.py: --max-swing-deg must be in (0, 180) and --max-z-m > 0", file=sys.stderr)
+        print("min_time.py: --max-swing-deg must be in (0, 180), --max-z-m > 0 and "
+              "--random-starts >= 0", file=sys.stderr)  # fmt: skip
         return ExitCode.USAGE
     try:
         params = load_params(args.params)
@@ -494,7 +507,7 @@ def _rms_x_main(
                 sol = min_rms_x.solve_tracking(problem, n, sols[-1])
                 change = f"{100.0 * _rel(sol.rms, sols[-1].rms):+.3f} %"
             else:
-                sol, reached = min_rms_x.best_of_starts(problem, n)
+                sol, reached = min_rms_x.best_of_starts(problem, n, args.random_starts)
                 change = "-"
                 print(f"  {len(reached)} starts converged on N = {n}: RMS x "
                       f"{min(reached):.4f}-{max(reached):.4f} m (best kept)")  # fmt: skip

@@ -219,6 +219,8 @@ def test_rms_x_cli(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert min_time.main([*argv[:4], "--max-swing-deg", "-5"]) == ExitCode.USAGE
     assert min_time.main([*argv[:4], "--max-z-m", "0"]) == ExitCode.USAGE
     assert min_time.main([*argv, "--max-x-m", "0.5"]) == ExitCode.USAGE
+    assert min_time.main([*argv, "--random-starts", "-1"]) == ExitCode.USAGE
+    assert min_time.main(["--random-starts", "2"]) == ExitCode.USAGE  # needs rms-x
     capsys.readouterr()
     # a swing that starts outside the bound cannot be held inside it: said before solving
     assert min_time.main(["--objective", "rms-x", "--max-swing-deg", "20"]) == ExitCode.CONFIG
