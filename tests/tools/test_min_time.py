@@ -235,3 +235,15 @@ def test_rms_x_cli(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     )
     assert min_time.main(["--scenario", str(moving), "--objective", "rms-x"]) == ExitCode.CONFIG
     assert "moves inside the window" in capsys.readouterr().err
+
+
+def test_random_starts_are_seeded_and_within_the_bounds() -> None:
+    problem = min_rms_x.step_limit_problem(load_params(), load_scenario("step"))
+    starts = min_rms_x.start_inputs(problem, 10, random_starts=3, seed=7)
+    again = min_rms_x.start_inputs(problem, 10, random_starts=3, seed=7)
+    assert len(starts) == 5 + 3
+    assert all(np.array_equal(a, b) for a, b in zip(starts, again, strict=True))
+    assert not np.array_equal(starts[-1], min_rms_x.start_inputs(problem, 10, 3, seed=8)[-1])
+    for u in starts:
+        assert u.shape == (10, 2)
+        assert np.all(u >= problem.u_min) and np.all(u <= problem.u_max)
