@@ -11,6 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from .cli_args import usage_exit_code
 from .exit_codes import ExitCode
 from .signing import SigningError, SigningState, load_key, write_new_key
 
@@ -48,8 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
-        return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
+    except SystemExit as exc:  # argparse: --help (0) or a usage error it printed
+        return usage_exit_code(exc)
     if args.command == "new":
         try:
             key = write_new_key(args.file, overwrite=args.force)

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
-from mavlink_bridge.exit_codes import ExitCode
+from mavlink_bridge.cli_args import positive_float, usage_exit_code
 from mavlink_bridge.modes import Flavour
 from slung_load_model.params import resolve_params_path
 
@@ -16,13 +15,6 @@ from .link_guard import ROUND_TRIP_LIMIT_S, GuardConfig
 from .mission import parse_reference
 
 DEFAULT_CONNECT = "udpin:127.0.0.1:14540"
-
-
-def _positive(text: str) -> float:
-    v = float(text)
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
 
 
 def _unit_open(text: str) -> float:
@@ -48,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--controller", required=True, choices=("nmpc", "mpc", "lqr"))
     p.add_argument("--autopilot", default="px4", choices=[a.value for a in Flavour])
-    p.add_argument("--rate", type=_positive, default=50.0, metavar="HZ", help="loop rate (50)")
+    p.add_argument("--rate", type=positive_float, default=50.0, metavar="HZ", help="loop rate (50)")
     p.add_argument(
         "--paper-timing",
         action="store_true",
@@ -67,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--duration",
-        type=_positive,
+        type=positive_float,
         metavar="S",
         help="stop after S s (default: the scenario's duration; with --reference: until Ctrl-C)",
     )
@@ -88,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--takeoff-height",
-        type=_positive,
+        type=positive_float,
         default=3.0,
         metavar="M",
         help="a vehicle on the ground takes off (the autopilot's own take-off) to this height "
@@ -135,7 +127,7 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--max-excess-delay-ms",
-        type=_positive,
+        type=positive_float,
         default=d.max_excess_delay_s * 1e3,
         metavar="MS",
         help="telemetry delay above its running minimum "
@@ -143,7 +135,7 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--max-round-trip-ms",
-        type=_positive,
+        type=positive_float,
         default=None,
         metavar="MS",
         help="TIMESYNC round trip to the vehicle (default "
@@ -152,7 +144,7 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--max-prediction-error",
-        type=_positive,
+        type=positive_float,
         default=d.max_prediction_error_rad_s,
         metavar="RAD_S",
         help="the model's one-cycle prediction error of the load's angular rate, "
@@ -160,7 +152,7 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--guard-trip-after",
-        type=_positive,
+        type=positive_float,
         default=d.trip_after_s,
         metavar="S",
         help=f"how long a limit must stay exceeded (default {d.trip_after_s:g} s)",
@@ -219,8 +211,8 @@ def parse_options(argv: list[str] | None) -> Options:
 def main(argv: list[str] | None = None) -> int:
     try:
         opts = parse_options(argv)
-    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
-        return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
+    except SystemExit as exc:  # argparse: --help (0) or a usage error it printed
+        return usage_exit_code(exc)
     return main_run(opts)
 
 

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from types import FrameType
 
+from mavlink_bridge.cli_args import positive_float, usage_exit_code
 from mavlink_bridge.errors import BridgeError, LinkError
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.internal_error import internal_error
@@ -72,16 +73,6 @@ def _param_override(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return v
-
-
 def _system_id(text: str) -> int:
     try:
         v = int(text)
@@ -137,12 +128,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="deterministic lockstep with the offboard process (SIM_LOCKSTEP = 1)",
     )
     p.add_argument(
-        "--speed", type=_positive, default=1.0, help="real-time speed factor (default 1)"
+        "--speed", type=positive_float, default=1.0, help="real-time speed factor (default 1)"
     )
     p.add_argument("--log", type=Path, help="write an MCAP flight log (traffic + ground truth)")
     p.add_argument(
         "--duration",
-        type=_positive,
+        type=positive_float,
         help="exit after this much sim time [s] after engagement (default: run until stopped)",
     )
     p.add_argument(
@@ -162,13 +153,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--telemetry-hz",
-        type=_positive,
+        type=positive_float,
         default=50.0,
         help="state bundle rate in real-time mode [Hz] (default %(default)s)",
     )
     p.add_argument(
         "--truth-hz",
-        type=_positive,
+        type=positive_float,
         default=100.0,
         help="ground-truth logging rate [Hz] (default %(default)s)",
     )
@@ -199,8 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
-        return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
+    except SystemExit as exc:  # argparse: --help (0) or a usage error it printed
+        return usage_exit_code(exc)
     try:
         if args.log is not None:
             check_output_file(args.log, "--log")

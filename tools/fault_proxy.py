@@ -52,6 +52,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from mavlink_bridge.cli_args import usage_exit_code
 from mavlink_bridge.exit_codes import ExitCode
 
 MAX_DATAGRAM = 65535
@@ -465,8 +466,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = _parser().parse_args(argv)
-    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, message printed)
-        return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
+    except SystemExit as exc:  # argparse: --help (0) or a usage error it printed
+        return usage_exit_code(exc)
     try:
         both = FaultSpec()
         for text in args.both:

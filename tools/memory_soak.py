@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, TYPE_CHECKING
 
+from mavlink_bridge.cli_args import positive_float, usage_exit_code
 from mavlink_bridge.exit_codes import ExitCode
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
@@ -139,23 +140,13 @@ def soak(minutes: float, controller: str, log_dir: Path | None, timeout_s: float
                       "\n".join(offboard.lines[-8:]))  # fmt: skip
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return v
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python tools/memory_soak.py",
         description="Fly a long lockstep hover (plant + offboard processes) and print the "
         "offboard's memory (RSS) growth per minute of flight, measured after the first minute.",
     )
-    p.add_argument("--minutes", type=_positive, default=10.0,
+    p.add_argument("--minutes", type=positive_float, default=10.0,
                    help="minutes of flight (default 10)")  # fmt: skip
     p.add_argument(
         "--controller",
@@ -164,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the controller flown (default lqr: the fastest, so the soak is quick; the "
         "record and timing memory are the same for every controller)",
     )
-    p.add_argument("--fit-from", type=_positive, default=WARM_UP_S / 60.0, metavar="MIN",
+    p.add_argument("--fit-from", type=positive_float, default=WARM_UP_S / 60.0, metavar="MIN",
                    help="measure the growth from this minute of flight on (default 1: after "
                    "start-up; later to see the bounded buffers full)")  # fmt: skip
     p.add_argument("--no-log", action="store_true",
@@ -177,8 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-    except SystemExit as exc:  # --help (0) or a usage error (2)
-        return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
+    except SystemExit as exc:  # argparse: --help (0) or a usage error it printed
+        return usage_exit_code(exc)
     if not Path("/proc/self/status").exists():
         print("error: this tool reads /proc/PID/status (Linux only)", file=sys.stderr)
         return ExitCode.FAILED

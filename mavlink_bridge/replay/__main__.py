@@ -13,6 +13,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from ..cli_args import usage_exit_code
 from ..errors import FlightLogError, LinkError
 from ..exit_codes import ExitCode
 from ..flight_log import FlightLog, open_flight_log
@@ -292,8 +293,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse exits 2 on usage errors, 0 on --help
-        return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
+    except SystemExit as exc:  # argparse: --help (0) or a usage error it printed
+        return usage_exit_code(exc)
     try:
         return COMMANDS[args.command](args)
     except _UsageError as exc:

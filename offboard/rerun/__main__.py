@@ -12,6 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from mavlink_bridge.cli_args import usage_exit_code
 from mavlink_bridge.errors import FlightLogError
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.flight_log import open_flight_log
@@ -39,8 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code) if isinstance(exc.code, int) else ExitCode.USAGE
+    except SystemExit as exc:  # argparse: --help (0) or a usage error it printed
+        return usage_exit_code(exc)
     from .compare import rerun  # builds controllers: only when asked
 
     try:

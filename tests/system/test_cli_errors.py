@@ -93,7 +93,7 @@ CASES: list[tuple[str, Main, Callable[[dict[str, Path]], list[str]], int, str]] 
     ("paper report out is a file", paper_main, lambda p: ["--out", str(p["file"])],
      ExitCode.FILE, "is a file, not a directory"),
     ("memory soak minutes", soak_main, lambda p: ["--minutes", "-1"], ExitCode.USAGE,
-     "must be > 0"),
+     "expected a positive number"),
 ]  # fmt: skip
 
 
