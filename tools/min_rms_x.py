@@ -125,17 +125,7 @@ def solve_tracking(
                            guess.nodes - 1)  # fmt: skip
         opti.set_initial(xs, x_init)
         opti.set_initial(us, guess.inputs[k_old].T)
-    opti.solver(
-        "ipopt",
-        {"print_time": False},
-        {"print_level": 0, "tol": IPOPT_TOL, "max_iter": 3000, "sb": "yes"},
-    )
-    t0 = time.perf_counter()
-    try:
-        sol = opti.solve()
-    except RuntimeError as exc:
-        status = opti.stats().get("return_status", "?")
-        raise RuntimeError(f"IPOPT did not converge on {nodes} nodes ({status})") from exc
+    sol, solve_s = solve_with_ipopt(opti, nodes)
     return TrackingSolution(
         nodes=nodes,
         rms=math.sqrt(max(0.0, float(sol.value(cost / problem.horizon_s)))),
@@ -143,8 +133,26 @@ def solve_tracking(
         states=np.asarray(sol.value(xs), dtype=float).reshape(nx, nodes + 1).T,
         inputs=np.asarray(sol.value(us), dtype=float).reshape(nu, nodes).T,
         iterations=int(opti.stats()["iter_count"]),
-        solve_s=time.perf_counter() - t0,
+        solve_s=solve_s,
     )
+
+
+def solve_with_ipopt(opti: Any, nodes: int, tol: float = IPOPT_TOL) -> tuple[Any, float]:
+    """Solve a CasADi Opti problem with IPOPT (quiet): (solution, wall seconds);
+    RuntimeError naming the grid and IPOPT's status when it does not converge. Shared with
+    the minimum-time problem (tools/min_time.py, its own tolerance)."""
+    opti.solver(
+        "ipopt",
+        {"print_time": False},
+        {"print_level": 0, "tol": tol, "max_iter": 3000, "sb": "yes"},
+    )
+    t0 = time.perf_counter()
+    try:
+        sol = opti.solve()
+    except RuntimeError as exc:
+        status = opti.stats().get("return_status", "?")
+        raise RuntimeError(f"IPOPT did not converge on {nodes} nodes ({status})") from exc
+    return sol, time.perf_counter() - t0
 
 
 def simulated_guess(problem: TrackingProblem, inputs: FloatArray) -> TrackingSolution:

@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -57,6 +56,11 @@ from slung_load_model import (
 )
 from slung_load_model.layout import ND, NX
 from slung_load_model.metrics import SETTLE_THRESHOLD_DEG
+
+if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
+    from .min_rms_x import solve_with_ipopt
+else:  # run as a script: tools/ is on sys.path
+    from min_rms_x import solve_with_ipopt
 
 DEFAULT_NODES = (25, 50, 100, 200)
 TERMINALS = ("settled", "rest")
@@ -143,17 +147,7 @@ def solve_min_time(
         opti.set_initial(xs, x_init)
         opti.set_initial(us, guess.inputs[k_old].T)
         opti.set_initial(t_f, guess.t_f_s)
-    opti.solver(
-        "ipopt",
-        {"print_time": False},
-        {"print_level": 0, "tol": IPOPT_TOL, "max_iter": 3000, "sb": "yes"},
-    )
-    t0 = time.perf_counter()
-    try:
-        sol = opti.solve()
-    except RuntimeError as exc:
-        status = opti.stats().get("return_status", "?")
-        raise RuntimeError(f"IPOPT did not converge on {nodes} nodes ({status})") from exc
+    sol, solve_s = solve_with_ipopt(opti, nodes, IPOPT_TOL)
     tf = float(sol.value(t_f))
     return MinTimeSolution(
         nodes=nodes,
@@ -162,7 +156,7 @@ def solve_min_time(
         states=np.asarray(sol.value(xs), dtype=float).reshape(nx, nodes + 1).T,
         inputs=np.asarray(sol.value(us), dtype=float).reshape(nu, nodes).T,
         iterations=int(opti.stats()["iter_count"]),
-        solve_s=time.perf_counter() - t0,
+        solve_s=solve_s,
     )
 
 
