@@ -16,6 +16,7 @@ from fake_autopilot import (
     LOITER,
     OFFBOARD,
     POSCTL,
+    PX4_MAX_SETPOINT_GAP_S,
     FakeAutopilot,
     free_udp_port,
 )
@@ -225,7 +226,7 @@ def test_keepalive_holds_offboard_against_strict_px4_whatever_the_latency(port: 
         assert client.release() == "AUTO.LOITER"
     arm = fake.commands_named(400)[0].received_s
     hand_back = fake.commands_named(176)[-1].received_s
-    assert fake.max_setpoint_gap_s(arm, hand_back) < 0.2
+    assert fake.max_setpoint_gap_s(arm, hand_back) < PX4_MAX_SETPOINT_GAP_S
 
 
 def test_arming_refusal_names_the_autopilot_reason(port: int) -> None:
@@ -331,4 +332,7 @@ def test_hand_back_that_fails_says_take_over_now(
     assert str(err.value).startswith(f"could not hand the vehicle back to a hold mode ({reasons}")
     assert str(err.value).endswith(f". {TAKE_OVER}")
     hand_back = fake.commands_named(SET_MODE)[1:]
-    assert fake.max_setpoint_gap_s(hand_back[0].received_s, hand_back[-1].received_s) < 0.2
+    assert (
+        fake.max_setpoint_gap_s(hand_back[0].received_s, hand_back[-1].received_s)
+        < PX4_MAX_SETPOINT_GAP_S
+    )

@@ -17,7 +17,15 @@ from __future__ import annotations
 import math
 
 import pytest
-from fake_autopilot import AP_LOITER, LOITER, OFFBOARD, POSCTL, FakeAutopilot, Setpoint
+from fake_autopilot import (
+    AP_LOITER,
+    LOITER,
+    OFFBOARD,
+    POSCTL,
+    PX4_MAX_SETPOINT_GAP_S,
+    FakeAutopilot,
+    Setpoint,
+)
 from fake_autopilot import free_udp_port as _port
 
 from mavlink_bridge.exit_codes import ExitCode
@@ -108,7 +116,7 @@ def test_a_telemetry_pause_holds_then_resumes_control(capsys: pytest.CaptureFixt
     assert sum(not is_hold(s) for s in before) >= 0.9 * len(before)
     # The stream never stops (the autopilot would fail safe), pause included.
     hand_back = fake.commands_named(176)[-1].received_s
-    assert fake.max_setpoint_gap_s(fake.engaged_wall_s, hand_back) < 0.2
+    assert fake.max_setpoint_gap_s(fake.engaged_wall_s, hand_back) < PX4_MAX_SETPOINT_GAP_S
     # During the pause nothing new is known: every setpoint carries the last bundle's stamp,
     # and is the held command (re-sent) or the safe hold, nothing else.
     assert during and {s.stamp_ms for s in during} == {command.stamp_ms}
@@ -148,6 +156,6 @@ def test_telemetry_lost_for_good_holds_then_stops_after_5_s(
     hand_back = fake.commands_named(176)[-1].received_s
     assert 5.0 - 0.1 < hand_back - g0 < 5.0 + 2.0  # the documented 5 s (loose above: load)
     # Until then the stream went on, and from 0.5 s on it was the safe hold only.
-    assert fake.max_setpoint_gap_s(fake.engaged_wall_s, hand_back) < 0.2
+    assert fake.max_setpoint_gap_s(fake.engaged_wall_s, hand_back) < PX4_MAX_SETPOINT_GAP_S
     late = [s for s in fake.setpoints if g0 + 1.0 < s.received_s < hand_back]
     assert len(late) > 50 and all(map(is_hold, late))

@@ -12,7 +12,14 @@ import math
 from pathlib import Path
 
 import pytest
-from fake_autopilot import LOITER, OFFBOARD, POSCTL, FakeAutopilot, free_udp_port
+from fake_autopilot import (
+    LOITER,
+    OFFBOARD,
+    POSCTL,
+    PX4_MAX_SETPOINT_GAP_S,
+    FakeAutopilot,
+    free_udp_port,
+)
 
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.flight_log import open_flight_log
@@ -51,7 +58,7 @@ def test_stock_px4_keeps_offboard_despite_late_acks_and_no_load_sensor(
     assert fake.failsafes == 0 and fake.custom_mode == LOITER
     assert [c.command for c in fake.command_log] == [ARM, SET_MODE, SET_MODE]
     arm, hand_back = fake.command_log[0].received_s, fake.command_log[-1].received_s
-    assert fake.max_setpoint_gap_s(arm, hand_back) < 0.2
+    assert fake.max_setpoint_gap_s(arm, hand_back) < PX4_MAX_SETPOINT_GAP_S
     assert len([s for s in fake.setpoints if s.engaged]) >= 80  # ~50 Hz for 2 s
 
 
@@ -110,7 +117,9 @@ def test_takeoff_from_the_ground_fly_and_land(capsys: pytest.CaptureFixture[str]
     assert fake.landed_state == 1 and not fake.armed and fake.failsafes == 0
     assert [s for s in fake.setpoints if s.engaged]  # control ran from the hover
     arm, land = fake.command_log[0].received_s, fake.command_log[-1].received_s
-    assert fake.max_setpoint_gap_s(arm, land) < 0.2  # streamed through take-off and control
+    assert (
+        fake.max_setpoint_gap_s(arm, land) < PX4_MAX_SETPOINT_GAP_S
+    )  # streamed through take-off and control
 
 
 def test_ardupilot_on_the_ground_is_refused(capsys: pytest.CaptureFixture[str]) -> None:

@@ -73,6 +73,11 @@ DEFAULT_TAKEOFF_HEIGHT_M = 2.5  # PX4 MIS_TAKEOFF_ALT
 AUTO_DISARM_S = 2.0  # PX4 COM_DISARM_LAND
 
 
+# PX4 keeps offboard control while setpoints arrive above 2 Hz (a pause of 0.5 s or more loses
+# it): the bound the setpoint-stream tests check (a stricter one would time the machine).
+PX4_MAX_SETPOINT_GAP_S = 0.5
+
+
 @dataclass
 class Setpoint:
     stamp_ms: int
