@@ -70,9 +70,11 @@ def test_garbage_bad_crc_mavlink1_unknown_and_floods_do_not_stop_the_vehicle(
         assert proc.proc.poll() is None
         proc.stop()
         summary = exit_summary(proc.stderr())
-    assert summary["rx_bad"] > 100  # type: ignore[operator]
-    assert summary["rx_mavlink1"] > 10  # type: ignore[operator]
-    assert summary["ignored_messages"]["NAMED_VALUE_FLOAT"] > 100  # type: ignore[index]
+    # Counted and ignored. How many of the 3000 datagrams the kernel delivered depends on how
+    # busy the machine is (a UDP flood overflows the socket buffer), so no count is asserted.
+    assert summary["rx_bad"] > 0  # type: ignore[operator]
+    assert summary["rx_mavlink1"] > 0  # type: ignore[operator]
+    assert summary["ignored_messages"]["NAMED_VALUE_FLOAT"] > 0  # type: ignore[index]
     assert summary["failsafes"] == 0 and summary["handler_errors"] == 0
     assert summary["mode"] == "OFFBOARD"  # still under offboard control at the end
 
