@@ -103,11 +103,14 @@ class MpcWeights:
 
 @dataclass(frozen=True)
 class Airframe:
+    inertia_xx_kg_m2: float  # roll (the 3-D plant); the X-4 is symmetric, = inertia_yy_kg_m2
     inertia_yy_kg_m2: float
+    inertia_zz_kg_m2: float  # yaw (the 3-D plant)
     arm_length_m: float
     rotor_thrust_coeff_n_s2: float
     rotor_speed_min_rad_s: float
     rotor_speed_max_rad_s: float
+    rotor_torque_coeff_n_m_s2: float  # yaw reaction torque k w_i^2 (the 3-D plant)
 
     def __post_init__(self) -> None:
         if self.rotor_speed_min_rad_s >= self.rotor_speed_max_rad_s:
@@ -188,11 +191,14 @@ _RANGES: dict[str, dict[str, tuple[float, float]]] = {
         "swing_weight_growth_per_s": (0.0, 1e3),
     },
     "airframe": {
+        "inertia_xx_kg_m2": (1e-5, 1e3),
         "inertia_yy_kg_m2": (1e-5, 1e3),
+        "inertia_zz_kg_m2": (1e-5, 1e3),
         "arm_length_m": (1e-3, 10.0),
         "rotor_thrust_coeff_n_s2": (1e-9, 1.0),
         "rotor_speed_min_rad_s": (0.0, 1e5),
         "rotor_speed_max_rad_s": (1.0, 1e5),
+        "rotor_torque_coeff_n_m_s2": (0.0, 1.0),
     },
     "inner_loop": {
         "kp": (-1e7, 1e7),
