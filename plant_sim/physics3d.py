@@ -170,8 +170,9 @@ def build_plant3d_functions(params: Params) -> tuple[ca.Function, ca.Function]:
     """CasADi functions of the 3-D plant: one RK4 step (X, ucmd, d) -> X_next and the outputs
     (X, ucmd, d) -> [T, S, w_front, w_rear, w_left, w_right, tau_x, tau_y, tau_z]."""
     model = build_model3d(ModelKind.EXACT, params.physics)
-    assert model.f_force is not None and model.tension_force is not None
     f_force, tension_force = model.f_force, model.tension_force
+    if f_force is None or tension_force is None:  # EXACT always has them
+        raise PhysicsError("the exact 3-D model has no force-input functions")
     af, il = params.airframe, params.inner_loop
     b, k, arm = af.rotor_thrust_coeff_n_s2, af.rotor_torque_coeff_n_m_s2, af.arm_length_m
     j = ca.DM([af.inertia_xx_kg_m2, af.inertia_yy_kg_m2, af.inertia_zz_kg_m2])

@@ -248,6 +248,27 @@ def test_free_swing_conserves_momentum_and_energy(params: Params) -> None:
     assert not np.allclose(samples[-1].q_cable, HANGING)
 
 
+def test_disturbance_forces_change_the_momentum_by_their_impulse(params: Params) -> None:
+    """D3 forces: 1 N West on the vehicle and 0.5 N North on the load for 1 s (level body,
+    hover thrust, no swing damping, which is an external force too): the total momentum grows
+    by the impulse, (0.5, 1.0, 0) N s."""
+    params = params.replace(physics={"swing_damping_per_s": 0.0})
+    ph = params.physics
+    big_m, m, l = ph.vehicle_mass_kg, ph.load_mass_kg, ph.cable_length_m
+    force = np.array([0.0, 1.0, 0.0, 0.5, 0.0, 0.0])
+
+    def disturbance(t_s: float) -> np.ndarray:
+        return force if t_s < 1.0 - 1e-9 else np.zeros(6)
+
+    plant = PlantPhysics3d(params, state3(), disturbance=disturbance)
+    plant.advance(1.5, 0.0, 0.0, 0.0, ph.hover_thrust_n)
+    s = plant.truth().state
+    momentum = big_m * s[3:6] + m * (s[3:6] + l * s[9:12])
+    np.testing.assert_allclose(momentum, [0.5, 1.0, 0.0], atol=1e-9)
+    assert np.all(plant.truth().disturbance == 0.0)
+    assert plant.truth().roll_rad == 0.0  # forces at the CoG do not tilt the body
+
+
 def test_stepping_does_not_depend_on_chunking(params: Params) -> None:
     hover = params.physics.hover_thrust_n
     x0 = state3(q=cable_from_swing(math.radians(30.0), math.radians(120.0)))
