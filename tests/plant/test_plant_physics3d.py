@@ -10,7 +10,7 @@ import pytest
 from plant_sim.errors import PhysicsError
 from plant_sim.physics import PlantPhysics
 from plant_sim.physics3d import I_QUAT, I_RATES, PlantPhysics3d
-from slung_load_model import Params, load_scenario
+from slung_load_model import ConfigError, Params, load_params, load_scenario
 from slung_load_model.frames import model3_to_ned, quaternion_to_attitude3
 from slung_load_model.layout3d import HANGING, cable_from_swing, planar_to_exact, state3
 
@@ -289,3 +289,19 @@ def test_bad_input_raises_physics_error(params: Params) -> None:
         plant.advance(0.1, math.nan, 0.0, 0.0, 40.0)
     with pytest.raises(PhysicsError):
         plant.advance(-1.0, 0.0, 0.0, 0.0, 40.0)
+
+
+def test_airframe_carries_the_x4_inertia_and_rotor_torque(params: Params) -> None:
+    for preset in (params, load_params("tuned")):
+        af = preset.airframe
+        assert (af.inertia_xx_kg_m2, af.inertia_yy_kg_m2, af.inertia_zz_kg_m2) == (
+            0.082,
+            0.082,
+            0.149,
+        )
+        assert af.rotor_torque_coeff_n_m_s2 == 1.0697e-7  # docs/model.md §2.1
+    for key, bad in (("inertia_xx_kg_m2", 0.0), ("inertia_zz_kg_m2", -1.0)):
+        with pytest.raises(ConfigError, match=key):
+            params.replace(airframe={key: bad})
+    with pytest.raises(ConfigError, match="rotor_torque_coeff_n_m_s2"):
+        params.replace(airframe={"rotor_torque_coeff_n_m_s2": -1e-7})
