@@ -16,6 +16,11 @@ call of CasADi's own timing statistics of each NLP function (t_wall_nlp_hess_l: 
 Lagrangian Hessian, nlp_jac_g: the constraint Jacobian, ...) and the rest of the solve, the
 solver's own linear algebra.
 
+The 3-D controllers ("nmpc3d", "mpc3d", with the default solver) run the same way on the 3-D
+EXACT model (--configs3d; three episodes: 60 deg at azimuth 45 deg with the load moving
+sideways, -60 deg toward azimuth 120 deg, 45 deg with a 1 m offset in x and y), their cost
+beside nmpc3d's with IPOPT (uncompiled) on the same episodes; JSON key "configs3d".
+
 Also measured for the default configuration: the first compile (empty cache) and a cached
 start in a fresh process (controller construction + first step, interpreter start excluded).
 """
@@ -36,8 +41,9 @@ from typing import Any
 import numpy as np
 
 from mavlink_bridge.exit_codes import ExitCode
-from offboard.controller_api import Reference, SolveStatus
-from offboard.controllers import CACHE_ENV_VAR, DEFAULT_SOLVER, make_controller
+from offboard.controller_api import Reference, Reference3d, SolveStatus
+from offboard.controllers import CACHE_ENV_VAR, DEFAULT_SOLVER, make_controller, make_controller3d
+from offboard.controllers.ocp3d import input_weights3, weights3
 from slung_load_model import (
     FloatArray,
     ModelError,
@@ -48,6 +54,8 @@ from slung_load_model import (
     rk4_step,
     state,
 )
+from slung_load_model.dynamics3d import build_model3d, project_exact_state
+from slung_load_model.layout3d import cable_from_swing, exact_to_angles, state3
 
 CONFIGS: dict[str, dict[str, Any]] = {
     "fatrop": {"solver": "fatrop"},
@@ -67,6 +75,22 @@ EPISODES: dict[str, FloatArray] = {
     "swing_-60deg": state(phi_rad=math.radians(-60.0)),
     "swing_45deg_offset": state(x_m=1.0, z_m=-0.5, phi_rad=math.radians(45.0)),
 }
+CONFIGS3D: dict[str, tuple[str, dict[str, Any]]] = {
+    "nmpc3d": ("nmpc3d", {}),
+    "mpc3d": ("mpc3d", {}),
+    "nmpc3d_ipopt": ("nmpc3d", {"solver": "ipopt", "compiled": False}),  # the cost reference
+}
+EPISODES3D: dict[str, FloatArray] = {
+    "swing_60deg_az45_sideways": state3(
+        q=cable_from_swing(math.radians(60.0), math.radians(45.0)),
+        qdot_1_s=(-math.sqrt(0.5) / 1.5, math.sqrt(0.5) / 1.5, 0.0),
+    ),
+    "swing_-60deg_az120": state3(q=cable_from_swing(math.radians(-60.0), math.radians(120.0))),
+    "swing_45deg_offset_xy": state3(
+        p_m=(1.0, 1.0, 0.0), q=cable_from_swing(math.radians(45.0), 0.0)
+    ),
+}
+TARGETS3D = {"median_ms": 2.0, "p99_ms": 5.0}  # issue 11
 TARGETS = {
     "median_ms": 0.30,  # issue 13: the acados exact-SQP figure on this machine
     "p99_ms": 1.0,
@@ -131,6 +155,51 @@ def run_config(
             file=log,
             flush=True,
         )
+    t = np.array(times)
+    return ConfigResult(
+        median_ms=float(np.median(t)),
+        p99_ms=float(np.percentile(t, 99)),
+        max_ms=float(t.max()),
+        iterations_median=float(np.median(iters)),
+        iterations_max=int(max(iters)),
+        failures=failures,
+        cost=cost,
+        calls=len(times),
+        build_s=build_s,
+        profile_ms={k: float(np.median(v)) * 1e3 for k, v in parts.items()},
+    )
+
+
+def run_config3d(name: str, params: Params, rate_hz: float, calls: int, log: Any) -> ConfigResult:
+    """As `run_config`, for a 3-D controller on the 3-D EXACT model (reference: hover at the
+    origin; cost: the 3-D OCP's stage cost, `ocp3d.weights3`)."""
+    kind, options = CONFIGS3D[name]
+    t0 = time.perf_counter()
+    ctrl = make_controller3d(kind, params, **options)
+    build_s = time.perf_counter() - t0
+    dt = 1.0 / rate_hz
+    plant = rk4_step(build_model3d(ModelKind.EXACT, params.physics).f, dt, 20)
+    q, r = weights3(params.mpc.q_diag), input_weights3(params.mpc.r_diag)
+    ref = Reference3d.hover_at(params)
+    times, iters, failures, cost = [], [], 0, 0.0
+    parts: dict[str, list[float]] = {}
+    for episode, x0 in EPISODES3D.items():
+        ctrl.reset()
+        x = x0.copy()
+        ctrl.step(-dt, exact_to_angles(x), ref)  # cold start, not counted
+        for i in range(calls):
+            xp = exact_to_angles(x)
+            out = ctrl.step(i * dt, xp, ref)
+            d = out.diagnostics
+            times.append(d.solve_time_s * 1e3)
+            iters.append(d.iterations)
+            _record_profile(ctrl, d.solve_time_s, parts)
+            failures += d.status is not SolveStatus.OK
+            u = out.command.as_array()
+            eu = u - ref.input
+            cost += 0.5 * float(xp @ (q * xp) + eu @ (r * eu)) * dt
+            x = project_exact_state(np.asarray(plant(x, u, np.zeros(6)), dtype=float).ravel())
+        print(f"  {name}: {episode} done", file=log, flush=True)
     t = np.array(times)
     return ConfigResult(
         median_ms=float(np.median(t)),
@@ -240,6 +309,12 @@ def main(argv: list[str] | None = None) -> int:
         help=f"comma-separated subset of {', '.join(CONFIGS)}",
     )
     ap.add_argument(
+        "--configs3d",
+        default="nmpc3d,mpc3d",
+        help=f"comma-separated subset of {', '.join(CONFIGS3D)} ('' for none; "
+        "nmpc3d_ipopt is added as the cost reference)",
+    )
+    ap.add_argument(
         "--params",
         default=None,
         help="parameter file or preset (paper = Table I, the default; tuned)",
@@ -254,6 +329,14 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [n for n in names if n not in CONFIGS]
     if unknown:
         ap.error(f"unknown config(s) {', '.join(unknown)}; choose from {', '.join(CONFIGS)}")
+    names3d = [n.strip() for n in args.configs3d.split(",") if n.strip()]
+    unknown3d = [n for n in names3d if n not in CONFIGS3D]
+    if unknown3d:
+        ap.error(
+            f"unknown 3-D config(s) {', '.join(unknown3d)}; choose from {', '.join(CONFIGS3D)}"
+        )
+    if names3d and "nmpc3d_ipopt" not in names3d:
+        names3d.append("nmpc3d_ipopt")
     if "ipopt" not in names:
         names.append("ipopt")  # ratios need the reference
     if args.calls * len(EPISODES) < 300:
@@ -292,6 +375,22 @@ def main(argv: list[str] | None = None) -> int:
     for name, r in results.items():
         print(_fmt_profile(name, r))
 
+    results3d: dict[str, ConfigResult] = {}
+    for name in names3d:
+        print(f"[{name}] 3-D, options {CONFIGS3D[name]}", file=log, flush=True)
+        results3d[name] = run_config3d(name, params, args.rate_hz, args.calls, log)
+    if results3d:
+        ref3 = results3d["nmpc3d_ipopt"]
+        best3 = min(r.median_ms for r in results3d.values())
+        for r in results3d.values():
+            r.median_ratio_to_ipopt = r.median_ms / ref3.median_ms
+            r.cost_ratio_to_ipopt = r.cost / ref3.cost
+            r.median_ratio_to_best = r.median_ms / best3
+        print("\n3-D config    median_ms   p99_ms   max_ms it_med it_mx fails       cost "
+              "t/best t/ipopt cost/ipopt")  # fmt: skip
+        for name, r in results3d.items():
+            print(_fmt_row(name, r))
+
     compile_info: dict[str, float | bool] = {}
     if not args.no_compile_check and args.params is None:
         compile_info = compile_check(params, log)
@@ -311,6 +410,16 @@ def main(argv: list[str] | None = None) -> int:
     if compile_info:
         checks["first compile <= 20 s"] = compile_info["first_compile_s"] <= 20.0
         checks["cached start <= 1 s"] = compile_info["cached_start_s"] <= 1.0
+    if "nmpc3d" in results3d and "nmpc3d_ipopt" in results3d:
+        d3 = results3d["nmpc3d"]
+        checks[f"nmpc3d median <= {TARGETS3D['median_ms']} ms"] = (
+            d3.median_ms <= TARGETS3D["median_ms"]
+        )
+        checks[f"nmpc3d p99 <= {TARGETS3D['p99_ms']} ms"] = d3.p99_ms <= TARGETS3D["p99_ms"]
+        checks["nmpc3d zero failures"] = d3.failures == 0
+        checks["nmpc3d cost within 1 % of IPOPT"] = (
+            abs(d3.cost_ratio_to_ipopt - 1) <= TARGETS["cost_rel"]
+        )
     print(f"\ntargets for the default configuration ({DEFAULT_CONFIG}):")
     for label, ok in checks.items():
         print(f"  {'MET' if ok else 'NOT MET':8s} {label}")
@@ -322,6 +431,11 @@ def main(argv: list[str] | None = None) -> int:
             "calls_per_episode": args.calls,
             "episodes": list(EPISODES),
             "configs": {n: {**asdict(r), "options": CONFIGS[n]} for n, r in results.items()},
+            "configs3d": {
+                n: {**asdict(r), "controller": CONFIGS3D[n][0], "options": CONFIGS3D[n][1]}
+                for n, r in results3d.items()
+            },
+            "episodes3d": list(EPISODES3D),
             "compile": compile_info,
             "targets_met": checks,
         }

@@ -13,12 +13,11 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import casadi as ca
 
 from .compile_cache import CompileError, cache_dir, cached_library, find_c_compiler
-from .ocp import Ocp
 from .options import PredictiveOptions
 
 _QUIET_QP: dict[str, dict[str, Any]] = {
@@ -33,6 +32,16 @@ _QUIET_QP: dict[str, dict[str, Any]] = {
 _uncompiled_warning_given = False
 
 
+class SolverProblem(Protocol):
+    """What the solvers need of an OCP (the planar `ocp.Ocp` and the 3-D `ocp3d.Ocp3d`)."""
+
+    @property
+    def nlp(self) -> dict[str, ca.SX]: ...
+
+    @property
+    def equality(self) -> list[bool]: ...
+
+
 @dataclass(frozen=True)
 class SolverSpec:
     name: str
@@ -41,7 +50,7 @@ class SolverSpec:
     rti: bool
 
 
-def solver_spec(opts: PredictiveOptions, ocp: Ocp) -> SolverSpec:
+def solver_spec(opts: PredictiveOptions, ocp: SolverProblem) -> SolverSpec:
     common: dict[str, Any] = {"print_time": False, "record_time": True, "error_on_fail": False}
     if opts.solver in ("sqp_qrqp", "sqp_qpoases"):
         qp = "qrqp" if opts.solver == "sqp_qrqp" else "qpoases"
@@ -111,7 +120,7 @@ def _warn_uncompiled(reason: str) -> None:
         )
 
 
-def build_solver(ocp: Ocp, spec: SolverSpec, opts: PredictiveOptions) -> BuiltSolver:
+def build_solver(ocp: SolverProblem, spec: SolverSpec, opts: PredictiveOptions) -> BuiltSolver:
     """The nlpsol for `ocp`: NLP functions from the compiled cache if possible."""
     uncompiled = {**spec.options, "expand": True}
     if not opts.compiled:

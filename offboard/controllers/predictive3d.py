@@ -1,0 +1,253 @@
+"""The 3-D NMPC (`nmpc3d`, SIMPLIFIED prediction) and load-blind MPC (`mpc3d`, NO_LOAD).
+
+The same policy as the planar `PredictiveController`: each step solves the OCP of `ocp3d.py`
+warm-started from the previous plan shifted by the time elapsed since it was computed, with
+the reference sampled at the absolute times of the nodes. The step never raises: on a
+non-finite input, an exception in the solver, non-convergence or a non-finite solution it
+returns the previous plan's input for the current time if the plan still covers it, else the
+saturated 3-D hover LQR (else hover), and counts the failure.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from slung_load_model import FloatArray, ModelKind, Params
+from slung_load_model.dynamics3d import hover_input3
+from slung_load_model.layout3d import NP3
+
+from ..controller_api import (
+    Command3d,
+    ControlOutput3d,
+    Diagnostics,
+    FallbackKind,
+    Reference3d,
+    SolveStatus,
+)
+from .lqr3d import Lqr3dController
+from .ocp3d import Ocp3d, build_ocp3d
+from .options import PredictiveOptions
+from .solvers import BuiltSolver, SolverSpec, build_solver, solver_spec
+
+_RTI_OK_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
+
+
+@dataclass(frozen=True)
+class _Plan:
+    t_s: float
+    w: FloatArray
+    lam_w: FloatArray
+    lam_g: FloatArray
+
+
+class Predictive3dController:
+    def __init__(
+        self, name: str, params: Params, model: ModelKind, options: PredictiveOptions
+    ) -> None:
+        self.name = name
+        self.params = params
+        self.model = model
+        self.options = options
+        self.ocp: Ocp3d = build_ocp3d(model, params)
+        self.spec: SolverSpec = solver_spec(options, self.ocp)
+        self._built: BuiltSolver = build_solver(self.ocp, self.spec, options)
+        self._lqr = Lqr3dController(params)
+        self._hover = np.clip(hover_input3(params.physics), self.ocp.u_min, self.ocp.u_max)
+        self._plan: _Plan | None = None
+        self._failures = 0
+        # (t_s, [roll_cmd, theta_cmd], [roll, theta] estimated then) for the attitude lag
+        self._last_cmd: tuple[float, FloatArray, FloatArray] | None = None
+
+    @property
+    def compiled_library(self) -> Path | None:
+        return self._built.library
+
+    def reset(self) -> None:
+        self._plan = None
+        self._failures = 0
+        self._last_cmd = None
+
+    def step(
+        self,
+        t_s: float,
+        x: FloatArray,
+        ref: Reference3d,
+        attitude: tuple[float, float] | None = None,
+    ) -> ControlOutput3d:
+        t = math.nan
+        att_now = np.zeros(2)
+        yaw = 0.0
+        try:
+            yaw = float(ref.yaw_rad) if math.isfinite(ref.yaw_rad) else 0.0
+            t = float(t_s)
+            att_now = self._attitude_now(t, attitude)
+            xv = np.asarray(x, dtype=float).reshape(NP3)
+            out = self._solve_step(t, xv, ref, att_now)
+        except Exception as exc:  # the last line of defence: a control step never raises
+            out = self._fallback(
+                t, x, ref, SolveStatus.SOLVER_ERROR, 0.0, 0, f"{type(exc).__name__}: {exc}"
+            )
+        c = out.command
+        if self.ocp.attitude_lag and math.isfinite(t) and np.all(np.isfinite(att_now)):
+            self._last_cmd = (t, np.array([c.roll_rad, c.theta_rad]), att_now)
+        return ControlOutput3d(
+            Command3d(c.roll_rad, c.theta_rad, c.thrust_n, yaw), out.diagnostics, out.extra
+        )
+
+    def _attitude_now(self, t_s: float, attitude: tuple[float, float] | None) -> FloatArray:
+        """[roll, theta]: measured if given and finite, else propagated through the lag model
+        from the commands this controller sent (level at the start)."""
+        if attitude is not None:
+            a = np.asarray(attitude, dtype=float).reshape(2)
+            if np.all(np.isfinite(a)):
+                return a
+        if self._last_cmd is None:
+            return np.zeros(2)
+        t0, cmd, a0 = self._last_cmd
+        dt = max(0.0, t_s - t0) if math.isfinite(t_s) else 0.0
+        return cmd + (a0 - cmd) * math.exp(-dt / self.params.mpc.attitude_lag_s)
+
+    def _solve_step(
+        self, t_s: float, x: FloatArray, ref: Reference3d, att_now: FloatArray
+    ) -> ControlOutput3d:
+        ocp = self.ocp
+        refs = ref.at(t_s + ocp.node_times_s) if math.isfinite(t_s) else np.full((1, 6), np.nan)
+        u_ref = np.asarray(ref.input, dtype=float).reshape(3)
+        if not (
+            math.isfinite(t_s)
+            and np.all(np.isfinite(x))
+            and np.all(np.isfinite(refs))
+            and np.all(np.isfinite(u_ref))
+        ):
+            return self._fallback(
+                t_s, x, ref, SolveStatus.NAN, 0.0, 0, "non-finite time, state or reference"
+            )
+        xo = np.concatenate([x, att_now]) if ocp.attitude_lag else x
+        w0, lam_w0, lam_g0 = self._initial_guess(t_s, xo, u_ref)
+        solver = self._built.function
+        try:
+            sol = solver(
+                x0=w0,
+                p=ocp.parameters(xo, refs, u_ref),
+                lbx=ocp.lbw,
+                ubx=ocp.ubw,
+                lbg=ocp.lbg,
+                ubg=ocp.ubg,
+                lam_x0=lam_w0,
+                lam_g0=lam_g0,
+            )
+            stats = solver.stats()
+        except Exception as exc:
+            return self._fallback(
+                t_s, x, ref, SolveStatus.SOLVER_ERROR, 0.0, 0, f"{type(exc).__name__}: {exc}"
+            )
+        solve_time = float(stats.get("t_wall_total", 0.0))
+        iterations = int(stats.get("iter_count", 0))
+        status_text = str(stats.get("return_status", ""))
+        w = np.asarray(sol["x"], dtype=float).ravel()
+        cost = float(sol["f"])
+        if not (np.all(np.isfinite(w)) and math.isfinite(cost)):
+            return self._fallback(
+                t_s, x, ref, SolveStatus.NAN, solve_time, iterations,
+                f"non-finite solution ({status_text})",
+            )  # fmt: skip
+        converged = bool(stats.get("success", False)) or (
+            self.spec.rti and status_text in _RTI_OK_STATUSES
+        )
+        if not converged:
+            return self._fallback(
+                t_s, x, ref, SolveStatus.NOT_CONVERGED, solve_time, iterations, status_text
+            )
+        lam_w = np.asarray(sol["lam_x"], dtype=float).ravel()
+        lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
+        self._plan = _Plan(t_s, w, lam_w, lam_g)
+        states, inputs = ocp.unpack(w)
+        u = np.clip(inputs[0], ocp.u_min, ocp.u_max)
+        diag = Diagnostics(
+            status=SolveStatus.OK,
+            solve_time_s=solve_time,
+            iterations=iterations,
+            failures_total=self._failures,
+            cost=cost,
+            predicted_states=states[:, :NP3],
+            predicted_inputs=inputs,
+            message=status_text,
+        )
+        return ControlOutput3d(Command3d(float(u[0]), float(u[1]), float(u[2])), diag)
+
+    # --- warm start ---------------------------------------------------------------------
+    def _elapsed_s(self, t_s: float) -> float | None:
+        if self._plan is None or not math.isfinite(t_s):
+            return None
+        elapsed = t_s - self._plan.t_s
+        return elapsed if 0.0 <= elapsed < self.ocp.horizon_s - 1e-9 else None
+
+    def _initial_guess(
+        self, t_s: float, x: FloatArray, u_ref: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        ocp = self.ocp
+        n = ocp.horizon_steps
+        elapsed = self._elapsed_s(t_s)
+        if elapsed is None or self._plan is None:
+            states = np.tile(x, (n + 1, 1))
+            inputs = np.tile(np.clip(u_ref, ocp.u_min, ocp.u_max), (n, 1))
+            return ocp.pack(states, inputs), np.zeros(ocp.n_w), np.zeros(ocp.n_g)
+        old_states, old_inputs = ocp.unpack(self._plan.w)
+        nodes_s = ocp.node_times_s
+        tau_s = elapsed + nodes_s
+        states = np.column_stack(
+            [np.interp(tau_s, nodes_s, old_states[:, j]) for j in range(ocp.nx)]
+        )
+        states[0] = x
+        idx = np.array([ocp.interval_at(t) for t in tau_s[:n]])
+        inputs = old_inputs[idx]
+        keep_s = np.abs(nodes_s[None, :] - tau_s[:, None]).argmin(axis=1)
+        keep_u = np.minimum(keep_s[:n], n - 1)
+        lam_states, lam_inputs = ocp.unpack(self._plan.lam_w)
+        lam_w = ocp.pack(lam_states[keep_s], lam_inputs[keep_u])
+        lam_g = ocp.split_g(self._plan.lam_g)[keep_s].ravel()
+        return ocp.pack(states, inputs), lam_w, lam_g
+
+    # --- failure policy -----------------------------------------------------------------
+    def _fallback(
+        self,
+        t_s: float,
+        x: object,
+        ref: Reference3d,
+        status: SolveStatus,
+        solve_time_s: float,
+        iterations: int,
+        message: str,
+    ) -> ControlOutput3d:
+        self._failures += 1
+        u, kind = self._safe_input(t_s, x, ref)
+        diag = Diagnostics(
+            status=status,
+            solve_time_s=solve_time_s,
+            iterations=iterations,
+            fallback=kind,
+            failures_total=self._failures,
+            message=message,
+        )
+        return ControlOutput3d(Command3d(float(u[0]), float(u[1]), float(u[2])), diag)
+
+    def _safe_input(
+        self, t_s: float, x: object, ref: Reference3d
+    ) -> tuple[FloatArray, FallbackKind]:
+        try:
+            elapsed = self._elapsed_s(float(t_s))
+            if elapsed is not None and self._plan is not None:
+                _, inputs = self.ocp.unpack(self._plan.w)
+                u = np.clip(inputs[self.ocp.interval_at(elapsed)], self.ocp.u_min, self.ocp.u_max)
+                if np.all(np.isfinite(u)):
+                    return u, FallbackKind.SHIFTED_PLAN
+            out = self._lqr.step(float(t_s), np.asarray(x, dtype=float), ref)
+            if out.diagnostics.status is SolveStatus.OK:
+                return out.command.as_array(), FallbackKind.LQR
+        except Exception:  # a malformed input leaves only the hover command
+            pass
+        return self._hover.copy(), FallbackKind.HOVER

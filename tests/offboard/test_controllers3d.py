@@ -1,0 +1,306 @@
+"""The 3-D controllers (nmpc3d, mpc3d, lqr3d): the contract, and closed loops in process on
+the 3-D EXACT model (RK4 at 1 ms, each command held over 20 ms = 50 Hz; the controllers see
+the prediction state `layout3d.exact_to_angles` of the plant's state)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from offboard.controller_api import (
+    Command3d,
+    Controller3d,
+    ControlOutput3d,
+    FallbackKind,
+    Reference,
+    Reference3d,
+    SolveStatus,
+)
+from offboard.controllers import (
+    CONTROLLER3D_NAMES,
+    ControllerOptionError,
+    make_controller,
+    make_controller3d,
+)
+from offboard.controllers.ocp3d import input_bounds3
+from slung_load_model import (
+    FloatArray,
+    ModelKind,
+    Params,
+    build_model,
+    compute_metrics,
+    default_params,
+    rk4_step,
+    state,
+)
+from slung_load_model.dynamics3d import build_model3d, hover_input3, project_exact_state
+from slung_load_model.layout3d import (
+    NP3,
+    P3,
+    cable_from_swing,
+    exact_to_angles,
+    planar_to_exact,
+    state3,
+    swing_magnitude_rad,
+)
+from slung_load_model.metrics import settle_time_s
+from slung_load_model.scenario import MetricWindow
+
+pytestmark = pytest.mark.slow  # the first use compiles the 3-D solvers (then cached)
+
+PLANT_STEP_S = 0.001
+CONTROL_PERIOD_S = 0.02
+SUBSTEPS = round(CONTROL_PERIOD_S / PLANT_STEP_S)
+FATROP_TOL = 1e-6  # fatrop's default convergence tolerance in the controllers
+
+
+@pytest.fixture(scope="module")
+def params() -> Params:
+    return default_params()
+
+
+_CONTROLLERS: dict[str, Controller3d] = {}
+
+
+def controller3d(name: str, params: Params, **options: object) -> Controller3d:
+    """One instance per configuration for the module (construction loads compiled code)."""
+    key = name + repr(sorted(options.items()))
+    if key not in _CONTROLLERS:
+        _CONTROLLERS[key] = make_controller3d(name, params, **options)
+    c = _CONTROLLERS[key]
+    c.reset()
+    return c
+
+
+# --- the contract ----------------------------------------------------------------------------
+@pytest.mark.parametrize("name", CONTROLLER3D_NAMES)
+def test_hover_at_hover_gives_the_hover_input(name: str, params: Params) -> None:
+    c = controller3d(name, params)
+    out = c.step(0.0, np.zeros(NP3), Reference3d.hover_at(params, yaw_rad=0.5))
+    assert isinstance(out, ControlOutput3d) and isinstance(out.command, Command3d)
+    assert out.diagnostics.status is SolveStatus.OK
+    # at the optimum the plan stays at the reference: the input is the hover input to the
+    # solver's tolerance (scaled by the thrust's size)
+    np.testing.assert_allclose(
+        out.command.as_array(), hover_input3(params.physics), atol=1e-4 * params.physics.hover_thrust_n
+    )
+    assert out.command.yaw_rad == 0.5  # the held heading is carried through
+
+
+def _bounded(out: ControlOutput3d, params: Params) -> bool:
+    lo, hi = input_bounds3(params)
+    u = out.command.as_array()
+    return bool(np.all(np.isfinite(u)) and np.all(u >= lo - 1e-12) and np.all(u <= hi + 1e-12))
+
+
+@pytest.mark.parametrize("name", CONTROLLER3D_NAMES)
+def test_never_raises_on_non_finite_input_and_counts_it(name: str, params: Params) -> None:
+    c = controller3d(name, params)
+    ref = Reference3d.hover_at(params)
+    bad_x = np.full(NP3, math.nan)
+    out = c.step(0.0, bad_x, ref)
+    assert out.diagnostics.status is not SolveStatus.OK
+    assert out.diagnostics.failures_total == 1
+    assert _bounded(out, params)
+
+    def nan_trajectory(t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return np.full((t.size, 3), math.nan), np.zeros((t.size, 3))
+
+    out = c.step(0.02, np.zeros(NP3), Reference3d(nan_trajectory, hover_input3(params.physics)))
+    assert out.diagnostics.status is not SolveStatus.OK and _bounded(out, params)
+    out = c.step(math.nan, np.zeros(NP3), ref)
+    assert out.diagnostics.status is not SolveStatus.OK and _bounded(out, params)
+    out = c.step(0.04, np.zeros(3), ref)  # wrong shape
+    assert out.diagnostics.status is not SolveStatus.OK and _bounded(out, params)
+    assert out.diagnostics.failures_total == 4
+    c.reset()
+    out = c.step(0.0, np.zeros(NP3), ref)
+    assert out.diagnostics.status is SolveStatus.OK and out.diagnostics.failures_total == 0
+
+
+@pytest.mark.parametrize("name", CONTROLLER3D_NAMES)
+def test_large_errors_give_bounded_inputs(name: str, params: Params) -> None:
+    c = controller3d(name, params)
+    ref = Reference3d.hover_at(params, p_m=(10.0, -10.0, 3.0))
+    x = exact_to_angles(state3(q=cable_from_swing(math.radians(70.0), 2.0), qdot_1_s=(1, 1, 0)))
+    for k in range(3):
+        out = c.step(0.02 * k, x, ref)
+        assert out.diagnostics.status is SolveStatus.OK and _bounded(out, params)
+
+
+def test_nan_after_a_good_plan_falls_back_to_the_shifted_plan(params: Params) -> None:
+    c = controller3d("nmpc3d", params)
+    ref = Reference3d.hover_at(params, p_m=(1.0, 1.0, 0.0))
+    good = c.step(0.0, np.zeros(NP3), ref)
+    assert good.diagnostics.status is SolveStatus.OK
+    out = c.step(0.02, np.full(NP3, math.nan), ref)
+    assert out.diagnostics.fallback is FallbackKind.SHIFTED_PLAN and _bounded(out, params)
+
+
+def test_unknown_names_and_options_are_refused(params: Params) -> None:
+    with pytest.raises(ControllerOptionError):
+        make_controller3d("nmpc", params)
+    with pytest.raises(ControllerOptionError):
+        make_controller3d("lqr3d", params, discrete=True)
+    with pytest.raises(ControllerOptionError):
+        make_controller3d("nmpc3d", params, solver="nope")
+
+
+# --- closed loops on the 3-D EXACT model -------------------------------------------------------
+@dataclass(frozen=True)
+class Flight3d:
+    t_s: FloatArray  # control instants
+    x: FloatArray  # exact state (S3) at each control instant
+    u: FloatArray  # the command sent then
+    ref: FloatArray  # reference position and velocity at each instant (n, 6)
+    solve_time_s: FloatArray
+    failures: int
+
+
+def fly3d(
+    c: Controller3d, params: Params, x0: FloatArray, ref: Reference3d, duration_s: float
+) -> Flight3d:
+    step = rk4_step(build_model3d(ModelKind.EXACT, params.physics).f, PLANT_STEP_S)
+    x = np.asarray(x0, dtype=float)
+    zero_d = np.zeros(6)
+    ts, xs, us, solves = [], [], [], []
+    failures = 0
+    for k in range(round(duration_s / CONTROL_PERIOD_S)):
+        t = k * CONTROL_PERIOD_S
+        out = c.step(t, exact_to_angles(x), ref)
+        failures += out.diagnostics.status is not SolveStatus.OK
+        u = out.command.as_array()
+        ts.append(t), xs.append(x), us.append(u), solves.append(out.diagnostics.solve_time_s)
+        for _ in range(SUBSTEPS):
+            x = np.asarray(step(x, u, zero_d), dtype=float).ravel()
+        x = project_exact_state(x)
+    t_arr = np.array(ts)
+    return Flight3d(t_arr, np.array(xs), np.array(us), ref.at(t_arr), np.array(solves), failures)
+
+
+def swing_deg(f: Flight3d) -> FloatArray:
+    return np.degrees([swing_magnitude_rad(x[6:9]) for x in f.x])
+
+
+def test_in_the_x_z_plane_nmpc3d_flies_the_planar_nmpc(params: Params) -> None:
+    """The damping scenario (75 deg, hold at the origin, metric window 0-6 s) flown by the
+    planar nmpc on the planar EXACT model and by nmpc3d on the 3-D EXACT model from the same
+    state in the plane y = 0: the 3-D flight stays in the plane and its metrics (computed by
+    `compute_metrics` on the x-z projection) are the planar ones within 1 %."""
+    duration_s, window = 6.0, MetricWindow(0.0, 6.0)
+    x0 = state(phi_rad=math.radians(75.0))
+    # planar
+    planar = make_controller("nmpc", params)
+    step2 = rk4_step(build_model(ModelKind.EXACT, params.physics).f, PLANT_STEP_S)
+    x, xs2, th2 = x0.copy(), [], []
+    ref2 = Reference.hover_at(params)
+    for k in range(round(duration_s / CONTROL_PERIOD_S)):
+        out = planar.step(k * CONTROL_PERIOD_S, x, ref2)
+        u = out.command.as_array()
+        xs2.append(x), th2.append(u[0])
+        for _ in range(SUBSTEPS):
+            x = np.asarray(step2(x, u, np.zeros(3)), dtype=float).ravel()
+    # 3-D
+    f3 = fly3d(
+        controller3d("nmpc3d", params), params, planar_to_exact(x0), Reference3d.hover_at(params),
+        duration_s,
+    )  # fmt: skip
+    assert f3.failures == 0
+    assert np.max(np.abs(f3.x[:, 1])) < 1e-9 and np.max(np.abs(f3.u[:, 0])) < 1e-9
+    p3 = np.array([exact_to_angles(x) for x in f3.x])
+    planar_of_3d = p3[:, [P3.X, P3.Z, P3.VX, P3.VZ, P3.PHI_X, P3.OMEGA_X]]
+    t = f3.t_s
+    m2 = compute_metrics(t, np.array(xs2), np.array(th2), np.zeros(t.size), window)
+    m3 = compute_metrics(t, planar_of_3d, f3.u[:, 1], np.zeros(t.size), window)
+    print("\nplanar nmpc:", m2.as_dict(), "\nnmpc3d in the plane:", m3.as_dict())
+    for key in ("rms_x_m", "rms_phi_dev_deg", "rms_theta_deg", "max_abs_phi_deg", "ce_deg_s"):
+        a, b = getattr(m2, key), getattr(m3, key)
+        assert b == pytest.approx(a, rel=0.01, abs=1e-6), key
+    assert m2.settle_5deg_s is not None and m3.settle_5deg_s is not None
+    assert m3.settle_5deg_s == pytest.approx(m2.settle_5deg_s, rel=0.01, abs=CONTROL_PERIOD_S)
+
+
+def damping_3d_start() -> FloatArray:
+    """60 deg from hanging toward azimuth 45 deg (North-West), the load moving sideways
+    (across that plane) at 1 m/s: an elliptical, not planar, swing."""
+    q = cable_from_swing(math.radians(60.0), math.radians(45.0))
+    across = np.array([-math.sin(math.radians(45.0)), math.cos(math.radians(45.0)), 0.0])
+    return state3(q=q, qdot_1_s=across * (1.0 / default_params().physics.cable_length_m))
+
+
+@pytest.mark.parametrize("name", ["nmpc3d", "mpc3d"])
+def test_damping_3d_swing_is_damped(name: str, params: Params) -> None:
+    f = fly3d(
+        controller3d(name, params), params, damping_3d_start(), Reference3d.hover_at(params),
+        15.0,
+    )  # fmt: skip
+    swing = swing_deg(f)
+    settle = settle_time_s(f.t_s, swing, 0.0, 5.0)
+    print(
+        f"\n{name} damping_3d: swing under 5 deg for good after {settle} s; "
+        f"failures {f.failures}; solve median {1e3 * np.median(f.solve_time_s):.2f} ms, "
+        f"p99 {1e3 * np.percentile(f.solve_time_s, 99):.2f} ms"
+    )
+    if name == "nmpc3d":
+        assert f.failures == 0
+        assert settle is not None  # damped under 5 deg within the flight, and stays so
+    assert np.max(np.abs(f.x[-1, :3])) < 1.0  # back near the held position
+
+
+def lemniscate(
+    half_width_m: float, period_s: float
+) -> Callable[[FloatArray], tuple[FloatArray, FloatArray]]:
+    """Gerono's lemniscate x = a sin(w t), y = (a / 2) sin(2 w t), at constant height."""
+    w = 2.0 * math.pi / period_s
+
+    def trajectory(t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        p = np.column_stack(
+            [half_width_m * np.sin(w * t), 0.5 * half_width_m * np.sin(2 * w * t), 0 * t]
+        )
+        v = np.column_stack(
+            [half_width_m * w * np.cos(w * t), half_width_m * w * np.cos(2 * w * t), 0 * t]
+        )
+        return p, v
+
+    return trajectory
+
+
+@pytest.mark.parametrize("name", ["nmpc3d", "mpc3d"])
+def test_lemniscate_is_tracked(name: str, params: Params) -> None:
+    period_s = 15.0
+    ref = Reference3d(lemniscate(3.0, period_s), hover_input3(params.physics))
+    f = fly3d(controller3d(name, params), params, state3(), ref, 2 * period_s)
+    second = f.t_s >= period_s - 1e-9
+    e_xy = np.linalg.norm(f.x[second, :2] - f.ref[second, :2], axis=1)
+    rms_xy = float(np.sqrt(np.mean(e_xy**2)))
+    max_swing = float(np.max(swing_deg(f)[second]))
+    print(
+        f"\n{name} lemniscate, second period: rms_xy {rms_xy:.3f} m, max swing {max_swing:.2f} deg"
+    )
+    assert f.failures == 0 or name == "mpc3d"
+    # tracked, not chased: the error stays a small part of the 3 m half-width
+    assert rms_xy < 0.3
+
+
+def test_nmpc3d_cost_equals_ipopts(params: Params) -> None:
+    """Cold solves of the same problems by fatrop (compiled) and IPOPT: equal optimal costs
+    within the solvers' tolerance (relative 1e-4: both stop at 1e-6 or tighter in the scaled
+    KKT residual, the cost is flat at the optimum)."""
+    fat = controller3d("nmpc3d", params)
+    ipo = controller3d("nmpc3d", params, solver="ipopt", compiled=False)
+    lem = Reference3d(lemniscate(3.0, 15.0), hover_input3(params.physics))
+    problems = [
+        (0.0, exact_to_angles(damping_3d_start()), Reference3d.hover_at(params)),
+        (0.0, np.zeros(NP3), Reference3d.hover_at(params, p_m=(2.0, -2.0, 0.5))),
+        (3.0, np.zeros(NP3), lem),
+    ]
+    for t, x, ref in problems:
+        fat.reset(), ipo.reset()
+        a, b = fat.step(t, x, ref), ipo.step(t, x, ref)
+        assert a.diagnostics.status is SolveStatus.OK and b.diagnostics.status is SolveStatus.OK
+        print(f"\ncost fatrop {a.diagnostics.cost:.8g} ipopt {b.diagnostics.cost:.8g}")
+        assert a.diagnostics.cost == pytest.approx(b.diagnostics.cost, rel=1e-4)
