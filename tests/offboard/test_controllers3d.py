@@ -55,7 +55,6 @@ pytestmark = pytest.mark.slow  # the first use compiles the 3-D solvers (then ca
 PLANT_STEP_S = 0.001
 CONTROL_PERIOD_S = 0.02
 SUBSTEPS = round(CONTROL_PERIOD_S / PLANT_STEP_S)
-FATROP_TOL = 1e-6  # fatrop's default convergence tolerance in the controllers
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +85,9 @@ def test_hover_at_hover_gives_the_hover_input(name: str, params: Params) -> None
     # at the optimum the plan stays at the reference: the input is the hover input to the
     # solver's tolerance (scaled by the thrust's size)
     np.testing.assert_allclose(
-        out.command.as_array(), hover_input3(params.physics), atol=1e-4 * params.physics.hover_thrust_n
+        out.command.as_array(),
+        hover_input3(params.physics),
+        atol=1e-4 * params.physics.hover_thrust_n,
     )
     assert out.command.yaw_rad == 0.5  # the held heading is carried through
 

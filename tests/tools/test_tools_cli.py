@@ -79,3 +79,10 @@ def test_bench_solver_writes_the_documented_json(tmp_path: Path) -> None:
     assert data["configs"]["fatrop"]["cost"] == pytest.approx(
         data["configs"]["ipopt"]["cost"], rel=1e-3
     )
+    # the 3-D problems beside the planar ones, nmpc3d on IPOPT as their cost reference
+    for name in ("nmpc3d", "mpc3d", "nmpc3d_ipopt"):
+        cfg = data["configs3d"][name]
+        assert cfg["failures"] == 0 and cfg["median_ms"] > 0, name
+    assert data["configs3d"]["nmpc3d"]["cost"] == pytest.approx(
+        data["configs3d"]["nmpc3d_ipopt"]["cost"], rel=1e-3
+    )
