@@ -123,11 +123,16 @@ def test_conventions_nose_down_goes_north_and_thrust_above_hover_climbs(tmp_path
 
 def _answer_bundles(c: object, n_steps: int, timeout_s: float = 30.0) -> list[object]:
     """Answer each state bundle with a hover setpoint echoing its stamp; return the LOAD
-    vectors received (in order), n_steps + 1 of them (the first is t = 0)."""
+    vectors received (in order), n_steps + 1 of them (the first is t = 0).
+
+    A bundle the plant re-sends (same stamp: our answer was late or lost, as happens on a
+    busy machine; docs/faults.md) is answered again but not counted twice."""
     loads: list[object] = []
-    for _ in range(n_steps + 1):
+    while len(loads) < n_steps + 1:
         v = c.wait_for("DEBUG_VECT", timeout_s=timeout_s)  # type: ignore[attr-defined]
-        loads.append(v)
+        repeat = bool(loads) and v.time_usec == loads[-1].time_usec  # type: ignore[attr-defined]
+        if not repeat:
+            loads.append(v)
         if len(loads) <= n_steps:
             c.setpoint(0.0, 0.5, int(v.time_usec // 1000))  # type: ignore[attr-defined]
     return loads
