@@ -29,6 +29,7 @@ from .lqr import LqrController
 from .ocp import Ocp, build_ocp
 from .options import PredictiveOptions
 from .solvers import BuiltSolver, SolverSpec, build_solver, solver_spec
+from .warm_start import shift_plan
 
 # sqpmethod's status when it stops at max_iter: the expected outcome of one RTI step.
 _RTI_OK_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
@@ -194,20 +195,9 @@ class PredictiveController:
             return ocp.pack(states, inputs), np.zeros(ocp.n_w), np.zeros(ocp.n_g)
         old_states, old_inputs = ocp.unpack(self._plan.w)
         old_slacks = ocp.unpack_slacks(self._plan.w)
-        # Sample the old plan at the new nodes' times (held at its end): states linearly,
-        # inputs and slacks piecewise constant as they are applied.
-        nodes_s = ocp.node_times_s
-        tau_s = elapsed + nodes_s
-        states = np.column_stack(
-            [np.interp(tau_s, nodes_s, old_states[:, j]) for j in range(ocp.nx)]
-        )
-        states[0] = x
-        idx = np.array([ocp.interval_at(t) for t in tau_s[:n]])
-        inputs, slacks = old_inputs[idx], old_slacks[idx]
-        # Multipliers: each new node takes those of the old node nearest in time (on a
-        # uniform grid, the shift by the whole number of steps elapsed).
-        keep_s = np.abs(nodes_s[None, :] - tau_s[:, None]).argmin(axis=1)
-        keep_u = np.minimum(keep_s[:n], n - 1)
+        shift = shift_plan(old_states, ocp.node_times_s, elapsed, ocp.interval_at, x)
+        states, keep_s, keep_u = shift.states, shift.keep_node, shift.keep_interval
+        inputs, slacks = old_inputs[shift.interval], old_slacks[shift.interval]  # as applied
         lam_states, lam_inputs = ocp.unpack(self._plan.lam_w)
         lam_slacks = ocp.unpack_slacks(self._plan.lam_w)
         lam_defining, lam_path = ocp.split_g(self._plan.lam_g)

@@ -32,6 +32,7 @@ from .lqr3d import Lqr3dController
 from .ocp3d import Ocp3d, build_ocp3d
 from .options import PredictiveOptions
 from .solvers import BuiltSolver, SolverSpec, build_solver, solver_spec
+from .warm_start import shift_plan
 
 _RTI_OK_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
 
@@ -197,16 +198,9 @@ class Predictive3dController:
             inputs = np.tile(np.clip(u_ref, ocp.u_min, ocp.u_max), (n, 1))
             return ocp.pack(states, inputs), np.zeros(ocp.n_w), np.zeros(ocp.n_g)
         old_states, old_inputs = ocp.unpack(self._plan.w)
-        nodes_s = ocp.node_times_s
-        tau_s = elapsed + nodes_s
-        states = np.column_stack(
-            [np.interp(tau_s, nodes_s, old_states[:, j]) for j in range(ocp.nx)]
-        )
-        states[0] = x
-        idx = np.array([ocp.interval_at(t) for t in tau_s[:n]])
-        inputs = old_inputs[idx]
-        keep_s = np.abs(nodes_s[None, :] - tau_s[:, None]).argmin(axis=1)
-        keep_u = np.minimum(keep_s[:n], n - 1)
+        shift = shift_plan(old_states, ocp.node_times_s, elapsed, ocp.interval_at, x)
+        states, keep_s, keep_u = shift.states, shift.keep_node, shift.keep_interval
+        inputs = old_inputs[shift.interval]
         lam_states, lam_inputs = ocp.unpack(self._plan.lam_w)
         lam_w = ocp.pack(lam_states[keep_s], lam_inputs[keep_u])
         lam_g = ocp.split_g(self._plan.lam_g)[keep_s].ravel()
