@@ -67,6 +67,19 @@ class Diagnostics:
     message: str = ""
 
 
+def direct_diagnostics(status: SolveStatus, failures_total: int, message: str) -> Diagnostics:
+    """Diagnostics of a controller without a solver (the LQRs): on a failure, the hover
+    command was given."""
+    return Diagnostics(
+        status=status,
+        solve_time_s=0.0,
+        iterations=0,
+        fallback=FallbackKind.NONE if status is SolveStatus.OK else FallbackKind.HOVER,
+        failures_total=failures_total,
+        message=message,
+    )
+
+
 @dataclass(frozen=True)
 class ControlOutput:
     command: Command

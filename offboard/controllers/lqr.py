@@ -22,10 +22,9 @@ from slung_load_model import (
 from ..controller_api import (
     Command,
     ControlOutput,
-    Diagnostics,
-    FallbackKind,
     Reference,
     SolveStatus,
+    direct_diagnostics,
 )
 from .options import LqrOptions
 
@@ -98,14 +97,7 @@ class LqrController:
             status, message = SolveStatus.SOLVER_ERROR, f"{type(exc).__name__}: {exc}"
         if status is not SolveStatus.OK:
             self._failures += 1
-        diag = Diagnostics(
-            status=status,
-            solve_time_s=0.0,
-            iterations=0,
-            fallback=FallbackKind.NONE if status is SolveStatus.OK else FallbackKind.HOVER,
-            failures_total=self._failures,
-            message=message,
-        )
+        diag = direct_diagnostics(status, self._failures, message)
         return ControlOutput(Command(float(u[0]), float(u[1])), diag)
 
     def reset(self) -> None:

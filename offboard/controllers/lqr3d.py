@@ -17,10 +17,9 @@ from slung_load_model.layout3d import ND3, NP3
 from ..controller_api import (
     Command3d,
     ControlOutput3d,
-    Diagnostics,
-    FallbackKind,
     Reference3d,
     SolveStatus,
+    direct_diagnostics,
 )
 from .ocp3d import input_bounds3, input_weights3, weights3
 
@@ -90,14 +89,7 @@ class Lqr3dController:
             status, message = SolveStatus.SOLVER_ERROR, f"{type(exc).__name__}: {exc}"
         if status is not SolveStatus.OK:
             self._failures += 1
-        diag = Diagnostics(
-            status=status,
-            solve_time_s=0.0,
-            iterations=0,
-            fallback=FallbackKind.NONE if status is SolveStatus.OK else FallbackKind.HOVER,
-            failures_total=self._failures,
-            message=message,
-        )
+        diag = direct_diagnostics(status, self._failures, message)
         return ControlOutput3d(Command3d(float(u[0]), float(u[1]), float(u[2]), yaw), diag)
 
     def reset(self) -> None:
