@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from slung_load_model import FloatArray, ModelKind, Params, Scenario, build_model
+from slung_load_model import FloatArray, ModelKind, Params, Scenario, build_model, rk4_step
 from slung_load_model.frames import theta_to_quaternion
 from slung_load_model.layout import ND, NX
 
@@ -187,12 +187,8 @@ def build_plant_functions(
             n_f * (d_in - xs[I_FILTER]),
         )
 
-    h = 1.0 / il.physics_rate_hz
-    k1 = ode(xp, ucmd, d)
-    k2 = ode(xp + h / 2 * k1, ucmd, d)
-    k3 = ode(xp + h / 2 * k2, ucmd, d)
-    k4 = ode(xp + h * k3, ucmd, d)
-    x_next = xp + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    ode_fn = ca.Function("plant_ode", [xp, ucmd, d], [ode(xp, ucmd, d)])
+    x_next = rk4_step(ode_fn, 1.0 / il.physics_rate_hz)(xp, ucmd, d)  # the model's RK4
     step = ca.Function("plant_step", [xp, ucmd, d], [x_next], ["xp", "ucmd", "d"], ["xp_next"])
 
     front, rear, side, _, _ = rotors(xp, ucmd)

@@ -60,7 +60,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from slung_load_model import FloatArray, ModelKind, Params
+from slung_load_model import FloatArray, ModelKind, Params, rk4_step
 from slung_load_model.dynamics3d import build_model3d
 from slung_load_model.frames import attitude3_to_quaternion
 from slung_load_model.layout3d import ND3, NX3, S3
@@ -250,12 +250,8 @@ def build_plant3d_functions(params: Params) -> tuple[ca.Function, ca.Function]:
             n_f * (din_theta - xs[I_PITCH_FILT]),
         )
 
-    h = 1.0 / il.physics_rate_hz
-    k1 = ode(xp, ucmd, d)
-    k2 = ode(xp + h / 2 * k1, ucmd, d)
-    k3 = ode(xp + h / 2 * k2, ucmd, d)
-    k4 = ode(xp + h * k3, ucmd, d)
-    x_next = xp + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    ode_fn = ca.Function("plant3d_ode", [xp, ucmd, d], [ode(xp, ucmd, d)])
+    x_next = rk4_step(ode_fn, 1.0 / il.physics_rate_hz)(xp, ucmd, d)  # the model's RK4
     quat_next = x_next[I_QUAT : I_QUAT + 4]
     x_next = ca.vertcat(
         x_next[:I_QUAT], quat_next / ca.norm_2(quat_next), x_next[I_QUAT + 4 :]
