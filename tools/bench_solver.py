@@ -117,6 +117,30 @@ class ConfigResult:
     cost_ratio_to_ipopt: float = math.nan
     median_ratio_to_best: float = math.nan
 
+    @staticmethod
+    def of(
+        times_ms: list[float],
+        iterations: list[int],
+        failures: int,
+        cost: float,
+        build_s: float,
+        parts: dict[str, list[float]],
+    ) -> ConfigResult:
+        """The figures of one configuration's solves (times in ms, profile parts in s)."""
+        t = np.array(times_ms)
+        return ConfigResult(
+            median_ms=float(np.median(t)),
+            p99_ms=float(np.percentile(t, 99)),
+            max_ms=float(t.max()),
+            iterations_median=float(np.median(iterations)),
+            iterations_max=int(max(iterations)),
+            failures=failures,
+            cost=cost,
+            calls=len(times_ms),
+            build_s=build_s,
+            profile_ms={k: float(np.median(v)) * 1e3 for k, v in parts.items()},
+        )
+
 
 def stage_cost(params: Params, x: FloatArray, u: FloatArray, ref: Reference) -> float:
     q, r = np.array(params.mpc.q_diag), np.array(params.mpc.r_diag)
@@ -155,19 +179,7 @@ def run_config(
             file=log,
             flush=True,
         )
-    t = np.array(times)
-    return ConfigResult(
-        median_ms=float(np.median(t)),
-        p99_ms=float(np.percentile(t, 99)),
-        max_ms=float(t.max()),
-        iterations_median=float(np.median(iters)),
-        iterations_max=int(max(iters)),
-        failures=failures,
-        cost=cost,
-        calls=len(times),
-        build_s=build_s,
-        profile_ms={k: float(np.median(v)) * 1e3 for k, v in parts.items()},
-    )
+    return ConfigResult.of(times, iters, failures, cost, build_s, parts)
 
 
 def run_config3d(name: str, params: Params, rate_hz: float, calls: int, log: Any) -> ConfigResult:
@@ -200,19 +212,7 @@ def run_config3d(name: str, params: Params, rate_hz: float, calls: int, log: Any
             cost += 0.5 * float(xp @ (q * xp) + eu @ (r * eu)) * dt
             x = project_exact_state(np.asarray(plant(x, u, np.zeros(6)), dtype=float).ravel())
         print(f"  {name}: {episode} done", file=log, flush=True)
-    t = np.array(times)
-    return ConfigResult(
-        median_ms=float(np.median(t)),
-        p99_ms=float(np.percentile(t, 99)),
-        max_ms=float(t.max()),
-        iterations_median=float(np.median(iters)),
-        iterations_max=int(max(iters)),
-        failures=failures,
-        cost=cost,
-        calls=len(times),
-        build_s=build_s,
-        profile_ms={k: float(np.median(v)) * 1e3 for k, v in parts.items()},
-    )
+    return ConfigResult.of(times, iters, failures, cost, build_s, parts)
 
 
 def _record_profile(ctrl: Any, total_s: float, parts: dict[str, list[float]]) -> None:
