@@ -12,9 +12,15 @@ constraints: x_0 - p_x0 = 0, then x_{k+1} - F_k(x_k, u_k) = 0 (RK4 over interval
 (|roll|, |theta| <= pitch_limit_rad; thrust as the planar bounds) live in lbw/ubw.
 
 Parameters p = [x_0 (nx), r_0, ..., r_N (6 each: position and velocity of the reference at each
-node), u_ref (3)]: the reference varies over the horizon, so a trajectory is tracked (the plan
-knows where the reference will be), not chased point by point. The swing angles and rates are
-referenced to zero (hanging).
+node), u_ref (3), d (6, layout `D3`)]: the reference varies over the horizon, so a trajectory is
+tracked (the plan knows where the reference will be), not chased point by point. d is the
+external force on the vehicle and on the load (model frame, held over the horizon; zeros: no
+disturbance), the hook of offset-free control: a force the plan knows of is compensated, not
+left as a steady offset. The swing rates are referenced to zero and the swing angles to the
+direction the load hangs in under d (hanging straight down for d = 0): a steady force on the
+load deflects it for good, and a plan that fought that would trade position for nothing. The
+load-blind model (NO_LOAD) lumps the load into the vehicle, so there a force on the load acts
+on the lump: the plan sees d_vehicle + d_load on the vehicle.
 
 Cost as the planar one, 1/2 sum_k w_k [e_k' Q e_k + (u_k - u*)' R (u_k - u*)] + 1/2 e_N' P e_N,
 e_k = x_k - [r_k, 0, 0, 0, 0], w_k = dt_k / step_s. The weights reuse the planar diagonals per
@@ -37,6 +43,7 @@ from slung_load_model.dynamics3d import build_model3d
 from slung_load_model.layout3d import ND3, NP3, NU3, P3, U3
 
 from .ocp import interval_substeps
+from .stagewise import StageLayout, stagewise_derivatives
 
 NREF3 = 6  # reference per node: position (3) and velocity (3)
 
@@ -80,6 +87,17 @@ class Ocp3d:
         return len(self.steps_s)
 
     @property
+    def layout(self) -> StageLayout:
+        """Where x_0 and d sit in p (for the stage-wise derivatives)."""
+        d_start = self.nx + NREF3 * (self.horizon_steps + 1) + NU3
+        return StageLayout(self.nx, NU3, (0, self.nx), (d_start, d_start + ND3))
+
+    def derivatives(self) -> dict[str, ca.Function]:
+        """The NLP's constraint Jacobian and Lagrangian Hessian built stage by stage
+        (`stagewise.py`): CasADi's derivatives, evaluated several times faster."""
+        return stagewise_derivatives(self.nlp, self.step_functions, self.layout)
+
+    @property
     def node_times_s(self) -> FloatArray:
         return np.concatenate([[0.0], np.cumsum(self.steps_s)])
 
@@ -107,10 +125,18 @@ class Ocp3d:
     def attitude_lag(self) -> bool:
         return self.nx > NP3
 
-    def parameters(self, x0: FloatArray, ref_nodes: FloatArray, u_ref: FloatArray) -> FloatArray:
-        """x0 (nx), the reference at each node ((N + 1, 6): position, velocity), u_ref (3)."""
+    def parameters(
+        self,
+        x0: FloatArray,
+        ref_nodes: FloatArray,
+        u_ref: FloatArray,
+        disturbance: FloatArray | None = None,
+    ) -> FloatArray:
+        """x0 (nx), the reference at each node ((N + 1, 6): position, velocity), u_ref (3),
+        the disturbance (6, `D3`; None = zeros)."""
         refs = np.asarray(ref_nodes, dtype=float).reshape(self.horizon_steps + 1, NREF3)
-        return np.concatenate([x0, refs.ravel(), u_ref]).astype(float)
+        d = np.zeros(ND3) if disturbance is None else np.asarray(disturbance, dtype=float)
+        return np.concatenate([x0, refs.ravel(), u_ref, d.reshape(ND3)]).astype(float)
 
     def interval_at(self, t_s: float) -> int:
         k = int(np.searchsorted(self.node_times_s, t_s + 1e-9, side="right")) - 1
@@ -137,6 +163,7 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
     steps_s = mpc.steps_s
     n = len(steps_s)
     model = build_model3d(kind, params.physics)
+    f = _lumped(model.f) if kind is ModelKind.NO_LOAD else model.f
     tau = mpc.attitude_lag_s
     nx = NP3 + 2 if tau > 0 else NP3
     functions: dict[float, ca.Function] = {}
@@ -144,9 +171,7 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
         if dt not in functions:
             sub = interval_substeps(dt, mpc.step_s, mpc.rk4_substeps)
             functions[dt] = (
-                _rk4_with_attitude_lag3(model.f, tau, dt, sub)
-                if tau > 0
-                else rk4_step(model.f, dt, sub)
+                _rk4_with_attitude_lag3(f, tau, dt, sub) if tau > 0 else rk4_step(f, dt, sub)
             )
     step_functions = tuple(functions[dt] for dt in steps_s)
     node_s = np.concatenate([[0.0], np.cumsum(steps_s)])
@@ -161,17 +186,19 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
     r = ca.diag(ca.DM(input_weights3(mpc.r_diag)))
     p_term = q_at(float(node_s[-1]), mpc.p_diag)
 
-    p = ca.SX.sym("p", nx + NREF3 * (n + 1) + NU3)
+    n_ref = nx + NREF3 * (n + 1)
+    p = ca.SX.sym("p", n_ref + NU3 + ND3)
     x0 = p[:nx]
     refs = [p[nx + NREF3 * k : nx + NREF3 * (k + 1)] for k in range(n + 1)]
-    u_ref = p[nx + NREF3 * (n + 1) :]
+    u_ref = p[n_ref : n_ref + NU3]
+    d = p[n_ref + NU3 :]
     xs = [ca.SX.sym(f"x_{k}", nx) for k in range(n + 1)]
     us = [ca.SX.sym(f"u_{k}", NU3) for k in range(n)]
-    no_disturbance = ca.DM.zeros(ND3)
-    zeros_swing = ca.DM.zeros(4)
+    load_force = ca.DM.zeros(3) if kind is ModelKind.NO_LOAD else d[3:]
+    swing_ref = ca.vertcat(hanging_angles_sx(load_force, params), ca.DM.zeros(2))
 
     def error(k: int) -> ca.SX:
-        return xs[k][:NP3] - ca.vertcat(refs[k], zeros_swing)
+        return xs[k][:NP3] - ca.vertcat(refs[k], swing_ref)
 
     w: list[ca.SX] = []
     g: list[ca.SX] = [xs[0] - x0]
@@ -184,7 +211,7 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
             r, eu, eu
         )
         cost += stage_cost if weight == 1.0 else weight * stage_cost
-        g.append(xs[k + 1] - step_functions[k](xs[k], us[k], no_disturbance))
+        g.append(xs[k + 1] - step_functions[k](xs[k], us[k], d))
     w.append(xs[n])
     ex = error(n)
     cost += 0.5 * ca.bilin(p_term, ex, ex)
@@ -208,6 +235,26 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
         u_min,
         u_max,
     )
+
+
+def _lumped(f: ca.Function) -> ca.Function:
+    """The load-blind model driven by D3: the force on the load acts on the lump."""
+    x, u, d = ca.SX.sym("x", NP3), ca.SX.sym("u", NU3), ca.SX.sym("d", ND3)
+    on_lump = ca.vertcat(d[:3] + d[3:], ca.DM.zeros(3))
+    return ca.Function("f3_no_load_lumped", [x, u, d], [f(x, u, on_lump)])
+
+
+def hanging_angles_sx(load_force_n: ca.SX, params: Params) -> ca.SX:
+    """(phi_x, phi_y) of the cable at rest under gravity and a steady force on the load: the
+    load hangs along F_L - m g e_z (`layout3d`'s swing-angle map inverted). Zero for F_L = 0
+    (exactly: the error terms then read as with a fixed zero reference). A massless load
+    hangs straight."""
+    m = params.physics.load_mass_kg
+    if m <= 0.0:
+        return ca.DM.zeros(2)
+    pull = load_force_n - ca.DM([0.0, 0.0, m * params.physics.gravity_m_s2])
+    q = pull / ca.norm_2(pull)
+    return ca.vertcat(ca.atan2(q[0], -q[2]), ca.asin(q[1]))
 
 
 def _rk4_with_attitude_lag3(f: ca.Function, tau_s: float, dt: float, substeps: int) -> ca.Function:

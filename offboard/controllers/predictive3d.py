@@ -55,7 +55,9 @@ class Predictive3dController:
         self.options = options
         self.ocp: Ocp3d = build_ocp3d(model, params)
         self.spec: SolverSpec = solver_spec(options, self.ocp)
-        self._built: BuiltSolver = build_solver(self.ocp, self.spec, options)
+        # fatrop gets the stage-wise derivatives (the same numbers, several times faster)
+        derivatives = self.ocp.derivatives() if self.spec.plugin == "fatrop" else None
+        self._built: BuiltSolver = build_solver(self.ocp, self.spec, options, derivatives)
         self._lqr = Lqr3dController(params)
         self._hover = np.clip(hover_input3(params.physics), self.ocp.u_min, self.ocp.u_max)
         self._plan: _Plan | None = None

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -120,9 +121,20 @@ def _warn_uncompiled(reason: str) -> None:
         )
 
 
-def build_solver(ocp: SolverProblem, spec: SolverSpec, opts: PredictiveOptions) -> BuiltSolver:
-    """The nlpsol for `ocp`: NLP functions from the compiled cache if possible."""
-    uncompiled = {**spec.options, "expand": True}
+def build_solver(
+    ocp: SolverProblem,
+    spec: SolverSpec,
+    opts: PredictiveOptions,
+    derivatives: Mapping[str, ca.Function] | None = None,
+) -> BuiltSolver:
+    """The nlpsol for `ocp`: NLP functions from the compiled cache if possible.
+
+    `derivatives`: NLP functions to use instead of CasADi's own, by the name the plugin looks
+    them up under (e.g. `stagewise.stagewise_derivatives`' `nlp_jac_g` and `nlp_hess_l`, which
+    have fatrop's signatures); they are compiled into the library like the others.
+    """
+    extra = dict(derivatives or {})
+    uncompiled = {**spec.options, "expand": True, **({"cache": extra} if extra else {})}
     if not opts.compiled:
         return BuiltSolver(ca.nlpsol("mpc", spec.plugin, ocp.nlp, uncompiled), None, False)
     compiler = find_c_compiler()
@@ -134,6 +146,8 @@ def build_solver(ocp: SolverProblem, spec: SolverSpec, opts: PredictiveOptions) 
     # sqp_qrqp, sqp_qpoases and RTI share one library.
     problem = ca.Function("nlp", [ocp.nlp["x"], ocp.nlp["p"]], [ocp.nlp["f"], ocp.nlp["g"]])
     material = problem.serialize().encode() + spec.plugin.encode()
+    for name in sorted(extra):
+        material += name.encode() + extra[name].serialize().encode()
 
     def write_sources(build_dir: Path) -> list[Path]:
         # The functions nlpsol looks up by name when loading a library: its oracle ("nlp")
