@@ -195,7 +195,12 @@ class Controller3d(Protocol):
 
     `attitude` is the measured (roll, theta) [rad] in the heading frame, used by controllers
     whose prediction models the attitude loop; without it they estimate it from their own
-    commands. `step()` never raises.
+    commands. `disturbance` is the external force on the vehicle and on the load (6 numbers,
+    layout `slung_load_model.layout3d.D3`, heading frame like the state) held over the
+    prediction, e.g. an estimator's wind: given the true force, a controller leaves no steady
+    offset (offset-free control). None, or a vector that is not 6 finite numbers, means no
+    disturbance (an estimator that has lost its way does not take the controller with it).
+    `step()` never raises.
     """
 
     name: str
@@ -206,6 +211,7 @@ class Controller3d(Protocol):
         x: FloatArray,
         ref: Reference3d,
         attitude: tuple[float, float] | None = None,
+        disturbance: FloatArray | None = None,
     ) -> ControlOutput3d: ...
 
     def reset(self) -> None:

@@ -9,8 +9,10 @@ Frame, layouts and the swing-angle map: `layout3d`. Three variants, as in the pl
   yaw feeds it directly; `Model3d.f` takes (roll, theta, T) at yaw 0 like the controllers.
 - ``SIMPLIFIED``: the NMPC's prediction model. Two swing angles (state `P3`, 10 numbers), the
   pendulum driven by the acceleration of its pivot, and the quasi-static cable force
-  S = m (g cos(beta) + l |q_dot|^2) on the vehicle (beta: the swing from hanging), as the
-  planar `SIMPLIFIED` model (docs/model.md §1.5).
+  S = m (g cos(beta) + l |q_dot|^2) + q . F_L on the vehicle (beta: the swing from hanging;
+  F_L the force on the load, whose pull along the cable the planar model, with its torque
+  across the cable only, never has), as the planar `SIMPLIFIED` model (docs/model.md §1.5).
+  At rest under steady forces it is in the exact model's equilibrium.
 - ``NO_LOAD``: the load lumped into the vehicle (M + m), the swing angles decaying on their
   own, for the load-blind MPC.
 
@@ -156,6 +158,8 @@ def _angles(kind: ModelKind, physics: Physics) -> Model3d:
         wx, wy = om[0], om[1]
         q = ca.vertcat(sx * cy, sy, -cx * cy)
         s = m * (g * cx * cy + l * (cy * cy * wx * wx + wy * wy))
+        if m > 0.0:  # a force on the load pulls along the cable too (0 for the planar T_phi)
+            s = s + ca.dot(q, d[3:6])
         acc = (f_b + s * q) / M - g * e_z
 
         def across(force: ca.SX) -> tuple[ca.SX, ca.SX]:

@@ -1,6 +1,11 @@
 """The 3-D hover LQR: python-control `lqr` on the 3-D SIMPLIFIED model linearised at hover,
 with the planar Q and R spread over the axes (`ocp3d.weights3`), saturated to the 3-D input
-bounds. Also the last-but-one fallback of the 3-D predictive controllers."""
+bounds. Also the last-but-one fallback of the 3-D predictive controllers.
+
+A known disturbance (`step(..., disturbance=d)`) is fed forward: the set-point input becomes
+the one whose thrust balances the force (`disturbance3d.compensating_input3`) and the swing
+set-point the direction the load hangs in under its force, so a steady force known to the
+controller leaves no steady offset (the gain stays the hover one)."""
 
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ from ..controller_api import (
     SolveStatus,
     direct_diagnostics,
 )
+from .disturbance3d import compensating_input3, finite_disturbance3, hanging_angles3
 from .ocp3d import input_bounds3, input_weights3, weights3
 
 
@@ -37,9 +43,13 @@ def hover_lqr_gain3(params: Params) -> FloatArray:
     return np.asarray(k, dtype=float)
 
 
-def reference_state3(ref: Reference3d, t_s: float) -> FloatArray:
-    """The 10-state set-point at time t: the reference's position and velocity, hanging."""
-    return np.concatenate([ref.at(np.array([t_s]))[0], np.zeros(4)])
+def reference_state3(
+    ref: Reference3d, t_s: float, swing_rad: FloatArray | None = None
+) -> FloatArray:
+    """The 10-state set-point at time t: the reference's position and velocity, the load
+    hanging (straight down, or at `swing_rad` = (phi_x, phi_y) under a steady load force)."""
+    swing = np.zeros(2) if swing_rad is None else np.asarray(swing_rad, dtype=float)
+    return np.concatenate([ref.at(np.array([t_s]))[0], swing, np.zeros(2)])
 
 
 class Lqr3dController:
@@ -50,14 +60,22 @@ class Lqr3dController:
 
     def __init__(self, params: Params) -> None:
         self.gain = hover_lqr_gain3(params)
+        self.physics = params.physics
         self.u_min, self.u_max = input_bounds3(params)
         self._hover = np.clip(hover_input3(params.physics), self.u_min, self.u_max)
         self._failures = 0
 
-    def input_for(self, t_s: float, x: FloatArray, ref: Reference3d) -> FloatArray:
-        """Saturated u* - K (x - x*(t)); hover if that is not finite."""
-        x_ref = reference_state3(ref, t_s)
-        u = np.asarray(ref.input, dtype=float) - self.gain @ (np.asarray(x, float) - x_ref)
+    def input_for(
+        self, t_s: float, x: FloatArray, ref: Reference3d, disturbance: FloatArray | None = None
+    ) -> FloatArray:
+        """Saturated u* - K (x - x*(t)); hover if that is not finite. With a (finite)
+        disturbance, u* and the swing of x* are those that hold still against it."""
+        u_ref, swing = np.asarray(ref.input, dtype=float), None
+        if disturbance is not None:
+            u_ref = compensating_input3(u_ref, disturbance)
+            swing = hanging_angles3(disturbance[3:], self.physics)
+        x_ref = reference_state3(ref, t_s, swing)
+        u = u_ref - self.gain @ (np.asarray(x, float) - x_ref)
         if not np.all(np.isfinite(u)):
             u = self._hover
         return np.clip(u, self.u_min, self.u_max)
@@ -68,8 +86,10 @@ class Lqr3dController:
         x: FloatArray,
         ref: Reference3d,
         attitude: tuple[float, float] | None = None,
+        disturbance: FloatArray | None = None,
     ) -> ControlOutput3d:
-        """`attitude` is not used: the hover LQR treats the attitude as instantaneous."""
+        """`attitude` is not used: the hover LQR treats the attitude as instantaneous.
+        `disturbance` (D3) is fed forward (module docstring)."""
         yaw = 0.0
         try:
             yaw = float(ref.yaw_rad) if math.isfinite(ref.yaw_rad) else 0.0
@@ -81,7 +101,8 @@ class Lqr3dController:
                 and np.all(np.isfinite(x_ref))
                 and np.all(np.isfinite(ref.input))
             )
-            u = self.input_for(t, xv, ref) if finite else self._hover.copy()
+            d = finite_disturbance3(disturbance)
+            u = self.input_for(t, xv, ref, d) if finite else self._hover.copy()
             status = SolveStatus.OK if finite else SolveStatus.NAN
             message = "" if finite else "non-finite time, state or reference: hover command"
         except Exception as exc:  # never raise from a control step

@@ -42,6 +42,7 @@ from slung_load_model import FloatArray, ModelKind, Params, S, rk4_step
 from slung_load_model.dynamics3d import build_model3d
 from slung_load_model.layout3d import ND3, NP3, NU3, P3, U3
 
+from .disturbance3d import hanging_angles_sx
 from .ocp import interval_substeps
 from .stagewise import StageLayout, stagewise_derivatives
 
@@ -195,7 +196,7 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
     xs = [ca.SX.sym(f"x_{k}", nx) for k in range(n + 1)]
     us = [ca.SX.sym(f"u_{k}", NU3) for k in range(n)]
     load_force = ca.DM.zeros(3) if kind is ModelKind.NO_LOAD else d[3:]
-    swing_ref = ca.vertcat(hanging_angles_sx(load_force, params), ca.DM.zeros(2))
+    swing_ref = ca.vertcat(hanging_angles_sx(load_force, params.physics), ca.DM.zeros(2))
 
     def error(k: int) -> ca.SX:
         return xs[k][:NP3] - ca.vertcat(refs[k], swing_ref)
@@ -242,19 +243,6 @@ def _lumped(f: ca.Function) -> ca.Function:
     x, u, d = ca.SX.sym("x", NP3), ca.SX.sym("u", NU3), ca.SX.sym("d", ND3)
     on_lump = ca.vertcat(d[:3] + d[3:], ca.DM.zeros(3))
     return ca.Function("f3_no_load_lumped", [x, u, d], [f(x, u, on_lump)])
-
-
-def hanging_angles_sx(load_force_n: ca.SX, params: Params) -> ca.SX:
-    """(phi_x, phi_y) of the cable at rest under gravity and a steady force on the load: the
-    load hangs along F_L - m g e_z (`layout3d`'s swing-angle map inverted). Zero for F_L = 0
-    (exactly: the error terms then read as with a fixed zero reference). A massless load
-    hangs straight."""
-    m = params.physics.load_mass_kg
-    if m <= 0.0:
-        return ca.DM.zeros(2)
-    pull = load_force_n - ca.DM([0.0, 0.0, m * params.physics.gravity_m_s2])
-    q = pull / ca.norm_2(pull)
-    return ca.vertcat(ca.atan2(q[0], -q[2]), ca.asin(q[1]))
 
 
 def _rk4_with_attitude_lag3(f: ca.Function, tau_s: float, dt: float, substeps: int) -> ca.Function:

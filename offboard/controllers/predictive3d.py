@@ -6,6 +6,10 @@ the reference sampled at the absolute times of the nodes. The step never raises:
 non-finite input, an exception in the solver, non-convergence or a non-finite solution it
 returns the previous plan's input for the current time if the plan still covers it, else the
 saturated 3-D hover LQR (else hover), and counts the failure.
+
+A known disturbance (`step(..., disturbance=d)`, D3) enters the prediction, the swing
+reference and the input reference (`disturbance3d`): a steady force the controller is told
+of leaves no steady offset.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from ..controller_api import (
     Reference3d,
     SolveStatus,
 )
+from .disturbance3d import compensating_input3, finite_disturbance3
 from .lqr3d import Lqr3dController
 from .ocp3d import Ocp3d, build_ocp3d
 from .options import PredictiveOptions
@@ -80,19 +85,21 @@ class Predictive3dController:
         x: FloatArray,
         ref: Reference3d,
         attitude: tuple[float, float] | None = None,
+        disturbance: FloatArray | None = None,
     ) -> ControlOutput3d:
         t = math.nan
         att_now = np.zeros(2)
         yaw = 0.0
+        d = finite_disturbance3(disturbance)
         try:
             yaw = float(ref.yaw_rad) if math.isfinite(ref.yaw_rad) else 0.0
             t = float(t_s)
             att_now = self._attitude_now(t, attitude)
             xv = np.asarray(x, dtype=float).reshape(NP3)
-            out = self._solve_step(t, xv, ref, att_now)
+            out = self._solve_step(t, xv, ref, att_now, d)
         except Exception as exc:  # the last line of defence: a control step never raises
             out = self._fallback(
-                t, x, ref, SolveStatus.SOLVER_ERROR, 0.0, 0, f"{type(exc).__name__}: {exc}"
+                t, x, ref, d, SolveStatus.SOLVER_ERROR, 0.0, 0, f"{type(exc).__name__}: {exc}"
             )
         c = out.command
         if self.ocp.attitude_lag and math.isfinite(t) and np.all(np.isfinite(att_now)):
@@ -115,7 +122,12 @@ class Predictive3dController:
         return cmd + (a0 - cmd) * math.exp(-dt / self.params.mpc.attitude_lag_s)
 
     def _solve_step(
-        self, t_s: float, x: FloatArray, ref: Reference3d, att_now: FloatArray
+        self,
+        t_s: float,
+        x: FloatArray,
+        ref: Reference3d,
+        att_now: FloatArray,
+        d: FloatArray | None,
     ) -> ControlOutput3d:
         ocp = self.ocp
         refs = ref.at(t_s + ocp.node_times_s) if math.isfinite(t_s) else np.full((1, 6), np.nan)
@@ -127,15 +139,17 @@ class Predictive3dController:
             and np.all(np.isfinite(u_ref))
         ):
             return self._fallback(
-                t_s, x, ref, SolveStatus.NAN, 0.0, 0, "non-finite time, state or reference"
+                t_s, x, ref, d, SolveStatus.NAN, 0.0, 0, "non-finite time, state or reference"
             )
+        if d is not None:
+            u_ref = compensating_input3(u_ref, d)  # hold still against the known force
         xo = np.concatenate([x, att_now]) if ocp.attitude_lag else x
         w0, lam_w0, lam_g0 = self._initial_guess(t_s, xo, u_ref)
         solver = self._built.function
         try:
             sol = solver(
                 x0=w0,
-                p=ocp.parameters(xo, refs, u_ref),
+                p=ocp.parameters(xo, refs, u_ref, d),
                 lbx=ocp.lbw,
                 ubx=ocp.ubw,
                 lbg=ocp.lbg,
@@ -146,7 +160,7 @@ class Predictive3dController:
             stats = solver.stats()
         except Exception as exc:
             return self._fallback(
-                t_s, x, ref, SolveStatus.SOLVER_ERROR, 0.0, 0, f"{type(exc).__name__}: {exc}"
+                t_s, x, ref, d, SolveStatus.SOLVER_ERROR, 0.0, 0, f"{type(exc).__name__}: {exc}"
             )
         solve_time = float(stats.get("t_wall_total", 0.0))
         iterations = int(stats.get("iter_count", 0))
@@ -155,7 +169,7 @@ class Predictive3dController:
         cost = float(sol["f"])
         if not (np.all(np.isfinite(w)) and math.isfinite(cost)):
             return self._fallback(
-                t_s, x, ref, SolveStatus.NAN, solve_time, iterations,
+                t_s, x, ref, d, SolveStatus.NAN, solve_time, iterations,
                 f"non-finite solution ({status_text})",
             )  # fmt: skip
         converged = bool(stats.get("success", False)) or (
@@ -163,7 +177,7 @@ class Predictive3dController:
         )
         if not converged:
             return self._fallback(
-                t_s, x, ref, SolveStatus.NOT_CONVERGED, solve_time, iterations, status_text
+                t_s, x, ref, d, SolveStatus.NOT_CONVERGED, solve_time, iterations, status_text
             )
         lam_w = np.asarray(sol["lam_x"], dtype=float).ravel()
         lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
@@ -214,13 +228,14 @@ class Predictive3dController:
         t_s: float,
         x: object,
         ref: Reference3d,
+        d: FloatArray | None,
         status: SolveStatus,
         solve_time_s: float,
         iterations: int,
         message: str,
     ) -> ControlOutput3d:
         self._failures += 1
-        u, kind = self._safe_input(t_s, x, ref)
+        u, kind = self._safe_input(t_s, x, ref, d)
         diag = Diagnostics(
             status=status,
             solve_time_s=solve_time_s,
@@ -232,7 +247,7 @@ class Predictive3dController:
         return ControlOutput3d(Command3d(float(u[0]), float(u[1]), float(u[2])), diag)
 
     def _safe_input(
-        self, t_s: float, x: object, ref: Reference3d
+        self, t_s: float, x: object, ref: Reference3d, d: FloatArray | None
     ) -> tuple[FloatArray, FallbackKind]:
         try:
             elapsed = self._elapsed_s(float(t_s))
@@ -241,7 +256,7 @@ class Predictive3dController:
                 u = np.clip(inputs[self.ocp.interval_at(elapsed)], self.ocp.u_min, self.ocp.u_max)
                 if np.all(np.isfinite(u)):
                     return u, FallbackKind.SHIFTED_PLAN
-            out = self._lqr.step(float(t_s), np.asarray(x, dtype=float), ref)
+            out = self._lqr.step(float(t_s), np.asarray(x, dtype=float), ref, disturbance=d)
             if out.diagnostics.status is SolveStatus.OK:
                 return out.command.as_array(), FallbackKind.LQR
         except Exception:  # a malformed input leaves only the hover command

@@ -26,6 +26,7 @@ from offboard.controllers import (
     make_controller,
     make_controller3d,
 )
+from offboard.controllers.disturbance3d import compensating_input3, hanging_angles3
 from offboard.controllers.ocp3d import input_bounds3
 from slung_load_model import (
     FloatArray,
@@ -163,21 +164,29 @@ class Flight3d:
 
 
 def fly3d(
-    c: Controller3d, params: Params, x0: FloatArray, ref: Reference3d, duration_s: float
+    c: Controller3d,
+    params: Params,
+    x0: FloatArray,
+    ref: Reference3d,
+    duration_s: float,
+    plant_d: FloatArray | None = None,
+    told_d: FloatArray | None = None,
 ) -> Flight3d:
+    """`plant_d`: a steady force (D3) on the plant; `told_d`: the disturbance the controller
+    is given (None: none)."""
     step = rk4_step(build_model3d(ModelKind.EXACT, params.physics).f, PLANT_STEP_S)
     x = np.asarray(x0, dtype=float)
-    zero_d = np.zeros(6)
+    d = np.zeros(6) if plant_d is None else np.asarray(plant_d, dtype=float)
     ts, xs, us, solves = [], [], [], []
     failures = 0
     for k in range(round(duration_s / CONTROL_PERIOD_S)):
         t = k * CONTROL_PERIOD_S
-        out = c.step(t, exact_to_angles(x), ref)
+        out = c.step(t, exact_to_angles(x), ref, disturbance=told_d)
         failures += out.diagnostics.status is not SolveStatus.OK
         u = out.command.as_array()
         ts.append(t), xs.append(x), us.append(u), solves.append(out.diagnostics.solve_time_s)
         for _ in range(SUBSTEPS):
-            x = np.asarray(step(x, u, zero_d), dtype=float).ravel()
+            x = np.asarray(step(x, u, d), dtype=float).ravel()
         x = project_exact_state(x)
     t_arr = np.array(ts)
     return Flight3d(t_arr, np.array(xs), np.array(us), ref.at(t_arr), np.array(solves), failures)
@@ -305,3 +314,97 @@ def test_nmpc3d_cost_equals_ipopts(params: Params) -> None:
         assert a.diagnostics.status is SolveStatus.OK and b.diagnostics.status is SolveStatus.OK
         print(f"\ncost fatrop {a.diagnostics.cost:.8g} ipopt {b.diagnostics.cost:.8g}")
         assert a.diagnostics.cost == pytest.approx(b.diagnostics.cost, rel=1e-4)
+
+
+# --- a known disturbance: offset-free control --------------------------------------------------
+def wind_from_north_east(force_n: float) -> FloatArray:
+    """A steady force on the vehicle blowing from the North-East (toward South-West: -x, +y in
+    the NWU model frame), as D3."""
+    return np.array([-force_n, force_n, 0.0, 0.0, 0.0, 0.0]) / math.sqrt(2.0)
+
+
+def predicted_offset_m(c: Controller3d, params: Params, d: FloatArray) -> FloatArray:
+    """The steady position error that the controller, NOT told of the force d (on the
+    vehicle), predicts: the hover position e at which its command (the load hanging, the
+    attitude already at the command) is the input that holds still against d. Newton on e
+    with a finite-difference Jacobian; each command is a converged solve of the OCP, so the
+    fixed point is the closed loop's to the solver's tolerance."""
+    u_hold = compensating_input3(hover_input3(params.physics), d)
+    ref = Reference3d.hover_at(params)
+
+    def command(e: FloatArray) -> FloatArray:
+        c.reset()
+        x = np.concatenate([e, np.zeros(7)])
+        u = c.step(0.0, x, ref, attitude=(u_hold[0], u_hold[1])).command.as_array()
+        return u
+
+    e = np.zeros(3)
+    for _ in range(3):
+        r = command(e) - u_hold
+        jac = np.column_stack(
+            [(command(e + 1e-3 * np.eye(3)[j]) - u_hold - r) / 1e-3 for j in range(3)]
+        )
+        e = e - np.linalg.solve(jac, r)
+    return e
+
+
+@pytest.mark.parametrize("name", ["nmpc3d", "mpc3d", "lqr3d"])
+def test_a_known_steady_force_leaves_no_offset(name: str, params: Params) -> None:
+    """3.5 N from the North-East on the vehicle, 25 s: told the true force, the controller
+    holds the position (<= 0.02 m, the issue's figure for the offset-free NMPC); not told, it
+    settles where it predicts it would (`predicted_offset_m`, the model's figure: within 5 %
+    plus 5 mm of residual swing and transient)."""
+    d = wind_from_north_east(3.5)
+    c = controller3d(name, params)
+    ref = Reference3d.hover_at(params)
+    told = fly3d(c, params, state3(), ref, 25.0, plant_d=d, told_d=d)
+    c.reset()
+    blind = fly3d(c, params, state3(), ref, 25.0, plant_d=d)
+    last = told.t_s >= 23.0 - 1e-9
+    offset_told = np.linalg.norm(told.x[last, :3], axis=1).max()
+    offset_blind = blind.x[last, :3].mean(axis=0)
+    predicted = predicted_offset_m(c, params, d)
+    print(
+        f"\n{name}, 3.5 N from the North-East: told, offset {offset_told:.4f} m; not told, "
+        f"{np.round(offset_blind, 4)} m (predicted {np.round(predicted, 4)} m)"
+    )
+    assert told.failures == 0 and blind.failures == 0
+    assert offset_told <= 0.02
+    # blown downwind (toward South-West), by what the model predicts
+    downwind = d[:2] / np.linalg.norm(d[:2])
+    assert float(offset_blind[:2] @ downwind) > 0.01
+    np.testing.assert_allclose(
+        offset_blind, predicted, rtol=0.05, atol=0.005 + 0.05 * np.linalg.norm(predicted)
+    )
+
+
+def test_no_disturbance_and_zeros_give_the_same_command(params: Params) -> None:
+    """disturbance=None, zeros, and a malformed vector (wrong size, NaN: treated as none) give
+    the same command: the default leaves results unchanged."""
+    c = controller3d("nmpc3d", params)
+    x = exact_to_angles(damping_3d_start())
+    ref = Reference3d.hover_at(params, p_m=(0.5, -0.5, 0.2))
+    outs = []
+    for d in (None, np.zeros(6), np.zeros(3), np.full(6, math.nan)):
+        c.reset()
+        outs.append(c.step(0.0, x, ref, disturbance=d).command.as_array())
+    for u in outs[1:]:
+        np.testing.assert_array_equal(u, outs[0])
+
+
+def test_a_load_force_tilts_the_swing_reference(params: Params) -> None:
+    """A steady force on the load, known: the controller holds the vehicle over the reference
+    with the load hanging where that force puts it (the OCP's swing reference), the input
+    balancing the total force."""
+    d = np.array([0.0, 0.0, 0.0, 1.5, -1.0, 0.0])
+    c = controller3d("nmpc3d", params)
+    phis = hanging_angles3(d[3:], params.physics)
+    x = np.concatenate([np.zeros(6), phis, np.zeros(2)])
+    u_hold = compensating_input3(hover_input3(params.physics), d)
+    attitude = (float(u_hold[0]), float(u_hold[1]))  # the attitude loop already there
+    out = c.step(0.0, x, Reference3d.hover_at(params), attitude=attitude, disturbance=d)
+    # at rest at the reference under the known force, the plan is to stay: the input that holds
+    # still (to the solver's tolerance, scaled by the thrust)
+    np.testing.assert_allclose(
+        out.command.as_array(), u_hold, atol=1e-4 * params.physics.hover_thrust_n
+    )
