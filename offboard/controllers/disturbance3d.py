@@ -22,9 +22,9 @@ import casadi as ca
 import numpy as np
 
 from slung_load_model import FloatArray
-from slung_load_model.params import Physics
 from slung_load_model.dynamics3d import thrust_direction_sx
 from slung_load_model.layout3d import ND3, U3
+from slung_load_model.params import Physics
 
 
 def finite_disturbance3(d: object) -> FloatArray | None:

@@ -10,7 +10,6 @@ counts the failure.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -28,19 +27,16 @@ from ..controller_api import (
 from .lqr import LqrController
 from .ocp import Ocp, build_ocp
 from .options import PredictiveOptions
+from .plan_policy import (
+    Failed,
+    Plan,
+    failure_diagnostics,
+    plan_elapsed_s,
+    shifted_plan_input,
+    solve_nlp,
+)
 from .solvers import BuiltSolver, SolverSpec, build_solver, solver_spec
 from .warm_start import shift_plan
-
-# sqpmethod's status when it stops at max_iter: the expected outcome of one RTI step.
-_RTI_OK_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
-
-
-@dataclass(frozen=True)
-class _Plan:
-    t_s: float
-    w: FloatArray
-    lam_w: FloatArray
-    lam_g: FloatArray
 
 
 class PredictiveController:
@@ -56,7 +52,7 @@ class PredictiveController:
         self._built: BuiltSolver = build_solver(self.ocp, self.spec, options)
         self._lqr = LqrController(params)
         self._hover = np.clip(hover_input(params.physics), self.ocp.u_min, self.ocp.u_max)
-        self._plan: _Plan | None = None
+        self._plan: Plan | None = None
         self._failures = 0
         # (t_s, theta_cmd) of the last command and the pitch estimated then, for the
         # attitude-lag model when no measured pitch is given
@@ -119,69 +115,41 @@ class PredictiveController:
             )
         xo = np.append(x, theta_now) if self.ocp.attitude_lag else x
         w0, lam_w0, lam_g0 = self._initial_guess(t_s, xo, u_ref)
-        solver = self._built.function
-        try:
-            sol = solver(
-                x0=w0,
-                p=Ocp.parameters(xo, x_ref, u_ref),
-                lbx=self.ocp.lbw,
-                ubx=self.ocp.ubw,
-                lbg=self.ocp.lbg,
-                ubg=self.ocp.ubg,
-                lam_x0=lam_w0,
-                lam_g0=lam_g0,
-            )
-            stats = solver.stats()
-        except Exception as exc:
-            return self._fallback(
-                t_s, x, ref, SolveStatus.SOLVER_ERROR, 0.0, 0, f"{type(exc).__name__}: {exc}"
-            )
-        solve_time = float(stats.get("t_wall_total", 0.0))
-        iterations = int(stats.get("iter_count", 0))
-        status_text = str(stats.get("return_status", ""))
-        w = np.asarray(sol["x"], dtype=float).ravel()
-        lam_w = np.asarray(sol["lam_x"], dtype=float).ravel()
-        lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
-        cost = float(sol["f"])
-        if not (np.all(np.isfinite(w)) and math.isfinite(cost)):
-            return self._fallback(
-                t_s,
-                x,
-                ref,
-                SolveStatus.NAN,
-                solve_time,
-                iterations,
-                f"non-finite solution ({status_text})",
-            )
-        converged = bool(stats.get("success", False)) or (
-            self.spec.rti and status_text in _RTI_OK_STATUSES
+        result = solve_nlp(
+            self._built.function,
+            self.spec.rti,
+            x0=w0,
+            p=Ocp.parameters(xo, x_ref, u_ref),
+            lbx=self.ocp.lbw,
+            ubx=self.ocp.ubw,
+            lbg=self.ocp.lbg,
+            ubg=self.ocp.ubg,
+            lam_x0=lam_w0,
+            lam_g0=lam_g0,
         )
-        if not converged:
+        if isinstance(result, Failed):
             return self._fallback(
-                t_s, x, ref, SolveStatus.NOT_CONVERGED, solve_time, iterations, status_text
+                t_s, x, ref, result.status, result.solve_time_s, result.iterations, result.message
             )
-        self._plan = _Plan(t_s, w, lam_w, lam_g)
-        states, inputs = self.ocp.unpack(w)
+        self._plan = Plan(t_s, result.w, result.lam_w, result.lam_g)
+        states, inputs = self.ocp.unpack(result.w)
         u = np.clip(inputs[0], self.ocp.u_min, self.ocp.u_max)
         diag = Diagnostics(
             status=SolveStatus.OK,
-            solve_time_s=solve_time,
-            iterations=iterations,
+            solve_time_s=result.solve_time_s,
+            iterations=result.iterations,
             failures_total=self._failures,
-            cost=cost,
+            cost=result.cost,
             predicted_states=states[:, :NX],
             predicted_inputs=inputs,
-            message=status_text,
+            message=result.status_text,
         )
         return ControlOutput(Command(float(u[0]), float(u[1])), diag)
 
     # --- warm start ---------------------------------------------------------------------
     def _elapsed_s(self, t_s: float) -> float | None:
         """Time since the last good plan, or None when that plan does not apply."""
-        if self._plan is None or not math.isfinite(t_s):
-            return None
-        elapsed = t_s - self._plan.t_s
-        return elapsed if 0.0 <= elapsed < self.ocp.horizon_s - 1e-9 else None
+        return plan_elapsed_s(self._plan, t_s, self.ocp.horizon_s)
 
     def _initial_guess(
         self, t_s: float, x: FloatArray, u_ref: FloatArray
@@ -218,24 +186,14 @@ class PredictiveController:
     ) -> ControlOutput:
         self._failures += 1
         u, kind = self._safe_input(t_s, x, ref)
-        diag = Diagnostics(
-            status=status,
-            solve_time_s=solve_time_s,
-            iterations=iterations,
-            fallback=kind,
-            failures_total=self._failures,
-            message=message,
-        )
+        diag = failure_diagnostics(status, solve_time_s, iterations, kind, self._failures, message)
         return ControlOutput(Command(float(u[0]), float(u[1])), diag)
 
     def _safe_input(self, t_s: float, x: object, ref: Reference) -> tuple[FloatArray, FallbackKind]:
         try:
-            elapsed = self._elapsed_s(float(t_s))
-            if elapsed is not None and self._plan is not None:
-                _, inputs = self.ocp.unpack(self._plan.w)
-                u = np.clip(inputs[self.ocp.interval_at(elapsed)], self.ocp.u_min, self.ocp.u_max)
-                if np.all(np.isfinite(u)):
-                    return u, FallbackKind.SHIFTED_PLAN
+            u = shifted_plan_input(self.ocp, self._plan, self._elapsed_s(float(t_s)))
+            if u is not None:
+                return u, FallbackKind.SHIFTED_PLAN
             xv = np.asarray(x, dtype=float).reshape(NX)
             if (
                 np.all(np.isfinite(xv))

@@ -15,7 +15,6 @@ of leaves no steady offset.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -36,18 +35,16 @@ from .disturbance3d import compensating_input3, finite_disturbance3
 from .lqr3d import Lqr3dController
 from .ocp3d import Ocp3d, build_ocp3d
 from .options import PredictiveOptions
+from .plan_policy import (
+    Failed,
+    Plan,
+    failure_diagnostics,
+    plan_elapsed_s,
+    shifted_plan_input,
+    solve_nlp,
+)
 from .solvers import BuiltSolver, SolverSpec, build_solver, solver_spec
 from .warm_start import shift_plan
-
-_RTI_OK_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
-
-
-@dataclass(frozen=True)
-class _Plan:
-    t_s: float
-    w: FloatArray
-    lam_w: FloatArray
-    lam_g: FloatArray
 
 
 class Predictive3dController:
@@ -65,7 +62,7 @@ class Predictive3dController:
         self._built: BuiltSolver = build_solver(self.ocp, self.spec, options, derivatives)
         self._lqr = Lqr3dController(params)
         self._hover = np.clip(hover_input3(params.physics), self.ocp.u_min, self.ocp.u_max)
-        self._plan: _Plan | None = None
+        self._plan: Plan | None = None
         self._failures = 0
         # (t_s, [roll_cmd, theta_cmd], [roll, theta] estimated then) for the attitude lag
         self._last_cmd: tuple[float, FloatArray, FloatArray] | None = None
@@ -145,63 +142,41 @@ class Predictive3dController:
             u_ref = compensating_input3(u_ref, d)  # hold still against the known force
         xo = np.concatenate([x, att_now]) if ocp.attitude_lag else x
         w0, lam_w0, lam_g0 = self._initial_guess(t_s, xo, u_ref)
-        solver = self._built.function
-        try:
-            sol = solver(
-                x0=w0,
-                p=ocp.parameters(xo, refs, u_ref, d),
-                lbx=ocp.lbw,
-                ubx=ocp.ubw,
-                lbg=ocp.lbg,
-                ubg=ocp.ubg,
-                lam_x0=lam_w0,
-                lam_g0=lam_g0,
-            )
-            stats = solver.stats()
-        except Exception as exc:
-            return self._fallback(
-                t_s, x, ref, d, SolveStatus.SOLVER_ERROR, 0.0, 0, f"{type(exc).__name__}: {exc}"
-            )
-        solve_time = float(stats.get("t_wall_total", 0.0))
-        iterations = int(stats.get("iter_count", 0))
-        status_text = str(stats.get("return_status", ""))
-        w = np.asarray(sol["x"], dtype=float).ravel()
-        cost = float(sol["f"])
-        if not (np.all(np.isfinite(w)) and math.isfinite(cost)):
-            return self._fallback(
-                t_s, x, ref, d, SolveStatus.NAN, solve_time, iterations,
-                f"non-finite solution ({status_text})",
-            )  # fmt: skip
-        converged = bool(stats.get("success", False)) or (
-            self.spec.rti and status_text in _RTI_OK_STATUSES
+        result = solve_nlp(
+            self._built.function,
+            self.spec.rti,
+            x0=w0,
+            p=ocp.parameters(xo, refs, u_ref, d),
+            lbx=ocp.lbw,
+            ubx=ocp.ubw,
+            lbg=ocp.lbg,
+            ubg=ocp.ubg,
+            lam_x0=lam_w0,
+            lam_g0=lam_g0,
         )
-        if not converged:
+        if isinstance(result, Failed):
             return self._fallback(
-                t_s, x, ref, d, SolveStatus.NOT_CONVERGED, solve_time, iterations, status_text
-            )
-        lam_w = np.asarray(sol["lam_x"], dtype=float).ravel()
-        lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
-        self._plan = _Plan(t_s, w, lam_w, lam_g)
-        states, inputs = ocp.unpack(w)
+                t_s, x, ref, d, result.status, result.solve_time_s, result.iterations,
+                result.message,
+            )  # fmt: skip
+        self._plan = Plan(t_s, result.w, result.lam_w, result.lam_g)
+        states, inputs = ocp.unpack(result.w)
         u = np.clip(inputs[0], ocp.u_min, ocp.u_max)
         diag = Diagnostics(
             status=SolveStatus.OK,
-            solve_time_s=solve_time,
-            iterations=iterations,
+            solve_time_s=result.solve_time_s,
+            iterations=result.iterations,
             failures_total=self._failures,
-            cost=cost,
+            cost=result.cost,
             predicted_states=states[:, :NP3],
             predicted_inputs=inputs,
-            message=status_text,
+            message=result.status_text,
         )
         return ControlOutput3d(Command3d(float(u[0]), float(u[1]), float(u[2])), diag)
 
     # --- warm start ---------------------------------------------------------------------
     def _elapsed_s(self, t_s: float) -> float | None:
-        if self._plan is None or not math.isfinite(t_s):
-            return None
-        elapsed = t_s - self._plan.t_s
-        return elapsed if 0.0 <= elapsed < self.ocp.horizon_s - 1e-9 else None
+        return plan_elapsed_s(self._plan, t_s, self.ocp.horizon_s)
 
     def _initial_guess(
         self, t_s: float, x: FloatArray, u_ref: FloatArray
@@ -236,26 +211,16 @@ class Predictive3dController:
     ) -> ControlOutput3d:
         self._failures += 1
         u, kind = self._safe_input(t_s, x, ref, d)
-        diag = Diagnostics(
-            status=status,
-            solve_time_s=solve_time_s,
-            iterations=iterations,
-            fallback=kind,
-            failures_total=self._failures,
-            message=message,
-        )
+        diag = failure_diagnostics(status, solve_time_s, iterations, kind, self._failures, message)
         return ControlOutput3d(Command3d(float(u[0]), float(u[1]), float(u[2])), diag)
 
     def _safe_input(
         self, t_s: float, x: object, ref: Reference3d, d: FloatArray | None
     ) -> tuple[FloatArray, FallbackKind]:
         try:
-            elapsed = self._elapsed_s(float(t_s))
-            if elapsed is not None and self._plan is not None:
-                _, inputs = self.ocp.unpack(self._plan.w)
-                u = np.clip(inputs[self.ocp.interval_at(elapsed)], self.ocp.u_min, self.ocp.u_max)
-                if np.all(np.isfinite(u)):
-                    return u, FallbackKind.SHIFTED_PLAN
+            u = shifted_plan_input(self.ocp, self._plan, self._elapsed_s(float(t_s)))
+            if u is not None:
+                return u, FallbackKind.SHIFTED_PLAN
             out = self._lqr.step(float(t_s), np.asarray(x, dtype=float), ref, disturbance=d)
             if out.diagnostics.status is SolveStatus.OK:
                 return out.command.as_array(), FallbackKind.LQR

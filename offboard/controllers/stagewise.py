@@ -67,7 +67,7 @@ def stagewise_derivatives(
     nlp: dict[str, ca.SX], steps: Sequence[ca.Function], layout: StageLayout
 ) -> dict[str, ca.Function]:
     """`nlp_jac_g` and `nlp_hess_l` of the NLP, built stage by stage (see module docstring)."""
-    nx, nu, nz, n = layout.nx, layout.nu, layout.nz, len(steps)
+    nx, nz, n = layout.nx, layout.nz, len(steps)
     n_w, n_p = int(nlp["x"].numel()), int(nlp["p"].numel())
     n_g = nx * (n + 1)
     assert n_w == n * nz + nx and int(nlp["g"].numel()) == n_g, "not ocp3d's layout"
@@ -98,9 +98,7 @@ def stagewise_derivatives(
     for k in range(n + 1):
         linear[k * nx : (k + 1) * nx, k * nz : k * nz + nx] = np.eye(nx)
     linear_dm = ca.DM(ca.sparsify(ca.DM(linear)))
-    dynamics = ca.vertcat(
-        ca.MX(nx, n_w), ca.horzcat(-ca.diagcat(*jac_blocks), ca.MX(n * nx, nx))
-    )
+    dynamics = ca.vertcat(ca.MX(nx, n_w), ca.horzcat(-ca.diagcat(*jac_blocks), ca.MX(n * nx, nx)))
     jac_g = ca.Function(
         "nlp_jac_g", [w, p], [g, dynamics + linear_dm], ["x", "p"], ["g", "jac_g_x"]
     )
@@ -112,9 +110,7 @@ def stagewise_derivatives(
         raise ValueError("stagewise_derivatives needs a cost with a constant Hessian")
     hess_f_dm = ca.DM(ca.Function("cost_hessian", [], [hess_f])()["o0"])
     grad = (
-        lam_f * grad_f(w, p)
-        + ca.mtimes(linear_dm.T, lam_g)
-        + ca.vertcat(*grad_parts, ca.MX(nx, 1))
+        lam_f * grad_f(w, p) + ca.mtimes(linear_dm.T, lam_g) + ca.vertcat(*grad_parts, ca.MX(nx, 1))
     )
     hess = lam_f * hess_f_dm + ca.diagcat(*hess_blocks, ca.MX(nx, nx))
     hess_l = ca.Function(
