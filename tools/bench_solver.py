@@ -35,13 +35,13 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
 from mavlink_bridge.exit_codes import ExitCode
-from offboard.controller_api import Reference, Reference3d, SolveStatus
+from offboard.controller_api import Diagnostics, Reference, Reference3d, SolveStatus
 from offboard.controllers import CACHE_ENV_VAR, DEFAULT_SOLVER, make_controller, make_controller3d
 from offboard.controllers.ocp3d import input_weights3, weights3
 from slung_load_model import (
@@ -142,6 +142,27 @@ class ConfigResult:
         )
 
 
+@dataclass
+class _Tally:
+    """The solves of one configuration so far (times in ms, profile parts in s)."""
+
+    times_ms: list[float] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    failures: int = 0
+    parts: dict[str, list[float]] = field(default_factory=dict)
+
+    def record(self, ctrl: Any, d: Diagnostics) -> None:
+        self.times_ms.append(d.solve_time_s * 1e3)
+        self.iterations.append(d.iterations)
+        _record_profile(ctrl, d.solve_time_s, self.parts)
+        self.failures += d.status is not SolveStatus.OK
+
+    def result(self, cost: float, build_s: float) -> ConfigResult:
+        return ConfigResult.of(
+            self.times_ms, self.iterations, self.failures, cost, build_s, self.parts
+        )
+
+
 def stage_cost(params: Params, x: FloatArray, u: FloatArray, ref: Reference) -> float:
     q, r = np.array(params.mpc.q_diag), np.array(params.mpc.r_diag)
     ex, eu = x - ref.state, u - ref.input
@@ -158,19 +179,14 @@ def run_config(
     plant = rk4_step(build_model(ModelKind.EXACT, params.physics).f, dt, 4)
     no_disturbance = np.zeros(3)
     ref = Reference.hover_at(params)
-    times, iters, failures, cost = [], [], 0, 0.0
-    parts: dict[str, list[float]] = {}
+    tally, cost = _Tally(), 0.0
     for episode, x0 in EPISODES.items():
         ctrl.reset()
         x = x0.copy()
         ctrl.step(-dt, x, ref)  # cold start, not counted
         for i in range(calls):
             out = ctrl.step(i * dt, x, ref)
-            d = out.diagnostics
-            times.append(d.solve_time_s * 1e3)
-            iters.append(d.iterations)
-            _record_profile(ctrl, d.solve_time_s, parts)
-            failures += d.status is not SolveStatus.OK
+            tally.record(ctrl, out.diagnostics)
             u = out.command.as_array()
             cost += stage_cost(params, x, u, ref) * dt
             x = np.asarray(plant(x, u, no_disturbance), dtype=float).ravel()
@@ -179,7 +195,7 @@ def run_config(
             file=log,
             flush=True,
         )
-    return ConfigResult.of(times, iters, failures, cost, build_s, parts)
+    return tally.result(cost, build_s)
 
 
 def run_config3d(name: str, params: Params, rate_hz: float, calls: int, log: Any) -> ConfigResult:
@@ -193,8 +209,7 @@ def run_config3d(name: str, params: Params, rate_hz: float, calls: int, log: Any
     plant = rk4_step(build_model3d(ModelKind.EXACT, params.physics).f, dt, 20)
     q, r = weights3(params.mpc.q_diag), input_weights3(params.mpc.r_diag)
     ref = Reference3d.hover_at(params)
-    times, iters, failures, cost = [], [], 0, 0.0
-    parts: dict[str, list[float]] = {}
+    tally, cost = _Tally(), 0.0
     for episode, x0 in EPISODES3D.items():
         ctrl.reset()
         x = x0.copy()
@@ -202,17 +217,13 @@ def run_config3d(name: str, params: Params, rate_hz: float, calls: int, log: Any
         for i in range(calls):
             xp = exact_to_angles(x)
             out = ctrl.step(i * dt, xp, ref)
-            d = out.diagnostics
-            times.append(d.solve_time_s * 1e3)
-            iters.append(d.iterations)
-            _record_profile(ctrl, d.solve_time_s, parts)
-            failures += d.status is not SolveStatus.OK
+            tally.record(ctrl, out.diagnostics)
             u = out.command.as_array()
             eu = u - ref.input
             cost += 0.5 * float(xp @ (q * xp) + eu @ (r * eu)) * dt
             x = project_exact_state(np.asarray(plant(x, u, np.zeros(6)), dtype=float).ravel())
         print(f"  {name}: {episode} done", file=log, flush=True)
-    return ConfigResult.of(times, iters, failures, cost, build_s, parts)
+    return tally.result(cost, build_s)
 
 
 def _record_profile(ctrl: Any, total_s: float, parts: dict[str, list[float]]) -> None:
@@ -390,6 +401,9 @@ def main(argv: list[str] | None = None) -> int:
               "t/best t/ipopt cost/ipopt")  # fmt: skip
         for name, r in results3d.items():
             print(_fmt_row(name, r))
+        print("\nwhere the time goes, 3-D (median ms per call; solver_rest as above):")
+        for name, r in results3d.items():
+            print(_fmt_profile(name, r))
 
     compile_info: dict[str, float | bool] = {}
     if not args.no_compile_check and args.params is None:

@@ -29,12 +29,12 @@ from .ocp import Ocp, build_ocp
 from .options import PredictiveOptions
 from .plan_policy import (
     Failed,
-    Plan,
     failure_diagnostics,
     plan_elapsed_s,
     shifted_plan_input,
     solve_nlp,
 )
+from .plan_policy import Plan as _Plan  # the name the failure-policy tests use
 from .solvers import BuiltSolver, SolverSpec, build_solver, solver_spec
 from .warm_start import shift_plan
 
@@ -52,7 +52,7 @@ class PredictiveController:
         self._built: BuiltSolver = build_solver(self.ocp, self.spec, options)
         self._lqr = LqrController(params)
         self._hover = np.clip(hover_input(params.physics), self.ocp.u_min, self.ocp.u_max)
-        self._plan: Plan | None = None
+        self._plan: _Plan | None = None
         self._failures = 0
         # (t_s, theta_cmd) of the last command and the pitch estimated then, for the
         # attitude-lag model when no measured pitch is given
@@ -131,7 +131,7 @@ class PredictiveController:
             return self._fallback(
                 t_s, x, ref, result.status, result.solve_time_s, result.iterations, result.message
             )
-        self._plan = Plan(t_s, result.w, result.lam_w, result.lam_g)
+        self._plan = _Plan(t_s, result.w, result.lam_w, result.lam_g)
         states, inputs = self.ocp.unpack(result.w)
         u = np.clip(inputs[0], self.ocp.u_min, self.ocp.u_max)
         diag = Diagnostics(
