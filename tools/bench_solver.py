@@ -8,7 +8,9 @@ Plant: the EXACT model (no inner loop, no disturbance), integrated with RK4 betw
 (default 50 Hz: an offboard rate; at the paper's 1/3 s, most calls find the plan already
 optimal and the figures say little). Three episodes (75 deg swing, -60 deg swing, 45 deg swing
 with a position offset), each started by one cold solve that is not counted, then --calls
-warm-started calls. Solve time is the solver's own t_wall_total.
+warm-started calls. Solve time is the solver's own t_wall_total; beside it, for the 3-D
+configurations, the CPU time of the whole step() call (this thread only: on a machine shared
+with other work the wall time's tail is other processes' time slices, the CPU time is not).
 
 Each configuration's median is printed beside the fastest one's (ratio to the best) and its
 closed-loop cost beside IPOPT's on the same episodes. Where the time goes: the median per
@@ -116,6 +118,10 @@ class ConfigResult:
     median_ratio_to_ipopt: float = math.nan
     cost_ratio_to_ipopt: float = math.nan
     median_ratio_to_best: float = math.nan
+    # the CPU time of this thread over each whole step() (solver + the controller's Python):
+    # unlike the solver's wall time, not stretched by other processes on a shared machine
+    step_cpu_median_ms: float = math.nan
+    step_cpu_p99_ms: float = math.nan
 
     @staticmethod
     def of(
@@ -151,16 +157,22 @@ class _Tally:
     failures: int = 0
     parts: dict[str, list[float]] = field(default_factory=dict)
 
-    def record(self, ctrl: Any, d: Diagnostics) -> None:
+    step_cpu_ms: list[float] = field(default_factory=list)
+
+    def record(self, ctrl: Any, d: Diagnostics, step_cpu_s: float) -> None:
+        self.step_cpu_ms.append(step_cpu_s * 1e3)
         self.times_ms.append(d.solve_time_s * 1e3)
         self.iterations.append(d.iterations)
         _record_profile(ctrl, d.solve_time_s, self.parts)
         self.failures += d.status is not SolveStatus.OK
 
     def result(self, cost: float, build_s: float) -> ConfigResult:
-        return ConfigResult.of(
+        r = ConfigResult.of(
             self.times_ms, self.iterations, self.failures, cost, build_s, self.parts
         )
+        r.step_cpu_median_ms = float(np.median(self.step_cpu_ms))
+        r.step_cpu_p99_ms = float(np.percentile(self.step_cpu_ms, 99))
+        return r
 
 
 def stage_cost(params: Params, x: FloatArray, u: FloatArray, ref: Reference) -> float:
@@ -185,8 +197,9 @@ def run_config(
         x = x0.copy()
         ctrl.step(-dt, x, ref)  # cold start, not counted
         for i in range(calls):
+            cpu0 = time.thread_time()
             out = ctrl.step(i * dt, x, ref)
-            tally.record(ctrl, out.diagnostics)
+            tally.record(ctrl, out.diagnostics, time.thread_time() - cpu0)
             u = out.command.as_array()
             cost += stage_cost(params, x, u, ref) * dt
             x = np.asarray(plant(x, u, no_disturbance), dtype=float).ravel()
@@ -216,8 +229,9 @@ def run_config3d(name: str, params: Params, rate_hz: float, calls: int, log: Any
         ctrl.step(-dt, exact_to_angles(x), ref)  # cold start, not counted
         for i in range(calls):
             xp = exact_to_angles(x)
+            cpu0 = time.thread_time()
             out = ctrl.step(i * dt, xp, ref)
-            tally.record(ctrl, out.diagnostics)
+            tally.record(ctrl, out.diagnostics, time.thread_time() - cpu0)
             u = out.command.as_array()
             eu = u - ref.input
             cost += 0.5 * float(xp @ (q * xp) + eu @ (r * eu)) * dt
@@ -404,6 +418,13 @@ def main(argv: list[str] | None = None) -> int:
         print("\nwhere the time goes, 3-D (median ms per call; solver_rest as above):")
         for name, r in results3d.items():
             print(_fmt_profile(name, r))
+        print(
+            "\nCPU time of a whole step (this thread: solver + controller; other processes'"
+            " load does not stretch it):"
+        )
+        for name, r in results3d.items():
+            cpu = f"median {r.step_cpu_median_ms:.3f} ms, p99 {r.step_cpu_p99_ms:.3f} ms"
+            print(f"{name:14s} {cpu}")
 
     compile_info: dict[str, float | bool] = {}
     if not args.no_compile_check and args.params is None:
