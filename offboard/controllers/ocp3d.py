@@ -23,11 +23,12 @@ load-blind model (NO_LOAD) lumps the load into the vehicle, so there a force on 
 on the lump: the plan sees d_vehicle + d_load on the vehicle.
 
 Cost as the planar one, 1/2 sum_k w_k [e_k' Q e_k + (u_k - u*)' R (u_k - u*)] + 1/2 e_N' P e_N,
-e_k = x_k - [r_k, 0, 0, 0, 0], w_k = dt_k / step_s. The weights reuse the planar diagonals per
-axis: the planar x weights serve x and y, z's serve z, phi's both swing angles, omega's both
-rates; theta's input weight serves roll and theta. `[mpc] swing_weight_growth_per_s` scales the
-swing weights of node k by 1 + c t_k as in the plane. The planar soft state bounds
-([limits] x_error_soft_limit_m, swing_soft_limit_rad) are not part of the 3-D OCP.
+e_k = x_k - [r_k, phi_hang(d), 0, 0] (phi_hang = 0 for d = 0), w_k = dt_k / step_s. The
+weights reuse the planar diagonals per axis: the planar x weights serve x and y, z's serve z,
+phi's both swing angles, omega's both rates; theta's input weight serves roll and theta.
+`[mpc] swing_weight_growth_per_s` scales the swing weights of node k by 1 + c t_k as in the
+plane. The planar soft state bounds ([limits] x_error_soft_limit_m, swing_soft_limit_rad) are
+not part of the 3-D OCP.
 """
 
 from __future__ import annotations

@@ -83,6 +83,8 @@ def test_bench_solver_writes_the_documented_json(tmp_path: Path) -> None:
     for name in ("nmpc3d", "mpc3d", "nmpc3d_ipopt"):
         cfg = data["configs3d"][name]
         assert cfg["failures"] == 0 and cfg["median_ms"] > 0, name
+        # beside the solver's wall time, the CPU time of each whole step (solver + controller)
+        assert cfg["step_cpu_p99_ms"] >= cfg["step_cpu_median_ms"] > 0, name
     assert data["configs3d"]["nmpc3d"]["cost"] == pytest.approx(
         data["configs3d"]["nmpc3d_ipopt"]["cost"], rel=1e-3
     )
