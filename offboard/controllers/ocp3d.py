@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -99,9 +100,13 @@ class Ocp3d:
         (`stagewise.py`): CasADi's derivatives, evaluated several times faster."""
         return stagewise_derivatives(self.nlp, self.step_functions, self.layout)
 
-    @property
+    @cached_property
     def node_times_s(self) -> FloatArray:
-        return np.concatenate([[0.0], np.cumsum(self.steps_s)])
+        """Time of each node from the start of the plan, N + 1 values (computed once: the warm
+        start asks for it at every node)."""
+        times = np.concatenate([[0.0], np.cumsum(self.steps_s)])
+        times.setflags(write=False)
+        return times
 
     @property
     def horizon_s(self) -> float:
