@@ -378,6 +378,23 @@ def test_a_known_steady_force_leaves_no_offset(name: str, params: Params) -> Non
     )
 
 
+@pytest.mark.parametrize("name", ["nmpc3d", "mpc3d", "lqr3d"])
+def test_a_known_force_on_vehicle_and_load_leaves_no_offset(name: str, params: Params) -> None:
+    """Wind from the North-East on both bodies (2.5 N on the vehicle, 1 N on the load), told:
+    the vehicle holds its position (<= 0.02 m) with the load hanging deflected for good."""
+    d = np.concatenate([wind_from_north_east(2.5)[:3], wind_from_north_east(1.0)[:3]])
+    f = fly3d(controller3d(name, params), params, state3(), Reference3d.hover_at(params), 25.0,
+              plant_d=d, told_d=d)  # fmt: skip
+    last = f.t_s >= 23.0 - 1e-9
+    offset = float(np.linalg.norm(f.x[last, :3], axis=1).max())
+    print(f"\n{name}, force on vehicle and load, told: offset {offset:.2e} m")
+    assert f.failures == 0 and offset <= 0.02
+    # the load at rest where its force puts it (the cable along F_L - m g e_z)
+    g = params.physics.gravity_m_s2
+    hanging = math.degrees(math.atan2(1.0, params.physics.load_mass_kg * g))
+    assert swing_deg(f)[-1] == pytest.approx(hanging, abs=0.2)
+
+
 def test_no_disturbance_and_zeros_give_the_same_command(params: Params) -> None:
     """disturbance=None, zeros, and a malformed vector (wrong size, NaN: treated as none) give
     the same command: the default leaves results unchanged."""
