@@ -13,8 +13,13 @@ The only module on the offboard side that spells MAVLink message and field names
   copies of its events end in a tab), EXTENDED_SYS_STATE (landed state), HOME_POSITION and
   GLOBAL_POSITION_INT (altitudes) and TIMESYNC answers (the round trip) into small typed
   records, and PX4's EVENT (410) into a `px4_events.Event`;
-- a command (theta [rad], T [N]) into SET_ATTITUDE_TARGET: the quaternion from the pitch,
-  the thrust normalised so that the vehicle's hover thrust maps to the autopilot's hover
+- in 3-D (beside the planar fields, which stay the x-z-plane projection): roll and yaw from
+  the attitude, East from LOCAL_POSITION_NED and the cable direction and its rate from
+  DEBUG_FLOAT_ARRAY ``LOAD3`` (a 3-D vehicle sends it just before LOAD, same stamp) give
+  `StateEstimate.x3`, the exact 3-D state (`layout3d.S3`, model frame x North, y West, z up);
+  a vehicle without LOAD3 (the planar plant) gets its cable from LOAD, in the x-z plane;
+- a command (theta [rad], T [N]) into SET_ATTITUDE_TARGET: the quaternion from the pitch
+  (3-D: `encode_attitude_target3` from roll, pitch and the NED yaw), the thrust normalised so that the vehicle's hover thrust maps to the autopilot's hover
   throttle (MPC_THR_HOVER / MOT_THST_HOVER), linear through zero, clamped to [0, 1].
 """
 
@@ -28,13 +33,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from slung_load_model import frames
+from slung_load_model.layout3d import NX3
 
 from .dialect import mavlink
 from .errors import CodecError
 from .flight_log import FlightLog, decoded_topic
 from .px4_events import Event
 from .vehicle_state import LandedState
-from .wire import LOAD_VECTOR_NAME, PARAM_ID_MAX_CHARS, decode_text, param_from_wire
+from .wire import (
+    LOAD3_ARRAY_NAME,
+    LOAD3_VALUES,
+    LOAD_VECTOR_NAME,
+    PARAM_ID_MAX_CHARS,
+    decode_text,
+    param_from_wire,
+)
 
 # type_mask: ignore the three body rates; use the attitude and the thrust.
 ATTITUDE_TARGET_IGNORE_RATES = (
@@ -112,6 +125,12 @@ class StateEstimate:
     load_age_s: float
     load_valid: bool
     bundle_complete: bool
+    # 3-D (model frame x North, y West, z up): the exact state S3 (position, velocity, cable
+    # direction q and its rate), roll (+ = right side down) and yaw (North toward West).
+    x3: NDArray[np.float64] = field(default_factory=lambda: np.full(NX3, math.nan))
+    roll_rad: float = 0.0
+    yaw_rad: float = 0.0
+    load3_from_vehicle: bool = False  # the cable came from LOAD3 (else from LOAD, in-plane)
 
 
 @dataclass(frozen=True)
@@ -261,10 +280,12 @@ class TelemetryDecoder:
     attitude: _Part = field(default_factory=_Part)
     position: _Part = field(default_factory=_Part)
     load: _Part = field(default_factory=_Part)
+    load3: _Part = field(default_factory=_Part)
     bundles: int = 0
     first_position_t_s: float | None = None
     quaternions_seen: bool = False  # the vehicle sends ATTITUDE_QUATERNION
     attitude_from_quaternion: bool = False  # the newest attitude part came from one
+    load3_seen: bool = False  # the vehicle sends the 3-D load (DEBUG_FLOAT_ARRAY LOAD3)
 
     def _from_vehicle(self, msg: Any) -> bool:
         return bool(msg.get_srcSystem() == self.target_system)
@@ -284,16 +305,19 @@ class TelemetryDecoder:
         if not self._from_vehicle(msg):
             return None
         if kind == "ATTITUDE":
-            self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (msg.pitch,))
+            euler = (msg.roll, msg.pitch, msg.yaw)
+            self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), euler)
             self.attitude_from_quaternion = False
         elif kind == "ATTITUDE_QUATERNION":
             q = (msg.q1, msg.q2, msg.q3, msg.q4)
-            pitch = frames.quaternion_to_euler(q)[1] if frames.quaternion_norm(q) > 0 else math.nan
-            self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (pitch,))
+            nan3 = (math.nan,) * 3
+            euler = frames.quaternion_to_euler(q) if frames.quaternion_norm(q) > 0 else nan3
+            self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), euler)
             self.quaternions_seen = self.attitude_from_quaternion = True
         elif kind == "LOCAL_POSITION_NED":
             t_ms = int(msg.time_boot_ms)
-            self.position = _Part(t_ms / 1e3, t_ms, (msg.x, msg.z, msg.vx, msg.vz), t_ms * 1000)
+            values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+            self.position = _Part(t_ms / 1e3, t_ms, values, t_ms * 1000)
             if self.first_position_t_s is None:
                 self.first_position_t_s = self.position.t_s
             if self.attitude.stamp_ms >= 0 and self._load_missing():
@@ -310,6 +334,13 @@ class TelemetryDecoder:
                 return None
             self.bundles += 1
             return self._estimate(closer=self.load)
+        elif kind == "DEBUG_FLOAT_ARRAY":
+            if decode_text(msg.name) != LOAD3_ARRAY_NAME:
+                return None
+            values = tuple(float(v) for v in list(msg.data)[:LOAD3_VALUES])
+            self.load3 = _Part(msg.time_usec / 1e6, int(msg.time_usec // 1000), values,
+                               int(msg.time_usec))  # fmt: skip
+            self.load3_seen = True
         elif kind == "PARAM_VALUE":
             integer = int(msg.param_type) in _INTEGER_PARAM_TYPES
             return ParamValue(
@@ -351,19 +382,32 @@ class TelemetryDecoder:
         else:
             t_s = max(att.t_s, pos.t_s, load.t_s if have_load else -math.inf)
             stamp_ms = max(att.stamp_ms, pos.stamp_ms, load.stamp_ms)
-        north_m, down_m, vn_m_s, vd_m_s = pos.values
+        north_m, east_m, down_m, vn_m_s, ve_m_s, vd_m_s = pos.values
         x_m, z_m = frames.ned_to_model(north_m, down_m)
         vx_m_s, vz_m_s = frames.velocity_ned_to_model(vn_m_s, vd_m_s)
         phi_rad, omega_rad_s, tension_n = load.values if have_load else (math.nan,) * 3
         load_valid = have_load and math.isfinite(phi_rad) and math.isfinite(omega_rad_s)
         x = np.array([x_m, z_m, vx_m_s, vz_m_s, phi_rad, omega_rad_s], dtype=float)
         t_us = closer.t_us if closer is not None else round(t_s * 1e6)
+        # 3-D: the LOAD3 of this bundle (same stamp as the load vector), else the plane's
+        load3 = self.load3
+        load3_here = load3.stamp_ms >= 0 and (not have_load or load3.t_us == load.t_us)
+        if load3_here:
+            q = frames.ned_to_model3(*load3.values[0:3])
+            qd = frames.ned_to_model3(*load3.values[3:6])
+        else:
+            q = (math.sin(phi_rad), 0.0, -math.cos(phi_rad))
+            qd = (omega_rad_s * math.cos(phi_rad), 0.0, omega_rad_s * math.sin(phi_rad))
+        p3 = frames.ned_to_model3(north_m, east_m, down_m)
+        v3 = frames.ned_to_model3(vn_m_s, ve_m_s, vd_m_s)
+        x3 = np.array([*p3, *v3, *q, *qd], dtype=float)
+        roll_rad, pitch_rad, yaw_ned_rad = att.values
         return StateEstimate(
             t_boot_s=t_s,
             t_boot_us=t_us,
             stamp_ms=stamp_ms,
             x=x,
-            theta_rad=frames.pitch_frd_to_theta(att.values[0]),
+            theta_rad=frames.pitch_frd_to_theta(pitch_rad),
             cable_tension_n=float(tension_n),
             attitude_age_s=max(0.0, t_s - att.t_s),
             position_age_s=max(0.0, t_s - pos.t_s),
@@ -374,7 +418,12 @@ class TelemetryDecoder:
             bundle_complete=closer is load
             and abs(att.t_s - t_s) < 1e-3 + 1e-9
             and abs(pos.t_s - t_s) < 1e-3 + 1e-9
-            and (self.attitude_from_quaternion or not self.quaternions_seen),
+            and (self.attitude_from_quaternion or not self.quaternions_seen)
+            and (load3_here or not self.load3_seen),
+            x3=x3,
+            roll_rad=float(roll_rad),
+            yaw_rad=frames.yaw_ned_to_model(float(yaw_ned_rad)),
+            load3_from_vehicle=load3_here,
         )
 
 
@@ -441,6 +490,50 @@ def encode_attitude_target(
         thrust=float(normalised),
     )
     return msg, clamped
+
+
+def encode_attitude_target3(
+    roll_rad: float,
+    theta_rad: float,
+    yaw_ned_rad: float,
+    thrust_n: float,
+    scale: ThrustScale,
+    stamp_ms: int,
+    *,
+    target_system: int = 1,
+    target_component: int = 1,
+) -> tuple[Any, bool]:
+    """(SET_ATTITUDE_TARGET, clamped) for a 3-D command: roll (+ = right side down), the model
+    pitch theta (+ = nose down) and the NED yaw (from North toward East), as the quaternion
+    [w, x, y, z] NED -> FRD (`frames.attitude3_to_quaternion`). Roll 0 and yaw 0 give exactly
+    the planar `encode_attitude_target`'s message."""
+    for name, value in (("roll", roll_rad), ("pitch", theta_rad), ("yaw", yaw_ned_rad)):
+        if not math.isfinite(value):
+            raise CodecError(f"{name} command is not finite ({value}); refusing to send it")
+    normalised, clamped = scale.to_normalised(thrust_n)
+    q = [float(c) for c in frames.attitude3_to_quaternion(roll_rad, theta_rad, yaw_ned_rad)]
+    msg = mavlink.MAVLink_set_attitude_target_message(
+        time_boot_ms=int(min(max(stamp_ms, 0), UINT32_MAX)),
+        target_system=target_system,
+        target_component=target_component,
+        type_mask=ATTITUDE_TARGET_IGNORE_RATES,
+        q=q,
+        body_roll_rate=0.0,
+        body_pitch_rate=0.0,
+        body_yaw_rate=0.0,
+        thrust=float(normalised),
+    )
+    return msg, clamped
+
+
+def decode_attitude_target3(
+    msg: Any, scale: ThrustScale
+) -> tuple[float, float, float, float, int]:
+    """(roll_rad, theta_rad, yaw_ned_rad, thrust_n, stamp_ms) of a SET_ATTITUDE_TARGET."""
+    if msg.get_type() != "SET_ATTITUDE_TARGET":
+        raise CodecError(f"expected SET_ATTITUDE_TARGET, got {msg.get_type()}")
+    roll, theta, yaw_ned = frames.quaternion_to_attitude3(list(msg.q))
+    return roll, theta, yaw_ned, scale.to_newton(float(msg.thrust)), int(msg.time_boot_ms)
 
 
 def decode_attitude_target(msg: Any, scale: ThrustScale) -> tuple[float, float, int]:

@@ -48,13 +48,16 @@ class Stream(StrEnum):
     """Telemetry the vehicle sends, periodically or on request.
 
     The first four make the state bundle, sent in this order with one stamp; LOAD_ANGLE is
-    always last (the load-angle sensor: phi, phi rate, cable tension).
+    always last (the load-angle sensor: phi, phi rate, cable tension). A 3-D vehicle sends
+    LOAD_DIRECTION (the cable direction in NED, its rate, the tension) just before it
+    (`BUNDLE3`).
     """
 
     EULER_ANGLES = "euler_angles"
     QUATERNION = "quaternion"
     LOCAL_NED = "local_ned"
     LOAD_ANGLE = "load_angle"
+    LOAD_DIRECTION = "load_direction"  # the 3-D load (DEBUG_FLOAT_ARRAY "LOAD3")
     LIVENESS = "liveness"  # the 1 Hz vehicle beacon: type, mode, armed, state
     GLOBAL_FIX = "global_fix"
     HOME = "home"
@@ -65,6 +68,13 @@ class Stream(StrEnum):
 
 
 BUNDLE = (Stream.EULER_ANGLES, Stream.QUATERNION, Stream.LOCAL_NED, Stream.LOAD_ANGLE)
+BUNDLE3 = (
+    Stream.EULER_ANGLES,
+    Stream.QUATERNION,
+    Stream.LOCAL_NED,
+    Stream.LOAD_DIRECTION,
+    Stream.LOAD_ANGLE,
+)
 
 
 # -- requests ---------------------------------------------------------------------------------

@@ -15,7 +15,12 @@ from .modes import Flavour, FlightMode
 
 
 class VehicleKinematics(Protocol):
-    """The planar model-frame state the telemetry streams report (SI units)."""
+    """The model-frame state the telemetry streams report (SI units).
+
+    The planar fields (x, z, vx, vz, phi, omega, theta) are the x-z plane of the 3-D state
+    (a planar vehicle reports y = vy = roll = yaw = 0 and its cable in the plane). The 3-D
+    fields are in the 3-D model frame (x North, y West, z up; yaw from North toward West):
+    the encoder turns them into NED / FRD through `slung_load_model.frames`."""
 
     @property
     def x_m(self) -> float: ...
@@ -37,6 +42,20 @@ class VehicleKinematics(Protocol):
     def attitude_q_wxyz(self) -> tuple[float, float, float, float]: ...
     @property
     def tension_n(self) -> float: ...
+    @property
+    def y_m(self) -> float: ...
+    @property
+    def vy_m_s(self) -> float: ...
+    @property
+    def roll_rad(self) -> float: ...
+    @property
+    def yaw_rad(self) -> float: ...
+    @property
+    def body_rates_frd_rad_s(self) -> tuple[float, float, float]: ...
+    @property
+    def load_direction(self) -> tuple[float, float, float]: ...
+    @property
+    def load_direction_rate_1_s(self) -> tuple[float, float, float]: ...
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,8 @@
   char arrays, NUL-padded; decoded as UTF-8 up to the first NUL (invalid bytes replaced);
 - parameter values: PX4 sends integer parameters bit-cast into the float field ("bytewise",
   which shows up as a subnormal float), ArduPilot converts them (C cast);
-- the name of the load-angle vector this project's plant sends in DEBUG_VECT.
+- the name of the load-angle vector this project's plant sends in DEBUG_VECT, and of the 3-D
+  load array (DEBUG_FLOAT_ARRAY) its 3-D plant sends beside it, with that array's layout.
 """
 
 from __future__ import annotations
@@ -13,6 +14,13 @@ import struct
 from typing import Any
 
 LOAD_VECTOR_NAME = "LOAD"
+# The 3-D load (docs/flight-log.md): DEBUG_FLOAT_ARRAY "LOAD3", data[0:3] the cable direction
+# (unit vector from the vehicle to the load) in NED, data[3:6] its rate [1/s] in NED,
+# data[6] the cable tension [N]; the rest zero (MAVLink 2 truncates trailing zeros).
+LOAD3_ARRAY_NAME = "LOAD3"
+LOAD3_ARRAY_ID = 3
+LOAD3_VALUES = 7
+DEBUG_FLOAT_ARRAY_LEN = 58
 STATUSTEXT_MAX_CHARS = 50
 PARAM_ID_MAX_CHARS = 16
 # ArduCopter GUID_OPTIONS bit 3 (value 8): SET_ATTITUDE_TARGET thrust is thrust, not a climb rate.

@@ -116,6 +116,26 @@ class Truth:
     def omega_rad_s(self) -> float:
         return float(self.state[5])
 
+    # -- the 3-D fields of `VehicleKinematics`: a planar vehicle lives in the plane y = 0 ----
+    y_m = 0.0
+    vy_m_s = 0.0
+    roll_rad = 0.0
+    yaw_rad = 0.0
+
+    @property
+    def body_rates_frd_rad_s(self) -> tuple[float, float, float]:
+        return 0.0, -self.theta_rate_rad_s, 0.0  # model theta + = nose down = -FRD pitch
+
+    @property
+    def load_direction(self) -> tuple[float, float, float]:
+        phi = self.phi_rad
+        return math.sin(phi), 0.0, -math.cos(phi)
+
+    @property
+    def load_direction_rate_1_s(self) -> tuple[float, float, float]:
+        phi, om = self.phi_rad, self.omega_rad_s
+        return om * math.cos(phi), 0.0, om * math.sin(phi)
+
 
 @dataclass
 class _Functions:

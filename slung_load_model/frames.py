@@ -139,6 +139,17 @@ def quaternion_to_attitude3(q: Sequence[float]) -> tuple[float, float, float]:
     return roll, pitch_frd_to_theta(pitch), yaw
 
 
+def yaw_model_to_ned(yaw_rad: float) -> float:
+    """NED yaw (from North toward East) of a model yaw (from North toward West). Written
+    0 - yaw so that a zero yaw stays +0.0 on the wire."""
+    return 0.0 - yaw_rad
+
+
+def yaw_ned_to_model(yaw_ned_rad: float) -> float:
+    """Model yaw (from North toward West) of a NED yaw (from North toward East)."""
+    return 0.0 - yaw_ned_rad
+
+
 def rotate_about_z(v: Sequence[float], angle_rad: float) -> Vec3:
     """v turned by `angle_rad` about +z (counter-clockwise seen from above: North toward West
     in the model frame)."""

@@ -3,7 +3,12 @@
 Every stamped message carries the plant's boot clock (`boot_ms`), the same value for all
 messages of one state bundle (DEBUG_VECT's time_usec = boot_ms * 1000 exactly).
 Frames: model -> NED / FRD through `slung_load_model.frames` only. The vehicle's state comes
-as any `VehicleKinematics` (the plant's `Truth` is one).
+as any `VehicleKinematics` (the plant's `Truth` and `Truth3dView` are). Telemetry is 3-D:
+ATTITUDE and ATTITUDE_QUATERNION carry roll, pitch and yaw with the body rates,
+LOCAL_POSITION_NED and GLOBAL_POSITION_INT the East axis; a planar vehicle reports zeros
+there. The load goes out twice: DEBUG_VECT "LOAD" (the planar angle, its rate, the tension:
+the x-z-plane projection) and, from a 3-D vehicle, DEBUG_FLOAT_ARRAY "LOAD3" (the cable
+direction and its rate in NED, the tension; `mavlink_bridge.wire`).
 """
 
 from __future__ import annotations
@@ -18,7 +23,14 @@ from ..dialect import mavlink
 from ..modes import Flavour, FlightMode, wire_mode
 from ..vehicle_events import Result, Severity, Stream
 from ..vehicle_state import Home, LandedState, VehicleKinematics, VehicleStatus
-from ..wire import LOAD_VECTOR_NAME, STATUSTEXT_MAX_CHARS, param_bytewise
+from ..wire import (
+    DEBUG_FLOAT_ARRAY_LEN,
+    LOAD3_ARRAY_ID,
+    LOAD3_ARRAY_NAME,
+    LOAD_VECTOR_NAME,
+    STATUSTEXT_MAX_CHARS,
+    param_bytewise,
+)
 
 # Where the local origin sits on Earth: PX4 SITL's default home, with home 10 m below the
 # origin (the vehicle starts airborne at the scenario's z).
@@ -118,19 +130,20 @@ class VehicleEncoder:
 
     def _euler(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         pitch = frames.theta_to_pitch_frd(vehicle.theta_rad)
-        pitch_rate = frames.theta_to_pitch_frd(vehicle.theta_rate_rad_s)
-        return self.mav.attitude_encode(boot_ms, 0.0, pitch, 0.0, 0.0, pitch_rate, 0.0)
+        yaw = frames.yaw_model_to_ned(vehicle.yaw_rad)
+        p, q, r = vehicle.body_rates_frd_rad_s
+        return self.mav.attitude_encode(boot_ms, vehicle.roll_rad, pitch, yaw, p, q, r)
 
     def _quaternion(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         w, x, y, z = vehicle.attitude_q_wxyz
-        pitch_rate = frames.theta_to_pitch_frd(vehicle.theta_rate_rad_s)
+        p, q, r = vehicle.body_rates_frd_rad_s
         return self.mav.attitude_quaternion_encode(
-            boot_ms, w, x, y, z, 0.0, pitch_rate, 0.0, [0.0, 0.0, 0.0, 0.0]
+            boot_ms, w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0]
         )
 
     def _local_ned(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
-        pos = frames.model_to_ned(vehicle.x_m, vehicle.z_m)
-        vel = frames.velocity_model_to_ned(vehicle.vx_m_s, vehicle.vz_m_s)
+        pos = frames.model3_to_ned(vehicle.x_m, vehicle.y_m, vehicle.z_m)
+        vel = frames.model3_to_ned(vehicle.vx_m_s, vehicle.vy_m_s, vehicle.vz_m_s)
         return self.mav.local_position_ned_encode(
             boot_ms, pos.north_m, pos.east_m, pos.down_m, vel.north_m, vel.east_m, vel.down_m
         )
@@ -144,15 +157,26 @@ class VehicleEncoder:
             vehicle.tension_n,
         )
 
+    def _load3(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
+        q = frames.model3_to_ned(*vehicle.load_direction)
+        qd = frames.model3_to_ned(*vehicle.load_direction_rate_1_s)
+        values = [q.north_m, q.east_m, q.down_m, qd.north_m, qd.east_m, qd.down_m]
+        values.append(vehicle.tension_n)
+        data = values + [0.0] * (DEBUG_FLOAT_ARRAY_LEN - len(values))
+        return self.mav.debug_float_array_encode(
+            boot_ms * 1000, LOAD3_ARRAY_NAME.encode(), LOAD3_ARRAY_ID, data
+        )
+
     def _global(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
-        pos = frames.model_to_ned(vehicle.x_m, vehicle.z_m)
-        vel = frames.velocity_model_to_ned(vehicle.vx_m_s, vehicle.vz_m_s)
+        pos = frames.model3_to_ned(vehicle.x_m, vehicle.y_m, vehicle.z_m)
+        vel = frames.model3_to_ned(vehicle.vx_m_s, vehicle.vy_m_s, vehicle.vz_m_s)
         home = self.home
         lat = home.latitude_deg + math.degrees(pos.north_m / EARTH_RADIUS_M)
         lon = home.longitude_deg + math.degrees(
             pos.east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg)))
         )
         relative_m = home.below_origin_m - pos.down_m
+        heading_cdeg = round(math.degrees(frames.yaw_model_to_ned(vehicle.yaw_rad)) * 100) % 36000
         return self.mav.global_position_int_encode(
             boot_ms,
             round(lat * 1e7),
@@ -162,7 +186,7 @@ class VehicleEncoder:
             _cm_s(vel.north_m),
             _cm_s(vel.east_m),
             _cm_s(vel.down_m),
-            0,
+            heading_cdeg,
         )
 
     def _home(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
@@ -260,6 +284,7 @@ _ENCODERS = {
     Stream.QUATERNION: VehicleEncoder._quaternion,
     Stream.LOCAL_NED: VehicleEncoder._local_ned,
     Stream.LOAD_ANGLE: VehicleEncoder._load,
+    Stream.LOAD_DIRECTION: VehicleEncoder._load3,
     Stream.GLOBAL_FIX: VehicleEncoder._global,
     Stream.HOME: VehicleEncoder._home,
     Stream.HEALTH: VehicleEncoder._health,
