@@ -221,6 +221,7 @@ class VehicleClient:
         self.offboard_requested = False
         self.engagement: Engagement | None = None
         self._hold_thrust_n: float | None = None
+        self.hold_yaw_ned_rad = 0.0  # heading of planar setpoints and the hold (3-D: held yaw)
         self._hold_stamp_ms: int | None = None  # frozen keep-alive stamp (lockstep switch)
         self._keepalive_on = False
         self._last_setpoint_s = -math.inf
@@ -630,11 +631,24 @@ class VehicleClient:
 
     # -- setpoints ---------------------------------------------------------------------------
     def send_setpoint(self, theta_rad: float, thrust_n: float, stamp_ms: int) -> bool:
-        """Send one attitude + thrust setpoint; True if the thrust had to be clamped."""
+        """Send one attitude + thrust setpoint; True if the thrust had to be clamped.
+
+        Planar: roll 0 and the hold heading `hold_yaw_ned_rad` (0, North, unless a 3-D
+        flight set it)."""
+        return self.send_setpoint3(0.0, theta_rad, self.hold_yaw_ned_rad, thrust_n, stamp_ms)
+
+    def send_setpoint3(
+        self, roll_rad: float, theta_rad: float, yaw_ned_rad: float, thrust_n: float,
+        stamp_ms: int,
+    ) -> bool:  # fmt: skip
+        """Send one 3-D attitude (roll, model pitch, NED yaw) + thrust setpoint; True if the
+        thrust had to be clamped."""
         if self.scale is None:
             raise EngagementError("prepare() must run before setpoints are sent (no thrust scale)")
-        msg, clamped = codec.encode_attitude_target(
+        msg, clamped = codec.encode_attitude_target3(
+            roll_rad,
             theta_rad,
+            yaw_ned_rad,
             thrust_n,
             self.scale,
             stamp_ms,

@@ -42,7 +42,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -50,8 +50,17 @@ from mavlink_bridge.codec import StateEstimate
 from mavlink_bridge.rate_limit import RateLimitedSay
 from mavlink_bridge.vehicle_client import ReceivedBundle, VehicleClient
 from slung_load_model import FloatArray, Params
+from slung_load_model.frames import yaw_model_to_ned
 
-from .controller_api import Command, Controller, ControlOutput, SolveStatus
+from .controller_api import (
+    Command,
+    Command3d,
+    Controller,
+    Controller3d,
+    ControlOutput,
+    ControlOutput3d,
+    SolveStatus,
+)
 from .delay_compensation import CompensationMode, DelayCompensator
 from .diagnostics import DiagnosticsLog
 from .errors import OffboardError
@@ -61,6 +70,9 @@ from .mission import Mission, shift_to_mission_frame
 from .state_prediction import StatePredictor
 from .timing import LoopTimer
 from .watch import OffboardWatch
+
+
+AnyCommand = Command | Command3d
 
 
 class StopReason(StrEnum):
@@ -122,7 +134,7 @@ class ControlLoop:
     def __init__(
         self,
         client: VehicleClient,
-        controller: Controller,
+        controller: Controller | Controller3d,
         params: Params,
         mission: Mission,
         config: LoopConfig,
@@ -155,8 +167,8 @@ class ControlLoop:
         self.t_s = 0.0
         self.stop_message = ""
         self.lockstep_repairs = LockstepRepairs()
-        self._answered: tuple[int, Command] | None = None  # lockstep: (bundle time, answer)
-        self._last_sent = self.hold
+        self._answered: tuple[int, AnyCommand] | None = None  # lockstep: (time, answer)
+        self._last_sent: AnyCommand = self.hold
         realtime = not config.lockstep
         wanted = config.guard is not None or not config.compensation.off
         predictor = StatePredictor(params) if realtime and wanted else None
@@ -319,8 +331,7 @@ class ControlLoop:
         if answered is not None and est.t_boot_us <= answered[0]:
             if est.t_boot_us == answered[0]:
                 self.lockstep_repairs.answered_again += 1
-                self.client.send_setpoint(answered[1].theta_rad, answered[1].thrust_n,
-                                          est.stamp_ms)  # fmt: skip
+                self._send(answered[1], est.stamp_ms)
             else:
                 self.lockstep_repairs.stale += 1
             return False
@@ -357,8 +368,8 @@ class ControlLoop:
                 x_ctrl, theta_ctrl = self.compensator.compensate(
                     x, est.theta_rad, bundle.received_s, self._now(), rtt
                 )
-            out = self.controller.step(t_s, x_ctrl, self.mission.reference(t_s),
-                                       theta_rad=theta_ctrl)  # fmt: skip
+            planar = cast(Controller, self.controller)  # ControlLoop3d has its own _cycle
+            out = planar.step(t_s, x_ctrl, self.mission.reference(t_s), theta_rad=theta_ctrl)
             cmd = out.command
             self._held = cmd
             self._count_solve(out)
@@ -370,13 +381,7 @@ class ControlLoop:
                 self._next_solve_t_s = t_s + (cfg.resolve_every - 0.5) / cfg.rate_hz
         self._warn_transition(problem)
         self._last_sent = cmd
-        if self.client.send_setpoint(cmd.theta_rad, cmd.thrust_n, est.stamp_ms):
-            self.record.thrust_clamped += 1
-            if self.record.thrust_clamped == 1:
-                self.say(
-                    f"warning: thrust {cmd.thrust_n:.1f} N is outside the autopilot's 0..1 "
-                    "range and was clamped (counted; see the end of the run)"
-                )
+        self._send_counting_clamps(cmd, est.stamp_ms)
         sent_s = self._now()
         if self.compensator is not None:
             self.compensator.note_sent(sent_s, cmd)
@@ -395,6 +400,24 @@ class ControlLoop:
             self.diagnostics.write(t_s, est, x, cmd, out, problem, latency_s, fresh)
         self._progress(t_s, x, cmd, out)
         return cfg.duration_s is not None and t_s >= cfg.duration_s - 1e-9
+
+    def _send(self, cmd: AnyCommand, stamp_ms: int) -> bool:
+        """Send one setpoint; True if its thrust had to be clamped."""
+        if isinstance(cmd, Command3d):
+            yaw_ned = yaw_model_to_ned(cmd.yaw_rad)
+            return self.client.send_setpoint3(
+                cmd.roll_rad, cmd.theta_rad, yaw_ned, cmd.thrust_n, stamp_ms
+            )
+        return self.client.send_setpoint(cmd.theta_rad, cmd.thrust_n, stamp_ms)
+
+    def _send_counting_clamps(self, cmd: AnyCommand, stamp_ms: int) -> None:
+        if self._send(cmd, stamp_ms):
+            self.record.thrust_clamped += 1
+            if self.record.thrust_clamped == 1:
+                self.say(
+                    f"warning: thrust {cmd.thrust_n:.1f} N is outside the autopilot's 0..1 "
+                    "range and was clamped (counted; see the end of the run)"
+                )
 
     def _problem(self, est: StateEstimate, x: FloatArray, b: ReceivedBundle, fresh: bool) -> str:
         """Why the state cannot be used ("" if it can)."""
@@ -425,7 +448,7 @@ class ControlLoop:
             self._say_limited(f"telemetry usable again at t={self.t_s:.2f} s: resuming control")
         self._hold_reason = kind
 
-    def _count_solve(self, out: ControlOutput) -> None:
+    def _count_solve(self, out: ControlOutput | ControlOutput3d) -> None:
         d = out.diagnostics
         self.record.solve_times.append(d.solve_time_s)
         if d.status is not SolveStatus.OK:

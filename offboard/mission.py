@@ -4,6 +4,10 @@ Positions are in the model frame anchored at engagement: the vehicle is taken to
 scenario's initial position (or at 0, 0 for `--reference`) when offboard control begins, so a
 real vehicle is never sent to the autopilot's local origin by accident, and a simulated run
 starting at the scenario's initial state sees the same numbers as the in-process simulator.
+
+In 3-D (model frame x North, y West, z up) the same holds for (x, y, z): `start_xyz_m`,
+`reference3` (the scenario's positions and velocities at scenario times; a fixed point: held,
+zero velocity) and `yaw_rad`, the heading to hold (model yaw, from North toward West).
 """
 
 from __future__ import annotations
@@ -81,6 +85,32 @@ class Mission:
             return self.scenario.reference_at(t_s)
         assert self.fixed_xz_m is not None
         return self.fixed_xz_m
+
+    @property
+    def is_3d(self) -> bool:
+        """The scenario uses 3-D keys (a planar controller cannot fly it)."""
+        return self.scenario is not None and bool(self.scenario.is_3d)
+
+    @property
+    def yaw_rad(self) -> float:
+        return float(self.scenario.yaw_rad) if self.scenario is not None else 0.0
+
+    @property
+    def start_xyz_m(self) -> tuple[float, float, float]:
+        """Where the vehicle is taken to be at engagement, 3-D model frame."""
+        if self.scenario is None:
+            return 0.0, 0.0, 0.0
+        x0 = self.scenario.initial_state3
+        return float(x0[0]), float(x0[1]), float(x0[2])
+
+    def reference3(self, times_s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Positions (n, 3) [m] and velocities (n, 3) [m/s] at scenario times, model frame."""
+        if self.scenario is not None:
+            return self.scenario.reference3(np.asarray(times_s, dtype=float))
+        assert self.fixed_xz_m is not None
+        t = np.asarray(times_s, dtype=float).reshape(-1)
+        x_m, z_m = self.fixed_xz_m
+        return np.tile([x_m, 0.0, z_m], (t.size, 1)), np.zeros((t.size, 3))
 
     def reference(self, t_s: float) -> Reference:
         x_m, z_m = self.reference_xz_m(t_s)

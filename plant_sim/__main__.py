@@ -20,7 +20,7 @@ from slung_load_model import ConfigError, load_params, load_scenario, scenario_n
 from slung_load_model.params import DEFAULT_PARAMS_FILE, resolve_params_path
 from slung_load_model.scenario import resolve_scenario_path
 
-from .app import PlantApp, SimConfig, scenario_source_bytes
+from .app import PhysicsKind, PlantApp, SimConfig, scenario_source_bytes
 from .errors import PlantError
 
 _DEFAULT_START = {Flavour.PX4: "ground", Flavour.ARDUPILOT: "air"}
@@ -115,6 +115,14 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("ground", "air"),
         help="where the vehicle starts: landed (default for px4, as PX4 SITL) or in the air "
         "at the scenario's initial state (default for ardupilot)",
+    )
+    p.add_argument(
+        "--physics",
+        choices=[k.value for k in PhysicsKind],
+        default=PhysicsKind.AUTO.value,
+        help="which plant flies: 3d (roll, pitch, yaw, the load swinging in two angles; sends "
+        "DEBUG_FLOAT_ARRAY LOAD3 too), planar (the paper's x-z plane), or auto (default): 3d "
+        "for a 3-D scenario, planar otherwise",
     )
     p.add_argument(
         "--no-load-sensor",
@@ -218,6 +226,7 @@ def main(argv: list[str] | None = None) -> int:
             signing_key=args.signing_key,
             allowed_sysids=tuple(args.allow_sysid),
             allow_forced_disarm=args.allow_forced_disarm,
+            physics=PhysicsKind(args.physics),
         )
         app = PlantApp(cfg)
     except (ConfigError, PlantError, SigningError) as exc:

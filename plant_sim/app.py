@@ -16,6 +16,11 @@ Phases of the physics:
   and dropped, so it can neither release a step nor replace the answer. No valid answer
   within the setpoint timeout of *wall* time -> failsafe and REALTIME from there
   (re-engaging resumes lockstep).
+
+Physics: the planar plant (`physics.PlantPhysics`) or the 3-D one (`plant3d.Plant3d`: roll,
+pitch, yaw, the ground and the slack line in 3-D). `physics="auto"` (the default) takes the
+3-D plant for a 3-D scenario and the planar plant, exactly as before, for a planar one. The
+3-D plant adds DEBUG_FLOAT_ARRAY "LOAD3" to the state bundle (`BUNDLE3`).
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import Enum, StrEnum
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -40,6 +45,7 @@ from mavlink_bridge.rate_limit import RateLimitedSay
 from mavlink_bridge.signing import open_session
 from mavlink_bridge.vehicle_events import (
     BUNDLE,
+    BUNDLE3,
     ArmRequest,
     AttitudeSetpoint,
     EchoRequest,
@@ -68,8 +74,9 @@ from .clock import PlantClock
 from .errors import PlantConfigError
 from .params import ParamStore
 from .physics import PlantPhysics, Truth
+from .plant3d import Plant3d, Truth3dView
 from .source_rules import Source, SourceRules
-from .truth_log import EVENTS_TOPIC, TRUTH_TOPIC, register_channels, truth_record
+from .truth_log import EVENTS_TOPIC, TRUTH_TOPIC, register_channels, truth_record, truth_record3
 
 REALTIME_CHUNK_S = 0.02  # the autopilot's own controllers update at least at 50 Hz
 MAX_MESSAGES_PER_TURN = 200
@@ -105,6 +112,28 @@ STEERING_NAMES: dict[type, str] = {
 }
 
 
+class PhysicsKind(StrEnum):
+    """Which plant flies: `auto` = the 3-D plant for a 3-D scenario, else the planar one."""
+
+    AUTO = "auto"
+    PLANAR = "planar"
+    THREE_D = "3d"
+
+
+def wants_3d(kind: PhysicsKind, scenario: Scenario) -> bool:
+    """True if the 3-D plant flies `scenario`; PlantConfigError if the planar one cannot."""
+    if kind is PhysicsKind.THREE_D:
+        return True
+    if kind is PhysicsKind.PLANAR:
+        if scenario.is_3d:
+            raise PlantConfigError(
+                f"scenario {scenario.name!r} is 3-D: the planar physics cannot fly it "
+                "(use --physics 3d or auto)"
+            )
+        return False
+    return bool(scenario.is_3d)
+
+
 class Phase(Enum):
     PAUSED = "paused"
     REALTIME = "realtime"
@@ -134,15 +163,19 @@ class SimConfig:
     signing_key: Path | None = None  # MAVLink 2 signing: sign all, act on signed only
     allowed_sysids: tuple[int, ...] = ()  # besides the engaged controller (docs/security.md)
     allow_forced_disarm: bool = False  # a forced disarm in flight stops the motors
+    physics: PhysicsKind = PhysicsKind.AUTO
 
     @property
     def link_urls(self) -> tuple[str, ...]:
         return (self.link_url, *self.extra_links)
 
 
-def default_intervals(telemetry_hz: float, flavour: Flavour = Flavour.PX4) -> dict[Stream, float]:
+def default_intervals(
+    telemetry_hz: float, flavour: Flavour = Flavour.PX4, three_d: bool = False
+) -> dict[Stream, float]:
     bundle = 1.0 / telemetry_hz
     return {
+        Stream.LOAD_DIRECTION: bundle if three_d else math.inf,
         Stream.LIVENESS: 1.0,
         Stream.EULER_ANGLES: bundle,
         Stream.QUATERNION: bundle,
@@ -168,7 +201,9 @@ class PlantApp:
         self.store.set("SIM_SPEED", cfg.speed, force=True)
         for name, value in cfg.param_overrides.items():
             self.store.set(name, value, force=True)
-        self.physics = PlantPhysics(
+        self.three_d = wants_3d(PhysicsKind(cfg.physics), cfg.scenario)
+        plant = Plant3d if self.three_d else PlantPhysics
+        self.physics: PlantPhysics | Plant3d = plant(
             cfg.params,
             cfg.scenario,
             truth_rate_hz=cfg.truth_log_hz if cfg.log_path else 0.0,
@@ -198,6 +233,7 @@ class PlantApp:
                     "lockstep": str(cfg.lockstep),
                     "speed": str(cfg.speed),
                     "physics_rate_hz": str(cfg.params.inner_loop.physics_rate_hz),
+                    "physics": "3d" if self.three_d else "planar",
                 },
                 attachments=_attachments(cfg),
                 warn=_say_on_stderr,
@@ -229,10 +265,12 @@ class PlantApp:
             )
         # The state bundle; without the load sensor (as on a stock PX4 or ArduCopter) the
         # load angle's schedule still clocks the bundle, but the load angle is never sent.
+        bundle = BUNDLE3 if self.three_d else BUNDLE
+        load_streams = (Stream.LOAD_ANGLE, Stream.LOAD_DIRECTION)
         self.bundle = (
-            BUNDLE if cfg.load_sensor else tuple(b for b in BUNDLE if b is not Stream.LOAD_ANGLE)
+            bundle if cfg.load_sensor else tuple(b for b in bundle if b not in load_streams)
         )
-        self.defaults = default_intervals(cfg.telemetry_hz, cfg.flavour)
+        self.defaults = default_intervals(cfg.telemetry_hz, cfg.flavour, self.three_d)
         self.intervals = dict(self.defaults)
         self.next_due = {s: 0.0 for s in self.intervals}
         self.phase = Phase.PAUSED
@@ -288,7 +326,8 @@ class PlantApp:
         )
         self.say(
             f"{self.cfg.flavour.value} vehicle on {', '.join(self.cfg.link_urls)}, scenario "
-            f"{self.cfg.scenario.name}, {'lockstep' if self.cfg.lockstep else 'real time'}"
+            f"{self.cfg.scenario.name}, {'3-D' if self.three_d else 'planar'} physics, "
+            f"{'lockstep' if self.cfg.lockstep else 'real time'}"
             f"{'' if self.cfg.speed == 1 else f' x{self.cfg.speed:g}'}, mode {mode}, disarmed, "
             f"{where}"
         )
@@ -360,12 +399,27 @@ class PlantApp:
         chunk = max(1, round(REALTIME_CHUNK_S * self.physics.rate_hz))
         while self.physics.steps < target_steps and not self.stop_requested:
             n = min(chunk, target_steps - self.physics.steps)
-            theta, thrust = self.autopilot.command(self.physics.truth())
-            self.physics.advance_steps(n, theta, thrust)
+            self.fly_steps(n)
             duration = self.cfg.duration_s
             scenario_t = self.scenario_t_s()
             if duration is not None and scenario_t is not None and scenario_t >= duration - 1e-9:
                 break
+
+    def fly_steps(self, n: int) -> None:
+        """`n` physics steps holding what the autopilot commands now."""
+        if isinstance(self.physics, Plant3d):
+            self.physics.advance_steps(n, self.autopilot.command3(self.physics.truth()))
+        else:
+            theta, thrust = self.autopilot.command(self.physics.truth())
+            self.physics.advance_steps(n, theta, thrust)
+
+    def fly_for(self, duration_s: float) -> None:
+        """`duration_s` of physics (the lockstep step) holding what the autopilot commands."""
+        if isinstance(self.physics, Plant3d):
+            self.physics.advance(duration_s, self.autopilot.command3(self.physics.truth()))
+        else:
+            theta, thrust = self.autopilot.command(self.physics.truth())
+            self.physics.advance(duration_s, theta, thrust)
 
     def run_lockstep(self) -> None:
         if self.awaiting_stamp_ms is not None and not self.released:
@@ -392,8 +446,7 @@ class PlantApp:
                 self.after_autopilot()
             return
         if self.released:
-            theta, thrust = self.autopilot.command(self.physics.truth())
-            self.physics.advance(1.0 / self.store.get("SIM_STEP_HZ"), theta, thrust)
+            self.fly_for(1.0 / self.store.get("SIM_STEP_HZ"))
             self.lockstep_steps += 1
             self.released = False
         self.send_due(bundle=False)
@@ -408,7 +461,7 @@ class PlantApp:
         self.released = False
         self.clock.anchor(self.physics.t_s)
         bundle_due = self.boot_s() + self.intervals[Stream.LOAD_ANGLE]
-        for s in BUNDLE:
+        for s in BUNDLE3:
             self.next_due[s] = bundle_due
 
     def after_autopilot(self) -> None:
@@ -457,7 +510,7 @@ class PlantApp:
             self.phase = Phase.REALTIME
             self.send_bundle()
             due = self.boot_s() + self.intervals[Stream.LOAD_ANGLE]
-            for s in BUNDLE:
+            for s in BUNDLE3:
                 self.next_due[s] = due
 
     # -- events ------------------------------------------------------------------------------
@@ -528,7 +581,10 @@ class PlantApp:
                 self.next_due[ev.stream] = now
                 self.ack(ev.command, Result.ACCEPTED, ev.peer)
         elif isinstance(ev, StreamRequest):
-            if ev.stream is None or (ev.stream is Stream.LOAD_ANGLE and not self.cfg.load_sensor):
+            unsent = ev.stream in (Stream.LOAD_ANGLE, Stream.LOAD_DIRECTION) and (
+                ev.stream not in self.bundle
+            )
+            if ev.stream is None or unsent:
                 self.ack(ev.command, Result.UNSUPPORTED, ev.peer)
             else:
                 self.ack(ev.command, Result.ACCEPTED, ev.peer)
@@ -623,7 +679,7 @@ class PlantApp:
                 continue
             nxt = self.next_due[stream] + interval
             self.next_due[stream] = nxt if nxt > now - interval else now + interval
-            if stream in BUNDLE:
+            if stream in BUNDLE3:
                 if bundle and not in_lockstep:
                     due_bundle.append(stream)
             else:
@@ -644,7 +700,11 @@ class PlantApp:
         load_rest = self.physics.load_rest_xz_m
         cable = self.cfg.params.physics.cable_length_m
         for s in samples:
-            self.log.write(TRUTH_TOPIC, truth_record(s, boot0, status, cable, load_rest), now_ns)
+            if isinstance(s, Truth3dView):
+                record = truth_record3(s, boot0, status)
+            else:
+                record = truth_record(s, boot0, status, cable, load_rest)
+            self.log.write(TRUTH_TOPIC, record, now_ns)
 
     # -- exit --------------------------------------------------------------------------------
     def summary(self, wall_s: float) -> dict[str, Any]:
@@ -654,6 +714,7 @@ class PlantApp:
             "sim_time_s": round(self.physics.t_s, 6),
             "wall_time_s": round(wall_s, 3),
             "physics_steps": self.physics.steps,
+            "physics": "3d" if self.three_d else "planar",
             "lockstep_steps": self.lockstep_steps,
             "lockstep_resends": self.lockstep_resends,
             "lockstep_stale_setpoints": self.lockstep_stale_setpoints,
@@ -720,4 +781,4 @@ def scenario_source_bytes(path: str) -> bytes:
         return b""
 
 
-__all__ = ["Phase", "PlantApp", "SimConfig", "Truth", "scenario_source_bytes"]
+__all__ = ["Phase", "PhysicsKind", "PlantApp", "SimConfig", "Truth", "scenario_source_bytes"]

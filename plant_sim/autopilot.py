@@ -24,6 +24,11 @@ ArduCopter flavour
 
 The vehicle is *engaged* (the physics runs) while armed and in OFFBOARD; `take_engagement()`
 reports the moment it becomes so.
+
+3-D: a setpoint's quaternion gives roll, pitch and yaw (`command3`: roll, theta, yaw in the
+model frame, thrust); a planar setpoint is roll 0, yaw 0. Outside OFFBOARD the hold modes
+hold the x-z plane as in the plane (`command`), the East-West position with a roll PD of the
+same gains, and the heading the vehicle had when the hold began.
 """
 
 from __future__ import annotations
@@ -46,9 +51,9 @@ from mavlink_bridge.vehicle_events import (
 from mavlink_bridge.vehicle_state import Home, LandedState, VehicleStatus
 from mavlink_bridge.wire import GUID_OPTIONS_THRUST_IS_THRUST
 from slung_load_model import Params
-from slung_load_model.frames import quaternion_norm, quaternion_to_theta
+from slung_load_model.frames import quaternion_norm, quaternion_to_attitude3, yaw_ned_to_model
 
-from .hold import HoldPoint, climb_rate_thrust, hold_command, hold_x_theta
+from .hold import HoldPoint, climb_rate_thrust, hold_command, hold_x_theta, hold_y_roll
 from .params import ParamError, ParamStore
 from .physics import Truth
 
@@ -143,6 +148,10 @@ class Autopilot:
         self._stream_start_s: float | None = None
         self._last_setpoint_s: float | None = None
         self._theta_sp_rad = 0.0
+        self._roll_sp_rad = 0.0  # 3-D: the setpoint's roll and (model) yaw
+        self._yaw_sp_rad = 0.0
+        self._hold_y_m: float | None = None  # 3-D hold: East-West position and heading
+        self._hold_yaw_rad: float | None = None
         self._thrust_sp_n = params.physics.hover_thrust_n
         self._climb_rate_sp_m_s: float | None = None  # ArduCopter climb-rate mode
         self._guided_timed_out = False
@@ -326,7 +335,7 @@ class Autopilot:
         if req.mode is not self.mode:
             if req.mode is FlightMode.OFFBOARD and self.flavour is Flavour.ARDUPILOT:
                 # entering GUIDED_NOGPS: level and hold altitude until the first target
-                self._theta_sp_rad = 0.0
+                self._theta_sp_rad = self._roll_sp_rad = 0.0
                 self._climb_rate_sp_m_s = 0.0
                 self._last_setpoint_s = now_s
                 self._guided_timed_out = False
@@ -370,7 +379,7 @@ class Autopilot:
         if self.flavour is Flavour.ARDUPILOT:
             return self._take_ardupilot(sp, now_s)
         if sp.q_wxyz is not None:
-            self._theta_sp_rad = quaternion_to_theta(sp.q_wxyz)
+            self._take_attitude(sp.q_wxyz)
         if sp.thrust is not None:
             self._thrust_sp_n = sp.thrust * self.params.physics.hover_thrust_n / self.hover_norm
         self._note_stream(now_s)
@@ -389,11 +398,11 @@ class Autopilot:
             return False
         if sp.thrust is None:  # ArduCopter: ignore-thrust drops the target (hold)
             self.counters.setpoints_ignored += 1
-            self._theta_sp_rad = 0.0
+            self._theta_sp_rad = self._roll_sp_rad = 0.0
             self._climb_rate_sp_m_s = 0.0
             return False
         if sp.q_wxyz is not None:
-            self._theta_sp_rad = quaternion_to_theta(sp.q_wxyz)
+            self._take_attitude(sp.q_wxyz)
         if int(self.store.get("GUID_OPTIONS")) & GUID_OPTIONS_THRUST_IS_THRUST:
             self._thrust_sp_n = sp.thrust * self.params.physics.hover_thrust_n / self.hover_norm
             self._climb_rate_sp_m_s = None
@@ -407,6 +416,12 @@ class Autopilot:
         self._note_stream(now_s)
         self.counters.setpoints_accepted += 1
         return True
+
+    def _take_attitude(self, q_wxyz: tuple[float, ...]) -> None:
+        """Roll, model pitch and model yaw of a setpoint's quaternion (NED -> FRD)."""
+        roll, theta, yaw_ned = quaternion_to_attitude3(q_wxyz)
+        self._theta_sp_rad, self._roll_sp_rad = theta, roll
+        self._yaw_sp_rad = yaw_ned_to_model(yaw_ned)
 
     def _check(self, sp: AttitudeSetpoint) -> tuple[str, str] | None:
         """(kind, detail) of what is wrong with a setpoint, or None if it is valid."""
@@ -453,7 +468,7 @@ class Autopilot:
             self.failsafe_now(now_s, truth, "offboard setpoints lost")
         elif not self._guided_timed_out:
             self._guided_timed_out = True
-            self._theta_sp_rad = 0.0
+            self._theta_sp_rad = self._roll_sp_rad = 0.0
             self._climb_rate_sp_m_s = 0.0
             self._say(Severity.WARNING, "Guided attitude target timeout: levelling")
 
@@ -462,7 +477,7 @@ class Autopilot:
         self.counters.failsafes += 1
         if self.flavour is Flavour.ARDUPILOT:
             self._guided_timed_out = True
-            self._theta_sp_rad = 0.0
+            self._theta_sp_rad = self._roll_sp_rad = 0.0
             self._climb_rate_sp_m_s = 0.0
             self._say(Severity.WARNING, f"Guided timeout ({reason}): levelling"[:50])
             return
@@ -539,6 +554,29 @@ class Autopilot:
         if self._hold_point is None:
             self._hold_point = HoldPoint(truth.x_m, truth.z_m)
         return hold_command(self.params, truth, self._hold_point)
+
+    def command3(self, truth: Truth) -> tuple[float, float, float, float]:
+        """(roll_cmd_rad, theta_cmd_rad, yaw_cmd_rad (model frame), thrust_cmd_n) for the 3-D
+        physics now: `command`'s pitch and thrust, the setpoint's roll and yaw in OFFBOARD,
+        else an East-West hold by roll and the heading held."""
+        theta, thrust = self.command(truth)
+        if self.mode is FlightMode.OFFBOARD and self.armed and not self.motors_stopped:
+            self._hold_y_m = self._hold_yaw_rad = None
+            return self._roll_sp_rad, theta, self._yaw_sp_rad, thrust
+        if self._hold_yaw_rad is None:
+            self._hold_yaw_rad = truth.yaw_rad
+        if self._hold_y_m is None:
+            self._hold_y_m = truth.y_m
+        yaw = self._hold_yaw_rad
+        if self.motors_stopped or not self.armed or truth.landed:
+            return 0.0, theta, yaw, thrust
+        # The holds tilt toward North (theta) and West (-roll); at a heading yaw the body
+        # tilts the same world direction: the tilt vector turned into the heading frame.
+        tilt_north, tilt_west = theta, -hold_y_roll(truth, self._hold_y_m)
+        c, s = math.cos(yaw), math.sin(yaw)
+        theta_body = c * tilt_north + s * tilt_west
+        roll_body = -(-s * tilt_north + c * tilt_west)
+        return roll_body, theta_body, yaw, thrust
 
     def _x_hold_theta(self, truth: Truth) -> float:
         point = self._hold_point or HoldPoint(truth.x_m, truth.z_m)

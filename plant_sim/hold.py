@@ -53,6 +53,13 @@ def hold_x_theta(truth: Truth, point: HoldPoint) -> float:
     return _clip(theta, -HOLD_TILT_MAX_RAD, HOLD_TILT_MAX_RAD)
 
 
+def hold_y_roll(truth: Truth, y_m: float) -> float:
+    """3-D: the roll that brings the vehicle back to the East-West position `y_m` (model y,
+    + = West; roll + = right side down tilts the thrust toward -y), the gains of the x hold."""
+    roll = -(HOLD_KP_RAD_PER_M * (y_m - truth.y_m) - HOLD_KD_RAD_PER_M_S * truth.vy_m_s)
+    return _clip(roll, -HOLD_TILT_MAX_RAD, HOLD_TILT_MAX_RAD)
+
+
 def hold_command(params: Params, truth: Truth, point: HoldPoint) -> tuple[float, float]:
     """(theta_cmd_rad, thrust_cmd_n) holding `point` with the body level at rest."""
     theta = hold_x_theta(truth, point)

@@ -117,10 +117,21 @@ class Truth:
         return float(self.state[5])
 
     # -- the 3-D fields of `VehicleKinematics`: a planar vehicle lives in the plane y = 0 ----
-    y_m = 0.0
-    vy_m_s = 0.0
-    roll_rad = 0.0
-    yaw_rad = 0.0
+    @property
+    def y_m(self) -> float:
+        return 0.0
+
+    @property
+    def vy_m_s(self) -> float:
+        return 0.0
+
+    @property
+    def roll_rad(self) -> float:
+        return 0.0
+
+    @property
+    def yaw_rad(self) -> float:
+        return 0.0
 
     @property
     def body_rates_frd_rad_s(self) -> tuple[float, float, float]:

@@ -1,7 +1,14 @@
-"""Ground truth and simulator events as flight-log records (JSON with a JSON Schema)."""
+"""Ground truth and simulator events as flight-log records (JSON with a JSON Schema).
+
+The 3-D plant's records carry the planar fields (its x-z-plane projection: phi is the swing
+angle in that plane, `layout3d.exact_to_angles`) and the 3-D fields beside them (`TRUTH3_FIELDS`,
+model frame x North, y West, z up; qx..qz the cable direction, qdx..qdz its rate; roll, yaw;
+the forces on the vehicle and on the load). A planar record has none of the 3-D fields.
+"""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from mavlink_bridge.flight_log.channel_log import ChannelLog
@@ -9,6 +16,7 @@ from mavlink_bridge.vehicle_state import VehicleStatus
 
 from .contact import Contact, load_position
 from .physics import Truth
+from .plant3d import Truth3dView
 
 TRUTH_TOPIC = "/sim/truth"
 EVENTS_TOPIC = "/sim/events"
@@ -35,11 +43,32 @@ TRUTH_FIELDS = (
     "load_x_m",
     "load_z_m",
 )
+TRUTH3_FIELDS = (
+    "y_m",
+    "vy_m_s",
+    "qx",
+    "qy",
+    "qz",
+    "qdx_1_s",
+    "qdy_1_s",
+    "qdz_1_s",
+    "roll_rad",
+    "yaw_rad",
+    "roll_cmd_rad",
+    "yaw_cmd_rad",
+    "fy_n",
+    "flx_n",
+    "fly_n",
+    "flz_n",
+    "load_y_m",
+    "swing_deg",
+)
 TRUTH_SCHEMA: dict[str, Any] = {
     "type": "object",
-    "description": "Plant ground truth (model frame: x North, z up; SI units)",
+    "description": "Plant ground truth (model frame: x North, y West, z up; SI units)",
     "properties": {
         **{name: _NUMBER for name in TRUTH_FIELDS},
+        **{name: _NUMBER for name in TRUTH3_FIELDS},
         "rotor_speeds_rad_s": {"type": "array", "items": _NUMBER},
         "contact": {"type": "string", "enum": ["landed", "slack", "taut"]},
         "mode": {"type": "string"},
@@ -102,3 +131,42 @@ def truth_record(
         "mode": status.mode.value,
         "armed": status.armed,
     }
+
+
+def truth_record3(
+    s: Truth3dView, boot_at_engagement_s: float, status: VehicleStatus
+) -> dict[str, Any]:
+    """One `/sim/truth` record of the 3-D plant: the planar fields of its x-z projection and
+    the 3-D ones (the load where the view says: on the line, or resting)."""
+    x3, d3 = s.exact_state, s.disturbance3
+    load = s.load_m
+    record = truth_record(s, boot_at_engagement_s, status, 1.0, (load[0], load[2]))
+    record["load_x_m"], record["load_z_m"] = load[0], load[2]
+    q = s.load_direction
+    swing = math.degrees(math.acos(max(-1.0, min(1.0, -q[2]))))
+    record.update(
+        {
+            "fx_n": float(d3[0]),
+            "fz_n": float(d3[2]),
+            "tphi_n_m": None,
+            "y_m": float(x3[1]),
+            "vy_m_s": float(x3[4]),
+            "qx": q[0],
+            "qy": q[1],
+            "qz": q[2],
+            "qdx_1_s": float(x3[9]),
+            "qdy_1_s": float(x3[10]),
+            "qdz_1_s": float(x3[11]),
+            "roll_rad": s.roll_rad,
+            "yaw_rad": s.yaw_rad,
+            "roll_cmd_rad": s.command3[0],
+            "yaw_cmd_rad": s.command3[2],
+            "fy_n": float(d3[1]),
+            "flx_n": float(d3[3]),
+            "fly_n": float(d3[4]),
+            "flz_n": float(d3[5]),
+            "load_y_m": load[1],
+            "swing_deg": swing,
+        }
+    )
+    return record
