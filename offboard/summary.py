@@ -6,13 +6,19 @@ JSON form (every key always present; numbers may be null when undefined, e.g. no
      "metrics": {"rms_x_m", "rms_phi_paper_deg", "rms_phi_dev_deg", "rms_theta_deg",
                  "ce_deg_s", "window_start_s", "window_end_s", "max_abs_x_m",
                  "max_abs_phi_deg", "max_abs_theta_deg", "settle_5deg_s",
-                 "final_abs_phi_deg", "final_abs_x_m"},
+                 "final_abs_phi_deg", "final_abs_x_m",
+                 "rms_xy_m", "max_swing_deg", "swing_settle_s"},
      "solver": {"calls", "median_ms", "p99_ms", "max_ms", "failures"},
      "loop": {"latency_p99_ms", "overruns"}}
 
 Metrics are `slung_load_model.compute_metrics` over the recorded trajectory (its docstring
 says which window each figure uses: RMS and CE over window_start_s..window_end_s, settle from
 the window start, maxima over the whole run, finals over the last 2 s, angles wrapped).
+A 3-D run (`build_summary3`, `slung_load_model.compute_metrics3`) fills the same record: the
+planar figures of its x-z projection, and `rms_xy_m`, `max_swing_deg` (over the window) and
+`swing_settle_s` (the swing magnitude's settle from the window start) in 3-D; a planar run
+gives those for the plane (rms_xy_m = rms_x_m, ...). A summary file written before the three
+3-D keys existed reads with them null.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike
 
-from slung_load_model import compute_metrics
+from slung_load_model import Metrics, compute_metrics, compute_metrics3
 from slung_load_model.scenario import MetricWindow
 
 from .sample_reservoir import SampleReservoir
@@ -59,6 +65,9 @@ class RunMetrics:
     settle_5deg_s: float | None
     final_abs_phi_deg: float | None
     final_abs_x_m: float | None
+    rms_xy_m: float | None = None
+    max_swing_deg: float | None = None
+    swing_settle_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -96,7 +105,7 @@ class RunSummary:
                 scenario=str(data["scenario"]),
                 controller=str(data["controller"]),
                 duration_s=float(data["duration_s"]),
-                metrics=_section(RunMetrics, data, "metrics"),
+                metrics=_section(RunMetrics, data, "metrics", optional=METRICS3_KEYS),
                 solver=_section(SolverStats, data, "solver"),
                 loop=_section(LoopStats, data, "loop"),
             )
@@ -125,14 +134,20 @@ class RunSummary:
 
 
 _T = TypeVar("_T")
+DEFAULT_WINDOW = MetricWindow(0.0, 6.0)
 
 
-def _section(cls: type[_T], data: Mapping[str, Any], name: str) -> _T:
+METRICS3_KEYS = frozenset({"rms_xy_m", "max_swing_deg", "swing_settle_s"})
+
+
+def _section(
+    cls: type[_T], data: Mapping[str, Any], name: str, optional: frozenset[str] = frozenset()
+) -> _T:
     section = data.get(name)
     if not isinstance(section, dict):
         raise ValueError(f"summary[{name!r}] is missing or not an object")
     expected = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    if set(section) != expected:
+    if not set(section) <= expected or not expected - optional <= set(section):
         raise ValueError(f"summary[{name!r}] keys {sorted(section)} != {sorted(expected)}")
     return cls(**section)
 
@@ -194,11 +209,48 @@ def build_summary(
     metrics are computed from; `window` defaults to the first 6 s.
     """
     t = np.asarray(t_s, dtype=float)
+    m = None
+    if t.size:
+        m = compute_metrics(t, states, theta_cmd_rad, x_ref_m, window or DEFAULT_WINDOW)
+    return _summary(scenario, controller_name, duration_s, m, solve_times_s, failures, loop_stats)
+
+
+def build_summary3(
+    scenario: str,
+    controller_name: str,
+    duration_s: float,
+    t_s: ArrayLike,
+    states3: ArrayLike,
+    theta_cmd_rad: ArrayLike,
+    p_ref_m: ArrayLike,
+    solve_times_s: Sequence[float] | SampleReservoir,
+    failures: int,
+    loop_stats: LoopStats | None,
+    window: MetricWindow | None = None,
+) -> RunSummary:
+    """The summary of one 3-D run: `states3` (n, 12) exact states (`layout3d.S3`, model frame
+    NWU), `theta_cmd_rad` the commanded pitch (heading frame), `p_ref_m` (n, 3) the reference
+    positions at `t_s` (`Scenario.reference3`); `window` defaults to the first 6 s."""
+    t = np.asarray(t_s, dtype=float)
+    m = None
+    if t.size:
+        m = compute_metrics3(t, states3, theta_cmd_rad, p_ref_m, window or DEFAULT_WINDOW)
+    return _summary(scenario, controller_name, duration_s, m, solve_times_s, failures, loop_stats)
+
+
+def _summary(
+    scenario: str,
+    controller_name: str,
+    duration_s: float,
+    m: Metrics | None,
+    solve_times_s: Sequence[float] | SampleReservoir,
+    failures: int,
+    loop_stats: LoopStats | None,
+) -> RunSummary:
     names = [f.name for f in dataclasses.fields(RunMetrics)]
-    if t.size == 0:
+    if m is None:
         metrics = RunMetrics(**dict.fromkeys(names))
     else:
-        m = compute_metrics(t, states, theta_cmd_rad, x_ref_m, window or MetricWindow(0.0, 6.0))
         values = m.as_dict()
         metrics = RunMetrics(**{k: _finite_or_none(values[k]) for k in names})
     loop = loop_stats or LoopStats(latency_p99_ms=None, overruns=0)
@@ -228,6 +280,9 @@ def format_summary(summary: RunSummary) -> str:
             f"{f(m.rms_theta_deg, '.2f')} deg | CE {f(m.ce_deg_s, '.2f')} deg s",
             f"  settle (5 deg) {f(m.settle_5deg_s, '.2f')} s after t = "
             f"{f(m.window_start_s, '.1f')} s",
+            f"  3-D over the window: RMS xy {f(m.rms_xy_m)} m | max swing "
+            f"{f(m.max_swing_deg, '.2f')} deg | swing settle (5 deg) "
+            f"{f(m.swing_settle_s, '.2f')} s",
             f"  whole run: max |x| {f(m.max_abs_x_m)} m | max |phi| "
             f"{f(m.max_abs_phi_deg, '.1f')} deg | max |theta cmd| "
             f"{f(m.max_abs_theta_deg, '.1f')} deg",

@@ -293,7 +293,10 @@ class _Functions3d:
         return fn
 
 
-DisturbanceFn = Callable[[float], FloatArray]
+DisturbanceFn = Callable[[float, FloatArray], FloatArray]
+"""(t_s, x_s3) -> the D3 forces at time t for the exact state x (`S3`), e.g.
+`Scenario.disturbance3_fn(cable_m)`: the planar torque T_phi becomes a load force across the
+cable, so the forces may depend on the state."""
 
 
 class PlantPhysics3d:
@@ -301,8 +304,12 @@ class PlantPhysics3d:
 
     `initial_state`: an `S3` state (e.g. `layout3d.state3` or `planar_to_exact`); the body
     starts level at `initial_yaw_rad` (model yaw) at rest, the PIDs at zero. `disturbance`:
-    the `D3` forces as a function of time [s] (None: no disturbance). `truth_rate_hz` > 0
-    collects decimated samples during `advance`, handed out by `drain_samples()`.
+    the `D3` forces as a function of time [s] and the exact state (None: no disturbance),
+    taken at each physics step's start and held over the step. A disturbance that depends on
+    the state is evaluated step by step; `disturbance_uses_state=False` promises it does not
+    (the times of a whole chunk are then evaluated at once, with the chunk's first state).
+    `truth_rate_hz` > 0 collects decimated samples during `advance`, handed out by
+    `drain_samples()`.
     """
 
     def __init__(
@@ -312,6 +319,7 @@ class PlantPhysics3d:
         *,
         initial_yaw_rad: float = 0.0,
         disturbance: DisturbanceFn | None = None,
+        disturbance_uses_state: bool = True,
         truth_rate_hz: float = 0.0,
     ) -> None:
         x0 = np.asarray(initial_state, dtype=float).reshape(-1)
@@ -324,6 +332,7 @@ class PlantPhysics3d:
         step, outputs = build_plant3d_functions(params)
         self._fn = _Functions3d(step=step, outputs=outputs)
         self._disturbance = disturbance
+        self._stepwise = disturbance is not None and disturbance_uses_state
         self._decimation = max(1, round(self.rate_hz / truth_rate_hz)) if truth_rate_hz > 0 else 0
         self._xp = np.zeros(NXP3)
         self._xp[:NX3] = x0
@@ -368,13 +377,18 @@ class PlantPhysics3d:
             self._run_chunk(n)
             remaining -= n
 
-    def disturbance_series(self, t_s: FloatArray) -> FloatArray:
-        """The D3 forces at each time (rows)."""
+    def disturbance_series(self, t_s: FloatArray, x_s3: FloatArray | None = None) -> FloatArray:
+        """The D3 forces at each time (rows), for the exact state `x_s3` (default: the
+        current one)."""
         if self._disturbance is None:
             return np.zeros((len(t_s), ND3))
-        return np.array([np.asarray(self._disturbance(float(t)), dtype=float) for t in t_s])
+        x = self._xp[:NX3].copy() if x_s3 is None else np.asarray(x_s3, dtype=float)
+        return np.array([np.asarray(self._disturbance(float(t), x), dtype=float) for t in t_s])
 
     def _run_chunk(self, n: int) -> None:
+        if self._stepwise:
+            self._run_steps(n)
+            return
         k0 = self._steps
         t = (k0 + np.arange(n + 1, dtype=np.float64)) * self.dt_s
         d = self.disturbance_series(t).T
@@ -391,6 +405,20 @@ class PlantPhysics3d:
                 self._samples.append(
                     self._make_truth(int(ks[col]), traj[:, col], ys[:, col], d[:, col + 1])
                 )
+
+    def _run_steps(self, n: int) -> None:
+        """n steps one at a time: a state-dependent disturbance at each step's start state."""
+        d = self.disturbance_series(np.array([self.t_s]))[0]
+        for _ in range(n):
+            xp = self._fn.step(self._xp, self._cmd, d).full().reshape(-1)
+            if not np.all(np.isfinite(xp)):
+                raise PhysicsError(f"plant state diverged near t = {self.t_s + self.dt_s:.3f} s")
+            self._xp = xp
+            self._steps += 1
+            d = self.disturbance_series(np.array([self.t_s]))[0]
+            if self._decimation and self._steps % self._decimation == 0:
+                y = self._fn.outputs(self._xp, self._cmd, d).full().reshape(-1)
+                self._samples.append(self._make_truth(self._steps, self._xp, y, d))
 
     def truth(self) -> Truth3d:
         """The state at the current step boundary."""

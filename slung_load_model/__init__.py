@@ -7,7 +7,7 @@ Imports no other package of this project.
 from .dynamics import Linearisation, Model, ModelKind, build_model, hover_input, linearise, rk4_step
 from .errors import ConfigError, ModelError
 from .layout import NU, NX, D, FloatArray, S, U, phi_paper_rad, state
-from .metrics import Metrics, compute_metrics
+from .metrics import Metrics, compute_metrics, compute_metrics3
 from .params import PRESETS as PARAM_PRESETS
 from .params import Params, default_params, load_params
 from .scenario import Scenario, load_scenario, scenario_names
@@ -30,6 +30,7 @@ __all__ = [
     "U",
     "build_model",
     "compute_metrics",
+    "compute_metrics3",
     "default_params",
     "hover_input",
     "linearise",

@@ -144,3 +144,16 @@ def rotate_about_z(v: Sequence[float], angle_rad: float) -> Vec3:
     in the model frame)."""
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     return (c * v[0] - s * v[1], s * v[0] + c * v[1], float(v[2]))
+
+
+def compass_to_model_rad(bearing_deg: float) -> float:
+    """A compass-style angle (NED yaw or bearing: from North toward East) [deg] as a model
+    angle (from North toward West) [rad]: its negative."""
+    return 0.0 - math.radians(bearing_deg)  # 0.0 - : no negative zero
+
+
+def bearing_to_model3(bearing_deg: float) -> Vec3:
+    """The horizontal unit vector toward a compass bearing [deg] (from North toward East) in
+    the 3-D model frame (x North, y West)."""
+    b = math.radians(bearing_deg)
+    return (math.cos(b), -math.sin(b), 0.0)

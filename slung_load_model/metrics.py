@@ -10,6 +10,14 @@ Windows (every figure says which it uses):
 - the **whole run**: `max_abs_x_m`, `max_abs_phi_deg`, `max_abs_theta_deg`;
 - the **last `final_span_s`** (2 s): `final_abs_phi_deg`, `final_abs_x_m`.
 
+In 3-D (`compute_metrics3`, issue 11) three more: `rms_xy_m` (RMS horizontal distance from the
+reference) and `max_swing_deg` (largest swing magnitude, the angle between the cable and the
+downward vertical) over the metric window, and `swing_settle_s` (as `settle_5deg_s`, on the
+swing magnitude). The planar figures of a 3-D flight are those of its x-z projection (x, z
+and the swing angle phi_x of `layout3d`). A planar flight is the 3-D one in the plane y = 0:
+`compute_metrics` gives it rms_xy_m = rms_x_m, max_swing_deg = max |phi| over the window and
+swing_settle_s = settle_5deg_s, so planar and 3-D flights of the same scenario compare.
+
 Load angles are wrapped to (-180, 180] deg before the settle test, the maxima and the final
 values: a load that looped over the top and hangs again reads 0, not 360 deg. The RMS columns
 keep the raw angle (the paper's RMS phi_p of a looping load is not bounded by 180 deg).
@@ -18,12 +26,13 @@ keep the raw angle (the paper's RMS phi_p of a looping load is not bounded by 18
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .layout import S
+from .layout import S, state
+from .layout3d import P3, exact_to_angles, swing_magnitude_rad
 from .scenario import MetricWindow
 
 SETTLE_THRESHOLD_DEG = 5.0
@@ -45,6 +54,9 @@ class Metrics:
     settle_5deg_s: float | None
     final_abs_phi_deg: float
     final_abs_x_m: float
+    rms_xy_m: float
+    max_swing_deg: float
+    swing_settle_s: float | None
 
     def as_dict(self) -> dict[str, float | None]:
         return asdict(self)
@@ -111,4 +123,40 @@ def compute_metrics(
         settle_5deg_s=settle_time_s(t, phi_deg, window.start_s, settle_threshold_deg),
         final_abs_phi_deg=float(np.max(np.abs(phi_wrapped[final]))),
         final_abs_x_m=float(np.max(np.abs(ex[final]))),
+        rms_xy_m=_rms(ex[w]),
+        max_swing_deg=float(np.max(np.abs(phi_wrapped[w]))) if np.any(w) else math.nan,
+        swing_settle_s=settle_time_s(t, phi_deg, window.start_s, settle_threshold_deg),
+    )
+
+
+def compute_metrics3(
+    t_s: ArrayLike,
+    states3: ArrayLike,
+    theta_cmd_rad: ArrayLike,
+    p_ref_m: ArrayLike,
+    window: MetricWindow,
+    settle_threshold_deg: float = SETTLE_THRESHOLD_DEG,
+    final_span_s: float = FINAL_SPAN_S,
+) -> Metrics:
+    """The metrics of a 3-D flight: `states3` is (n, 12) exact states (`layout3d.S3`, model
+    frame), `p_ref_m` (n, 3) the reference positions, `theta_cmd_rad` the commanded model
+    pitch (in the heading frame). The planar fields are those of the x-z projection."""
+    t = np.asarray(t_s, dtype=float)
+    xs = np.asarray(states3, dtype=float).reshape(t.size, -1)
+    pr = np.asarray(p_ref_m, dtype=float).reshape(t.size, 3)
+    angles = np.array([exact_to_angles(x) for x in xs]).reshape(t.size, -1)
+    planar = np.array(
+        [state(a[P3.X], a[P3.Z], a[P3.VX], a[P3.VZ], a[P3.PHI_X], a[P3.OMEGA_X]) for a in angles]
+    ).reshape(t.size, 6)
+    m = compute_metrics(
+        t, planar, theta_cmd_rad, pr[:, 0], window, settle_threshold_deg, final_span_s
+    )
+    swing_deg = np.degrees([swing_magnitude_rad(x[6:9]) for x in xs])
+    e_xy = np.linalg.norm(xs[:, 0:2] - pr[:, 0:2], axis=1) if t.size else np.zeros(0)
+    w = (t >= window.start_s - 1e-9) & (t <= window.end_s + 1e-9)
+    return replace(
+        m,
+        rms_xy_m=_rms(e_xy[w]),
+        max_swing_deg=float(np.max(swing_deg[w])) if np.any(w) else math.nan,
+        swing_settle_s=settle_time_s(t, swing_deg, window.start_s, settle_threshold_deg),
     )

@@ -75,7 +75,10 @@ def test_replace_validates(params: Params) -> None:
 
 
 def test_packaged_scenarios() -> None:
-    assert scenario_names() == ["damping", "disturbance", "hover", "step", "step_10m"]
+    assert scenario_names() == [
+        "damping", "damping_3d", "disturbance", "figure8", "hover", "step", "step_10m",
+        "step_3d", "wind_3d",
+    ]  # fmt: skip
     damping = load_scenario("damping")
     assert damping.initial_state[S.PHI] == pytest.approx(math.radians(75))
     step = load_scenario("step")

@@ -257,16 +257,44 @@ def test_disturbance_forces_change_the_momentum_by_their_impulse(params: Params)
     big_m, m, l = ph.vehicle_mass_kg, ph.load_mass_kg, ph.cable_length_m
     force = np.array([0.0, 1.0, 0.0, 0.5, 0.0, 0.0])
 
-    def disturbance(t_s: float) -> np.ndarray:
+    def disturbance(t_s: float, x_s3: np.ndarray) -> np.ndarray:
         return force if t_s < 1.0 - 1e-9 else np.zeros(6)
 
-    plant = PlantPhysics3d(params, state3(), disturbance=disturbance)
-    plant.advance(1.5, 0.0, 0.0, 0.0, ph.hover_thrust_n)
-    s = plant.truth().state
-    momentum = big_m * s[3:6] + m * (s[3:6] + l * s[9:12])
-    np.testing.assert_allclose(momentum, [0.5, 1.0, 0.0], atol=1e-9)
-    assert np.all(plant.truth().disturbance == 0.0)
-    assert plant.truth().roll_rad == 0.0  # forces at the CoG do not tilt the body
+    # evaluated step by step (the default) and chunk-wise (promised independent of the state)
+    for uses_state in (True, False):
+        plant = PlantPhysics3d(
+            params, state3(), disturbance=disturbance, disturbance_uses_state=uses_state
+        )
+        plant.advance(1.5, 0.0, 0.0, 0.0, ph.hover_thrust_n)
+        s = plant.truth().state
+        momentum = big_m * s[3:6] + m * (s[3:6] + l * s[9:12])
+        np.testing.assert_allclose(momentum, [0.5, 1.0, 0.0], atol=1e-9)
+        assert np.all(plant.truth().disturbance == 0.0)
+        assert plant.truth().roll_rad == 0.0  # forces at the CoG do not tilt the body
+
+
+def test_a_state_dependent_disturbance_sees_each_steps_state(params: Params) -> None:
+    """A load force that always pushes across the cable (the planar torque's 3-D form), from a
+    hanging start: evaluated at each step's state, step by step and in samples, it equals a
+    loop of one-step advances through the chunked path (each takes the force at the state of
+    its own start)."""
+    hover = params.physics.hover_thrust_n
+
+    def across(t_s: float, x_s3: np.ndarray) -> np.ndarray:
+        q = x_s3[6:9] / np.linalg.norm(x_s3[6:9])
+        return np.concatenate([np.zeros(3), np.cross([0.0, -0.5, 0.0], q)])
+
+    chunked = PlantPhysics3d(params, state3(), disturbance=across, truth_rate_hz=100.0)
+    chunked.advance(0.5, 0.0, 0.0, 0.0, hover)
+    single = PlantPhysics3d(params, state3(), disturbance=across, disturbance_uses_state=False)
+    for _ in range(500):
+        single.advance(0.001, 0.0, 0.0, 0.0, hover)
+    np.testing.assert_allclose(chunked.plant_state, single.plant_state, rtol=0, atol=1e-12)
+    samples = chunked.drain_samples()
+    assert len(samples) == 50
+    last = samples[-1]
+    np.testing.assert_allclose(last.disturbance, across(last.t_s, last.state), atol=1e-15)
+    assert last.q_cable[0] > 0.01  # pushed toward North, as the planar T_phi > 0 would
 
 
 def test_stepping_does_not_depend_on_chunking(params: Params) -> None:
