@@ -19,7 +19,8 @@ The only module on the offboard side that spells MAVLink message and field names
   `StateEstimate.x3`, the exact 3-D state (`layout3d.S3`, model frame x North, y West, z up);
   a vehicle without LOAD3 (the planar plant) gets its cable from LOAD, in the x-z plane;
 - a command (theta [rad], T [N]) into SET_ATTITUDE_TARGET: the quaternion from the pitch
-  (3-D: `encode_attitude_target3` from roll, pitch and the NED yaw), the thrust normalised so that the vehicle's hover thrust maps to the autopilot's hover
+  (3-D: `encode_attitude_target3` from roll, pitch and the NED yaw), the thrust normalised
+  so that the vehicle's hover thrust maps to the autopilot's hover
   throttle (MPC_THR_HOVER / MOT_THST_HOVER), linear through zero, clamped to [0, 1].
 """
 
@@ -337,8 +338,8 @@ class TelemetryDecoder:
         elif kind == "DEBUG_FLOAT_ARRAY":
             if decode_text(msg.name) != LOAD3_ARRAY_NAME:
                 return None
-            values = tuple(float(v) for v in list(msg.data)[:LOAD3_VALUES])
-            self.load3 = _Part(msg.time_usec / 1e6, int(msg.time_usec // 1000), values,
+            data = tuple(float(v) for v in list(msg.data)[:LOAD3_VALUES])
+            self.load3 = _Part(msg.time_usec / 1e6, int(msg.time_usec // 1000), data,
                                int(msg.time_usec))  # fmt: skip
             self.load3_seen = True
         elif kind == "PARAM_VALUE":
@@ -526,9 +527,7 @@ def encode_attitude_target3(
     return msg, clamped
 
 
-def decode_attitude_target3(
-    msg: Any, scale: ThrustScale
-) -> tuple[float, float, float, float, int]:
+def decode_attitude_target3(msg: Any, scale: ThrustScale) -> tuple[float, float, float, float, int]:
     """(roll_rad, theta_rad, yaw_ned_rad, thrust_n, stamp_ms) of a SET_ATTITUDE_TARGET."""
     if msg.get_type() != "SET_ATTITUDE_TARGET":
         raise CodecError(f"expected SET_ATTITUDE_TARGET, got {msg.get_type()}")

@@ -38,7 +38,14 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"MAVLink URL: udpin:/udpout:/tcp:HOST:PORT or a serial device (default "
         f"{DEFAULT_CONNECT}, where PX4 SITL's onboard link sends)",
     )
-    p.add_argument("--controller", required=True, choices=("nmpc", "mpc", "lqr"))
+    p.add_argument(
+        "--controller",
+        required=True,
+        choices=("nmpc", "mpc", "lqr", "nmpc3d", "mpc3d", "lqr3d"),
+        help="planar (the paper's x-z plane: pitch and thrust) or 3-D (roll, pitch, thrust and "
+        "the scenario's heading; flies planar scenarios too, in the x-z plane). A 3-D "
+        "scenario needs a 3-D controller",
+    )
     p.add_argument("--autopilot", default="px4", choices=[a.value for a in Flavour])
     p.add_argument("--rate", type=positive_float, default=50.0, metavar="HZ", help="loop rate (50)")
     p.add_argument(

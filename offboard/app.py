@@ -42,9 +42,11 @@ from mavlink_bridge.vehicle_client import (
     VehicleSetup,
 )
 from slung_load_model import ConfigError, Params, load_params, state
+from slung_load_model.layout3d import cable_from_swing, exact_to_angles, state3
 from slung_load_model.params import DEFAULT_PARAMS_FILE
 
-from .controller_api import Controller, Reference
+from .controller_api import Controller, Controller3d, Reference, Reference3d
+from .controllers import CONTROLLER3D_NAMES  # importing compiles nothing (see the package)
 from .delay_compensation import CompensationMode
 from .diagnostics import DiagnosticsLog
 from .errors import ConfigurationError, OffboardError
@@ -52,8 +54,9 @@ from .events_log import EventsLog
 from .ground import GroundPhases
 from .link_guard import GuardConfig
 from .loop import ControlLoop, LoopConfig, LoopResult, StopReason
+from .loop3d import ControlLoop3d
 from .mission import Mission
-from .summary import RunSummary, build_summary, format_summary
+from .summary import RunSummary, build_summary, build_summary3, format_summary
 
 
 @dataclass(frozen=True)
@@ -110,12 +113,38 @@ def build_mission(opts: Options, params: Params) -> Mission:
     return Mission.from_scenario(opts.scenario or "hover", params)
 
 
-def make_named_controller(name: str, params: Params) -> Controller:
+def is_3d_controller(name: str) -> bool:
+    return name in CONTROLLER3D_NAMES
+
+
+def check_controller_fits(name: str, mission: Mission) -> None:
+    """A planar controller cannot fly a 3-D scenario: ConfigurationError naming the 3-D ones."""
+    if mission.is_3d and not is_3d_controller(name):
+        raise ConfigurationError(
+            f"scenario {mission.name!r} is 3-D: controller {name!r} flies the x-z plane only; "
+            f"choose a 3-D controller ({', '.join(CONTROLLER3D_NAMES)})"
+        )
+
+
+def make_named_controller(name: str, params: Params) -> Controller | Controller3d:
+    if is_3d_controller(name):
+        return make_named_controller3d(name, params)
     from .controllers import make_controller  # may compile C code on first use (cached)
 
     controller = make_controller(name, params)
     # Warm up (first call allocations, solver caches), then forget the warm start.
     controller.step(0.0, state(phi_rad=0.1), Reference.hover_at(params))
+    controller.reset()
+    return controller
+
+
+def make_named_controller3d(name: str, params: Params) -> Controller3d:
+    from .controllers import make_controller3d  # may compile C code on first use (cached)
+
+    controller = make_controller3d(name, params)
+    # Warm up with a small swing (first call allocations, solver caches), then reset.
+    x = exact_to_angles(state3(q=cable_from_swing(0.1, 0.5)))
+    controller.step(0.0, x, Reference3d.hover_at(params))
     controller.reset()
     return controller
 
@@ -172,6 +201,7 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
     try:
         params = load_params(opts.params_path)
         mission = build_mission(opts, params)
+        check_controller_fits(opts.controller, mission)
         check_takeoff_height(opts, params)
     except (ConfigError, OffboardError) as exc:
         say(f"error: {exc}")
@@ -211,7 +241,7 @@ class _Flight:
         opts: Options,
         params: Params,
         mission: Mission,
-        controller: Controller,
+        controller: Controller | Controller3d,
         log: Any,
         say: Callable[[str], None],
     ) -> None:
@@ -226,6 +256,7 @@ class _Flight:
         self.client: VehicleClient | None = None
         self.ground: GroundPhases | None = None
         self.result: LoopResult | None = None
+        self.loop3d: ControlLoop3d | None = None
         self.engaged = False
 
     def run(self) -> int:
@@ -282,7 +313,8 @@ class _Flight:
         self.ground = GroundPhases(client, hold_thrust_n=hold_n, say=self.say)
         self.ground.take_off_if_landed(opts.takeoff_height_m)
         config = self._loop_config(setup)
-        loop = ControlLoop(
+        loop_class = ControlLoop3d if is_3d_controller(opts.controller) else ControlLoop
+        loop = loop_class(
             client,
             self.controller,
             params,
@@ -291,6 +323,8 @@ class _Flight:
             diagnostics=DiagnosticsLog(self.log) if self.log is not None else None,
             say=self.say,
         )
+        if isinstance(loop, ControlLoop3d):
+            self.loop3d = loop
         client.engage(hold_thrust_n=hold_n, lockstep=setup.lockstep)
         self.engaged = True
         self._announce(config)
@@ -323,6 +357,9 @@ class _Flight:
 
     def _loop_config(self, setup: VehicleSetup) -> LoopConfig:
         opts = self.opts
+        three_d = is_3d_controller(opts.controller)
+        if three_d and not setup.lockstep and not opts.compensation.off:
+            self.say("note: no delay compensation in 3-D (its prediction model is planar)")
         return LoopConfig(
             rate_hz=opts.rate_hz,
             lockstep=setup.lockstep,
@@ -330,8 +367,8 @@ class _Flight:
             solve_period_s=self.params.mpc.step_s,
             duration_s=self._duration_s(),
             progress_every_s=5.0 if setup.lockstep else 2.0,
-            guard=opts.guard,
-            compensation=opts.compensation,
+            guard=None if three_d else opts.guard,  # planar prediction model: not in 3-D
+            compensation=CompensationMode() if three_d else opts.compensation,
         )
 
     def _duration_s(self) -> float | None:
@@ -371,7 +408,7 @@ class _Flight:
         """Summary (printed, logged, written), then close the log and the link."""
         opts, log = self.opts, self.log
         self._report_link()
-        summary = _summary(opts, self.mission, self.result)
+        summary = _summary(opts, self.mission, self.result, self.loop3d)
         if summary is not None:
             if log is not None:
                 _log_summary(log, summary)
@@ -420,10 +457,27 @@ class _Flight:
                 self.events.offboard(line)
 
 
-def _summary(opts: Options, mission: Mission, result: LoopResult | None) -> RunSummary | None:
+def _summary(
+    opts: Options, mission: Mission, result: LoopResult | None, loop3d: ControlLoop3d | None
+) -> RunSummary | None:
     if result is None:
         return None
     r = result.record
+    if loop3d is not None:
+        rows = loop3d.record3.array()
+        return build_summary3(
+            mission.name,
+            opts.controller,
+            result.duration_s,
+            rows[:, 0],
+            rows[:, 1:13],
+            rows[:, 14],
+            rows[:, 16:19],
+            r.solve_times,
+            r.failures,
+            result.timer.stats(),
+            window=mission.window,
+        )
     trajectory = r.trajectory()  # bounded: the samples the metrics need (flight_record.py)
     return build_summary(
         mission.name,

@@ -2,7 +2,10 @@
 
 One JSON record per control cycle: scenario time, the state estimate used (model frame), the
 command sent, whether the solver ran and how it did, the predicted trajectory, and why the
-safe hold was used, if it was.
+safe hold was used, if it was. A 3-D flight's record adds `state3` (the exact 3-D state,
+model frame x North, y West, z up), the measured roll and the roll and yaw commanded; its
+`state` is the x-z projection and its predictions are the 3-D controller's ((N+1) x 10 in the
+heading frame, N x 3: roll, theta, thrust).
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from mavlink_bridge.codec import StateEstimate
 from mavlink_bridge.flight_log.channel_log import ChannelLog
 from slung_load_model import FloatArray
 
-from .controller_api import Command, ControlOutput
+from .controller_api import Command, Command3d, ControlOutput, ControlOutput3d
 
 TOPIC = "/offboard/diagnostics"
 SCHEMA_NAME = "slung_load.OffboardDiagnostics"
@@ -46,6 +49,10 @@ SCHEMA: dict[str, Any] = {
         "latency_ms": {**_NUM, "description": "telemetry receipt to setpoint sent (wall)"},
         "predicted_states": {**_TRAJ, "description": "(N+1) x 6, model frame"},
         "predicted_inputs": {**_TRAJ, "description": "N x 2: theta_rad, thrust_n"},
+        "state3": {**_VEC, "description": "3-D: x, y, z, vx, vy, vz, qx, qy, qz, qdx, qdy, qdz"},
+        "roll_meas_rad": _NUM,
+        "roll_cmd_rad": _NUM,
+        "yaw_cmd_rad": {**_NUM, "description": "3-D: held heading, model yaw (North to West)"},
     },
 }
 
@@ -62,10 +69,13 @@ class DiagnosticsLog:
         est: StateEstimate,
         x: FloatArray,
         cmd: Command,
-        out: ControlOutput | None,
+        out: ControlOutput | ControlOutput3d | None,
         hold_reason: str,
         latency_s: float,
         fresh: bool,
+        *,
+        x3: FloatArray | None = None,
+        cmd3: Command3d | None = None,
     ) -> None:
         d = out.diagnostics if out is not None else None
         record: dict[str, Any] = {
@@ -89,6 +99,11 @@ class DiagnosticsLog:
             "predicted_states": _rows(d.predicted_states) if d is not None else None,
             "predicted_inputs": _rows(d.predicted_inputs) if d is not None else None,
         }
+        if x3 is not None and cmd3 is not None:
+            record["state3"] = [float(v) for v in x3]
+            record["roll_meas_rad"] = est.roll_rad
+            record["roll_cmd_rad"] = cmd3.roll_rad
+            record["yaw_cmd_rad"] = cmd3.yaw_rad
         self.log.write(TOPIC, record, self._clock_ns())
 
 

@@ -71,7 +71,6 @@ from .state_prediction import StatePredictor
 from .timing import LoopTimer
 from .watch import OffboardWatch
 
-
 AnyCommand = Command | Command3d
 
 

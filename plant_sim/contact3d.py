@@ -60,8 +60,7 @@ def line_distance3(vehicle_m: FloatArray, load_m: FloatArray) -> float:
 def touchdown3(state: FloatArray, cable_m: float) -> bool:
     """The load (on the taut line) reaches the ground moving down."""
     return bool(
-        load_position3(state, cable_m)[2] <= GROUND_Z_M
-        and load_velocity3(state, cable_m)[2] < 0.0
+        load_position3(state, cable_m)[2] <= GROUND_Z_M and load_velocity3(state, cable_m)[2] < 0.0
     )
 
 

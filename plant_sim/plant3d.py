@@ -160,11 +160,14 @@ class Plant3d:
         self.jerks = 0
         yaw = float(scenario.yaw_rad)
         x0 = state3() if ground_start else np.asarray(scenario.initial_state3, dtype=float)
+        self._scenario_disturbance = scenario.disturbance3_fn(self.cable_m)
+        self._uses_state = scenario.disturbance3_uses_state
         self._taut = PlantPhysics3d(
             params,
             x0,
             initial_yaw_rad=yaw,
             disturbance=self._disturbance,
+            disturbance_uses_state=self._uses_state,
             truth_rate_hz=truth_rate_hz,
         )
         self._truth_rate_hz = truth_rate_hz
@@ -178,7 +181,7 @@ class Plant3d:
         t0 = self.scenario_t0_s
         if t0 is None:
             return np.zeros(ND3)
-        return np.asarray(self.scenario.disturbance3(t_s - t0, x_s3), dtype=float)
+        return np.asarray(self._scenario_disturbance(t_s - t0, x_s3), dtype=float)
 
     def _vehicle_disturbance(self, t_s: float, x_s3: FloatArray) -> FloatArray:
         """With the line slack the load rests: only the forces on the vehicle act."""
@@ -193,6 +196,7 @@ class Plant3d:
                 alone,
                 self._taut.plant_state[:NX3],
                 disturbance=self._vehicle_disturbance,
+                disturbance_uses_state=self._uses_state,
                 truth_rate_hz=self._truth_rate_hz,
             )
         return self._slack

@@ -1,0 +1,185 @@
+"""The control loop flying a 3-D controller (`controller_api.Controller3d`).
+
+The scheduling is `loop.ControlLoop`'s (lockstep: every bundle answered once, in order;
+real time: phase-locked cycles, held commands between bundles); each cycle differs:
+
+- the state is the estimate's exact 3-D state (`StateEstimate.x3`, model frame x North,
+  y West, z up), shifted so that the vehicle is at the mission's start at engagement;
+- the controller sees it in the heading frame (`frames.rotate_about_z` by minus the held
+  yaw: positions, velocities, the cable direction and its rate) as its prediction state
+  (`layout3d.exact_to_angles`), with the mission's reference over the horizon turned the same
+  way (`Reference3d` of `Mission.reference3` at scenario times) and the measured roll and
+  pitch;
+- the command (roll, theta, thrust, the held yaw) goes out as SET_ATTITUDE_TARGET with the
+  full quaternion (`VehicleClient.send_setpoint3`); the safe hold is level, hover thrust, at
+  the held yaw.
+
+This is, step for step, what the in-process 3-D loop does (`tools/closed_loop3d.py`,
+`heading_frame_state` and `heading_frame_reference` are shared with it), so a lockstep
+flight and the in-process simulation give the same metrics.
+
+Not in 3-D: the delay guard and the delay compensation (their prediction model is the planar
+one); the offboard process says so and flies without them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from mavlink_bridge.vehicle_client import ReceivedBundle
+from slung_load_model import FloatArray
+from slung_load_model.frames import rotate_about_z
+from slung_load_model.layout3d import S3, exact_to_angles
+
+from .controller_api import (
+    Command,
+    Command3d,
+    Controller3d,
+    ControlOutput3d,
+    Reference3d,
+    TrajectoryFn,
+)
+from .loop import ControlLoop
+
+_ROW3 = 1 + 12 + 3 + 3 + 3  # t, S3, roll / theta / thrust commands, reference position, velocity
+
+
+def heading_frame_state(x_s3: FloatArray, yaw_rad: float) -> FloatArray:
+    """An exact state (model frame) as the controller's prediction state (`P3`) in the frame
+    turned with the held heading `yaw_rad` (model yaw, North toward West)."""
+    x = np.asarray(x_s3, dtype=float)
+    if yaw_rad == 0.0:
+        return exact_to_angles(x)
+    turned = np.concatenate(
+        [rotate_about_z(x[i : i + 3].tolist(), -yaw_rad) for i in (S3.X, S3.VX, S3.QX, S3.QDX)]
+    )
+    return exact_to_angles(turned)
+
+
+def heading_frame_reference(trajectory: TrajectoryFn, yaw_rad: float) -> TrajectoryFn:
+    """A model-frame reference trajectory turned into the heading frame."""
+    if yaw_rad == 0.0:
+        return trajectory
+    c, s = math.cos(-yaw_rad), math.sin(-yaw_rad)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    def turned(times_s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        p_m, v_m_s = trajectory(times_s)
+        return np.asarray(p_m, dtype=float) @ turn.T, np.asarray(v_m_s, dtype=float) @ turn.T
+
+    return turned
+
+
+class Record3d:
+    """Every usable sample of a 3-D flight (the summary's input): t, the exact state (model
+    frame), the command, the reference. Unlike the planar `FlightRecord` it keeps all rows
+    (22 floats per cycle: ~9 kB per second at 50 Hz)."""
+
+    def __init__(self) -> None:
+        self.rows: list[FloatArray] = []
+
+    def add(self, t_s: float, x_s3: FloatArray, cmd: Command3d, p_ref: FloatArray,
+            v_ref: FloatArray) -> None:  # fmt: skip
+        row = np.empty(_ROW3)
+        row[0], row[1:13] = t_s, x_s3
+        row[13:16] = cmd.roll_rad, cmd.theta_rad, cmd.thrust_n
+        row[16:19], row[19:22] = p_ref, v_ref
+        self.rows.append(row)
+
+    def array(self) -> FloatArray:
+        return np.array(self.rows, dtype=float).reshape(-1, _ROW3)
+
+
+class ControlLoop3d(ControlLoop):
+    """`ControlLoop` with a 3-D controller (see the module docstring)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.controller3d: Controller3d = self.controller  # type: ignore[assignment]
+        yaw = self.mission.yaw_rad
+        self.yaw_rad = yaw
+        self.hold3 = Command3d(0.0, 0.0, self.params.physics.hover_thrust_n, yaw)
+        self.client.hold_yaw_ned_rad = 0.0 - yaw  # the keep-alive holds the heading too
+        self._last_sent = self.hold3
+        self._held3: Command3d | None = None
+        self._offset3 = np.zeros(3)
+        self._reference_fn = heading_frame_reference(self.mission.reference3, yaw)
+        self.record3 = Record3d()
+
+    def reference(self) -> Reference3d:
+        return Reference3d(self._reference_fn, self.hold3.as_array(), self.yaw_rad)
+
+    def _cycle(self, bundle: ReceivedBundle, *, fresh: bool) -> bool:
+        cfg = self.config
+        est = bundle.estimate
+        if self._t0_boot_us is None:
+            self._t0_boot_us = est.t_boot_us
+            start = np.asarray(self.mission.start_xyz_m, dtype=float)
+            self._offset3 = start - est.x3[S3.X : S3.Z + 1]
+            self._offset_xz_m = (float(self._offset3[0]), float(self._offset3[2]))
+        t_s = (est.t_boot_us - self._t0_boot_us) / 1e6
+        self._newest = bundle
+        self.t_s = t_s
+        x3 = np.array(est.x3, dtype=float)
+        x3[S3.X : S3.Z + 1] += self._offset3
+        x = np.array(est.x, dtype=float)  # the planar projection, for the checks and the log
+        x[0] += self._offset_xz_m[0]
+        x[1] += self._offset_xz_m[1]
+        problem = self._problem(est, x, bundle, fresh)
+        if not problem and not np.all(np.isfinite(x3)):
+            problem = "non-finite state"
+        out: ControlOutput3d | None = None
+        cmd: Command3d
+        if problem:
+            cmd = self.hold3
+            self.record.hold_cycles += 1
+        elif self._held3 is not None and (
+            not fresh or (cfg.paper_timing and t_s < self._next_solve_t_s)
+        ):
+            cmd = self._held3  # keep the stream alive / hold between paper-timing solves
+        else:
+            out = self.controller3d.step(
+                t_s,
+                heading_frame_state(x3, self.yaw_rad),
+                self.reference(),
+                attitude=(est.roll_rad, est.theta_rad),
+            )
+            cmd = out.command
+            self._held3 = cmd
+            self._count_solve(out)
+            if cfg.paper_timing:
+                self._next_solve_t_s = t_s + (cfg.resolve_every - 0.5) / cfg.rate_hz
+        self._warn_transition(problem)
+        self._last_sent = cmd
+        self._send_counting_clamps(cmd, est.stamp_ms)
+        sent_s = self._now()
+        latency_s = self.timer.record(bundle.received_s, sent_s, fresh=fresh)
+        self._last_cycle_s = sent_s
+        if fresh and not problem:
+            p_ref, v_ref = self.mission.reference3(np.array([t_s]))
+            self.record3.add(t_s, x3, cmd, p_ref[0], v_ref[0])
+            self.record.samples += 1
+        if self.diagnostics is not None:
+            planar_cmd = Command(theta_rad=cmd.theta_rad, thrust_n=cmd.thrust_n)
+            self.diagnostics.write(t_s, est, x, planar_cmd, out, problem, latency_s, fresh,
+                                   x3=x3, cmd3=cmd)  # fmt: skip
+        self._progress3(t_s, x3, cmd, out)
+        return cfg.duration_s is not None and t_s >= cfg.duration_s - 1e-9
+
+    def _progress3(
+        self, t_s: float, x3: FloatArray, cmd: Command3d, out: ControlOutput3d | None
+    ) -> None:
+        if t_s - self._last_progress_t_s < self.config.progress_every_s - 1e-9:
+            return
+        self._last_progress_t_s = t_s
+        solve = f"{out.diagnostics.solve_time_s * 1e3:.2f} ms" if out is not None else "held"
+        q = x3[S3.QX : S3.QZ + 1]
+        swing = math.degrees(math.acos(max(-1.0, min(1.0, -float(q[2])))))
+        self.say(
+            f"t={t_s:6.2f} s  x={x3[0]:+.3f} y={x3[1]:+.3f} z={x3[2]:+.3f} m  swing={swing:6.2f} "
+            f"deg  roll_cmd={math.degrees(cmd.roll_rad):+6.2f} theta_cmd="
+            f"{math.degrees(cmd.theta_rad):+6.2f} deg  T={cmd.thrust_n:5.1f} N  solve {solve}"
+        )
