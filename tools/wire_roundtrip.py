@@ -6,6 +6,12 @@ encoders and decoders the two processes use (plant telemetry encoder -> packed b
 offboard telemetry decoder; offboard setpoint encoder -> packed bytes -> the plant's reading),
 so the in-process simulation and a lockstep flight compute the same thing. That matters where
 the closed loop is unstable (the LQR far from hover), which amplifies any rounding difference.
+
+`WireRoundTrip3d` does the same for the 3-D plant and a 3-D controller (the `Wire3d` of
+`closed_loop3d`): the 3-D state bundle (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED,
+DEBUG_FLOAT_ARRAY LOAD3, DEBUG_VECT LOAD) into the offboard's 3-D estimate, and a `Command3d`
+through SET_ATTITUDE_TARGET's full quaternion into the roll, pitch, yaw and thrust the 3-D
+plant's autopilot flies.
 """
 
 from __future__ import annotations
@@ -18,14 +24,24 @@ from mavlink_bridge.codec import (
     TelemetryDecoder,
     ThrustScale,
     encode_attitude_target,
+    encode_attitude_target3,
 )
 from mavlink_bridge.dialect import mavlink
 from mavlink_bridge.modes import Flavour, FlightMode
-from mavlink_bridge.vehicle_events import BUNDLE
+from mavlink_bridge.vehicle_events import BUNDLE, BUNDLE3
 from mavlink_bridge.vehicle_state import VehicleStatus
+from offboard.controller_api import Command3d
+from plant_sim.contact import Contact
 from plant_sim.physics import Truth
+from plant_sim.physics3d import Truth3d
+from plant_sim.plant3d import view_of
 from slung_load_model import Params
-from slung_load_model.frames import quaternion_to_theta
+from slung_load_model.frames import (
+    quaternion_to_attitude3,
+    quaternion_to_theta,
+    yaw_model_to_ned,
+    yaw_ned_to_model,
+)
 
 PX4_DEFAULT_HOVER_THROTTLE = 0.5  # MPC_THR_HOVER
 
@@ -71,3 +87,37 @@ class WireRoundTrip:
         return quaternion_to_theta(
             list(sp.q)
         ), sp.thrust * self.plant_hover_thrust_n / self.hover_throttle
+
+
+class WireRoundTrip3d(WireRoundTrip):
+    """The 3-D wire: `telemetry3` (a `PlantPhysics3d` truth -> the offboard's estimate, whose
+    `x3`, `roll_rad`, `theta_rad` the 3-D loop reads) and `command3` (a `Command3d` -> the
+    (roll, theta, yaw, thrust) the plant's autopilot holds, yaw in the model frame)."""
+
+    def __init__(
+        self,
+        params: Params,
+        hover_throttle: float = PX4_DEFAULT_HOVER_THROTTLE,
+        plant_hover_thrust_n: float | None = None,
+    ) -> None:
+        super().__init__(params, hover_throttle, plant_hover_thrust_n)
+        self.cable_m = params.physics.cable_length_m
+
+    def telemetry3(self, truth: Truth3d, boot_ms: int) -> StateEstimate:
+        vehicle = view_of(truth, Contact.TAUT, truth.state[0:3], self.cable_m)
+        est = None
+        for stream in BUNDLE3:
+            msg = self._encoder.stream(stream, vehicle, self._status, boot_ms)
+            est = self._decoder.decode(self._bytes(self._offboard, msg))
+        assert isinstance(est, StateEstimate), "the load vector closes the bundle"
+        return est
+
+    def command3(self, cmd: Command3d, stamp_ms: int) -> tuple[float, float, float, float]:
+        yaw_ned = yaw_model_to_ned(cmd.yaw_rad)
+        msg, _ = encode_attitude_target3(
+            cmd.roll_rad, cmd.theta_rad, yaw_ned, cmd.thrust_n, self._scale, stamp_ms
+        )
+        sp = self._bytes(self._vehicle, msg)
+        roll, theta, yaw_sp_ned = quaternion_to_attitude3(tuple(float(c) for c in sp.q))
+        thrust = sp.thrust * self.plant_hover_thrust_n / self.hover_throttle
+        return roll, theta, yaw_ned_to_model(yaw_sp_ned), thrust
