@@ -8,27 +8,46 @@ The summary JSON has the same schema as the offboard process's `--summary`. The 
 differ from what the controller predicts (`--plant-params`, `--plant-set`; docs/campaigns.md):
 
     python tools/simulate.py --scenario hover --controller lqr --plant-set physics.load_mass_kg=1.3
+
+In 3-D (issue 11; docs/three-d.md) a 3-D controller (nmpc3d, mpc3d, lqr3d) flies the 3-D
+plant (`closed_loop3d.py`) on any scenario, a planar one in the x-z plane; a planar controller
+cannot fly a 3-D scenario (exit code CONFIG). The summary then has the 3-D metrics filled
+(rms_xy_m, max_swing_deg, swing_settle_s) and `--plot` draws a top view and the swing:
+
+    python tools/simulate.py --scenario figure8 --controller nmpc3d --summary F.json --plot F.png
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.output_paths import OutputPathError, check_output_file
-from offboard.controllers import CONTROLLER_NAMES
-from offboard.summary import format_summary
-from slung_load_model import ModelError, load_params, load_scenario, scenario_names
+from offboard.controllers import CONTROLLER3D_NAMES, CONTROLLER_NAMES, ControllerOptionError
+from offboard.summary import RunSummary, format_summary
+from slung_load_model import (
+    ModelError,
+    Params,
+    Scenario,
+    load_params,
+    load_scenario,
+    scenario_names,
+)
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .closed_loop import ClosedLoopResult, run_closed_loop
+    from .closed_loop3d import run_closed_loop3d
     from .plant_params import add_plant_arguments, differences, plant_params
+    from .plot3d import plot_result3d
 else:  # run as a script (python tools/<name>.py) or imported by the tests
     from closed_loop import ClosedLoopResult, run_closed_loop
+    from closed_loop3d import run_closed_loop3d
     from plant_params import add_plant_arguments, differences, plant_params
+    from plot3d import plot_result3d
 
 
 def plot_result(result: ClosedLoopResult, path: Path, hover_n: float | None = None) -> Path:
@@ -86,7 +105,13 @@ def build_parser() -> argparse.ArgumentParser:
         required=True,
         help=f"scenario name ({', '.join(scenario_names())}) or a .toml file",
     )
-    p.add_argument("--controller", required=True, choices=CONTROLLER_NAMES)
+    p.add_argument(
+        "--controller",
+        required=True,
+        choices=CONTROLLER_NAMES + CONTROLLER3D_NAMES,
+        help="planar (nmpc, mpc, lqr: planar scenarios only) or 3-D (nmpc3d, mpc3d, lqr3d: "
+        "any scenario, a planar one in the x-z plane)",
+    )
     p.add_argument("--duration", type=float, help="seconds to simulate (default: the scenario's)")
     p.add_argument("--rate", type=float, default=50.0, help="control rate [Hz] (default 50)")
     p.add_argument(
@@ -104,11 +129,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--float64",
         action="store_true",
         help="skip the MAVLink float32 rounding (by default telemetry and setpoints "
-        "pass through the wire's encoders, as in a lockstep two-process flight)",
+        "pass through the wire's encoders, as in a lockstep two-process flight; the 3-D "
+        "loop runs in float64 either way until its round trip is wired)",
     )
     p.add_argument("--solver", help="NMPC/MPC solver name (default: the measured fastest)")
     p.add_argument("--summary", type=Path, help="write the summary JSON here")
-    p.add_argument("--plot", type=Path, help="write a PNG of x, phi, pitch and thrust here")
+    p.add_argument(
+        "--plot",
+        type=Path,
+        help="write a PNG here: x, phi, pitch and thrust (3-D: a top view, North up, with the "
+        "reference, the swing magnitude and azimuth, roll, pitch and thrust)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     return p
 
@@ -132,12 +163,50 @@ def main(argv: list[str] | None = None) -> int:
     except OutputPathError as exc:
         print(f"simulate.py: error: {exc}", file=sys.stderr)
         return ExitCode.FILE
-    options = {"solver": args.solver} if args.solver and args.controller != "lqr" else {}
+    three_d = args.controller in CONTROLLER3D_NAMES
+    if scenario.is_3d and not three_d:
+        print(
+            f"simulate.py: scenario {scenario.name!r} is 3-D; the planar controller "
+            f"{args.controller!r} cannot fly it: choose one of {', '.join(CONTROLLER3D_NAMES)}",
+            file=sys.stderr,
+        )
+        return ExitCode.CONFIG
+    has_solver = not args.controller.startswith("lqr")
+    options = {"solver": args.solver} if args.solver and has_solver else {}
 
     def progress(t: float, total: float) -> None:
         if not args.quiet:
             print(f"\r  t = {t:5.1f} / {total:.1f} s", end="", file=sys.stderr, flush=True)
 
+    fly = _fly3d if three_d else _fly
+    try:
+        summary, wall_s, t_end_s, write_plot = fly(args, params, plant, scenario, options, progress)
+    except ControllerOptionError as exc:  # raised when the controller is built, before flying
+        print(f"simulate.py: {exc}", file=sys.stderr)
+        return ExitCode.CONFIG
+    if not args.quiet:
+        print(f"\r  done: {t_end_s:.1f} s simulated in {wall_s:.2f} s wall", file=sys.stderr)
+    for line in differences(params, plant):
+        print(f"plant differs: {line}")
+    if plant != params:
+        calibration = "controller's mass" if args.uncalibrated_hover else "plant's mass"
+        print(f"plant hover throttle calibrated for the {calibration}")
+    print(format_summary(summary))
+    if args.summary:
+        print(f"summary: {summary.write(args.summary)}")
+    if args.plot:
+        print(f"plot: {write_plot(args.plot)}")
+    return ExitCode.OK
+
+
+Flight = tuple[RunSummary, float, float, Callable[[Path], Path]]
+
+
+def _fly(
+    args: argparse.Namespace, params: Params, plant: Params, scenario: Scenario,
+    options: dict[str, Any], progress: Callable[[float, float], None],
+) -> Flight:  # fmt: skip
+    """A planar controller on the planar plant."""
     result = run_closed_loop(
         params,
         scenario,
@@ -151,23 +220,37 @@ def main(argv: list[str] | None = None) -> int:
         plant_params=plant,
         hover_calibrated=not args.uncalibrated_hover,
     )
-    if not args.quiet:
-        print(
-            f"\r  done: {result.t_s[-1]:.1f} s simulated in {result.wall_s:.2f} s wall",
-            file=sys.stderr,
+
+    def write_plot(path: Path) -> Path:
+        return plot_result(result, path, params.physics.hover_thrust_n)
+
+    return result.summary(), result.wall_s, float(result.t_s[-1]), write_plot
+
+
+def _fly3d(
+    args: argparse.Namespace, params: Params, plant: Params, scenario: Scenario,
+    options: dict[str, Any], progress: Callable[[float, float], None],
+) -> Flight:  # fmt: skip
+    """A 3-D controller on the 3-D plant (a planar scenario in the x-z plane)."""
+    result = run_closed_loop3d(
+        params,
+        scenario,
+        args.controller,
+        duration_s=args.duration,
+        rate_hz=args.rate,
+        paper_timing=args.paper_timing,
+        controller_options=options,
+        progress=progress,
+        plant_params=plant,
+        hover_calibrated=not args.uncalibrated_hover,
+    )
+
+    def write_plot(path: Path) -> Path:
+        return plot_result3d(
+            result, path, plant.physics.cable_length_m, params.physics.hover_thrust_n
         )
-    summary = result.summary()
-    for line in differences(params, plant):
-        print(f"plant differs: {line}")
-    if plant != params:
-        calibration = "controller's mass" if args.uncalibrated_hover else "plant's mass"
-        print(f"plant hover throttle calibrated for the {calibration}")
-    print(format_summary(summary))
-    if args.summary:
-        print(f"summary: {summary.write(args.summary)}")
-    if args.plot:
-        print(f"plot: {plot_result(result, args.plot, params.physics.hover_thrust_n)}")
-    return ExitCode.OK
+
+    return result.summary(), result.wall_s, float(result.t_s[-1]), write_plot
 
 
 if __name__ == "__main__":
