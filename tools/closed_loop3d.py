@@ -7,10 +7,12 @@ last command in between), advance the plant one control period. The offboard pro
 lockstep does the same over MAVLink.
 
 What the controller sees and what the plant is told pass through a `Wire3d`: the truth ->
-what the offboard would decode, and a `Command3d` -> what the plant would decode. `wire=None`
-is `IdentityWire3d` (float64 throughout, the thrust scaled by the hover calibration as the
-planar loop's `wire=False`); a MAVLink round trip (float32 telemetry and setpoints through the
-very encoders of the two processes) implements the same protocol.
+what the offboard would decode, and a `Command3d` -> what the plant would decode. By default
+(`wire=True`) that is the MAVLink round trip `wire_roundtrip.WireRoundTrip3d` (float32
+telemetry and setpoints through the very encoders and decoders of the two processes), so this
+loop and a lockstep flight of the two processes give equal metrics; `wire=False` is
+`IdentityWire3d` (float64 throughout, the thrust scaled by the hover calibration as the planar
+loop's `wire=False`); any other `Wire3d` object is used as it is.
 
 The heading: the scenario's yaw is held; states and references reach the controller turned
 into the heading frame (`offboard.heading_frame`), its roll and pitch are tilts in that frame
@@ -27,7 +29,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -40,29 +42,13 @@ from slung_load_model import FloatArray, Params, Scenario
 from slung_load_model.dynamics3d import hover_input3
 from slung_load_model.layout3d import NX3
 
+if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
+    from .wire_roundtrip import Observed3d, Setpoint3d, WireRoundTrip3d
+else:  # run as a script (python tools/<name>.py) or imported by the tests
+    from wire_roundtrip import Observed3d, Setpoint3d, WireRoundTrip3d
+
 PAPER_RESOLVE_PERIOD_S = 1.0 / 3.0
 BOOT_AT_ENGAGEMENT_MS = 10_000  # any whole ms: only differences of stamps matter
-
-
-@dataclass(frozen=True)
-class Observed3d:
-    """What the offboard side knows at a step: the exact 3-D state (`S3`, model frame NWU)
-    and the attitude (roll, model pitch theta, model yaw) [rad]."""
-
-    x_s3: FloatArray
-    roll_rad: float
-    theta_rad: float
-    yaw_rad: float
-
-
-@dataclass(frozen=True)
-class Setpoint3d:
-    """What the plant's autopilot reads: roll, model pitch, model yaw [rad], thrust [N]."""
-
-    roll_rad: float
-    theta_rad: float
-    yaw_rad: float
-    thrust_n: float
 
 
 class Wire3d(Protocol):
@@ -140,7 +126,7 @@ def run_closed_loop3d(
     paper_timing: bool = False,
     controller_options: dict[str, Any] | None = None,
     progress: Callable[[float, float], None] | None = None,
-    wire: Wire3d | None = None,
+    wire: Wire3d | bool = True,
     plant_params: Params | None = None,
     hover_calibrated: bool = True,
     controller: Controller3d | None = None,
@@ -150,9 +136,14 @@ def run_closed_loop3d(
     duration = scenario.duration_s if duration_s is None else duration_s
     plant_p = params if plant_params is None else plant_params
     plant_hover_n = (plant_p if hover_calibrated else params).physics.hover_thrust_n
-    link: Wire3d = (
-        IdentityWire3d(plant_hover_n / params.physics.hover_thrust_n) if wire is None else wire
-    )
+    link: Wire3d
+    if wire is True:
+        link = WireRoundTrip3d(params, plant_hover_thrust_n=plant_hover_n)
+    elif wire is False:
+        link = IdentityWire3d(plant_hover_n / params.physics.hover_thrust_n)
+    else:
+        link = wire
+    identity = isinstance(link, IdentityWire3d)
     period = 1.0 / rate_hz
     n = round(duration * rate_hz)
     period_ms = round(1000.0 * period)
@@ -173,7 +164,7 @@ def run_closed_loop3d(
 
     t = (
         np.arange(n + 1, dtype=np.float64) * period_ms / 1000.0
-        if wire is not None
+        if not identity
         else np.arange(n + 1, dtype=np.float64) * period
     )
     p_ref, v_ref = scenario.reference3(t)

@@ -129,8 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--float64",
         action="store_true",
         help="skip the MAVLink float32 rounding (by default telemetry and setpoints "
-        "pass through the wire's encoders, as in a lockstep two-process flight; the 3-D "
-        "loop runs in float64 either way until its round trip is wired)",
+        "pass through the wire's encoders, as in a lockstep two-process flight, planar and "
+        "3-D alike)",
     )
     p.add_argument("--solver", help="NMPC/MPC solver name (default: the measured fastest)")
     p.add_argument("--summary", type=Path, help="write the summary JSON here")
@@ -241,6 +241,7 @@ def _fly3d(
         paper_timing=args.paper_timing,
         controller_options=options,
         progress=progress,
+        wire=not args.float64,
         plant_params=plant,
         hover_calibrated=not args.uncalibrated_hover,
     )

@@ -16,7 +16,10 @@ plant's autopilot flies.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from mavlink_bridge.autopilot_side.encode import VehicleEncoder
 from mavlink_bridge.codec import (
@@ -35,7 +38,7 @@ from plant_sim.contact import Contact
 from plant_sim.physics import Truth
 from plant_sim.physics3d import Truth3d
 from plant_sim.plant3d import view_of
-from slung_load_model import Params
+from slung_load_model import FloatArray, Params
 from slung_load_model.frames import (
     quaternion_to_attitude3,
     quaternion_to_theta,
@@ -44,6 +47,27 @@ from slung_load_model.frames import (
 )
 
 PX4_DEFAULT_HOVER_THROTTLE = 0.5  # MPC_THR_HOVER
+
+
+@dataclass(frozen=True)
+class Observed3d:
+    """What the offboard side knows at a step: the exact 3-D state (`S3`, model frame NWU)
+    and the attitude (roll, model pitch theta, model yaw) [rad]."""
+
+    x_s3: FloatArray
+    roll_rad: float
+    theta_rad: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class Setpoint3d:
+    """What the plant's autopilot reads: roll, model pitch, model yaw [rad], thrust [N]."""
+
+    roll_rad: float
+    theta_rad: float
+    yaw_rad: float
+    thrust_n: float
 
 
 class WireRoundTrip:
@@ -89,10 +113,11 @@ class WireRoundTrip:
         ), sp.thrust * self.plant_hover_thrust_n / self.hover_throttle
 
 
-class WireRoundTrip3d(WireRoundTrip):
-    """The 3-D wire: `telemetry3` (a `PlantPhysics3d` truth -> the offboard's estimate, whose
-    `x3`, `roll_rad`, `theta_rad` the 3-D loop reads) and `command3` (a `Command3d` -> the
-    (roll, theta, yaw, thrust) the plant's autopilot holds, yaw in the model frame)."""
+class WireRoundTrip3d:
+    """The 3-D wire, a `closed_loop3d.Wire3d`: `telemetry` (a `PlantPhysics3d` truth -> what
+    the offboard's 3-D loop reads from its estimate: `x3`, roll, theta, yaw) and `command` (a
+    `Command3d` -> the roll, theta, yaw (model frame) and thrust the plant's autopilot holds),
+    through the processes' encoders and decoders, bytes included."""
 
     def __init__(
         self,
@@ -100,24 +125,33 @@ class WireRoundTrip3d(WireRoundTrip):
         hover_throttle: float = PX4_DEFAULT_HOVER_THROTTLE,
         plant_hover_thrust_n: float | None = None,
     ) -> None:
-        super().__init__(params, hover_throttle, plant_hover_thrust_n)
+        """Arguments as `WireRoundTrip`'s."""
+        self._planar = WireRoundTrip(params, hover_throttle, plant_hover_thrust_n)
         self.cable_m = params.physics.cable_length_m
 
-    def telemetry3(self, truth: Truth3d, boot_ms: int) -> StateEstimate:
+    def estimate(self, truth: Truth3d, boot_ms: int) -> StateEstimate:
+        """The offboard's estimate of the plant's 3-D state bundle at `truth`."""
+        w = self._planar
         vehicle = view_of(truth, Contact.TAUT, truth.state[0:3], self.cable_m)
         est = None
         for stream in BUNDLE3:
-            msg = self._encoder.stream(stream, vehicle, self._status, boot_ms)
-            est = self._decoder.decode(self._bytes(self._offboard, msg))
+            msg = w._encoder.stream(stream, vehicle, w._status, boot_ms)
+            est = w._decoder.decode(w._bytes(w._offboard, msg))
         assert isinstance(est, StateEstimate), "the load vector closes the bundle"
         return est
 
-    def command3(self, cmd: Command3d, stamp_ms: int) -> tuple[float, float, float, float]:
-        yaw_ned = yaw_model_to_ned(cmd.yaw_rad)
+    def telemetry(self, truth: Truth3d, boot_ms: int) -> Observed3d:
+        est = self.estimate(truth, boot_ms)
+        return Observed3d(np.array(est.x3, dtype=float), est.roll_rad, est.theta_rad,
+                          est.yaw_rad)  # fmt: skip
+
+    def command(self, command: Command3d, stamp_ms: int) -> Setpoint3d:
+        w = self._planar
+        yaw_ned = yaw_model_to_ned(command.yaw_rad)
         msg, _ = encode_attitude_target3(
-            cmd.roll_rad, cmd.theta_rad, yaw_ned, cmd.thrust_n, self._scale, stamp_ms
+            command.roll_rad, command.theta_rad, yaw_ned, command.thrust_n, w._scale, stamp_ms
         )
-        sp = self._bytes(self._vehicle, msg)
+        sp = w._bytes(w._vehicle, msg)
         roll, theta, yaw_sp_ned = quaternion_to_attitude3(tuple(float(c) for c in sp.q))
-        thrust = sp.thrust * self.plant_hover_thrust_n / self.hover_throttle
-        return roll, theta, yaw_ned_to_model(yaw_sp_ned), thrust
+        thrust = float(sp.thrust) * w.plant_hover_thrust_n / w.hover_throttle
+        return Setpoint3d(roll, theta, yaw_ned_to_model(yaw_sp_ned), thrust)
