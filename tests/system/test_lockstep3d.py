@@ -1,0 +1,87 @@
+"""3-D over MAVLink with two real processes on loopback UDP (issue 11).
+
+- Lockstep equals in-process: the plant process on the 3-D physics and the offboard process
+  flying a 3-D controller give, bit for bit, the metrics of `tools/closed_loop3d.py` (whose
+  default wire is the same MAVLink encoders and decoders), for the figure-eight (nmpc3d,
+  shortened) and for a held heading of 45 deg in wind (lqr3d).
+- The plant process flies a 3-D scenario in real time, sends the 3-D load (DEBUG_FLOAT_ARRAY
+  LOAD3) and logs its 3-D truth.
+
+Every process is bounded in time and stopped in `finally` (tests/support/processes.py).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from processes import fly
+
+from mavlink_bridge.flight_log import decoded_topic, open_flight_log
+from plant_sim.truth_log import TRUTH_TOPIC
+from slung_load_model import default_params, load_scenario
+from slung_load_model.scenario import resolve_scenario_path
+
+pytestmark = pytest.mark.slow
+
+SHORT_S = 3.0
+
+
+def short_figure8(tmp: Path) -> Path:
+    """figure8 flown for 3 s, its metrics over 1-3 s (the packaged one measures 15-45 s)."""
+    text = resolve_scenario_path("figure8").read_text()
+    head, _, _ = text.partition("[metrics]")
+    path = tmp / "figure8_short.toml"
+    path.write_text(
+        head.replace('name = "figure8"', 'name = "figure8_short"').replace(
+            "duration_s = 45.0", f"duration_s = {SHORT_S}"
+        )
+        + "[metrics]\nstart_s = 1.0\nend_s = 3.0\n"
+    )
+    return path
+
+
+def in_process(scenario: str, controller: str) -> dict[str, object]:
+    from closed_loop3d import run_closed_loop3d
+
+    result = run_closed_loop3d(default_params(), load_scenario(scenario), controller,
+                               duration_s=SHORT_S)  # fmt: skip
+    return result.summary().to_dict()
+
+
+@pytest.mark.parametrize(
+    ("scenario", "controller"), [("figure8_short", "nmpc3d"), ("wind_3d", "lqr3d")]
+)
+def test_lockstep_3d_equals_in_process(tmp_path: Path, scenario: str, controller: str) -> None:
+    name = str(short_figure8(tmp_path)) if scenario == "figure8_short" else scenario
+    rc, summary, plant, offboard = fly(
+        tmp_path, name, controller, offboard_extra=("--duration", str(SHORT_S)), timeout_s=240.0
+    )
+    assert rc == 0, offboard.text
+    ex = plant.exit_summary()
+    assert ex["physics"] == "3d" and ex["setpoints_rejected"] == 0 and ex["failsafes"] == 0
+    ref = in_process(name, controller)
+    assert summary["metrics"]["rms_xy_m"] is not None
+    assert summary["metrics"] == ref["metrics"]  # bit for bit
+    assert summary["solver"]["calls"] == ref["solver"]["calls"] == SHORT_S * 50 + 1  # type: ignore[index]
+
+
+def test_plant_process_flies_3d_in_real_time_and_logs_3d_truth(tmp_path: Path) -> None:
+    plant_log, offboard_log = tmp_path / "plant.mcap", tmp_path / "offboard.mcap"
+    rc, summary, plant, offboard = fly(
+        tmp_path, "damping_3d", "lqr3d",
+        plant_extra=("--log", str(plant_log)),
+        offboard_extra=("--duration", "3", "--log", str(offboard_log)),
+    )  # fmt: skip
+    assert rc == 0, offboard.text
+    ex = plant.exit_summary()
+    assert ex["physics"] == "3d" and ex["failsafes"] == 0 and ex["engagements"] == 1
+    assert summary["metrics"]["max_swing_deg"] is not None
+    # the offboard received the 3-D load on the wire
+    rx = open_flight_log(offboard_log)
+    load3 = [m.json() for m in rx.messages([decoded_topic("rx", "DEBUG_FLOAT_ARRAY")])]
+    assert len(load3) > 50 and all(r["name"] == "LOAD3" for r in load3)
+    # the plant's truth is 3-D: the swing leaves the x-z plane (released toward North-East)
+    truth = [m.json() for m in open_flight_log(plant_log).messages([TRUTH_TOPIC])]
+    assert truth and all("qy" in r and "y_m" in r for r in truth)
+    assert max(abs(r["qy"]) for r in truth) > 0.3
