@@ -31,7 +31,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", type=Path, help="an offboard MCAP log (slung-offboard --log FILE)")
     p.add_argument("--controller", metavar="NAME", help="default: the logged controller")
     p.add_argument("--hover-thrust", type=float, help="hover throttle 0..1 (default: logged)")
-    p.add_argument("--tol-theta-deg", type=float, default=0.1, help="default 0.1 deg")
+    p.add_argument(
+        "--tol-theta-deg", type=float, default=0.1, help="pitch (3-D: and roll), default 0.1 deg"
+    )
     p.add_argument("--tol-thrust-n", type=float, default=0.1, help="default 0.1 N")
     return p
 
@@ -67,7 +69,10 @@ def main(argv: list[str] | None = None) -> int:
         f"  thrust max {r.max_thrust_n:.4f} N, RMS {r.rms_thrust_n:.4f} N  "
         f"(tolerance {args.tol_thrust_n} N)"
     )
+    if r.max_roll_deg is not None:
+        print(f"  roll   max {r.max_roll_deg:.4f} deg  (tolerance {args.tol_theta_deg} deg)")
     same = r.max_theta_deg <= args.tol_theta_deg and r.max_thrust_n <= args.tol_thrust_n
+    same = same and (r.max_roll_deg is None or r.max_roll_deg <= args.tol_theta_deg)
     print("same commands within tolerance" if same else "commands DIFFER beyond tolerance")
     return ExitCode.OK if same else ExitCode.FAILED
 

@@ -5,6 +5,9 @@ Needs an offboard log (`slung-offboard --log`): the received raw packets are dec
 `mavlink_bridge.codec.TelemetryDecoder`, as live; `/offboard/diagnostics` says which cycles ran
 the controller, at which scenario time and from which mission-frame offset; the sent
 SET_ATTITUDE_TARGET setpoints (matched by their time_boot_ms stamp) are the reference.
+A 3-D controller (nmpc3d, mpc3d, lqr3d) is re-run on the 3-D state the diagnostics logged
+(`state3`, mission frame) in the mission's heading frame (`offboard.heading_frame`), with the
+re-decoded roll and pitch, and compared on roll, pitch and thrust.
 It lives in `offboard` because it runs the offboard's controllers and missions; the bridge
 only reads the log.
 """
@@ -15,6 +18,8 @@ import math
 import tomllib
 from dataclasses import dataclass
 
+import numpy as np
+
 from mavlink_bridge.codec import (
     SETPOINT_MESSAGE,
     FrameParser,
@@ -22,6 +27,7 @@ from mavlink_bridge.codec import (
     TelemetryDecoder,
     ThrustScale,
     decode_attitude_target,
+    decode_attitude_target3,
     logged_parameter,
     set_attitude_target_from_record,
 )
@@ -29,9 +35,11 @@ from mavlink_bridge.errors import FlightLogError
 from mavlink_bridge.flight_log import FlightLog, decoded_topic, raw_topic
 from mavlink_bridge.replay.progress import Progress
 from slung_load_model import ConfigError, Params, default_params
+from slung_load_model.dynamics3d import hover_input3
 from slung_load_model.params import params_from_dict
 
-from ..controllers import make_controller
+from ..controllers import CONTROLLER3D_NAMES, make_controller, make_controller3d
+from ..heading_frame import heading_reference, prediction_state
 from ..mission import Mission
 
 DIAGNOSTICS_TOPIC = "/offboard/diagnostics"
@@ -47,6 +55,7 @@ class RerunResult:
     max_thrust_n: float
     rms_thrust_n: float
     worst_t_s: float
+    max_roll_deg: float | None = None  # 3-D controllers: the roll commands' largest difference
 
 
 def _hover_throttle(log: FlightLog, override: float | None) -> float:
@@ -97,9 +106,11 @@ def rerun(log: FlightLog, controller_name: str | None, hover_throttle: float | N
     name = controller_name or log.metadata.get("config", {}).get("controller", "")
     if not name:
         raise FlightLogError(f"{log.path}: the log names no controller: pass --controller")
-    controller = make_controller(name, params)
     mission = _mission(log, params)
     scale = ThrustScale(params.physics.hover_thrust_n, _hover_throttle(log, hover_throttle))
+    if name in CONTROLLER3D_NAMES:
+        return _rerun3d(log, name, params, mission, scale)
+    controller = make_controller(name, params)
     parser = FrameParser()
     decoder = TelemetryDecoder()
     # The diagnostics record of a cycle is written just after its setpoint was sent: the
@@ -140,6 +151,60 @@ def rerun(log: FlightLog, controller_name: str | None, hover_throttle: float | N
                 new_thrust = scale.to_newton(normalised)
                 pairs.append((t_s, out.command.theta_rad, new_thrust, logged_theta, logged_thrust))
     return _compare(log, pairs)
+
+
+def _rerun3d(
+    log: FlightLog, name: str, params: Params, mission: Mission, scale: ThrustScale
+) -> RerunResult:
+    """The 3-D re-run (see the module docstring)."""
+    controller = make_controller3d(name, params)
+    yaw = mission.yaw_rad
+    reference = heading_reference(mission.reference3, hover_input3(params.physics), yaw)
+    parser = FrameParser()
+    decoder = TelemetryDecoder()
+    estimates: dict[int, StateEstimate] = {}
+    setpoints: dict[int, tuple[float, float, float]] = {}
+    pairs: list[tuple[float, float, float, float, float]] = []
+    rolls: list[float] = []
+    rx, tx = raw_topic("rx"), decoded_topic("tx", SETPOINT_MESSAGE)
+    topics = [rx, tx, DIAGNOSTICS_TOPIC]
+    progress = Progress(f"rerun {log.path}", sum(log.counts.get(t, 0) for t in topics))
+    for seen, message in enumerate(log.messages(topics), start=1):
+        progress.update(seen, f"{len(pairs)} cycles")
+        if message.topic == tx:
+            roll, theta, _, thrust_n, stamp = decode_attitude_target3(
+                set_attitude_target_from_record(message.json()), scale
+            )
+            setpoints[stamp] = (roll, theta, thrust_n)
+        elif message.topic == rx:
+            msg = parser.parse(message.data)
+            est = decoder.decode(msg) if msg is not None else None
+            if isinstance(est, StateEstimate):
+                estimates[est.stamp_ms] = est
+        else:
+            diag = message.json()
+            stamp = int(diag.get("stamp_ms", -1))
+            state3 = diag.get("state3")
+            if not (diag.get("solved") and diag.get("fresh")) or stamp not in estimates:
+                continue
+            if not isinstance(state3, list):
+                raise FlightLogError(f"{log.path}: a 3-D controller's log without state3")
+            t_s, est = float(diag["t_s"]), estimates[stamp]
+            out = controller.step(
+                t_s,
+                prediction_state(np.array(state3, dtype=float), yaw),
+                reference,
+                attitude=(est.roll_rad, est.theta_rad),
+            )
+            normalised, _ = scale.to_normalised(out.command.thrust_n)
+            if stamp in setpoints:
+                logged_roll, logged_theta, logged_thrust = setpoints[stamp]
+                cmd = out.command
+                pairs.append((t_s, cmd.theta_rad, scale.to_newton(normalised), logged_theta,
+                              logged_thrust))  # fmt: skip
+                rolls.append(abs(math.degrees(cmd.roll_rad - logged_roll)))
+    result = _compare(log, pairs)
+    return RerunResult(**{**result.__dict__, "max_roll_deg": max(rolls)})
 
 
 def _compare(log: FlightLog, pairs: list[tuple[float, float, float, float, float]]) -> RerunResult:
