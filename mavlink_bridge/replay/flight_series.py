@@ -1,7 +1,11 @@
 """Time series of the flight (model frame) extracted from a log's decoded MAVLink channels.
 
 State: LOCAL_POSITION_NED (x = north, z = -down), ATTITUDE (theta = -pitch), DEBUG_VECT named
-"LOAD" (x = phi [rad], y = phi rate, z = cable tension [N]), ATTITUDE_TARGET thrust.
+"LOAD" (x = phi [rad], y = phi rate, z = cable tension [N]), ATTITUDE_TARGET thrust. In 3-D
+also y = -east (the model's y is West) and roll, and from DEBUG_FLOAT_ARRAY "LOAD3" the swing
+magnitude (the cable's angle from hanging) and its azimuth (compass-style: the horizontal
+direction of the load from the vehicle, from North toward East); a planar log has none of
+them (`FlightSeries.is_3d` False) and plots as before.
 Setpoints: SET_ATTITUDE_TARGET (q NED->FRD -> theta, thrust 0..1) and, if present,
 SET_POSITION_TARGET_LOCAL_NED / POSITION_TARGET_LOCAL_NED positions.
 Each type is read from the direction that has more of it (rx in the offboard log, tx in the
@@ -26,10 +30,16 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from slung_load_model.frames import ned_to_model, pitch_frd_to_theta, quaternion_to_theta
+from slung_load_model.frames import (
+    ned_to_model,
+    pitch_frd_to_theta,
+    quaternion_to_attitude3,
+    quaternion_to_theta,
+)
 
 from ..errors import FlightLogError
 from ..flight_log import FlightLog, decoded_topic
+from ..wire import LOAD3_ARRAY_NAME
 
 LOAD_DEBUG_NAME = "LOAD"
 DIAGNOSTICS_TOPIC = "/offboard/diagnostics"
@@ -64,9 +74,21 @@ class FlightSeries:
     thrust_setpoint_n: Series = Series("thrust setpoint [N]", (), ())
     engaged: bool = False  # t = 0 is the engagement (else the first message)
     hover_throttle: float | None = None
+    # 3-D (empty in a planar log)
+    y_m: Series = Series("y (west) [m]", (), ())
+    roll_deg: Series = Series("roll [deg]", (), ())
+    roll_setpoint_deg: Series = Series("roll setpoint [deg]", (), ())
+    swing_deg: Series = Series("swing magnitude [deg]", (), ())
+    swing_azimuth_deg: Series = Series("swing azimuth (compass) [deg]", (), ())
 
     def all(self) -> tuple[Series, ...]:
         return tuple(v for v in self.__dict__.values() if isinstance(v, Series))
+
+    @property
+    def is_3d(self) -> bool:
+        """The log carries the 3-D load (LOAD3), or the vehicle left the x-z plane."""
+        off_plane = any(abs(v) > 1e-6 for v in self.y_m.values + self.roll_deg.values)
+        return bool(len(self.swing_deg)) or off_plane
 
 
 def engagement_s(log: FlightLog) -> float | None:
@@ -134,6 +156,38 @@ def _load(record: dict[str, Any]) -> tuple[float | None, ...]:
         return (None,)
     phi = _finite(record.get("x"))
     return (None if phi is None else math.degrees(phi),)
+
+
+def _position_y(record: dict[str, Any]) -> tuple[float | None, ...]:
+    east = _finite(record.get("y"))
+    return (None if east is None else 0.0 - east,)
+
+
+def _roll(record: dict[str, Any]) -> tuple[float | None, ...]:
+    roll = _finite(record.get("roll"))
+    return (None if roll is None else math.degrees(roll),)
+
+
+def _load3(record: dict[str, Any]) -> tuple[float | None, ...]:
+    data = record.get("data") or []
+    if record.get("name") != LOAD3_ARRAY_NAME or len(data) < 3:
+        return (None, None)
+    north, east, down = (_finite(v) for v in data[:3])
+    if north is None or east is None or down is None:
+        return (None, None)
+    norm = math.sqrt(north * north + east * east + down * down)
+    if norm == 0.0:
+        return (None, None)
+    swing = math.degrees(math.acos(max(-1.0, min(1.0, down / norm))))
+    azimuth = math.degrees(math.atan2(east, north)) % 360.0 if swing > 0.5 else None
+    return (swing, azimuth)
+
+
+def _roll_setpoint(record: dict[str, Any]) -> tuple[float | None, ...]:
+    q = record.get("q") or []
+    if len(q) == 4 and all(_finite(c) is not None for c in q) and any(q):
+        return (math.degrees(quaternion_to_attitude3([float(c) for c in q])[0]),)
+    return (None,)
 
 
 def _attitude_setpoint(record: dict[str, Any]) -> tuple[float | None, ...]:
@@ -205,6 +259,10 @@ def extract_flight(log: FlightLog) -> FlightSeries:
             return Series(label, (), ())
         return Series(label, series.t_s, tuple(v * newtons for v in series.values))
 
+    t_y, (y,) = _collect(log, ("LOCAL_POSITION_NED",), _position_y, 1)
+    t_roll, (roll,) = _collect(log, ("ATTITUDE",), _roll, 1)
+    t_roll_sp, (roll_sp,) = _collect(log, ("SET_ATTITUDE_TARGET",), _roll_setpoint, 1)
+    t_swing, (swing, azimuth) = _collect(log, ("DEBUG_FLOAT_ARRAY",), _load3, 2)
     thrust_series = _series("thrust (autopilot) [0..1]", t_thr, thrust, o)
     thrust_sp_series = _series("thrust setpoint [0..1]", t_cmd, thrust_sp, o)
     return FlightSeries(
@@ -223,6 +281,11 @@ def extract_flight(log: FlightLog) -> FlightSeries:
         thrust_setpoint_n=scaled("thrust setpoint [N]", thrust_sp_series),
         engaged=engaged is not None,
         hover_throttle=hover,
+        y_m=_series("y (west) [m]", t_y, y, o),
+        roll_deg=_series("roll [deg]", t_roll, roll, o),
+        roll_setpoint_deg=_series("roll setpoint [deg]", t_roll_sp, roll_sp, o),
+        swing_deg=_series("swing magnitude [deg]", t_swing, swing, o),
+        swing_azimuth_deg=_series("swing azimuth (compass) [deg]", t_swing, azimuth, o),
     )
 
 
