@@ -8,13 +8,18 @@ attitude loop, told to hold yaw psi, turns them back (its attitude is R_z(psi) R
 R_x(roll)). The point-mass model does not depend on yaw, so this is exact. The in-process
 loop (`tools/closed_loop3d.py`) and the offboard process use these same functions, so they
 compute the same numbers.
+
+What a controller tracks (`scenario_reference`): a scenario's `[trajectory]` over the whole
+horizon (the OCP takes a time-varying reference); a waypoint scenario's waypoint in force at
+the step's time, held over the horizon as the planar controllers hold it (no preview of the
+next waypoint), so that a planar scenario flown in 3-D is the planar flight.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from slung_load_model import FloatArray
+from slung_load_model import FloatArray, Scenario
 from slung_load_model.frames import rotate_about_z
 from slung_load_model.layout3d import NX3, exact_to_angles
 
@@ -59,3 +64,20 @@ def heading_reference(
     """The `Reference3d` a 3-D controller is given for a model-frame trajectory held at yaw
     `yaw_rad` (model frame): the trajectory in the heading frame, the yaw carried through."""
     return Reference3d(trajectory_in_heading_frame(trajectory, yaw_rad), input_ref, yaw_rad)
+
+
+def scenario_reference(
+    scenario: Scenario, t_s: float, input_ref: FloatArray, yaw_rad: float
+) -> Reference3d:
+    """The reference a 3-D controller is given at scenario time `t_s` (see the module
+    docstring): the trajectory, or the waypoint in force then, in the heading frame."""
+    if scenario.trajectory is not None:
+        return heading_reference(scenario.trajectory, input_ref, yaw_rad)
+    p_now, _ = scenario.reference3(np.array([t_s]))
+    held = p_now[0]
+
+    def hold(times_s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        n = np.asarray(times_s).size
+        return np.tile(held, (n, 1)), np.zeros((n, 3))
+
+    return heading_reference(hold, input_ref, yaw_rad)

@@ -12,9 +12,11 @@ is `IdentityWire3d` (float64 throughout, the thrust scaled by the hover calibrat
 planar loop's `wire=False`); a MAVLink round trip (float32 telemetry and setpoints through the
 very encoders of the two processes) implements the same protocol.
 
-The heading: the scenario's yaw is held; states and references reach the controller turned
-into the heading frame (`offboard.heading_frame`), its roll and pitch are tilts in that frame
-and the plant's attitude loop holds the yaw. Planar scenarios fly in the x-z plane.
+The reference: a scenario's trajectory over the horizon, or the waypoint in force held (as
+the planar loop gives it); the heading: the scenario's yaw is held; states and references
+reach the controller turned into the heading frame (`offboard.heading_frame`), its roll and
+pitch are tilts in that frame and the plant's attitude loop holds the yaw. Planar scenarios
+fly in the x-z plane.
 
 Model mismatch and hover calibration as in the planar loop: `plant_params` (default the
 controller's `params`) is what the plant flies; with `hover_calibrated` the plant's autopilot
@@ -33,7 +35,7 @@ import numpy as np
 
 from offboard.controller_api import Command3d, Controller3d, ControlOutput3d, SolveStatus
 from offboard.controllers import make_controller3d
-from offboard.heading_frame import heading_reference, prediction_state
+from offboard.heading_frame import prediction_state, scenario_reference
 from offboard.summary import LoopStats, RunSummary, build_summary3
 from plant_sim.physics3d import PlantPhysics3d, Truth3d
 from slung_load_model import FloatArray, Params, Scenario
@@ -168,7 +170,7 @@ def run_closed_loop3d(
         disturbance=scenario.disturbance3_fn(plant_p.physics.cable_length_m),
         disturbance_uses_state=scenario.disturbance3_uses_state,
     )
-    reference = heading_reference(scenario.reference3, hover_input3(params.physics), yaw)
+    hover = hover_input3(params.physics)
     resolve_every = max(1, round(PAPER_RESOLVE_PERIOD_S * rate_hz)) if paper_timing else 1
 
     t = (
@@ -199,7 +201,7 @@ def run_closed_loop3d(
             out: ControlOutput3d = controller.step(
                 tk,
                 prediction_state(seen.x_s3, yaw),
-                reference,
+                scenario_reference(scenario, tk, hover, yaw),
                 attitude=(seen.roll_rad, seen.theta_rad),
             )
             cmd = out.command

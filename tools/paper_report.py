@@ -9,6 +9,11 @@ lockstep over loopback UDP instead of in process. `--plant-params` / `--plant-se
 that differs from the controllers' `--params` (docs/campaigns.md). For a scenario that starts
 unsettled (damping) the tables show the physical limit (`tools/min_time.py`, on the plant's
 parameters, x free and |x| <= `--limit-max-x-m`) and the settle time's ratio to it.
+
+`--3d` writes the 3-D figures of issue 11 instead (`report3d.py`: the 3-D scenarios flown by
+nmpc3d, mpc3d and lqr3d, the planar scenarios flown by nmpc and by nmpc3d in the x-z plane,
+the issue's figures checked against the numbers): `three_d.md`, `results3d.json` and one
+figure per 3-D scenario, in process, each scenario for its own duration unless --duration.
 """
 
 from __future__ import annotations
@@ -35,12 +40,14 @@ if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .min_time import already_settled, minimum_time_s
     from .paper_values import FIGURES, PAPER_TABLES, TABLE_TITLES
     from .plant_params import add_plant_arguments, differences, plant_params, write_params
+    from .report3d import run_report3d
     from .two_process import fly
 else:  # run as a script (python tools/<name>.py) or imported by the tests
     from closed_loop import run_closed_loop
     from min_time import already_settled, minimum_time_s
     from paper_values import FIGURES, PAPER_TABLES, TABLE_TITLES
     from plant_params import add_plant_arguments, differences, plant_params, write_params
+    from report3d import run_report3d
     from two_process import fly
 
 SCENARIOS = ("disturbance", "step", "damping")
@@ -262,7 +269,18 @@ def build_parser() -> argparse.ArgumentParser:
         "the plant simulator and offboard processes in lockstep over loopback UDP",
     )
     p.add_argument("--jobs", type=int, default=1, help="cells run in parallel processes")
-    p.add_argument("--duration", type=float, default=30.0, help="seconds per cell (paper: 30)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        help="seconds per cell (default 30, as the paper; with --3d each scenario's own)",
+    )
+    p.add_argument(
+        "--3d",
+        dest="three_d",
+        action="store_true",
+        help="the 3-D figures of issue 11 instead of the paper's grid (in process; "
+        "three_d.md, results3d.json, fig_<scenario>.png)",
+    )
     p.add_argument("--rate", type=float, default=50.0, help="control rate [Hz]")
     p.add_argument(
         "--paper-timing",
@@ -323,6 +341,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     scenarios = _subset(args.scenarios, SCENARIOS, "scenario")
     controllers = _subset(args.controllers, CONTROLLERS, "controller")
+    duration_given = args.duration is not None
+    if not duration_given:
+        args.duration = 30.0
     if args.jobs < 1 or args.duration <= 0 or args.rate <= 0 or not args.limit_max_x_m > 0:
         print("paper_report.py: --jobs, --duration, --rate and --limit-max-x-m must be "
               "positive", file=sys.stderr)  # fmt: skip
@@ -343,6 +364,13 @@ def main(argv: list[str] | None = None) -> int:
     except OutputPathError as exc:
         print(f"paper_report.py: error: {exc}", file=sys.stderr)
         return ExitCode.FILE
+    if args.three_d:
+        if args.via != "process" or plant != params or args.paper_timing:
+            print("paper_report.py: --3d runs in process on the controllers' parameters "
+                  "(no --via mavlink, --plant-*, --paper-timing)", file=sys.stderr)  # fmt: skip
+            return ExitCode.USAGE
+        duration = args.duration if duration_given else None
+        return run_report3d(params, args.params or "paper", out, args.rate, duration)
     plant_file = None
     if plant != params:
         plant_file = str(write_params(plant, out / "plant_params.toml"))

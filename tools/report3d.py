@@ -1,0 +1,309 @@
+"""The 3-D figures of issue 11, flown in process and printed (`paper_report.py --3d`).
+
+    python tools/paper_report.py --3d --out report3d/ [--params tuned] [--rate 50]
+
+Two tables (`three_d.md`, numbers in `results3d.json`):
+
+1. **The 3-D scenarios** (damping_3d, figure8, step_3d, wind_3d) flown by nmpc3d, mpc3d and
+   lqr3d on the 3-D plant (`closed_loop3d.py`: rigid body, rotors, inner loops at 1 kHz), with
+   the issue's figures checked against the numbers: damping_3d, nmpc3d: the swing under 5 deg
+   for good within 3.0 s, mpc3d at least twice as long; figure8, nmpc3d: RMS horizontal
+   error <= 0.10 m and swing <= 5 deg over the metric window (the second and later laps).
+2. **The planar system as the special case**: each planar scenario flown by the planar nmpc
+   on the planar plant and by nmpc3d on the 3-D plant in the x-z plane, their metrics side
+   by side and the relative difference (the issue: within 1 %).
+
+Both loops run in float64 (no wire rounding), at one control rate, with one parameter preset
+for every cell (the report says which). Figures: one PNG per 3-D scenario (top view and swing
+magnitude of every controller). Performance figures are printed, never asserted.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from mavlink_bridge.exit_codes import ExitCode
+from offboard.summary import RunSummary
+from slung_load_model import Params, load_scenario
+
+if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
+    from .closed_loop import run_closed_loop
+    from .closed_loop3d import ClosedLoop3dResult, run_closed_loop3d
+    from .plot3d import swing_deg
+else:  # run as a script (python tools/<name>.py) or imported by the tests
+    from closed_loop import run_closed_loop
+    from closed_loop3d import ClosedLoop3dResult, run_closed_loop3d
+    from plot3d import swing_deg
+
+SCENARIOS3D = ("damping_3d", "figure8", "step_3d", "wind_3d")
+CONTROLLERS3D = ("nmpc3d", "mpc3d", "lqr3d")
+PLANAR_SCENARIOS = ("disturbance", "step", "damping")
+PLANAR_PAIR = ("nmpc", "nmpc3d")
+# the planar metrics compared between the planar nmpc and nmpc3d in the plane
+COMPARED = (
+    "rms_x_m", "rms_phi_dev_deg", "rms_theta_deg", "ce_deg_s", "settle_5deg_s",
+    "max_abs_x_m", "max_abs_phi_deg", "final_abs_phi_deg",
+)  # fmt: skip
+REL_TOLERANCE = 0.01  # the issue's 1 %
+ABS_FLOOR = 1e-6  # metrics that are ~0 in both (e.g. no swing): compared absolutely
+DAMPING_SETTLE_TARGET_S = 3.0
+MPC_SETTLE_RATIO = 2.0
+FIGURE8_RMS_XY_TARGET_M = 0.10
+FIGURE8_SWING_TARGET_DEG = 5.0
+LINE = {"nmpc3d": "#1f77b4", "mpc3d": "#ff7f0e", "lqr3d": "#2ca02c"}
+
+
+@dataclass(frozen=True)
+class Cell:
+    scenario: str
+    controller: str
+    summary: RunSummary
+    wall_s: float
+    trace: ClosedLoop3dResult | None  # the 3-D flights, for the figures
+
+
+def fly_cells(
+    params: Params, rate_hz: float, say: Callable[[str], None], duration_s: float | None = None
+) -> list[Cell]:
+    """Every cell of both tables, in process."""
+    cells: list[Cell] = []
+    jobs = [(s, c) for s in SCENARIOS3D for c in CONTROLLERS3D]
+    jobs += [(s, c) for s in PLANAR_SCENARIOS for c in PLANAR_PAIR]
+    for k, (name, controller) in enumerate(jobs, start=1):
+        scenario = load_scenario(name)
+        wall0 = time.perf_counter()
+        trace: ClosedLoop3dResult | None = None
+        if controller in CONTROLLERS3D:
+            trace = run_closed_loop3d(
+                params, scenario, controller, duration_s=duration_s, rate_hz=rate_hz
+            )
+            summary = trace.summary()
+        else:
+            summary = run_closed_loop(
+                params, scenario, controller, duration_s=duration_s, rate_hz=rate_hz,
+                wire=False,
+            ).summary()  # fmt: skip
+        wall = time.perf_counter() - wall0
+        m = summary.metrics
+        say(
+            f"  [{k}/{len(jobs)}] {name}/{controller}: RMS xy {_fmt(m.rms_xy_m, '.3f')} m, "
+            f"max swing {_fmt(m.max_swing_deg)} deg, swing settle {_fmt(m.swing_settle_s)} s, "
+            f"failures {summary.solver.failures}, solve median {_fmt(summary.solver.median_ms)}"
+            f" ms ({wall:.0f} s)"
+        )
+        cells.append(Cell(name, controller, summary, wall, trace))
+    return cells
+
+
+def _fmt(v: float | None, spec: str = ".2f") -> str:
+    return "n/a" if v is None else format(v, spec)
+
+
+def _find(cells: Sequence[Cell], scenario: str, controller: str) -> Cell | None:
+    return next((c for c in cells if (c.scenario, c.controller) == (scenario, controller)), None)
+
+
+def _agree(a: float | None, b: float | None, floor: float) -> tuple[bool, float | None]:
+    """(within the tolerance, relative difference) of two metrics."""
+    if a is None or b is None:
+        return a is None and b is None, None
+    diff = abs(b - a)
+    rel = diff / abs(a) if a else (0.0 if diff == 0.0 else math.inf)
+    return diff <= REL_TOLERANCE * abs(a) + floor, rel
+
+
+def figure_checks(cells: Sequence[Cell], rate_hz: float) -> dict[str, dict[str, Any]]:
+    """The issue's figures, each with its measured value and whether it is reached."""
+    out: dict[str, dict[str, Any]] = {}
+    nd, md = _find(cells, "damping_3d", "nmpc3d"), _find(cells, "damping_3d", "mpc3d")
+    if nd is not None:
+        s = nd.summary.metrics.swing_settle_s
+        out["damping_3d nmpc3d swing < 5 deg for good within 3.0 s"] = {
+            "value": s, "met": s is not None and s <= DAMPING_SETTLE_TARGET_S,
+        }  # fmt: skip
+        if md is not None and s is not None:
+            sm = md.summary.metrics.swing_settle_s
+            # never settled within the run: at least as long as the run after the event
+            lower = sm if sm is not None else md.summary.duration_s
+            out["damping_3d mpc3d settles at least 2x later than nmpc3d"] = {
+                "value": lower, "never_settled": sm is None,
+                "met": lower >= MPC_SETTLE_RATIO * s,
+            }  # fmt: skip
+    nf = _find(cells, "figure8", "nmpc3d")
+    if nf is not None:
+        m = nf.summary.metrics
+        out["figure8 nmpc3d RMS xy <= 0.10 m"] = {
+            "value": m.rms_xy_m,
+            "met": m.rms_xy_m is not None and m.rms_xy_m <= FIGURE8_RMS_XY_TARGET_M,
+        }
+        out["figure8 nmpc3d swing <= 5 deg"] = {
+            "value": m.max_swing_deg,
+            "met": m.max_swing_deg is not None and m.max_swing_deg <= FIGURE8_SWING_TARGET_DEG,
+        }
+    for name in PLANAR_SCENARIOS:
+        a, b = _find(cells, name, PLANAR_PAIR[0]), _find(cells, name, PLANAR_PAIR[1])
+        if a is None or b is None:
+            continue
+        ma, mb = a.summary.metrics, b.summary.metrics
+        worst, ok = 0.0, True
+        for key in COMPARED:
+            # a settle time is a sample time: one control period apart is the same
+            floor = ABS_FLOOR + (1.0 / rate_hz if key == "settle_5deg_s" else 0.0)
+            good, rel = _agree(getattr(ma, key), getattr(mb, key), floor)
+            ok = ok and good
+            if rel is not None:
+                worst = max(worst, rel)
+        out[f"{name}: nmpc3d in the plane = planar nmpc within 1 %"] = {
+            "value": worst, "met": ok,
+        }  # fmt: skip
+    return out
+
+
+def tables_markdown(cells: Sequence[Cell], note: str, rate_hz: float) -> str:
+    lines = [
+        "# 3-D figures (issue 11)",
+        "",
+        note,
+        "",
+        "## The 3-D scenarios",
+        "",
+        "RMS xy = RMS horizontal distance from the reference and max swing = largest swing "
+        "magnitude, both over the scenario's metric window; swing settle = seconds from the "
+        "window start until the swing magnitude stays under 5 deg ('n/a': not within the "
+        "run). Solve times as the solver reports them (this machine, loaded).",
+        "",
+        "| scenario | controller | window [s] | RMS xy [m] | max swing [deg] | "
+        "swing settle [s] | max abs x [m] | failures | solve median / p99 [ms] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in cells:
+        if c.scenario not in SCENARIOS3D:
+            continue
+        m, sv = c.summary.metrics, c.summary.solver
+        lines.append(
+            f"| {c.scenario} | {c.controller} | {_fmt(m.window_start_s, '.0f')}-"
+            f"{_fmt(m.window_end_s, '.0f')} | {_fmt(m.rms_xy_m, '.3f')} | "
+            f"{_fmt(m.max_swing_deg)} | {_fmt(m.swing_settle_s)} | {_fmt(m.max_abs_x_m, '.3f')}"
+            f" | {sv.failures} | {_fmt(sv.median_ms)} / {_fmt(sv.p99_ms)} |"
+        )
+    lines += [
+        "",
+        "## The planar system as the special case",
+        "",
+        "Each planar scenario flown by the planar nmpc (planar plant) and by nmpc3d (3-D "
+        "plant, in the x-z plane). Cells: planar / 3-D (relative difference).",
+        "",
+        "| scenario | " + " | ".join(COMPARED) + " |",
+        "|---|" + "---|" * len(COMPARED),
+    ]
+    for name in PLANAR_SCENARIOS:
+        a, b = _find(cells, name, PLANAR_PAIR[0]), _find(cells, name, PLANAR_PAIR[1])
+        if a is None or b is None:
+            continue
+        row = []
+        for key in COMPARED:
+            va, vb = getattr(a.summary.metrics, key), getattr(b.summary.metrics, key)
+            _, rel = _agree(va, vb, 0.0)
+            row.append(
+                f"{_fmt(va, '.4g')} / {_fmt(vb, '.4g')} ({'n/a' if rel is None else f'{rel:.2%}'})"
+            )
+        lines.append(f"| {name} | " + " | ".join(row) + " |")
+    lines += ["", "## The issue's figures", "", "| figure | measured | reached |", "|---|---|---|"]
+    for label, check in figure_checks(cells, rate_hz).items():
+        value = check["value"]
+        shown = _fmt(value, ".3f") if "1 %" not in label else f"worst {value:.3%}"
+        if check.get("never_settled"):
+            shown = f"not within the run (>= {value:.1f} s)"
+        lines.append(f"| {label} | {shown} | {'yes' if check['met'] else 'NO'} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_scenarios(cells: Sequence[Cell], out: Path, cable_m: float) -> list[Path]:
+    """One PNG per 3-D scenario: the top view (North up) and the swing magnitude of each
+    controller, reference dotted (the project's figure style)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mavlink_bridge.replay import style
+
+    paths = []
+    for name in SCENARIOS3D:
+        traces = [c for c in cells if c.scenario == name and c.trace is not None]
+        if not traces:
+            continue
+        with style.figure_style():
+            fig, (top, ax) = plt.subplots(1, 2, figsize=(12, 5), width_ratios=(1.0, 1.4))
+            first = traces[0].trace
+            assert first is not None
+            top.plot(-first.p_ref_m[:, 1], first.p_ref_m[:, 0], label="reference",
+                     **style.REFERENCE_LINE)  # fmt: skip
+            for c in traces:
+                tr = c.trace
+                assert tr is not None
+                color = LINE.get(c.controller)
+                top.plot(-tr.states3[:, 1], tr.states3[:, 0], color=color, label=c.controller)
+                ax.plot(tr.t_s, swing_deg(tr.states3)[0], color=color, label=c.controller)
+            top.set_xlabel("East [m]")
+            top.set_ylabel("North [m]")
+            top.set_aspect("equal", adjustable="datalim")
+            top.set_title("top view (North up): the vehicle")
+            top.legend(loc="upper right")
+            w = first.scenario.metric_window
+            ax.axvspan(w.start_s, min(w.end_s, float(first.t_s[-1])), color="0.9",
+                       label="metric window")  # fmt: skip
+            ax.axhspan(0.0, 5.0, color=style.APPLIED, alpha=0.08)
+            ax.set_xlabel("t since engagement [s]")
+            ax.set_ylabel("swing magnitude [deg]")
+            ax.legend(loc="upper right")
+            style.mark_engagement(ax)
+            fig.suptitle(f"{name}: in-process 3-D flights (cable {cable_m:g} m)")
+            fig.tight_layout()
+            path = out / f"fig_{name}.png"
+            fig.savefig(path)
+            plt.close(fig)
+            paths.append(path)
+    return paths
+
+
+def run_report3d(
+    params: Params, preset: str, out: Path, rate_hz: float, duration_s: float | None = None
+) -> int:
+    """Fly both tables, write results3d.json, three_d.md and the figures into `out`."""
+
+    def say(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    wall0 = time.perf_counter()
+    say(f"paper_report --3d: parameters {preset}, {rate_hz:g} Hz, in process")
+    cells = fly_cells(params, rate_hz, say, duration_s)
+    checks = figure_checks(cells, rate_hz)
+    doc = {
+        "params": preset,
+        "rate_hz": rate_hz,
+        "runs": {f"{c.scenario}/{c.controller}": c.summary.to_dict() for c in cells},
+        "figures": checks,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results3d.json").write_text(json.dumps(doc, indent=2, allow_nan=False))
+    duration = "each scenario's duration" if duration_s is None else f"{duration_s:g} s"
+    note = (
+        f"Generated by `python tools/paper_report.py --3d` in process, parameters "
+        f"**{preset}**, control at {rate_hz:g} Hz, {duration} per cell, float64."
+    )
+    (out / "three_d.md").write_text(tables_markdown(cells, note, rate_hz))
+    for path in plot_scenarios(cells, out, params.physics.cable_length_m):
+        say(f"  figure: {path}")
+    for label, check in checks.items():
+        say(f"  {'MET' if check['met'] else 'NOT MET':8s} {label}: {check['value']}")
+    say(f"paper_report --3d: wrote {out / 'three_d.md'}, {out / 'results3d.json'} "
+        f"({time.perf_counter() - wall0:.0f} s)")  # fmt: skip
+    return ExitCode.OK
