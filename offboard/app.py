@@ -465,6 +465,7 @@ def _summary(
     r = result.record
     if loop3d is not None:
         rows = loop3d.record3.array()
+        p_ref_m, _ = mission.reference3(rows[:, 0])
         return build_summary3(
             mission.name,
             opts.controller,
@@ -472,7 +473,7 @@ def _summary(
             rows[:, 0],
             rows[:, 1:13],
             rows[:, 14],
-            rows[:, 16:19],
+            p_ref_m,
             r.solve_times,
             r.failures,
             result.timer.stats(),

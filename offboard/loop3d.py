@@ -5,18 +5,18 @@ real time: phase-locked cycles, held commands between bundles); each cycle diffe
 
 - the state is the estimate's exact 3-D state (`StateEstimate.x3`, model frame x North,
   y West, z up), shifted so that the vehicle is at the mission's start at engagement;
-- the controller sees it in the heading frame (`frames.rotate_about_z` by minus the held
-  yaw: positions, velocities, the cable direction and its rate) as its prediction state
-  (`layout3d.exact_to_angles`), with the mission's reference over the horizon turned the same
-  way (`Reference3d` of `Mission.reference3` at scenario times) and the measured roll and
-  pitch;
+- the controller sees it in the heading frame (`heading_frame.prediction_state`: turned by
+  minus the held yaw, positions, velocities, the cable direction and its rate) as its
+  prediction state, with the mission's reference turned the same way
+  (`Mission.reference3d`: a trajectory over the horizon, a waypoint in force held) and the
+  measured roll and pitch;
 - the command (roll, theta, thrust, the held yaw) goes out as SET_ATTITUDE_TARGET with the
   full quaternion (`VehicleClient.send_setpoint3`); the safe hold is level, hover thrust, at
   the held yaw.
 
-This is, step for step, what the in-process 3-D loop does (`tools/closed_loop3d.py`,
-`heading_frame_state` and `heading_frame_reference` are shared with it), so a lockstep
-flight and the in-process simulation give the same metrics.
+This is, step for step, what the in-process 3-D loop does (`tools/closed_loop3d.py`; the
+functions of `offboard/heading_frame.py` are shared with it), so a lockstep flight and the
+in-process simulation give the same metrics.
 
 Not in 3-D: the delay guard and the delay compensation (their prediction model is the planar
 one); the offboard process says so and flies without them.
@@ -31,62 +31,30 @@ import numpy as np
 
 from mavlink_bridge.vehicle_client import ReceivedBundle
 from slung_load_model import FloatArray
-from slung_load_model.frames import rotate_about_z
-from slung_load_model.layout3d import S3, exact_to_angles
+from slung_load_model.dynamics3d import hover_input3
+from slung_load_model.layout3d import S3
 
-from .controller_api import (
-    Command,
-    Command3d,
-    Controller3d,
-    ControlOutput3d,
-    Reference3d,
-    TrajectoryFn,
-)
+from .controller_api import Command, Command3d, Controller3d, ControlOutput3d
+from .heading_frame import prediction_state
 from .loop import ControlLoop
 
-_ROW3 = 1 + 12 + 3 + 3 + 3  # t, S3, roll / theta / thrust commands, reference position, velocity
-
-
-def heading_frame_state(x_s3: FloatArray, yaw_rad: float) -> FloatArray:
-    """An exact state (model frame) as the controller's prediction state (`P3`) in the frame
-    turned with the held heading `yaw_rad` (model yaw, North toward West)."""
-    x = np.asarray(x_s3, dtype=float)
-    if yaw_rad == 0.0:
-        return exact_to_angles(x)
-    turned = np.concatenate(
-        [rotate_about_z(x[i : i + 3].tolist(), -yaw_rad) for i in (S3.X, S3.VX, S3.QX, S3.QDX)]
-    )
-    return exact_to_angles(turned)
-
-
-def heading_frame_reference(trajectory: TrajectoryFn, yaw_rad: float) -> TrajectoryFn:
-    """A model-frame reference trajectory turned into the heading frame."""
-    if yaw_rad == 0.0:
-        return trajectory
-    c, s = math.cos(-yaw_rad), math.sin(-yaw_rad)
-    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-    def turned(times_s: FloatArray) -> tuple[FloatArray, FloatArray]:
-        p_m, v_m_s = trajectory(times_s)
-        return np.asarray(p_m, dtype=float) @ turn.T, np.asarray(v_m_s, dtype=float) @ turn.T
-
-    return turned
+_ROW3 = 1 + 12 + 3  # t, S3, the roll / theta / thrust commands
 
 
 class Record3d:
     """Every usable sample of a 3-D flight (the summary's input): t, the exact state (model
-    frame), the command, the reference. Unlike the planar `FlightRecord` it keeps all rows
-    (22 floats per cycle: ~9 kB per second at 50 Hz)."""
+    frame, mission-anchored), the command. Unlike the planar `FlightRecord` it keeps all rows
+    (16 floats per cycle: ~6.4 kB per second at 50 Hz). The reference is the mission's at the
+    rows' times (`Mission.reference3`, evaluated once for all of them, as the in-process loop
+    does)."""
 
     def __init__(self) -> None:
         self.rows: list[FloatArray] = []
 
-    def add(self, t_s: float, x_s3: FloatArray, cmd: Command3d, p_ref: FloatArray,
-            v_ref: FloatArray) -> None:  # fmt: skip
+    def add(self, t_s: float, x_s3: FloatArray, cmd: Command3d) -> None:
         row = np.empty(_ROW3)
         row[0], row[1:13] = t_s, x_s3
         row[13:16] = cmd.roll_rad, cmd.theta_rad, cmd.thrust_n
-        row[16:19], row[19:22] = p_ref, v_ref
         self.rows.append(row)
 
     def array(self) -> FloatArray:
@@ -106,11 +74,8 @@ class ControlLoop3d(ControlLoop):
         self._last_sent = self.hold3
         self._held3: Command3d | None = None
         self._offset3 = np.zeros(3)
-        self._reference_fn = heading_frame_reference(self.mission.reference3, yaw)
+        self._hover_input = hover_input3(self.params.physics)
         self.record3 = Record3d()
-
-    def reference(self) -> Reference3d:
-        return Reference3d(self._reference_fn, self.hold3.as_array(), self.yaw_rad)
 
     def _cycle(self, bundle: ReceivedBundle, *, fresh: bool) -> bool:
         cfg = self.config
@@ -143,8 +108,8 @@ class ControlLoop3d(ControlLoop):
         else:
             out = self.controller3d.step(
                 t_s,
-                heading_frame_state(x3, self.yaw_rad),
-                self.reference(),
+                prediction_state(x3, self.yaw_rad),
+                self.mission.reference3d(t_s, self._hover_input),
                 attitude=(est.roll_rad, est.theta_rad),
             )
             cmd = out.command
@@ -159,8 +124,7 @@ class ControlLoop3d(ControlLoop):
         latency_s = self.timer.record(bundle.received_s, sent_s, fresh=fresh)
         self._last_cycle_s = sent_s
         if fresh and not problem:
-            p_ref, v_ref = self.mission.reference3(np.array([t_s]))
-            self.record3.add(t_s, x3, cmd, p_ref[0], v_ref[0])
+            self.record3.add(t_s, x3, cmd)
             self.record.samples += 1
         if self.diagnostics is not None:
             planar_cmd = Command(theta_rad=cmd.theta_rad, thrust_n=cmd.thrust_n)

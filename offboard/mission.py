@@ -19,8 +19,9 @@ import numpy as np
 from slung_load_model import FloatArray, Params, Scenario, hover_input, load_scenario, state
 from slung_load_model.scenario import MetricWindow
 
-from .controller_api import Reference
+from .controller_api import Reference, Reference3d
 from .errors import ConfigurationError
+from .heading_frame import heading_reference, scenario_reference
 
 DEFAULT_WINDOW = MetricWindow(0.0, 6.0)
 
@@ -111,6 +112,14 @@ class Mission:
         t = np.asarray(times_s, dtype=float).reshape(-1)
         x_m, z_m = self.fixed_xz_m
         return np.tile([x_m, 0.0, z_m], (t.size, 1)), np.zeros((t.size, 3))
+
+    def reference3d(self, t_s: float, input_ref: FloatArray) -> Reference3d:
+        """What a 3-D controller tracks at scenario time `t_s`, in the heading frame
+        (`heading_frame.scenario_reference`: a trajectory over the horizon, a waypoint held;
+        a fixed point held)."""
+        if self.scenario is not None:
+            return scenario_reference(self.scenario, t_s, input_ref, self.yaw_rad)
+        return heading_reference(self.reference3, input_ref, self.yaw_rad)
 
     def reference(self, t_s: float) -> Reference:
         x_m, z_m = self.reference_xz_m(t_s)

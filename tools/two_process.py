@@ -3,6 +3,10 @@
 Shared by the demo and `paper_report.py --via mavlink`: both processes are started with
 `python -m plant_sim` / `python -m offboard` on a free loopback UDP port, their output is
 collected (and echoed if asked), and both are stopped whatever happens.
+
+Any controller and scenario fly, planar and 3-D: a 3-D controller (nmpc3d, mpc3d, lqr3d)
+gets the plant's 3-D physics also for a planar scenario (`--physics 3d`), as the in-process
+3-D loop (`closed_loop3d.py`) flies it, so the two give the same metrics.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+from offboard.controllers import CONTROLLER3D_NAMES
 from offboard.summary import RunSummary
 
 REPO = Path(__file__).resolve().parents[1]
@@ -112,12 +117,14 @@ def fly(
     plant_params_file: str | None = None,
     echo: Echo | None = None,
     timeout_s: float = OFFBOARD_TIMEOUT_S,
+    physics: str | None = None,
 ) -> Flight:
     """Run plant + offboard to the end of the offboard's flight; logs and summary in out_dir.
 
     `params_file` is the controller's (and, by default, the plant's) parameter file;
     `plant_params_file` gives the plant process its own (model mismatch). The plant's autopilot
-    scales the normalised thrust to its own hover thrust (MPC_THR_HOVER right for the plant)."""
+    scales the normalised thrust to its own hover thrust (MPC_THR_HOVER right for the plant).
+    `physics`: the plant's `--physics` (default: `3d` for a 3-D controller, else `auto`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = f"{name}_" if name else ""
     plant_log, offboard_log = out_dir / f"{stem}plant.mcap", out_dir / f"{stem}offboard.mcap"
@@ -129,6 +136,9 @@ def fly(
     offboard_args = ["-m", "offboard", "--connect", f"udpin:127.0.0.1:{port}",
                      "--controller", controller, "--scenario", scenario,
                      "--log", str(offboard_log), "--summary", str(summary_path)]  # fmt: skip
+    if physics is None:
+        physics = "3d" if controller in CONTROLLER3D_NAMES else "auto"
+    plant_args += ["--physics", physics]
     if lockstep:
         plant_args.append("--lockstep")
     if paper_timing:

@@ -39,7 +39,7 @@ from slung_load_model.dynamics3d import hover_input3
 from slung_load_model.params import params_from_dict
 
 from ..controllers import CONTROLLER3D_NAMES, make_controller, make_controller3d
-from ..heading_frame import heading_reference, prediction_state
+from ..heading_frame import prediction_state
 from ..mission import Mission
 
 DIAGNOSTICS_TOPIC = "/offboard/diagnostics"
@@ -159,7 +159,7 @@ def _rerun3d(
     """The 3-D re-run (see the module docstring)."""
     controller = make_controller3d(name, params)
     yaw = mission.yaw_rad
-    reference = heading_reference(mission.reference3, hover_input3(params.physics), yaw)
+    hover = hover_input3(params.physics)
     parser = FrameParser()
     decoder = TelemetryDecoder()
     estimates: dict[int, StateEstimate] = {}
@@ -193,7 +193,7 @@ def _rerun3d(
             out = controller.step(
                 t_s,
                 prediction_state(np.array(state3, dtype=float), yaw),
-                reference,
+                mission.reference3d(t_s, hover),
                 attitude=(est.roll_rad, est.theta_rad),
             )
             normalised, _ = scale.to_normalised(out.command.thrust_n)

@@ -85,3 +85,16 @@ def test_plant_process_flies_3d_in_real_time_and_logs_3d_truth(tmp_path: Path) -
     truth = [m.json() for m in open_flight_log(plant_log).messages([TRUTH_TOPIC])]
     assert truth and all("qy" in r and "y_m" in r for r in truth)
     assert max(abs(r["qy"]) for r in truth) > 0.3
+
+
+def test_a_planar_scenario_by_a_3d_controller_through_the_tools_fly(tmp_path: Path) -> None:
+    """`two_process.fly` gives a 3-D controller the plant's 3-D physics (a planar scenario
+    too), as the in-process 3-D loop flies it: the same metrics."""
+    from two_process import fly as fly_tool
+
+    flight = fly_tool("damping", "lqr3d", tmp_path, duration_s=SHORT_S)
+    assert flight.returncode == 0, flight.offboard_output
+    assert '"physics": "3d"' in flight.plant_output
+    assert flight.summary is not None
+    ref = in_process("damping", "lqr3d")
+    assert flight.summary.to_dict()["metrics"] == ref["metrics"]
