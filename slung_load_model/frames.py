@@ -106,6 +106,20 @@ def pitch_quaternion(theta_rad: float) -> QuatXYZW:
     return (0.0, math.sin(half), 0.0, math.cos(half))
 
 
+def model3_to_world(x_m: float, y_m: float, z_m: float) -> Vec3:
+    """A 3-D model position (x North, y West, z up) in the scene's world frame: the same NWU
+    axes, so it reads unchanged."""
+    return (x_m, y_m, z_m)
+
+
+def attitude3_world_quaternion(roll_rad: float, theta_rad: float, yaw_rad: float) -> QuatXYZW:
+    """Orientation of the FLU body in the NWU world for a 3-D attitude, R = R_z(yaw)
+    R_y(theta) R_x(roll) (roll + = right side down, theta + = nose down, yaw the model yaw,
+    North toward West), as (x, y, z, w). At roll = yaw = 0 it is `pitch_quaternion(theta)`."""
+    w, x, y, z = euler_to_quaternion(roll_rad, theta_rad, yaw_rad)  # the same ZYX product
+    return (x, y, z, w)
+
+
 def load_on_line(x_m: float, z_m: float, phi_rad: float, cable_m: float) -> tuple[float, float]:
     """The load's (x, z) at the end of a taut line: r + l (sin phi, -cos phi)."""
     return x_m + cable_m * math.sin(phi_rad), z_m - cable_m * math.cos(phi_rad)

@@ -169,28 +169,28 @@ def _write_scene(
 ) -> None:
     min_gap_ns = round(1e9 / hz) - 1_000_000 if hz > 0 else 0  # 1 ms slack for jittery stamps
     last_ns: int | None = None
-    trail: deque[tuple[int, tuple[float, float]]] = deque()
+    trail: deque[tuple[int, tuple[float, float, float]]] = deque()
     for s in inputs.vehicle:
         t = times.of(s.stamp)
         if last_ns is not None and t - last_ns < min_gap_ns:
             continue
         last_ns = t
-        trail.append((t, s.load_xz_m))
+        trail.append((t, s.load_m))
         while trail and trail[0][0] < t - round(trail_s * 1e9):
             trail.popleft()
         wall = s.stamp.wall_ns
         out.add(scene.TF_TOPIC, t, scene.transforms(s, t).encode(), wall)
         update = scene.vehicle_scene(s, inputs.drawing, t, [p for _, p in trail])
         out.add(scene.VEHICLE_TOPIC, t, update.encode(), wall)
-    last_ref: tuple[int, float, float] | None = None
+    last_ref: tuple[int, float, float, float] | None = None
     for r in inputs.references:
         t = times.of(r.stamp)
         if last_ref is not None:
-            same = (r.x_m, r.z_m) == last_ref[1:]
+            same = (r.x_m, r.z_m, r.y_m) == last_ref[1:]
             if same and t - last_ref[0] < round(REFERENCE_REPEAT_S * 1e9):
                 continue
-        last_ref = (t, r.x_m, r.z_m)
-        update = scene.reference_scene(r.x_m, r.z_m, t, 0.0)
+        last_ref = (t, r.x_m, r.z_m, r.y_m)
+        update = scene.reference_scene(r.x_m, r.z_m, t, 0.0, r.y_m)
         out.add(scene.REFERENCE_TOPIC, t, update.encode(), r.stamp.wall_ns)
     for p in inputs.predictions:
         if p.vehicle_xz_m:

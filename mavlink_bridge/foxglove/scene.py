@@ -11,6 +11,8 @@ Topics (schemas `foxglove.*`, protobuf-encoded as the SDK writes them):
   points) and the predicted load path (orange), from each solved cycle.
 - `/foxglove/log` Log: the processes' events.
 Every message carries full entities (no incremental updates), so seeking shows the scene.
+A 3-D log's samples carry y, roll and yaw: the scene is then the flight in 3-D (a planar log's
+are 0: its x-z plane, as before).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from foxglove.messages import (
     Vector3,
 )
 
-from slung_load_model.frames import Vec3, model_to_world, pitch_quaternion
+from slung_load_model.frames import Vec3, attitude3_world_quaternion, model3_to_world
 
 from .geometry import BODY_FRAME, LOAD_FRAME, WORLD_FRAME, Drawing
 from .sources import LogLine, Prediction, VehicleSample
@@ -80,8 +82,8 @@ def _vec(v: Vec3) -> Vector3:
     return Vector3(x=v[0], y=v[1], z=v[2])
 
 
-def _point(x_m: float, z_m: float) -> Point3:
-    x, y, z = model_to_world(x_m, z_m)
+def _point(p_m: Vec3) -> Point3:
+    x, y, z = model3_to_world(*p_m)
     return Point3(x=x, y=y, z=z)
 
 
@@ -90,7 +92,7 @@ def _pose(v: Vec3, q: Quaternion = IDENTITY) -> Pose:
 
 
 def transforms(s: VehicleSample, t_ns: int) -> FrameTransforms:
-    qx, qy, qz, qw = pitch_quaternion(s.theta_rad)
+    qx, qy, qz, qw = attitude3_world_quaternion(s.roll_rad, s.theta_rad, s.yaw_rad)
     ts = timestamp(t_ns)
     return FrameTransforms(
         transforms=[
@@ -98,14 +100,14 @@ def transforms(s: VehicleSample, t_ns: int) -> FrameTransforms:
                 timestamp=ts,
                 parent_frame_id=WORLD_FRAME,
                 child_frame_id=BODY_FRAME,
-                translation=_vec(model_to_world(s.x_m, s.z_m)),
+                translation=_vec(model3_to_world(*s.position_m)),
                 rotation=Quaternion(x=qx, y=qy, z=qz, w=qw),
             ),
             FrameTransform(
                 timestamp=ts,
                 parent_frame_id=WORLD_FRAME,
                 child_frame_id=LOAD_FRAME,
-                translation=_vec(model_to_world(*s.load_xz_m)),
+                translation=_vec(model3_to_world(*s.load_m)),
                 rotation=IDENTITY,
             ),
         ]
@@ -151,9 +153,7 @@ def _body_entity(d: Drawing, ts: Timestamp) -> SceneEntity:
     )
 
 
-def vehicle_scene(
-    s: VehicleSample, d: Drawing, t_ns: int, trail: Sequence[tuple[float, float]]
-) -> SceneUpdate:
+def vehicle_scene(s: VehicleSample, d: Drawing, t_ns: int, trail: Sequence[Vec3]) -> SceneUpdate:
     ts = timestamp(t_ns)
     cable = SceneEntity(
         timestamp=ts,
@@ -164,7 +164,7 @@ def vehicle_scene(
                 type=LinePrimitiveLineType.LineStrip,
                 pose=_pose((0.0, 0.0, 0.0)),
                 thickness=d.cable_thickness_m,
-                points=[_point(s.x_m, s.z_m), _point(*s.load_xz_m)],
+                points=[_point(s.position_m), _point(s.load_m)],
                 color=CABLE_TAUT_COLOR if s.taut else CABLE_SLACK_COLOR,
             )
         ],
@@ -194,7 +194,7 @@ def vehicle_scene(
                         type=LinePrimitiveLineType.LineStrip,
                         pose=_pose((0.0, 0.0, 0.0)),
                         thickness=0.006,
-                        points=[_point(x, z) for x, z in trail],
+                        points=[_point(p) for p in trail],
                         color=TRAIL_COLOR,
                     )
                 ],
@@ -203,9 +203,11 @@ def vehicle_scene(
     return SceneUpdate(entities=entities)
 
 
-def reference_scene(x_m: float, z_m: float, t_ns: int, ground_z_m: float) -> SceneUpdate:
+def reference_scene(
+    x_m: float, z_m: float, t_ns: int, ground_z_m: float, y_m: float = 0.0
+) -> SceneUpdate:
     ts = timestamp(t_ns)
-    where = model_to_world(x_m, z_m)
+    where = model3_to_world(x_m, y_m, z_m)
     marker = SceneEntity(
         timestamp=ts,
         frame_id=WORLD_FRAME,
@@ -220,7 +222,7 @@ def reference_scene(x_m: float, z_m: float, t_ns: int, ground_z_m: float) -> Sce
                 type=LinePrimitiveLineType.LineStrip,
                 pose=_pose((0.0, 0.0, 0.0)),
                 thickness=0.005,
-                points=[_point(x_m, z_m), _point(x_m, min(ground_z_m, z_m))],
+                points=[_point((x_m, y_m, z_m)), _point((x_m, y_m, min(ground_z_m, z_m)))],
                 color=REFERENCE_COLOR,
             )
         ],
@@ -238,12 +240,12 @@ def reference_scene(x_m: float, z_m: float, t_ns: int, ground_z_m: float) -> Sce
     return SceneUpdate(entities=[marker])
 
 
-def _strip(points: Iterable[tuple[float, float]], color: Color) -> LinePrimitive:
+def _strip(points: Iterable[Vec3], color: Color) -> LinePrimitive:
     return LinePrimitive(
         type=LinePrimitiveLineType.LineStrip,
         pose=_pose((0.0, 0.0, 0.0)),
         thickness=0.02,
-        points=[_point(x, z) for x, z in points],
+        points=[_point(p) for p in points],
         color=color,
     )
 
@@ -255,21 +257,21 @@ def prediction_scene(p: Prediction, t_ns: int) -> SceneUpdate:
             timestamp=ts,
             frame_id=WORLD_FRAME,
             id="predicted_vehicle",
-            lines=[_strip(p.vehicle_xz_m, PREDICTED_VEHICLE_COLOR)],
+            lines=[_strip(p.vehicle_m, PREDICTED_VEHICLE_COLOR)],
             spheres=[
                 SpherePrimitive(
-                    pose=_pose(model_to_world(x, z)),
+                    pose=_pose(model3_to_world(*v)),
                     size=Vector3(x=0.05, y=0.05, z=0.05),
                     color=PREDICTED_VEHICLE_COLOR,
                 )
-                for x, z in p.vehicle_xz_m
+                for v in p.vehicle_m
             ],
         ),
         SceneEntity(
             timestamp=ts,
             frame_id=WORLD_FRAME,
             id="predicted_load",
-            lines=[_strip(p.load_xz_m, PREDICTED_LOAD_COLOR)],
+            lines=[_strip(p.load_m, PREDICTED_LOAD_COLOR)],
         ),
     ]
     return SceneUpdate(entities=entities)

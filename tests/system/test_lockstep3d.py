@@ -5,24 +5,31 @@
   default wire is the same MAVLink encoders and decoders), for the figure-eight (nmpc3d,
   shortened) and for a held heading of 45 deg in wind (lqr3d).
 - The plant process flies a 3-D scenario in real time, sends the 3-D load (DEBUG_FLOAT_ARRAY
-  LOAD3) and logs its 3-D truth.
+  LOAD3) and logs its 3-D truth; `slung-replay foxglove` draws it in 3-D (valid against
+  Foxglove's schemas: tests/bridge/foxglove_check.py), `plot` draws the 3-D panels.
 
 Every process is bounded in time and stopped in `finally` (tests/support/processes.py).
 """
 
 from __future__ import annotations
 
+import importlib.util
+import math
+import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 from processes import fly
 
 from mavlink_bridge.flight_log import decoded_topic, open_flight_log
+from mavlink_bridge.replay.__main__ import EXIT_OK, main
 from plant_sim.truth_log import TRUTH_TOPIC
 from slung_load_model import default_params, load_scenario
 from slung_load_model.scenario import resolve_scenario_path
 
 pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[2]
 
 SHORT_S = 3.0
 
@@ -85,6 +92,33 @@ def test_plant_process_flies_3d_in_real_time_and_logs_3d_truth(tmp_path: Path) -
     truth = [m.json() for m in open_flight_log(plant_log).messages([TRUTH_TOPIC])]
     assert truth and all("qy" in r and "y_m" in r for r in truth)
     assert max(abs(r["qy"]) for r in truth) > 0.3
+    # the replay draws it in 3-D
+    fox = tmp_path / "plant.foxglove.mcap"
+    assert main(["foxglove", str(plant_log), "--out", str(fox)]) == EXIT_OK
+    cable = default_params().physics.cable_length_m
+    sideways = 0.0
+    for _, _, tf in _foxglove_check().read_foxglove(fox)["/foxglove/tf"]:
+        body, load = tf["transforms"]
+        b = [body["translation"][a] for a in "xyz"]
+        lo = [load["translation"][a] for a in "xyz"]
+        assert math.dist(b, lo) == pytest.approx(cable, rel=1e-6)  # the taut line, in 3-D
+        q = body["rotation"]
+        assert math.hypot(q["x"], q["y"], q["z"], q["w"]) == pytest.approx(1.0, abs=1e-9)
+        sideways = max(sideways, abs(lo[1] - b[1]))
+    assert sideways > 0.3  # the load swings off the x-z plane (toward North-East)
+    png = tmp_path / "plant.png"
+    assert main(["plot", str(plant_log), "-o", str(png)]) == EXIT_OK and png.stat().st_size
+
+
+def _foxglove_check() -> ModuleType:
+    """tests/bridge/foxglove_check.py (the Foxglove schema validation), loaded by path."""
+    path = ROOT / "tests" / "bridge" / "foxglove_check.py"
+    spec = importlib.util.spec_from_file_location("foxglove_check", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("foxglove_check", module)
+    spec.loader.exec_module(module)
+    return module
 
 
 def test_a_planar_scenario_by_a_3d_controller_through_the_tools_fly(tmp_path: Path) -> None:
