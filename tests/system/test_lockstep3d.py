@@ -132,3 +132,25 @@ def test_a_planar_scenario_by_a_3d_controller_through_the_tools_fly(tmp_path: Pa
     assert flight.summary is not None
     ref = in_process("damping", "lqr3d")
     assert flight.summary.to_dict()["metrics"] == ref["metrics"]
+
+
+def test_a_3d_flight_from_the_ground_takes_off_lifts_the_load_and_lands(tmp_path: Path) -> None:
+    """PX4 from the ground on the 3-D plant: take-off with the line slack, the jerk that lifts
+    the load, the push at engagement damped by nmpc3d in lockstep, the landing."""
+    plant_log = tmp_path / "plant.mcap"
+    rc, summary, plant, offboard = fly(
+        tmp_path, "damping_3d", "nmpc3d",
+        plant_extra=("--start", "ground", "--lockstep", "--log", str(plant_log)),
+        offboard_extra=("--duration", "4", "--land"), timeout_s=240.0,
+    )  # fmt: skip
+    assert rc == 0, offboard.text
+    assert "landed and disarmed" in offboard.text
+    ex = plant.exit_summary()
+    # engagements: 1, or more if a lockstep answer came later than COM_OF_LOSS_T of wall time
+    # on a busy machine (a failsafe, then back to OFFBOARD: by design, docs/plant-sim.md)
+    assert ex["physics"] == "3d" and ex["engagements"] >= 1 and not ex["armed"], plant.text
+    assert ex["engagements"] == 1 + ex["failsafes"], plant.text
+    contacts = [m.json()["contact"] for m in open_flight_log(plant_log).messages([TRUTH_TOPIC])]
+    changes = [c for k, c in enumerate(contacts) if k == 0 or c != contacts[k - 1]]
+    assert changes[:3] == ["landed", "slack", "taut"] and changes[-1] == "landed"
+    assert summary["metrics"]["max_swing_deg"] == pytest.approx(60.0, abs=0.5)  # the push
