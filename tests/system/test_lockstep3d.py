@@ -154,3 +154,20 @@ def test_a_3d_flight_from_the_ground_takes_off_lifts_the_load_and_lands(tmp_path
     changes = [c for k, c in enumerate(contacts) if k == 0 or c != contacts[k - 1]]
     assert changes[:3] == ["landed", "slack", "taut"] and changes[-1] == "landed"
     assert summary["metrics"]["max_swing_deg"] == pytest.approx(60.0, abs=0.5)  # the push
+
+
+def test_the_ardupilot_flavour_flies_3d(tmp_path: Path) -> None:
+    """ArduCopter (GUIDED_NOGPS, GUID_OPTIONS bit 3: thrust is thrust) on the 3-D plant: the
+    swing released at 60 deg toward the North-East is damped by nmpc3d as on PX4 (in-process
+    swing settle 2.96 s over the whole 20 s run; 4 s here)."""
+    rc, summary, plant, offboard = fly(
+        tmp_path, "damping_3d", "nmpc3d",
+        plant_extra=("--lockstep", "--autopilot", "ardupilot", "--param", "GUID_OPTIONS=8"),
+        offboard_extra=("--autopilot", "ardupilot", "--duration", "4"), timeout_s=240.0,
+    )  # fmt: skip
+    assert rc == 0, offboard.text
+    assert "engaged: GUIDED_NOGPS, armed" in offboard.text
+    ex = plant.exit_summary()
+    assert ex["physics"] == "3d" and ex["setpoints_rejected"] == 0
+    m = summary["metrics"]
+    assert m["swing_settle_s"] is not None and m["swing_settle_s"] <= 3.5
