@@ -304,3 +304,34 @@ def test_a_steady_force_on_the_load_is_carried_by_the_cable(params: Params) -> N
         assert exact.tension_force is not None
         tension = float(exact.tension_force(x, thrust, d))
         assert tension == pytest.approx(float(np.linalg.norm(pull)), rel=1e-12)
+
+
+def test_the_prediction_model_rests_where_the_exact_one_does_under_steady_forces(
+    params: Params,
+) -> None:
+    """SIMPLIFIED under a steady force on the vehicle and on the load, the load hanging along
+    F_L - m g e_z and the thrust vector (M + m) g e_z - F_vehicle - F_load: at rest, as the
+    exact model (previous test), and its quasi-static tension is |F_L - m g e_z| (the load
+    force's pull along the cable counts). What offset-free control needs of the prediction."""
+    pp = params.physics
+    simplified = build_model3d(ModelKind.SIMPLIFIED, pp)
+    m, g = pp.load_mass_kg, pp.gravity_m_s2
+    for f_vehicle, f_load in (
+        ([0.0, 0.0, 0.0], [3.0, 0.0, 0.0]),
+        ([-2.0, 2.0, 0.0], [1.0, -2.0, 0.5]),
+    ):
+        fv, fl = np.array(f_vehicle), np.array(f_load)
+        pull = fl - np.array([0.0, 0.0, m * g])
+        q = pull / np.linalg.norm(pull)
+        phi_x, phi_y = math.atan2(q[0], -q[2]), math.asin(q[1])
+        x = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, phi_x, phi_y, 0.0, 0.0])
+        f_thrust = np.array([0.0, 0.0, pp.hover_thrust_n]) - fv - fl
+        thrust = float(np.linalg.norm(f_thrust))
+        u = np.array(
+            [math.asin(-f_thrust[1] / thrust), math.atan2(f_thrust[0], f_thrust[2]), thrust]
+        )
+        d = np.concatenate([fv, fl])
+        np.testing.assert_allclose(simplified.xdot(x, u, d), 0.0, atol=1e-12)
+        assert simplified.tension_n(x, u, d) == pytest.approx(
+            float(np.linalg.norm(pull)), rel=1e-12
+        )
