@@ -4,6 +4,11 @@ URLs are pymavlink's: ``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT`` (send t
 ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, or a serial device (``/dev/ttyUSB0[,BAUD]``).
 The same interface serves a live link and a replayed log (see `replay`).
 
+A ``tcpin:HOST:PORT`` link is a TCP server, as ArduPilot SITL serves its SERIAL0 / SERIAL1
+(5760, 5762): one client at a time per port; when the client goes, the port listens again
+for the next (pymavlink would keep the dead socket until a write fails). Several ports are
+several links (`MultiLink`).
+
 Who is talking (docs/security.md): a ``udpin`` socket is bound exclusively (pymavlink sets
 SO_REUSEADDR, which lets a second process bind the same port and receive its traffic; here a
 second bind fails with "port in use by another process"); on UDP every received message
@@ -117,6 +122,8 @@ class MavLink:
                 # bound: from now on no other socket can bind this port (see module docstring)
                 self._udp_socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
             self.conn.recv = self._recv_datagram  # remembers each datagram's sender
+        if isinstance(self.conn, mavutil.mavtcpin):
+            self.conn.recv = self._recv_tcp_server  # back to listening when a client goes
         self.signing = signing
         self.signer: Signer | None = None
         if signing is not None:
@@ -144,6 +151,46 @@ class MavLink:
             self.conn.clients.add(address)
             self.conn.clients_last_alive[address] = time.time()
         return data
+
+    def _recv_tcp_server(self, n: int | None = None) -> bytes:
+        """pymavlink's TCP-server receive, but a client that closes its end (EOF) frees the
+        port for the next client at once, and its partial frame is dropped."""
+        conn = self.conn
+        if conn.port is None:
+            try:
+                conn.port, _ = conn.listen.accept()
+            except OSError:
+                return b""
+            conn.port.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            conn.port.setblocking(False)
+            conn.fd = conn.port.fileno()
+        try:
+            data = conn.port.recv(n or 4096)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:
+            data = b""
+        if not data:  # the client closed (or reset) the connection
+            self._drop_tcp_client()
+        return bytes(data)
+
+    def _drop_tcp_client(self) -> None:
+        conn = self.conn
+        with contextlib.suppress(OSError):
+            conn.port.close()
+        conn.port = None
+        conn.fd = conn.listen.fileno()
+        mav = conn.mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+
+    @property
+    def has_peer(self) -> bool:
+        """False for a TCP server with no client connected (what it sends is dropped)."""
+        if isinstance(self.conn, mavutil.mavtcpin):
+            return self.conn.port is not None
+        return True
 
     @staticmethod
     def source_of(msg: Any) -> Address | None:
@@ -185,12 +232,30 @@ class MavLink:
             with contextlib.suppress(OSError):
                 self._udp_socket.sendto(buf, self._pinned)
             return
+        if isinstance(self.conn, mavutil.mavtcpin):
+            self._write_tcp_server(buf)
+            return
         self.conn.write(buf)
 
-    def send_raw(self, data: bytes) -> None:
-        """Send bytes as they are (used by replay); logged as tx without a decoded message."""
+    def _write_tcp_server(self, buf: bytes) -> None:
+        """To the connected client, if any; a client gone (reset, broken pipe) frees the port.
+        A client too slow to take the bytes loses them (the socket is non-blocking), as a
+        radio link would."""
+        port = self.conn.port
+        if port is None:
+            return
+        try:
+            port.send(buf)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self._drop_tcp_client()
+
+    def send_raw(self, data: bytes, msg: Any | None = None) -> None:
+        """Send bytes as they are (replay; another system's frames a vehicle routes); logged
+        as tx, with `msg` as its decoded message if given."""
         if self.log is not None:
-            self.log.packet("tx", data, self._clock_ns(), None)
+            self.log.packet("tx", data, self._clock_ns(), msg)
         self._write(data)
         self.stats.tx_packets += 1
 

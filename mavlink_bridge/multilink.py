@@ -106,6 +106,19 @@ class MultiLink:
             finally:
                 gate.log_tx = True
 
+    def route(self, frame: bytes, msg: Any) -> None:
+        """Another system's frame, as it is, to every link (a vehicle routing the frames of a
+        system behind it); logged once, like a broadcast."""
+        for link, gate in zip(self.links, self._gates, strict=True):
+            if gate is None:
+                link.send_raw(frame, msg)
+                continue
+            gate.log_tx = False
+            try:
+                link.send_raw(frame, msg)
+            finally:
+                gate.log_tx = True
+
     def send_to(self, index: int, msg: Any) -> None:
         """To one link (an answer to the link its request came from); logged."""
         self.links[index].send(msg)

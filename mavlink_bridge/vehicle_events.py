@@ -62,6 +62,25 @@ class Stream(StrEnum):
     EXTENDED_STATE = "extended_state"  # landed state
     EVENT_SEQUENCE = "event_sequence"  # PX4: the newest event's sequence number, every 3 s
     VERSION = "version"  # capabilities and firmware version; on request only
+    ATTITUDE_TARGET = "attitude_target"  # ArduCopter: the attitude target and throttle applied
+    TERRAIN = "terrain"  # ArduCopter: terrain report, and a request for missing terrain data
+
+
+class StreamGroup(StrEnum):
+    """ArduPilot's stream groups (REQUEST_DATA_STREAM ids, the SRn_* parameters): a group's
+    rate applies to every message in it (which of this vehicle's streams are in which group
+    is the plant's business)."""
+
+    RAW_SENSORS = "raw_sensors"
+    EXTENDED_STATUS = "extended_status"
+    RC_CHANNELS = "rc_channels"
+    RAW_CONTROLLER = "raw_controller"
+    POSITION = "position"
+    EXTRA1 = "extra1"
+    EXTRA2 = "extra2"
+    EXTRA3 = "extra3"
+    PARAMS = "params"
+    ADSB = "adsb"
 
 
 BUNDLE = (Stream.EULER_ANGLES, Stream.QUATERNION, Stream.LOCAL_NED, Stream.LOAD_ANGLE)
@@ -150,6 +169,39 @@ class StreamRequest:
 
 
 @dataclass(frozen=True)
+class DataStreamRequest:
+    """ArduPilot's REQUEST_DATA_STREAM: a group (None: all groups) at a rate, or stopped."""
+
+    group: StreamGroup | None
+    rate_hz: float  # 0 when stopped
+    peer: Peer
+
+
+@dataclass(frozen=True)
+class PositionTarget:
+    """A position target (ArduCopter GUIDED: its own position controller flies to it)."""
+
+    p_ned_m: tuple[float, float, float] | None  # None when flagged as ignored
+    v_ned_m_s: tuple[float, float, float] | None
+    valid: bool  # False: a frame or a combination the vehicle does not take (it then holds)
+    to_system: int
+    to_component: int
+    peer: Peer
+
+
+@dataclass(frozen=True)
+class TerrainData:
+    """One 4 x 4 block of terrain heights (a ground station's answer to a terrain request)."""
+
+    lat_e7: int
+    lon_e7: int
+    grid_spacing_m: int
+    gridbit: int
+    heights_m: tuple[int, ...]
+    peer: Peer
+
+
+@dataclass(frozen=True)
 class UnsupportedCommand:
     """A command this vehicle does not implement, or (denied) one with invalid parameters."""
 
@@ -192,6 +244,9 @@ Event = (
     | ParamSetRequest
     | StreamIntervalRequest
     | StreamRequest
+    | DataStreamRequest
+    | PositionTarget
+    | TerrainData
     | UnsupportedCommand
     | EchoRequest
     | PeerBeacon

@@ -21,9 +21,12 @@ from slung_load_model.params import DEFAULT_PARAMS_FILE, resolve_params_path
 from slung_load_model.scenario import resolve_scenario_path
 
 from .app import PlantApp, SimConfig, scenario_source_bytes
-from .errors import PlantError
+from .ardupilot_prearm import DEFAULT_EKF_WAIT_S
+from .ardupilot_sitl import ArduSitlConfig
+from .ardupilot_throttle import DEFAULT_HOVER_THROTTLE
+from .errors import PlantConfigError, PlantError
 
-_DEFAULT_START = {Flavour.PX4: "ground", Flavour.ARDUPILOT: "air"}
+_DEFAULT_START = {Flavour.PX4: "ground", Flavour.ARDUPILOT: "ground"}
 DEFAULT_LINK = "udpout:127.0.0.1:14540"
 GCS_LINK = "udpout:127.0.0.1:14550"
 
@@ -32,20 +35,30 @@ A simulated multirotor with a heavy slung load that behaves like a PX4 (or ArduC
 vehicle on MAVLink 2 (system 1, component 1). Physics: the shared exact model at 1 kHz with
 pitch dynamics, rotors and the inner pitch PID.
 
---start ground (PX4's default, like PX4 SITL): the vehicle boots landed and disarmed in
-AUTO.LOITER, the load resting on the ground beside it; it takes off (MAV_CMD_NAV_TAKEOFF, or
-thrust in OFFBOARD), the line snaps taut, and the scenario (its initial swing, its
-disturbances) starts at the first engagement in OFFBOARD. --start air (ArduCopter's default
-for now, and the paper reproduction's): the vehicle hangs in the air at the scenario's
-initial state with the physics paused until it is armed and in OFFBOARD (ArduCopter:
-GUIDED_NOGPS); that moment is the scenario's t = 0.
+--start ground (the default, like PX4 SITL and ArduCopter SITL): the vehicle boots landed
+and disarmed (PX4 in AUTO.LOITER, ArduCopter in STABILIZE), the load resting on the ground
+beside it; it takes off (MAV_CMD_NAV_TAKEOFF, or thrust in OFFBOARD), the line snaps taut,
+and the scenario (its initial swing, its disturbances) starts at the first engagement in
+OFFBOARD (ArduCopter: GUIDED_NOGPS). --start air (the paper reproduction's): the vehicle
+hangs in the air at the scenario's initial state with the physics paused until it is armed
+and in OFFBOARD; that moment is the scenario's t = 0.
+
+ArduCopter from the ground behaves as ArduCopter SITL does (docs/plant-sim.md): TCP servers
+(--link tcpin:0.0.0.0:5760), nothing but HEARTBEAT until streams are asked for
+(SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM, SRn_*), arming refused for --ekf-wait-s of
+simulated time ("PreArm: ..."), take-off in GUIDED, a learned MOT_THST_HOVER that lags the
+true hover throttle, angle boost, terrain requests, and with --payload-sysid the payload as
+its own MAVLink system. From the air it is the ideal vehicle of the paper reproduction
+(telemetry unasked, MOT_THST_HOVER exact, no EKF wait).
 """
 
 EPILOG = """\
 examples:
   python -m plant_sim --scenario damping
   python -m plant_sim --scenario damping --start air --lockstep --log plant.mcap --duration 30
-  python -m plant_sim --scenario step --autopilot ardupilot --param GUID_OPTIONS=8
+  python -m plant_sim --scenario step --autopilot ardupilot --start air --param GUID_OPTIONS=8
+  python -m plant_sim --scenario step --autopilot ardupilot --no-load-sensor \
+      --link tcpin:0.0.0.0:5760 --link tcpin:0.0.0.0:5762 --payload-sysid 2 --speed 5
   python -m plant_sim --link udpin:0.0.0.0:14550 --scenario my_scenario.toml --speed 5
   python -m plant_sim --scenario damping --link udpout:127.0.0.1:14540 --link udpout:127.0.0.1:14550
 
@@ -83,6 +96,44 @@ def _system_id(text: str) -> int:
     return v
 
 
+def _throttle(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.05 <= v <= 0.95:
+        raise argparse.ArgumentTypeError(f"a hover throttle must be in 0.05..0.95, got {v:g}")
+    return v
+
+
+def non_negative_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return v
+
+
+def _ardu_sitl(args: argparse.Namespace, flavour: Flavour, ground: bool) -> ArduSitlConfig | None:
+    """ArduCopter SITL's ways: the ArduCopter flavour from the ground."""
+    if flavour is Flavour.ARDUPILOT and ground:
+        if args.payload_sysid == 1:
+            raise PlantConfigError("--payload-sysid 1 is the vehicle's own system id")
+        return ArduSitlConfig(
+            ekf_wait_s=args.ekf_wait_s,
+            hover_throttle=args.hover_throttle,
+            payload_sysid=args.payload_sysid,
+        )
+    if args.payload_sysid is not None:
+        raise PlantConfigError(
+            "--payload-sysid needs the ArduCopter flavour from the ground (--autopilot "
+            "ardupilot --start ground): the payload system is ArduCopter SITL's"
+        )
+    return None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m plant_sim",
@@ -113,8 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--start",
         choices=("ground", "air"),
-        help="where the vehicle starts: landed (default for px4, as PX4 SITL) or in the air "
-        "at the scenario's initial state (default for ardupilot)",
+        help="where the vehicle starts: landed (the default, as PX4 SITL and ArduCopter SITL) "
+        "or in the air at the scenario's initial state (the paper reproduction's)",
     )
     p.add_argument(
         "--no-load-sensor",
@@ -163,6 +214,34 @@ def build_parser() -> argparse.ArgumentParser:
         default=100.0,
         help="ground-truth logging rate [Hz] (default %(default)s)",
     )
+    sitl = p.add_argument_group(
+        "ArduCopter SITL (--autopilot ardupilot --start ground)",
+        "what ArduCopter SITL does that the ideal vehicle does not",
+    )
+    sitl.add_argument(
+        "--ekf-wait-s",
+        type=non_negative_float,
+        default=DEFAULT_EKF_WAIT_S,
+        metavar="S",
+        help="simulated seconds after boot before the EKF lets it arm (default %(default)g, "
+        "as measured 27-40 s; --speed shortens it in wall time; 0: at once)",
+    )
+    sitl.add_argument(
+        "--hover-throttle",
+        type=_throttle,
+        default=DEFAULT_HOVER_THROTTLE,
+        metavar="X",
+        help="the true hover throttle of the loaded vehicle, 0..1 (default %(default)g, as "
+        "ArduCopter SITL with its payload); MOT_THST_HOVER starts at 0.35 and learns it",
+    )
+    sitl.add_argument(
+        "--payload-sysid",
+        type=_system_id,
+        metavar="N",
+        help="the payload reports itself as MAVLink system N, component 35 (ArduPilot's "
+        "SIM_SLUP_SYSID, usually 2): HEARTBEAT 1 Hz, GLOBAL_POSITION_INT and ATTITUDE 10 Hz. "
+        "Default: no payload system (SIM_SLUP_ENABLE 0)",
+    )
     p.add_argument(
         "--signing-key",
         type=Path,
@@ -198,14 +277,17 @@ def main(argv: list[str] | None = None) -> int:
         scenario = load_scenario(args.scenario)
         params = load_params(args.params)
         links = [check_link_url(url) for url in args.link or [DEFAULT_LINK]]
+        flavour = Flavour(args.autopilot)
+        ground = (args.start or _DEFAULT_START[flavour]) == "ground"
         cfg = SimConfig(
             link_url=links[0],
             extra_links=tuple(links[1:]),
             scenario=scenario,
             params=params,
-            flavour=Flavour(args.autopilot),
+            flavour=flavour,
             load_sensor=not args.no_load_sensor,
-            ground_start=(args.start or _DEFAULT_START[Flavour(args.autopilot)]) == "ground",
+            ground_start=ground,
+            ardu_sitl=_ardu_sitl(args, flavour, ground),
             lockstep=args.lockstep,
             speed=args.speed,
             log_path=args.log,

@@ -42,6 +42,7 @@ from mavlink_bridge.vehicle_events import (
     BUNDLE,
     ArmRequest,
     AttitudeSetpoint,
+    DataStreamRequest,
     EchoRequest,
     Event,
     Ignored,
@@ -52,6 +53,7 @@ from mavlink_bridge.vehicle_events import (
     ParamSetRequest,
     Peer,
     PeerBeacon,
+    PositionTarget,
     Result,
     Severity,
     Stream,
@@ -63,6 +65,7 @@ from mavlink_bridge.vehicle_events import (
 from mavlink_bridge.vehicle_state import Home
 from slung_load_model import Params, Scenario
 
+from .ardupilot_sitl import ArduSitlConfig, ArduSitlVehicle, sitl_param_specs
 from .autopilot import Autopilot
 from .clock import PlantClock
 from .errors import PlantConfigError
@@ -93,6 +96,8 @@ STEERING = (
     LandRequest,
     ParamSetRequest,
     StreamIntervalRequest,
+    DataStreamRequest,
+    PositionTarget,
 )
 STEERING_NAMES: dict[type, str] = {
     AttitudeSetpoint: "setpoint",
@@ -102,6 +107,8 @@ STEERING_NAMES: dict[type, str] = {
     LandRequest: "land",
     ParamSetRequest: "param set",
     StreamIntervalRequest: "stream rate",
+    DataStreamRequest: "stream rate",
+    PositionTarget: "position target",
 }
 
 
@@ -134,6 +141,7 @@ class SimConfig:
     signing_key: Path | None = None  # MAVLink 2 signing: sign all, act on signed only
     allowed_sysids: tuple[int, ...] = ()  # besides the engaged controller (docs/security.md)
     allow_forced_disarm: bool = False  # a forced disarm in flight stops the motors
+    ardu_sitl: ArduSitlConfig | None = None  # ArduCopter as its SITL (plant_sim/ardupilot_sitl)
 
     @property
     def link_urls(self) -> tuple[str, ...]:
@@ -163,7 +171,9 @@ class PlantApp:
         self.out = out
         self.signing = open_session(cfg.signing_key, "plant")  # before any file is written
         self._say_limited = RateLimitedSay(self.say)
-        self.store = ParamStore(cfg.flavour)
+        sitl = cfg.ardu_sitl if cfg.flavour is Flavour.ARDUPILOT else None
+        extra = sitl_param_specs(len(cfg.link_urls), sitl, cfg.params, cfg.speed) if sitl else ()
+        self.store = ParamStore(cfg.flavour, extra)
         self.store.set("SIM_LOCKSTEP", 1.0 if cfg.lockstep else 0.0, force=True)
         self.store.set("SIM_SPEED", cfg.speed, force=True)
         for name, value in cfg.param_overrides.items():
@@ -222,6 +232,12 @@ class PlantApp:
             param_is_integer=lambda n: self.store.is_integer(n) if n in self.store else None,
         )
         self.encoder = VehicleEncoder(self.link.mav, cfg.flavour, self.home)
+        self.ardu: ArduSitlVehicle | None = None
+        if sitl is not None:
+            self.ardu = ArduSitlVehicle(
+                sitl, cfg.params, self.autopilot, self.encoder, self.home,
+                len(cfg.link_urls), self.link.send_to, self.link.route,
+            )  # fmt: skip
         if cfg.lockstep and not cfg.load_sensor:
             raise PlantConfigError(
                 "--lockstep needs the load sensor: the lockstep bundle ends with the load angle "
@@ -335,6 +351,8 @@ class PlantApp:
         self.current_source = None
         self.warn_refused_signing()
         self.autopilot.tick(self.boot_s(), self.physics.truth())
+        if self.ardu is not None:
+            self.ardu.tick(self.boot_s(), self.physics.truth(), self.physics.load_rest_xz_m)
         self.after_autopilot()
         if self.phase is Phase.REALTIME:
             self.run_realtime()
@@ -455,7 +473,8 @@ class PlantApp:
             self.run_lockstep()  # sends the first bundle now and waits for its answer
         else:
             self.phase = Phase.REALTIME
-            self.send_bundle()
+            if self.ardu is None:  # ArduCopter sends what was asked for, on its schedule
+                self.send_bundle()
             due = self.boot_s() + self.intervals[Stream.LOAD_ANGLE]
             for s in BUNDLE:
                 self.next_due[s] = due
@@ -466,6 +485,9 @@ class PlantApp:
         truth = self.physics.truth()
         if isinstance(ev, STEERING) and not self.sources.allows(self.current_source):
             self.refuse_stranger(ev)
+            return
+        if self.ardu is not None and self.ardu.handle(ev, self.reply_link, now, truth, self.ack):
+            self.after_autopilot()
             return
         if isinstance(ev, AttitudeSetpoint):
             if (
@@ -520,7 +542,7 @@ class PlantApp:
             if ev.name in self.store:
                 self.send_param(ev.name, to_all=True)  # as PX4: every link sees the change
         elif isinstance(ev, StreamIntervalRequest):
-            if ev.stream is None or ev.stream is Stream.VERSION:
+            if ev.stream is None or ev.stream not in self.defaults or ev.stream is Stream.VERSION:
                 self.ack(ev.command, Result.UNSUPPORTED, ev.peer)
             else:
                 interval = self.defaults[ev.stream] if ev.interval_s is None else ev.interval_s
@@ -609,6 +631,10 @@ class PlantApp:
         msg = self.encoder.stream(stream, self.physics.truth(), self.autopilot.status, stamp)
         self.link.send(msg)
 
+    def send_stream_to(self, link: int, stream: Stream, boot_ms: int) -> None:
+        msg = self.encoder.stream(stream, self.physics.truth(), self.autopilot.status, boot_ms)
+        self.link.send_to(link, msg)
+
     def send_bundle(self) -> None:
         stamp = self.boot_ms()
         for s in self.bundle:  # LOAD_ANGLE last
@@ -616,6 +642,12 @@ class PlantApp:
 
     def send_due(self, *, bundle: bool = True) -> None:
         now = self.boot_s()
+        if self.ardu is not None:  # per link, what each link asked for
+            self.ardu.send_due(
+                now, self.boot_ms(), self.physics.truth(), self.send_stream_to,
+                self.physics.load_rest_xz_m, self.cfg.load_sensor,
+            )  # fmt: skip
+            return
         in_lockstep = self.phase is Phase.LOCKSTEP
         due_bundle = []
         for stream, interval in self.intervals.items():
@@ -680,6 +712,7 @@ class PlantApp:
             "refused_from_strangers": dict(self.sources.refused),
             "strangers": list(self.sources.strangers),
             "forced_disarms_refused": c.forced_disarms_refused,
+            **({"ardupilot_sitl": self.ardu.summary()} if self.ardu is not None else {}),
         }
 
     def finish(self, wall_s: float) -> None:

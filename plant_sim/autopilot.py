@@ -21,6 +21,12 @@ ArduCopter flavour
   climb rate (0.5 = hold, 1 = WPNAV_SPEED_UP, 0 = -WPNAV_SPEED_DN) that a vertical speed
   loop follows; the ignore-thrust flag drops the target;
 - no target for GUID_TIMEOUT -> level, zero climb rate, still in GUIDED_NOGPS.
+- as ArduCopter SITL (`sitl`, set with an `ArduSitlVehicle`, plant_sim/ardupilot_sitl.py):
+  arming is refused while `arming_check` gives a reason (the EKF wait), answered FAILED with
+  ArduCopter's words; thrust-is-thrust is a throttle through the true motor map with angle
+  boost (`throttle_map`, plant_sim/ardupilot_throttle.py), not through MOT_THST_HOVER;
+  NAV_TAKEOFF only from the ground; GUIDED flies ArduCopter's position controller
+  (plant_sim/ardupilot_guided.py) to the take-off point or a SET_POSITION_TARGET_LOCAL_NED.
 
 The vehicle is *engaged* (the physics runs) while armed and in OFFBOARD; `take_engagement()`
 reports the moment it becomes so.
@@ -29,6 +35,7 @@ reports the moment it becomes so.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from mavlink_bridge import px4_events
@@ -39,6 +46,7 @@ from mavlink_bridge.vehicle_events import (
     LandRequest,
     ModeRequest,
     ParamSetRequest,
+    PositionTarget,
     Result,
     Severity,
     TakeoffRequest,
@@ -48,6 +56,8 @@ from mavlink_bridge.wire import GUID_OPTIONS_THRUST_IS_THRUST
 from slung_load_model import Params
 from slung_load_model.frames import quaternion_norm, quaternion_to_theta
 
+from .ardupilot_guided import guided_command
+from .ardupilot_throttle import ThrottleMap
 from .hold import HoldPoint, climb_rate_thrust, hold_command, hold_x_theta
 from .params import ParamError, ParamStore
 from .physics import Truth
@@ -98,6 +108,8 @@ class Counters:
     setpoints_accepted: int = 0
     setpoints_rejected: int = 0
     setpoints_ignored: int = 0  # valid but not acted on (ArduCopter outside GUIDED)
+    position_targets: int = 0  # ArduCopter GUIDED position targets taken
+    arming_refused: int = 0  # ArduCopter: refused by its pre-arm checks (the EKF wait)
     failsafes: int = 0
     engagements: int = 0
     forced_disarms_refused: int = 0  # in flight, without allow_forced_disarm
@@ -149,6 +161,13 @@ class Autopilot:
         self._hold_point: HoldPoint | None = None
         self._was_engaged = False
         self._engagement_pending = False
+        # ArduCopter SITL's ways (plant_sim/ardupilot_sitl.py sets these; off: the ideal
+        # vehicle of the paper reproduction, MOT_THST_HOVER exact, no EKF wait)
+        self.sitl = False
+        self.arming_check: Callable[[float], str | None] | None = None
+        self.throttle_map: ThrottleMap | None = None
+        self._throttle_sp: float | None = None  # thrust-is-thrust: the throttle (0..1)
+        self._applied_throttle: float | None = None
 
     # -- status ------------------------------------------------------------------------------
     @property
@@ -220,6 +239,10 @@ class Autopilot:
             )
         self._notices.append(Notice(severity, text, ev))
 
+    def announce(self, severity: Severity, text: str) -> None:
+        """A STATUSTEXT from outside the state machine (the ArduCopter SITL parts)."""
+        self._say(severity, text)
+
     def _warn_limited(self, now_s: float, text: str) -> None:
         if now_s - self._last_warning_s >= WARNING_MIN_INTERVAL_S:
             self._last_warning_s = now_s
@@ -241,6 +264,12 @@ class Autopilot:
             if self.motors_stopped:
                 self._say(Severity.CRITICAL, "Arming denied: motors stopped in flight")
                 return Result.DENIED
+            if not self.armed and self.arming_check is not None:
+                reason = self.arming_check(now_s)
+                if reason is not None:
+                    self.counters.arming_refused += 1
+                    self._say(Severity.CRITICAL, reason)
+                    return Result.FAILED
             if not self.armed:
                 self.armed = True
                 self._armed_at_s = now_s
@@ -288,6 +317,8 @@ class Autopilot:
             if not self.armed or self.mode is not FlightMode.GUIDED:
                 self._say(Severity.WARNING, "Takeoff needs GUIDED and armed")
                 return Result.FAILED
+            if self.sitl and not truth.landed:
+                return Result.FAILED  # ArduCopter: "can't takeoff again" (already flying)
             height = req.altitude_m if req.altitude_m is not None else 2.5
         elif req.altitude_m is None:
             height = self.store.get("MIS_TAKEOFF_ALT")
@@ -396,6 +427,7 @@ class Autopilot:
             self._theta_sp_rad = quaternion_to_theta(sp.q_wxyz)
         if int(self.store.get("GUID_OPTIONS")) & GUID_OPTIONS_THRUST_IS_THRUST:
             self._thrust_sp_n = sp.thrust * self.params.physics.hover_thrust_n / self.hover_norm
+            self._throttle_sp = sp.thrust
             self._climb_rate_sp_m_s = None
         else:
             self._climb_rate_sp_m_s = climb_rate_from_thrust(
@@ -407,6 +439,31 @@ class Autopilot:
         self._note_stream(now_s)
         self.counters.setpoints_accepted += 1
         return True
+
+    def on_position_target(self, target: PositionTarget, now_s: float, truth: Truth) -> bool:
+        """ArduCopter GUIDED: fly to the target with its own position controller (x North,
+        height -down); an invalid one (frame, NaN, no position) holds where the vehicle is,
+        as ArduCopter's `init(true)`. Ignored outside GUIDED (False)."""
+        if self.flavour is not Flavour.ARDUPILOT or self.mode is not FlightMode.GUIDED:
+            self.counters.setpoints_ignored += 1
+            return False
+        if target.to_system != self.system_id or target.to_component not in (0, self.component_id):
+            self.counters.setpoints_ignored += 1
+            return False
+        self._takeoff_z_m = None
+        if not target.valid or target.p_ned_m is None:
+            self._hold_point = HoldPoint(truth.x_m, truth.z_m)
+            self.counters.setpoints_ignored += 1
+            return False
+        north, _, down = target.p_ned_m
+        self._hold_point = HoldPoint(north, -down)
+        self.counters.position_targets += 1
+        return True
+
+    @property
+    def applied_throttle(self) -> float | None:
+        """ArduCopter SITL: the throttle (0..1, before angle boost) the motors get now."""
+        return self._applied_throttle
 
     def _check(self, sp: AttitudeSetpoint) -> tuple[str, str] | None:
         """(kind, detail) of what is wrong with a setpoint, or None if it is valid."""
@@ -516,6 +573,12 @@ class Autopilot:
     # -- what the physics flies --------------------------------------------------------------
     def command(self, truth: Truth) -> tuple[float, float]:
         """(theta_cmd_rad, thrust_cmd_n) for the physics now."""
+        theta, thrust = self._command(truth)
+        if self.throttle_map is not None:
+            self._applied_throttle = self.throttle_map.throttle_of(thrust) * math.cos(theta)
+        return theta, thrust
+
+    def _command(self, truth: Truth) -> tuple[float, float]:
         if self.motors_stopped or not self.armed:
             return 0.0, 0.0
         if self.mode is FlightMode.TAKEOFF or (
@@ -535,9 +598,22 @@ class Autopilot:
                 return self._theta_sp_rad, climb_rate_thrust(
                     self.params, truth, self._climb_rate_sp_m_s
                 )
+            if self.throttle_map is not None and self._throttle_sp is not None:
+                boost = "ATC_ANGLE_BOOST" not in self.store or self.store.get("ATC_ANGLE_BOOST") > 0
+                return self._theta_sp_rad, self.throttle_map.thrust_n(
+                    self._throttle_sp, truth.theta_rad, boost
+                )
             return self._theta_sp_rad, self._thrust_sp_n
         if self._hold_point is None:
             self._hold_point = HoldPoint(truth.x_m, truth.z_m)
+        if self.sitl and self.mode is FlightMode.GUIDED:
+            return guided_command(
+                self.params,
+                truth,
+                self._hold_point,
+                self.store.get("WPNAV_SPEED"),
+                self.store.get("WPNAV_ACCEL"),
+            )
         return hold_command(self.params, truth, self._hold_point)
 
     def _x_hold_theta(self, truth: Truth) -> float:

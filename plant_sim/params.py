@@ -71,8 +71,9 @@ class ParamError(PlantConfigError):
 class ParamStore:
     """Name -> value with a stable index order (as PARAM_REQUEST_LIST enumerates)."""
 
-    def __init__(self, flavour: Flavour) -> None:
-        specs = _COMMON + (_PX4 if flavour is Flavour.PX4 else _ARDUPILOT)
+    def __init__(self, flavour: Flavour, extra: tuple[ParamSpec, ...] = ()) -> None:
+        """The flavour's parameters, then `extra` (e.g. the ArduCopter SITL ones)."""
+        specs = _COMMON + (_PX4 if flavour is Flavour.PX4 else _ARDUPILOT) + extra
         self.specs: dict[str, ParamSpec] = {s.name: s for s in specs}
         self._values: dict[str, float] = {s.name: float(s.default) for s in specs}
         self._order = [s.name for s in specs]

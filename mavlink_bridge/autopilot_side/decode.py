@@ -16,6 +16,7 @@ from ..modes import Flavour, describe_request, mode_from_command, mode_from_cust
 from ..vehicle_events import (
     ArmRequest,
     AttitudeSetpoint,
+    DataStreamRequest,
     EchoRequest,
     Event,
     Ignored,
@@ -26,10 +27,13 @@ from ..vehicle_events import (
     ParamSetRequest,
     Peer,
     PeerBeacon,
+    PositionTarget,
     Stream,
+    StreamGroup,
     StreamIntervalRequest,
     StreamRequest,
     TakeoffRequest,
+    TerrainData,
     UnsupportedCommand,
 )
 from ..wire import decode_text, param_from_wire
@@ -47,7 +51,25 @@ STREAM_MESSAGE_IDS: dict[Stream, int] = {
     Stream.EXTENDED_STATE: mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
     Stream.EVENT_SEQUENCE: mavlink.MAVLINK_MSG_ID_CURRENT_EVENT_SEQUENCE,
     Stream.VERSION: mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+    Stream.ATTITUDE_TARGET: mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+    Stream.TERRAIN: mavlink.MAVLINK_MSG_ID_TERRAIN_REQUEST,
 }
+# ArduPilot's stream groups by REQUEST_DATA_STREAM id (MAV_DATA_STREAM_*; 0 = all).
+STREAM_GROUP_IDS: dict[StreamGroup, int] = {
+    StreamGroup.RAW_SENSORS: mavlink.MAV_DATA_STREAM_RAW_SENSORS,
+    StreamGroup.EXTENDED_STATUS: mavlink.MAV_DATA_STREAM_EXTENDED_STATUS,
+    StreamGroup.RC_CHANNELS: mavlink.MAV_DATA_STREAM_RC_CHANNELS,
+    StreamGroup.RAW_CONTROLLER: mavlink.MAV_DATA_STREAM_RAW_CONTROLLER,
+    StreamGroup.POSITION: mavlink.MAV_DATA_STREAM_POSITION,
+    StreamGroup.EXTRA1: mavlink.MAV_DATA_STREAM_EXTRA1,
+    StreamGroup.EXTRA2: mavlink.MAV_DATA_STREAM_EXTRA2,
+    StreamGroup.EXTRA3: mavlink.MAV_DATA_STREAM_EXTRA3,
+}
+_GROUP_BY_ID = {v: k for k, v in STREAM_GROUP_IDS.items()}
+# SET_POSITION_TARGET_LOCAL_NED type_mask bits: position, velocity, acceleration ignored.
+_POS_IGNORE = 0b111
+_VEL_IGNORE = 0b111 << 3
+_ACC_IGNORE = 0b111 << 6
 _STREAM_BY_ID = {v: k for k, v in STREAM_MESSAGE_IDS.items()}
 
 TYPE_MASK_IGNORE_THRUST = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE  # 64
@@ -184,6 +206,52 @@ class VehicleDecoder:
     def _heartbeat(self, msg: Any, peer: Peer) -> Event:
         return PeerBeacon(peer)
 
+    # -- ArduPilot only (PX4 ignores these, as before) ---------------------------------------
+    def _request_data_stream(self, msg: Any, peer: Peer) -> Event | None:
+        if self.flavour is not Flavour.ARDUPILOT:
+            return Ignored(msg.get_type())
+        if not self._for_us(msg.target_system, msg.target_component):
+            return None
+        stream_id = int(msg.req_stream_id)
+        group = _GROUP_BY_ID.get(stream_id)
+        if group is None and stream_id != mavlink.MAV_DATA_STREAM_ALL:
+            return Ignored(f"REQUEST_DATA_STREAM {stream_id}")
+        start = int(msg.start_stop)
+        if start not in (0, 1):
+            return Ignored("REQUEST_DATA_STREAM start_stop")
+        rate = float(msg.req_message_rate) if start == 1 else 0.0
+        return DataStreamRequest(group, rate, peer)
+
+    def _position_target(self, msg: Any, peer: Peer) -> Event:
+        if self.flavour is not Flavour.ARDUPILOT:
+            return Ignored(msg.get_type())
+        mask = int(msg.type_mask)
+        pos = None if mask & _POS_IGNORE else (float(msg.x), float(msg.y), float(msg.z))
+        vel = None if mask & _VEL_IGNORE else (float(msg.vx), float(msg.vy), float(msg.vz))
+        frame_ok = int(msg.coordinate_frame) == mavlink.MAV_FRAME_LOCAL_NED
+        values = [c for v in (pos, vel) if v is not None for c in v]
+        valid = frame_ok and pos is not None and all(math.isfinite(c) for c in values)
+        return PositionTarget(
+            p_ned_m=pos,
+            v_ned_m_s=vel,
+            valid=valid,
+            to_system=int(msg.target_system),
+            to_component=int(msg.target_component),
+            peer=peer,
+        )
+
+    def _terrain_data(self, msg: Any, peer: Peer) -> Event:
+        if self.flavour is not Flavour.ARDUPILOT:
+            return Ignored(msg.get_type())
+        return TerrainData(
+            lat_e7=int(msg.lat),
+            lon_e7=int(msg.lon),
+            grid_spacing_m=int(msg.grid_spacing),
+            gridbit=int(msg.gridbit),
+            heights_m=tuple(int(h) for h in msg.data),
+            peer=peer,
+        )
+
 
 _HANDLERS: dict[str, Callable[[VehicleDecoder, Any, Peer], Event | None]] = {
     "COMMAND_LONG": VehicleDecoder._command_long,
@@ -195,4 +263,7 @@ _HANDLERS: dict[str, Callable[[VehicleDecoder, Any, Peer], Event | None]] = {
     "PING": VehicleDecoder._ping,
     "TIMESYNC": VehicleDecoder._timesync,
     "HEARTBEAT": VehicleDecoder._heartbeat,
+    "REQUEST_DATA_STREAM": VehicleDecoder._request_data_stream,
+    "SET_POSITION_TARGET_LOCAL_NED": VehicleDecoder._position_target,
+    "TERRAIN_DATA": VehicleDecoder._terrain_data,
 }

@@ -147,22 +147,12 @@ class VehicleEncoder:
     def _global(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         pos = frames.model_to_ned(vehicle.x_m, vehicle.z_m)
         vel = frames.velocity_model_to_ned(vehicle.vx_m_s, vehicle.vz_m_s)
-        home = self.home
-        lat = home.latitude_deg + math.degrees(pos.north_m / EARTH_RADIUS_M)
-        lon = home.longitude_deg + math.degrees(
-            pos.east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg)))
-        )
-        relative_m = home.below_origin_m - pos.down_m
-        return self.mav.global_position_int_encode(
+        return global_position_int(
+            self.mav,
+            self.home,
+            (pos.north_m, pos.east_m, pos.down_m),
+            (vel.north_m, vel.east_m, vel.down_m),
             boot_ms,
-            round(lat * 1e7),
-            round(lon * 1e7),
-            round((home.altitude_amsl_m + relative_m) * 1000),
-            round(relative_m * 1000),
-            _cm_s(vel.north_m),
-            _cm_s(vel.east_m),
-            _cm_s(vel.down_m),
-            0,
         )
 
     def _home(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
@@ -217,6 +207,25 @@ class VehicleEncoder:
             caps, version, 0, 0, 0, zeros, zeros, zeros, 0, 0, 1, [0] * 18
         )
 
+    # -- ArduCopter only ---------------------------------------------------------------------
+    def attitude_target(self, q_wxyz: tuple[float, ...], throttle: float, boot_ms: int) -> Any:
+        """ATTITUDE_TARGET as ArduCopter sends it: the attitude target and the throttle it
+        applies (0..1, before its angle boost), nothing ignored."""
+        return self.mav.attitude_target_encode(boot_ms, 0, list(q_wxyz), 0.0, 0.0, 0.0, throttle)
+
+    def terrain_request(self, lat_e7: int, lon_e7: int, spacing_m: int, mask: int) -> Any:
+        """A request for the 4 x 4 blocks of one terrain grid that are still missing."""
+        return self.mav.terrain_request_encode(lat_e7, lon_e7, spacing_m, mask)
+
+    def terrain_report(
+        self, lat_e7: int, lon_e7: int, spacing_m: int, terrain_height_m: float,
+        current_height_m: float, pending: int, loaded: int,
+    ) -> Any:  # fmt: skip
+        """TERRAIN_REPORT: spacing 0 while the terrain under the vehicle is unknown."""
+        return self.mav.terrain_report_encode(
+            lat_e7, lon_e7, spacing_m, terrain_height_m, current_height_m, pending, loaded
+        )
+
     # -- answers -----------------------------------------------------------------------------
     def ack(self, command: int, result: Result, to_system: int, to_component: int) -> Any:
         return self.mav.command_ack_encode(command, _RESULTS[result], 0, 0, to_system, to_component)
@@ -248,6 +257,39 @@ class VehicleEncoder:
             (ts1,) = payload
             return self.mav.timesync_encode(boot_us * 1000, ts1)
         return None
+
+
+def global_position_int(
+    mav: Any,
+    home: Home,
+    p_ned_m: tuple[float, float, float],
+    v_ned_m_s: tuple[float, float, float],
+    boot_ms: int,
+) -> Any:
+    """GLOBAL_POSITION_INT of a point `p_ned_m` from the local origin (home `home`)."""
+    north, east, down = p_ned_m
+    lat, lon = latlon_of(home, north, east)
+    relative_m = home.below_origin_m - down
+    return mav.global_position_int_encode(
+        boot_ms,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        round((home.altitude_amsl_m + relative_m) * 1000),
+        round(relative_m * 1000),
+        _cm_s(v_ned_m_s[0]),
+        _cm_s(v_ned_m_s[1]),
+        _cm_s(v_ned_m_s[2]),
+        0,
+    )
+
+
+def latlon_of(home: Home, north_m: float, east_m: float) -> tuple[float, float]:
+    """Latitude and longitude [deg] of a point north / east of the local origin (flat Earth)."""
+    lat = home.latitude_deg + math.degrees(north_m / EARTH_RADIUS_M)
+    lon = home.longitude_deg + math.degrees(
+        east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg)))
+    )
+    return lat, lon
 
 
 def _cm_s(v_m_s: float) -> int:
