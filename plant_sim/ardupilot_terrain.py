@@ -47,7 +47,7 @@ class GridId:
 def grid_of(lat_deg: float, lon_deg: float, spacing_m: int) -> GridId:
     """The grid a position falls in (see the module docstring)."""
     ref_lat, ref_lon = math.floor(lat_deg), math.floor(lon_deg)
-    scale = max(math.cos(math.radians(lat_deg)), 0.01)
+    scale = max(math.cos(math.radians(ref_lat)), 0.01)  # one scale per degree: stable corners
     north_m = (lat_deg - ref_lat) * M_PER_DEG
     east_m = (lon_deg - ref_lon) * M_PER_DEG * scale
     grid_n = int(north_m // spacing_m) // GRID_STEP_NORTH

@@ -101,8 +101,7 @@ def test_invalid_setpoints_over_the_wire_are_rejected_with_a_warning(tmp_path: P
 
 @pytest.mark.slow
 def test_ardupilot_flavour_guided_nogps_guid_options_and_timeout(tmp_path: Path) -> None:
-    args = ["--scenario", "hover", "--autopilot", "ardupilot", "--start", "air"]
-    with plant(args, tmp_path) as (_, c):
+    with plant(["--scenario", "hover", "--autopilot", "ardupilot"], tmp_path) as (_, c):
         hb = c.wait_for("HEARTBEAT")
         assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
         assert hb.custom_mode == ARDU_ALT_HOLD
