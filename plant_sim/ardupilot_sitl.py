@@ -53,8 +53,8 @@ from .autopilot import Autopilot
 from .params import ParamSpec
 from .physics import Truth
 
-PAYLOAD_REPORT_INTERVAL_S = 0.1  # SIM_SlungPayload's GLOBAL_POSITION_INT and ATTITUDE
-PAYLOAD_HEARTBEAT_INTERVAL_S = 1.0
+PAYLOAD_REPORT_INTERVAL_MS = 100  # SIM_SlungPayload's GLOBAL_POSITION_INT and ATTITUDE
+PAYLOAD_HEARTBEAT_INTERVAL_MS = 1000
 MANUAL_THROTTLE_MODES = (FlightMode.STABILIZED, FlightMode.ACRO)
 
 
@@ -72,6 +72,8 @@ def sitl_param_specs(
     p = params.physics
     payload = cfg.payload_sysid is not None
     fixed = (
+        ParamSpec("DISARM_DELAY", 10, 0, 127, integer=True,
+                  description="disarm this long on the ground without taking off [s] (0: never)"),
         ParamSpec("SIM_SPEEDUP", speed, 0.01, 1000.0, read_only=True,
                   description="simulation speed-up (--speed)"),
         ParamSpec("SIM_SLUP_ENABLE", 1 if payload else 0, 0, 1, integer=True, read_only=True,
@@ -124,8 +126,8 @@ class ArduSitlVehicle:
         self.payload = (
             PayloadEncoder(cfg.payload_sysid, home) if cfg.payload_sysid is not None else None
         )
-        self._payload_next_s = 0.0
-        self._payload_heartbeat_next_s = 0.0
+        self._payload_next_ms = 0  # boot clock
+        self._payload_heartbeat_next_ms = 0
         self._payload_resting: bool | None = None  # as last announced (needs terrain)
         self.payload_messages = 0
         autopilot.sitl = True
@@ -205,7 +207,7 @@ class ArduSitlVehicle:
                     continue
                 else:
                     send_stream(link, stream, boot_ms)
-        self._send_payload(now_s, boot_ms, truth, rest_xz_m)
+        self._send_payload(boot_ms, truth, rest_xz_m)
 
     def _attitude_target(self, truth: Truth, boot_ms: int) -> Any:
         q = theta_to_quaternion(truth.theta_cmd_rad)
@@ -238,18 +240,19 @@ class ArduSitlVehicle:
                 self.encoder.terrain_request(grid.lat_e7, grid.lon_e7, grid.spacing_m, missing),
             )
 
-    def _send_payload(
-        self, now_s: float, boot_ms: int, truth: Truth, rest_xz_m: tuple[float, float]
-    ) -> None:
+    def _send_payload(self, boot_ms: int, truth: Truth, rest_xz_m: tuple[float, float]) -> None:
         payload = self.payload
         if payload is None:
             return
-        if now_s >= self._payload_heartbeat_next_s:
-            self._payload_heartbeat_next_s = _next(self._payload_heartbeat_next_s, now_s,
-                                                   PAYLOAD_HEARTBEAT_INTERVAL_S)  # fmt: skip
+        if boot_ms >= self._payload_heartbeat_next_ms:
+            self._payload_heartbeat_next_ms = _next(
+                self._payload_heartbeat_next_ms, boot_ms, PAYLOAD_HEARTBEAT_INTERVAL_MS
+            )
             self._route(payload, payload.heartbeat())
-        if now_s >= self._payload_next_s:
-            self._payload_next_s = _next(self._payload_next_s, now_s, PAYLOAD_REPORT_INTERVAL_S)
+        if boot_ms >= self._payload_next_ms:
+            self._payload_next_ms = _next(
+                self._payload_next_ms, boot_ms, PAYLOAD_REPORT_INTERVAL_MS
+            )
             kin = payload_kinematics(truth, self.params.physics.cable_length_m, rest_xz_m)
             self._route(payload, payload.position(kin.p_ned_m, kin.v_ned_m_s, boot_ms))
             self._route(payload, payload.attitude(boot_ms))
@@ -270,9 +273,10 @@ class ArduSitlVehicle:
         }
 
 
-def _next(due_s: float, now_s: float, interval_s: float) -> float:
-    nxt = due_s + interval_s
-    return nxt if nxt > now_s else now_s + interval_s
+def _next(due_ms: int, now_ms: int, interval_ms: int) -> int:
+    """The next time of a schedule on whole milliseconds; a late turn skips, never bunches."""
+    nxt = due_ms + interval_ms
+    return nxt if nxt > now_ms else now_ms + interval_ms
 
 
 __all__ = ["ArduSitlConfig", "ArduSitlVehicle", "sitl_param_specs"]

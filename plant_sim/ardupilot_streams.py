@@ -83,7 +83,7 @@ def stream_rate_specs(links: int) -> tuple[ParamSpec, ...]:
 @dataclass
 class _LinkSchedule:
     overrides: dict[Stream, float] = field(default_factory=dict)  # SET_MESSAGE_INTERVAL [s]
-    next_due_s: dict[Stream, float] = field(default_factory=dict)
+    next_due_ms: dict[Stream, int] = field(default_factory=dict)  # boot clock
 
 
 class ArduStreams:
@@ -124,7 +124,7 @@ class ArduStreams:
             schedule.overrides[stream] = (
                 max(interval_s, 1.0 / MAX_RATE_HZ) if interval_s > 0 else interval_s
             )
-        schedule.next_due_s[stream] = now_s
+        schedule.next_due_ms[stream] = round(now_s * 1000.0)
         return True
 
     def request_group(
@@ -135,20 +135,23 @@ class ArduStreams:
         for g in [group] if group is not None else list(StreamGroup):
             self.store.set(sr_name(link, g), rate)
             for s in GROUP_STREAMS.get(g, ()):
-                self.links[link].next_due_s[s] = now_s
+                self.links[link].next_due_ms[s] = round(now_s * 1000.0)
 
     def due(self, link: int, now_s: float) -> list[Stream]:
-        """The streams due on `link` now (their next time advances by one interval)."""
+        """The streams due on `link` now (their next time advances by one interval). The
+        schedule is kept in whole milliseconds of the boot clock, so it does not drift."""
         out = []
+        now_ms = round(now_s * 1000.0)
         schedule = self.links[link]
         for stream in (Stream.LIVENESS, *REQUESTABLE):
             interval = self.interval_s(link, stream)
             if not math.isfinite(interval):
                 continue
-            due = schedule.next_due_s.get(stream, now_s)
-            if due > now_s:
+            step_ms = max(1, round(interval * 1000.0))
+            due_ms = schedule.next_due_ms.get(stream, now_ms)
+            if due_ms > now_ms:
                 continue
-            nxt = due + interval
-            schedule.next_due_s[stream] = nxt if nxt > now_s - interval else now_s + interval
+            nxt = due_ms + step_ms
+            schedule.next_due_ms[stream] = nxt if nxt > now_ms - step_ms else now_ms + step_ms
             out.append(stream)
         return out

@@ -552,8 +552,18 @@ class Autopilot:
 
     def _auto_disarm(self, now_s: float, truth: Truth) -> None:
         """PX4: disarm COM_DISARM_PRFLT after arming without a take-off, COM_DISARM_LAND
-        after landing (<= 0 disables either)."""
-        if self.flavour is not Flavour.PX4 or not (self.armed and self.landed):
+        after landing (<= 0 disables either). ArduCopter SITL: LAND disarms on touching down;
+        on the ground otherwise after DISARM_DELAY (0 disables it), unless taking off."""
+        if self.flavour is Flavour.ARDUPILOT:
+            if self.sitl and self.armed and self.landed and self._takeoff_z_m is None:
+                delay = self.store.get("DISARM_DELAY")
+                since = max(self._armed_at_s, self._landed_since_s)
+                if self.mode is FlightMode.LAND or (delay > 0 and now_s - since >= delay):
+                    self.armed = False
+                    self._say(Severity.INFO, "Disarming motors")
+                    self._update_engagement(truth)
+            return
+        if not (self.armed and self.landed):
             return
         if self._taken_off_since_arming:
             limit, since, reason = (
