@@ -62,7 +62,7 @@ class Stream(StrEnum):
     EXTENDED_STATE = "extended_state"  # landed state
     EVENT_SEQUENCE = "event_sequence"  # PX4: the newest event's sequence number, every 3 s
     VERSION = "version"  # capabilities and firmware version; on request only
-    ATTITUDE_TARGET = "attitude_target"  # ArduCopter: the attitude target and throttle applied
+    ATTITUDE_DEMAND = "attitude_demand"  # ArduCopter: its attitude target, the throttle applied
     TERRAIN = "terrain"  # ArduCopter: terrain report, and a request for missing terrain data
 
 
@@ -73,7 +73,7 @@ class StreamGroup(StrEnum):
 
     RAW_SENSORS = "raw_sensors"
     EXTENDED_STATUS = "extended_status"
-    RC_CHANNELS = "rc_channels"
+    RADIO = "radio"  # the RC channels
     RAW_CONTROLLER = "raw_controller"
     POSITION = "position"
     EXTRA1 = "extra1"

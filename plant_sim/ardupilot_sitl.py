@@ -199,7 +199,7 @@ class ArduSitlVehicle:
         own), then the payload system's messages (routed to every link)."""
         for link in range(self.links):
             for stream in self.streams.due(link, now_s):
-                if stream is Stream.ATTITUDE_TARGET:
+                if stream is Stream.ATTITUDE_DEMAND:
                     self.send_to(link, self._attitude_target(truth, boot_ms))
                 elif stream is Stream.TERRAIN:
                     self._terrain(link, now_s, truth)

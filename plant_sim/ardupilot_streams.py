@@ -48,14 +48,14 @@ REQUESTABLE: tuple[Stream, ...] = (
     Stream.HOME,
     Stream.HEALTH,
     Stream.EXTENDED_STATE,
-    Stream.ATTITUDE_TARGET,
+    Stream.ATTITUDE_DEMAND,
     Stream.TERRAIN,
 )
 # The SRn_* parameter suffix of each group (ArduPilot's names).
 SR_SUFFIX: dict[StreamGroup, str] = {
     StreamGroup.RAW_SENSORS: "RAW_SENS",
     StreamGroup.EXTENDED_STATUS: "EXT_STAT",
-    StreamGroup.RC_CHANNELS: "RC_CHAN",
+    StreamGroup.RADIO: "RC_CHAN",
     StreamGroup.RAW_CONTROLLER: "RAW_CTRL",
     StreamGroup.POSITION: "POSITION",
     StreamGroup.EXTRA1: "EXTRA1",

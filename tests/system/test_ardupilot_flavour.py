@@ -183,6 +183,9 @@ def test_guided_takeoff_payload_system_slack_line_terrain_position_target_and_la
             lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
             timeout_s=30.0,
         )
+        c.text("Disarming motors", timeout_s=5.0)  # LAND disarms on the ground
+        hb = c.wait_for("HEARTBEAT", lambda m: m.get_srcSystem() == 1, timeout_s=3.0)
+        assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         proc.stop()
         summary = proc.stderr()
         assert '"terrain_blocks_accepted": 56' in summary and '"position_targets": 1' in summary
@@ -207,9 +210,13 @@ def test_guided_nogps_thrust_as_climb_rate_then_as_throttle_and_the_timeout(
         assert c.param_set("GUID_OPTIONS", 8).param_value == 8
         learned = c.param_get("MOT_THST_HOVER").param_value
         assert 0.35 <= learned < TRUE_HOVER - 0.005  # learning, still below the truth
+        ack = c.message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, 100_000)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
         c.seen.clear()
         c.stream_attitude(0.0, TRUE_HOVER, 1.0)
         hold = [m.vz for m in c.of("LOCAL_POSITION_NED")]
+        # ATTITUDE_TARGET reports the throttle applied (level: no boost)
+        assert c.of("ATTITUDE_TARGET")[-1].thrust == pytest.approx(TRUE_HOVER, abs=1e-6)
         c.seen.clear()
         c.stream_attitude(0.0, 0.35, 1.0)
         sink = [m.vz for m in c.of("LOCAL_POSITION_NED")]
