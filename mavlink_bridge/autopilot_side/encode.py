@@ -67,6 +67,15 @@ _MODE_FLAGS: dict[FlightMode, int] = {
     FlightMode.OFFBOARD: _PX4_AUTO_FLAGS,
 }
 
+# ArduCopter modes that run its horizontal position controller (base mode GUIDED_ENABLED).
+_ARDUPILOT_POSITION_MODES = (
+    FlightMode.GUIDED,
+    FlightMode.LOITER,
+    FlightMode.POSITION,
+    FlightMode.RETURN,
+    FlightMode.LAND,
+)
+
 # Firmware versions announced: major << 24 | minor << 16 | patch << 8 | type (official)
 _FW_VERSION = {Flavour.PX4: (1, 16, 0), Flavour.ARDUPILOT: (4, 7, 0)}
 _LANDED_STATES = {
@@ -94,6 +103,8 @@ class VehicleEncoder:
         return _ENCODERS[stream](self, vehicle, status, boot_ms)
 
     def _liveness(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
+        if self.flavour is Flavour.ARDUPILOT:
+            return self._ardupilot_heartbeat(status)
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | _MODE_FLAGS.get(status.mode, 0)
         if status.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -111,6 +122,35 @@ class VehicleEncoder:
         return self.mav.heartbeat_encode(
             mavlink.MAV_TYPE_QUADROTOR,
             autopilot,
+            base,
+            wire_mode(self.flavour, status.mode).custom_mode,
+            state,
+        )
+
+    def _ardupilot_heartbeat(self, status: VehicleStatus) -> Any:
+        """ArduCopter's heartbeat (GCS_MAVLINK_Copter): base mode STABILIZE | MANUAL_INPUT |
+        CUSTOM_MODE, GUIDED while its horizontal position controller runs, SAFETY_ARMED when
+        armed; state CRITICAL in a failsafe, STANDBY on the ground, else ACTIVE."""
+        base = (
+            mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+            | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        )
+        if status.mode in _ARDUPILOT_POSITION_MODES:
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if status.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if status.motors_stopped:
+            state = mavlink.MAV_STATE_EMERGENCY
+        elif status.failsafe:
+            state = mavlink.MAV_STATE_CRITICAL
+        elif status.landed_state is LandedState.ON_GROUND:
+            state = mavlink.MAV_STATE_STANDBY
+        else:
+            state = mavlink.MAV_STATE_ACTIVE
+        return self.mav.heartbeat_encode(
+            mavlink.MAV_TYPE_QUADROTOR,
+            mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
             base,
             wire_mode(self.flavour, status.mode).custom_mode,
             state,

@@ -7,6 +7,8 @@ and the physics fix, never how fast the machine is."""
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -232,3 +234,27 @@ def test_guided_nogps_thrust_as_climb_rate_then_as_throttle_and_the_timeout(
         c.text("Guided attitude target timeout", timeout_s=5.0)
         hb = c.wait_for("HEARTBEAT", lambda m: m.get_srcSystem() == 1, timeout_s=3.0)
         assert hb.custom_mode == GUIDED_NOGPS
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "words"),
+    [
+        (["--autopilot", "px4", "--payload-sysid", "2"], 3, "needs the ArduCopter flavour"),
+        (["--autopilot", "ardupilot", "--start", "air", "--payload-sysid", "2"], 3,
+         "from the ground"),
+        (["--autopilot", "ardupilot", "--payload-sysid", "1"], 3, "the vehicle's own"),
+        (["--autopilot", "ardupilot", "--ekf-wait-s", "-1"], 2, "--ekf-wait-s"),
+        (["--autopilot", "ardupilot", "--hover-throttle", "1.5"], 2, "--hover-throttle"),
+    ],
+)  # fmt: skip
+def test_sitl_options_that_do_not_fit_are_one_line_errors(
+    args: list[str], code: int, words: str
+) -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "plant_sim", "--scenario", "hover", *args],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == code, done.stderr
+    assert words in done.stderr and "Traceback" not in done.stderr
+    lines = [line for line in done.stderr.splitlines() if "error" in line]
+    assert len(lines) == 1, done.stderr
