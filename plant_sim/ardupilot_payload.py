@@ -12,7 +12,9 @@ import math
 from dataclasses import dataclass
 
 from .contact import Contact
+from .contact3d import load_velocity3
 from .physics import Truth
+from .plant3d import Truth3dView
 
 
 @dataclass(frozen=True)
@@ -26,6 +28,8 @@ def payload_kinematics(
     truth: Truth, cable_length_m: float, rest_xz_m: tuple[float, float]
 ) -> PayloadKinematics:
     """The payload's position and velocity (NED, from the local origin) now."""
+    if isinstance(truth, Truth3dView):
+        return _payload3(truth, cable_length_m)
     if truth.contact is not Contact.TAUT:
         x, z = rest_xz_m
         return PayloadKinematics((x, 0.0, -z), (0.0, 0.0, 0.0), True)
@@ -35,6 +39,18 @@ def payload_kinematics(
     vx = truth.vx_m_s + cable_length_m * omega * math.cos(phi)
     vz = truth.vz_m_s + cable_length_m * omega * math.sin(phi)
     return PayloadKinematics((x, 0.0, -z), (vx, 0.0, -vz), False)
+
+
+def _payload3(truth: Truth3dView, cable_length_m: float) -> PayloadKinematics:
+    """The 3-D plant: the load where the physics has it (model frame x North, y West, z up);
+    on the taut line its velocity is the vehicle's plus l times the rate of the cable
+    direction."""
+    x, y, z = truth.load_m
+    p_ned = (x, -y, -z)
+    if truth.contact is not Contact.TAUT:
+        return PayloadKinematics(p_ned, (0.0, 0.0, 0.0), True)
+    vx, vy, vz = (float(v) for v in load_velocity3(truth.exact_state, cable_length_m))
+    return PayloadKinematics(p_ned, (vx, -vy, -vz), False)
 
 
 def landed_text(lat_deg: float, lon_deg: float, alt_amsl_m: float) -> str:

@@ -183,7 +183,7 @@ class ArduSitlVehicle:
 
     # -- telemetry ---------------------------------------------------------------------------
     def grid_under(self, truth: Truth) -> GridId:
-        lat, lon = latlon_of(self.home, truth.x_m, 0.0)
+        lat, lon = latlon_of(self.home, truth.x_m, -truth.y_m)
         return grid_of(lat, lon, int(self.store.get("TERRAIN_SPACING")))
 
     def send_due(
@@ -218,7 +218,7 @@ class ArduSitlVehicle:
         if self.store.get("TERRAIN_ENABLE") < 1:
             return
         grid = self.grid_under(truth)
-        lat, lon = latlon_of(self.home, truth.x_m, 0.0)
+        lat, lon = latlon_of(self.home, truth.x_m, -truth.y_m)
         known = self.terrain.known(grid)
         missing = self.terrain.missing(grid)
         height_above_home_m = self.home.below_origin_m + truth.z_m  # flat ground at home

@@ -139,8 +139,32 @@ def quaternion_to_attitude3(q: Sequence[float]) -> tuple[float, float, float]:
     return roll, pitch_frd_to_theta(pitch), yaw
 
 
+def yaw_model_to_ned(yaw_rad: float) -> float:
+    """NED yaw (from North toward East) of a model yaw (from North toward West). Written
+    0 - yaw so that a zero yaw stays +0.0 on the wire."""
+    return 0.0 - yaw_rad
+
+
+def yaw_ned_to_model(yaw_ned_rad: float) -> float:
+    """Model yaw (from North toward West) of a NED yaw (from North toward East)."""
+    return 0.0 - yaw_ned_rad
+
+
 def rotate_about_z(v: Sequence[float], angle_rad: float) -> Vec3:
     """v turned by `angle_rad` about +z (counter-clockwise seen from above: North toward West
     in the model frame)."""
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     return (c * v[0] - s * v[1], s * v[0] + c * v[1], float(v[2]))
+
+
+def compass_to_model_rad(bearing_deg: float) -> float:
+    """A compass-style angle (NED yaw or bearing: from North toward East) [deg] as a model
+    angle (from North toward West) [rad]: its negative."""
+    return 0.0 - math.radians(bearing_deg)  # 0.0 - : no negative zero
+
+
+def bearing_to_model3(bearing_deg: float) -> Vec3:
+    """The horizontal unit vector toward a compass bearing [deg] (from North toward East) in
+    the 3-D model frame (x North, y West)."""
+    b = math.radians(bearing_deg)
+    return (math.cos(b), -math.sin(b), 0.0)
