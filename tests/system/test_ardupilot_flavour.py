@@ -193,6 +193,35 @@ def test_guided_takeoff_payload_system_slack_line_terrain_position_target_and_la
         assert '"terrain_blocks_accepted": 56' in summary and '"position_targets": 1' in summary
 
 
+def test_on_the_3d_plant_the_payload_system_reports_the_load_in_3d(tmp_path: Path) -> None:
+    args = ["--scenario", "step_3d", "--ekf-wait-s", "0", "--speed", "2", "--no-load-sensor",
+            "--payload-sysid", str(PAYLOAD_SYSID)]  # fmt: skip
+    with sitl_plant(args, tmp_path) as (proc, c):
+        c.data_stream(mavlink.MAV_DATA_STREAM_POSITION, 10)
+        _fly_up(c, 3.0)
+        # North-East target: ArduCopter's controller North, the 3-D plant's hold East
+        c.mav.set_position_target_local_ned_send(
+            0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b110111111000, 1.0, 1.0, -3.0,
+            0, 0, 0, 0, 0, 0, 0, 0,
+        )  # fmt: skip
+        c.wait_for("LOCAL_POSITION_NED", lambda m: m.x > 0.9 and m.y > 0.9, timeout_s=30.0)
+        c.recv(1.0)
+        v = c.of("GLOBAL_POSITION_INT")[-1]
+        p = c.of("GLOBAL_POSITION_INT", PAYLOAD_SYSID)[-1]
+        home_lon = c.of("GLOBAL_POSITION_INT")[0].lon
+        assert v.lon - home_lon > 100  # the vehicle went East (1e-7 deg ~ 0.75 cm here)
+        north = math.radians((p.lat - v.lat) * 1e-7) * EARTH_RADIUS_M
+        east = (
+            math.radians((p.lon - v.lon) * 1e-7)
+            * EARTH_RADIUS_M
+            * math.cos(math.radians(v.lat * 1e-7))
+        )
+        up = (p.relative_alt - v.relative_alt) * 1e-3
+        assert math.sqrt(north**2 + east**2 + up**2) == pytest.approx(CABLE_M, abs=0.05)
+        proc.stop()
+        assert '"physics": "3d"' in proc.stderr()
+
+
 def test_guided_nogps_thrust_as_climb_rate_then_as_throttle_and_the_timeout(
     tmp_path: Path,
 ) -> None:
