@@ -539,7 +539,9 @@ class PlantApp:
         if isinstance(ev, STEERING) and not self.sources.allows(self.current_source):
             self.refuse_stranger(ev)
             return
-        if self.ardu is not None and self.ardu.handle(ev, self.reply_link, now, truth, self.ack):
+        if self.ardu is not None and self.ardu.handle(
+            ev, self.reply_link, now, truth, self.ack, self.bundle
+        ):
             self.after_autopilot()
             return
         if isinstance(ev, AttitudeSetpoint):
@@ -606,7 +608,7 @@ class PlantApp:
             unsent = ev.stream in (Stream.LOAD_ANGLE, Stream.LOAD_DIRECTION) and (
                 ev.stream not in self.bundle
             )
-            if ev.stream is None or unsent:
+            if ev.stream is None or unsent or ev.stream not in self.defaults:
                 self.ack(ev.command, Result.UNSUPPORTED, ev.peer)
             else:
                 self.ack(ev.command, Result.ACCEPTED, ev.peer)
@@ -687,10 +689,6 @@ class PlantApp:
         msg = self.encoder.stream(stream, self.physics.truth(), self.autopilot.status, stamp)
         self.link.send(msg)
 
-    def send_stream_to(self, link: int, stream: Stream, boot_ms: int) -> None:
-        msg = self.encoder.stream(stream, self.physics.truth(), self.autopilot.status, boot_ms)
-        self.link.send_to(link, msg)
-
     def send_bundle(self) -> None:
         stamp = self.boot_ms()
         for s in self.bundle:  # LOAD_ANGLE last
@@ -700,9 +698,8 @@ class PlantApp:
         now = self.boot_s()
         if self.ardu is not None:  # per link, what each link asked for
             self.ardu.send_due(
-                now, self.boot_ms(), self.physics.truth(), self.send_stream_to,
-                self.physics.load_rest_xz_m, self.cfg.load_sensor,
-            )  # fmt: skip
+                now, self.boot_ms(), self.physics.truth(), self.physics.load_rest_xz_m, self.bundle
+            )
             return
         in_lockstep = self.phase is Phase.LOCKSTEP
         due_bundle = []

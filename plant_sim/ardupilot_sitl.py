@@ -37,6 +37,7 @@ from mavlink_bridge.vehicle_events import (
     Severity,
     Stream,
     StreamIntervalRequest,
+    StreamRequest,
     TerrainData,
 )
 from mavlink_bridge.vehicle_state import Home
@@ -135,8 +136,19 @@ class ArduSitlVehicle:
         autopilot.throttle_map = self.throttle
 
     # -- events ------------------------------------------------------------------------------
-    def handle(self, ev: Event, link: int, now_s: float, truth: Truth, ack: Ack) -> bool:
-        """Take `ev` if it is ArduCopter SITL's business; True if taken."""
+    def handle(
+        self, ev: Event, link: int, now_s: float, truth: Truth, ack: Ack, bundle: tuple[Stream, ...]
+    ) -> bool:
+        """Take `ev` if it is ArduCopter SITL's business; True if taken. `bundle`: the state
+        bundle's streams (which load message the vehicle has, if any)."""
+        if isinstance(ev, StreamRequest):  # REQUEST_MESSAGE: once, on the link that asked
+            stream = ev.stream
+            if stream is None or stream is Stream.VERSION or not self._sendable(stream, bundle):
+                return False  # the process answers (AUTOPILOT_VERSION, or UNSUPPORTED)
+            ack(ev.command, Result.ACCEPTED, ev.peer)
+            boot_ms = round(now_s * 1000.0)
+            self._send_one(link, stream, boot_ms, truth, now_s, force_terrain=True)
+            return True
         if isinstance(ev, StreamIntervalRequest):
             ok = ev.stream is not None and self.streams.set_interval(
                 link, ev.stream, ev.interval_s, now_s
@@ -191,30 +203,41 @@ class ArduSitlVehicle:
         now_s: float,
         boot_ms: int,
         truth: Truth,
-        send_stream: Callable[[int, Stream, int], None],
         rest_xz_m: tuple[float, float],
-        load_sensor: bool,
+        bundle: tuple[Stream, ...],
     ) -> None:
-        """Each link's due streams (`send_stream(link, stream, boot_ms)` for the encoder's
-        own), then the payload system's messages (routed to every link)."""
+        """Each link's due streams, then the payload system's messages (routed to every
+        link). `bundle`: the state bundle's streams (which load message there is)."""
         for link in range(self.links):
             for stream in self.streams.due(link, now_s):
-                if stream is Stream.ATTITUDE_DEMAND:
-                    self.send_to(link, self._attitude_target(truth, boot_ms))
-                elif stream is Stream.TERRAIN:
-                    self._terrain(link, now_s, truth)
-                elif stream is Stream.LOAD_ANGLE and not load_sensor:
-                    continue
-                else:
-                    send_stream(link, stream, boot_ms)
+                if self._sendable(stream, bundle):
+                    self._send_one(link, stream, boot_ms, truth, now_s)
         self._send_payload(boot_ms, truth, rest_xz_m)
+
+    @staticmethod
+    def _sendable(stream: Stream, bundle: tuple[Stream, ...]) -> bool:
+        """A load message only if the vehicle has that load sensor (in its bundle)."""
+        return stream not in (Stream.LOAD_ANGLE, Stream.LOAD_DIRECTION) or stream in bundle
+
+    def _send_one(
+        self, link: int, stream: Stream, boot_ms: int, truth: Truth, now_s: float,
+        *, force_terrain: bool = False,
+    ) -> None:  # fmt: skip
+        if stream is Stream.ATTITUDE_DEMAND:
+            self.send_to(link, self._attitude_target(truth, boot_ms))
+        elif stream is Stream.TERRAIN:
+            self._terrain(link, now_s, truth, force_terrain)
+        else:
+            self.send_to(link, self.encoder.stream(stream, truth, self.autopilot.status, boot_ms))
 
     def _attitude_target(self, truth: Truth, boot_ms: int) -> Any:
         q = theta_to_quaternion(truth.theta_cmd_rad)
         throttle = self.autopilot.applied_throttle or 0.0
         return self.encoder.attitude_target(tuple(float(c) for c in q), throttle, boot_ms)
 
-    def _terrain(self, link: int, now_s: float, truth: Truth) -> None:
+    def _terrain(self, link: int, now_s: float, truth: Truth, force: bool = False) -> None:
+        """TERRAIN_REPORT, and TERRAIN_REQUEST when due (`force`: asked for by
+        REQUEST_MESSAGE, sent if anything is missing)."""
         if self.store.get("TERRAIN_ENABLE") < 1:
             return
         grid = self.grid_under(truth)
@@ -234,7 +257,7 @@ class ArduSitlVehicle:
                 self.terrain.loaded_blocks(),
             ),
         )
-        if self.terrain.request_due(link, grid, now_s):
+        if (force and missing) or self.terrain.request_due(link, grid, now_s):
             self.send_to(
                 link,
                 self.encoder.terrain_request(grid.lat_e7, grid.lon_e7, grid.spacing_m, missing),

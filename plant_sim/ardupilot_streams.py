@@ -44,6 +44,7 @@ REQUESTABLE: tuple[Stream, ...] = (
     Stream.QUATERNION,
     Stream.LOCAL_NED,
     Stream.LOAD_ANGLE,
+    Stream.LOAD_DIRECTION,
     Stream.GLOBAL_FIX,
     Stream.HOME,
     Stream.HEALTH,

@@ -26,6 +26,7 @@ from mavlink_bridge.vehicle_events import (
     Severity,
     Stream,
     StreamGroup,
+    StreamRequest,
     TakeoffRequest,
     TerrainData,
 )
@@ -369,7 +370,7 @@ def test_the_payload_system_is_routed_at_1_and_10_hz_on_the_vehicle_clock(
 ) -> None:
     vehicle, _, sent = _vehicle(params, payload_sysid=2)
     for k in range(0, 201):  # 2 s in 10 ms turns
-        vehicle.send_due(k / 100, k * 10, landed, lambda *a: None, (0.0, 0.0), False)
+        vehicle.send_due(k / 100, k * 10, landed, (0.0, 0.0), ())
     kinds = [m.get_type() for _, m in sent.routed]
     assert kinds.count("HEARTBEAT") == 3  # at 0, 1 and 2 s
     assert kinds.count("GLOBAL_POSITION_INT") == kinds.count("ATTITUDE") == 21
@@ -402,3 +403,25 @@ def test_the_decoder_reads_arducopters_stream_terrain_and_position_messages() ->
         0, 0, 0, 0, 0, 0, 0, 0,
     )  # fmt: skip
     assert not _decode(ARDU, body).valid
+
+
+def test_request_message_answers_once_on_the_link_that_asked(params: Params, hover: Truth) -> None:
+    vehicle, _, sent = _vehicle(params, links=2)
+    acks: list[tuple[int, Result]] = []
+
+    def ack(command: int, result: Result, peer: Peer) -> None:
+        acks.append((command, result))
+
+    demand = StreamRequest(Stream.ATTITUDE_DEMAND, GCS, 512)
+    assert vehicle.handle(demand, 1, 2.0, hover, ack, ())
+    assert acks == [(512, Result.ACCEPTED)]
+    assert [(i, m.get_type()) for i, m in sent.to] == [(1, "ATTITUDE_TARGET")]
+    terrain = StreamRequest(Stream.TERRAIN, GCS, 512)
+    assert vehicle.handle(terrain, 0, 2.0, hover, ack, ())
+    assert [m.get_type() for i, m in sent.to if i == 0] == ["TERRAIN_REPORT", "TERRAIN_REQUEST"]
+    # no load sensor: the process says UNSUPPORTED; the version: the process answers it
+    assert not vehicle.handle(StreamRequest(Stream.LOAD_ANGLE, GCS, 512), 0, 2.0, hover, ack, ())
+    assert not vehicle.handle(StreamRequest(Stream.VERSION, GCS, 512), 0, 2.0, hover, ack, ())
+    assert vehicle.handle(StreamRequest(Stream.LOAD_ANGLE, GCS, 512), 0, 2.0, hover, ack,
+                          (Stream.LOAD_ANGLE,))  # fmt: skip
+    assert sent.to[-1][1].get_type() == "DEBUG_VECT"
