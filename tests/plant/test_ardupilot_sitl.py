@@ -425,3 +425,41 @@ def test_request_message_answers_once_on_the_link_that_asked(params: Params, hov
     assert vehicle.handle(StreamRequest(Stream.LOAD_ANGLE, GCS, 512), 0, 2.0, hover, ack,
                           (Stream.LOAD_ANGLE,))  # fmt: skip
     assert sent.to[-1][1].get_type() == "DEBUG_VECT"
+
+
+def _guided_swing(params: Params, swing_deg: float, seconds: float) -> tuple[float, float]:
+    """GUIDED position hold of a vehicle whose load swings from `swing_deg` at rest: the mean
+    swing period [s] and the swing's decay time constant [s] (from the peaks)."""
+    hover = load_scenario("hover")
+    start = hover.initial_state.copy()
+    start[4] = math.radians(swing_deg)  # released from rest at the angle
+    physics = PlantPhysics(params, dataclasses.replace(hover, initial_state=start))
+    t, phi = [], []
+    for k in range(round(seconds * 100)):
+        truth = physics.truth()
+        theta, thrust = guided_command(params, truth, HoldPoint(0.0, truth.z_m), 500.0, 250.0)
+        physics.advance(0.01, theta, thrust)
+        t.append(k * 0.01)
+        phi.append(truth.phi_rad)
+    ups = [t[i] for i in range(1, len(phi)) if phi[i - 1] < 0.0 <= phi[i]]
+    peaks = [(t[i], phi[i]) for i in range(1, len(phi) - 1)
+             if phi[i - 1] < phi[i] >= phi[i + 1] and phi[i] > 1e-3]  # fmt: skip
+    (t0, p0), (t1, p1) = peaks[0], peaks[3]
+    return (ups[4] - ups[0]) / 4.0, (t1 - t0) / math.log(p0 / p1)
+
+
+def test_guided_hold_swings_between_the_free_and_the_fixed_pivot_and_damps(
+    params: Params,
+) -> None:
+    """ArduCopter SITL's masses (3.0 kg frame, 0.5 kg payload, 1.5 m line): it measured a
+    2.35 s period in GUIDED hold, between the free two-body 2.275 s and the fixed pivot
+    2.457 s, decaying with ~5 s. A position controller holds the pivot partly: the period
+    lies between the two limits, and it damps faster than the line's own alpha."""
+    p = dataclasses.replace(params.physics, vehicle_mass_kg=3.0, load_mass_kg=0.5)
+    sitl = dataclasses.replace(params, physics=p)
+    g_l = p.gravity_m_s2 / p.cable_length_m
+    free = 2.0 * math.pi / math.sqrt(g_l * (1.0 + p.load_mass_kg / p.vehicle_mass_kg))
+    fixed = 2.0 * math.pi / math.sqrt(g_l)
+    period, tau = _guided_swing(sitl, 5.0, 20.0)
+    assert free < period < fixed
+    assert tau < 1.0 / (p.swing_damping_per_s / 2.0)  # the line alone: 2 / alpha = 20 s
