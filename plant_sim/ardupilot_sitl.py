@@ -42,7 +42,7 @@ from mavlink_bridge.vehicle_events import (
 )
 from mavlink_bridge.vehicle_state import Home
 from slung_load_model import Params
-from slung_load_model.frames import theta_to_quaternion
+from slung_load_model.frames import attitude3_to_quaternion, theta_to_quaternion, yaw_model_to_ned
 
 from . import ardupilot_guided, ardupilot_terrain, ardupilot_throttle
 from .ardupilot_payload import LIFTOFF_TEXT, landed_text, payload_kinematics
@@ -53,6 +53,7 @@ from .ardupilot_throttle import DEFAULT_HOVER_THROTTLE, HoverLearner, ThrottleMa
 from .autopilot import Autopilot
 from .params import ParamSpec
 from .physics import Truth
+from .plant3d import Truth3dView
 
 PAYLOAD_REPORT_INTERVAL_MS = 100  # SIM_SlungPayload's GLOBAL_POSITION_INT and ATTITUDE
 PAYLOAD_HEARTBEAT_INTERVAL_MS = 1000
@@ -231,7 +232,11 @@ class ArduSitlVehicle:
             self.send_to(link, self.encoder.stream(stream, truth, self.autopilot.status, boot_ms))
 
     def _attitude_target(self, truth: Truth, boot_ms: int) -> Any:
-        q = theta_to_quaternion(truth.theta_cmd_rad)
+        if isinstance(truth, Truth3dView):  # roll, pitch and heading commanded
+            roll, theta, yaw, _ = truth.command3
+            q = attitude3_to_quaternion(roll, theta, yaw_model_to_ned(yaw))
+        else:
+            q = theta_to_quaternion(truth.theta_cmd_rad)
         throttle = self.autopilot.applied_throttle or 0.0
         return self.encoder.attitude_target(tuple(float(c) for c in q), throttle, boot_ms)
 
