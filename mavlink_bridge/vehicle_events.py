@@ -65,6 +65,7 @@ class Stream(StrEnum):
     EXTENDED_STATE = "extended_state"  # landed state
     EVENT_SEQUENCE = "event_sequence"  # PX4: the newest event's sequence number, every 3 s
     VERSION = "version"  # capabilities and firmware version; on request only
+    HUD = "hud"  # ArduCopter: speeds, heading, throttle %, altitude, climb
     ATTITUDE_DEMAND = "attitude_demand"  # ArduCopter: its attitude target, the throttle applied
     TERRAIN = "terrain"  # ArduCopter: terrain report, and a request for missing terrain data
 

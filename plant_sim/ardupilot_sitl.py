@@ -226,6 +226,9 @@ class ArduSitlVehicle:
     ) -> None:  # fmt: skip
         if stream is Stream.ATTITUDE_DEMAND:
             self.send_to(link, self._attitude_target(truth, boot_ms))
+        elif stream is Stream.HUD:
+            motor_throttle = self.throttle.throttle_of(truth.thrust_cmd_n)
+            self.send_to(link, self.encoder.hud(truth, motor_throttle))
         elif stream is Stream.TERRAIN:
             self._terrain(link, now_s, truth, force_terrain)
         else:

@@ -11,9 +11,10 @@ a fresh SITL. A client asks in one of three ways, all of them per link:
   it overrides the group rate of that message on that link only.
 
 Groups (which of this vehicle's streams are in which of ArduCopter's groups):
-EXTENDED_STATUS: SYS_STATUS, EXTENDED_SYS_STATE; POSITION: GLOBAL_POSITION_INT,
-LOCAL_POSITION_NED; EXTRA1: ATTITUDE; EXTRA3: the terrain report and requests. The others
-(ATTITUDE_QUATERNION, ATTITUDE_TARGET, HOME_POSITION, the load angle) come only by
+EXTENDED_STATUS: SYS_STATUS; POSITION: GLOBAL_POSITION_INT, LOCAL_POSITION_NED; EXTRA1:
+ATTITUDE; EXTRA2: VFR_HUD; EXTRA3: the terrain report and requests (ArduCopter's lists in its
+GCS_MAVLink_Copter.cpp). The others (ATTITUDE_QUATERNION, ATTITUDE_TARGET, EXTENDED_SYS_STATE,
+HOME_POSITION, the load sensor's message) come only by
 SET_MESSAGE_INTERVAL (or once by REQUEST_MESSAGE). The heartbeat goes at 1 Hz on every link
 whatever is asked. Rates are capped at 50 Hz (ArduPilot's SRn_* range); times are the boot
 clock (simulated time).
@@ -32,9 +33,10 @@ MAX_RATE_HZ = 50.0
 HEARTBEAT_INTERVAL_S = 1.0
 
 GROUP_STREAMS: dict[StreamGroup, tuple[Stream, ...]] = {
-    StreamGroup.EXTENDED_STATUS: (Stream.HEALTH, Stream.EXTENDED_STATE),
+    StreamGroup.EXTENDED_STATUS: (Stream.HEALTH,),
     StreamGroup.POSITION: (Stream.GLOBAL_FIX, Stream.LOCAL_NED),
     StreamGroup.EXTRA1: (Stream.EULER_ANGLES,),
+    StreamGroup.EXTRA2: (Stream.HUD,),
     StreamGroup.EXTRA3: (Stream.TERRAIN,),
 }
 _GROUP_OF: dict[Stream, StreamGroup] = {s: g for g, ss in GROUP_STREAMS.items() for s in ss}
@@ -50,6 +52,7 @@ REQUESTABLE: tuple[Stream, ...] = (
     Stream.HEALTH,
     Stream.EXTENDED_STATE,
     Stream.ATTITUDE_DEMAND,
+    Stream.HUD,
     Stream.TERRAIN,
 )
 # The SRn_* parameter suffix of each group (ArduPilot's names).

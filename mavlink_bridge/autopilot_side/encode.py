@@ -278,6 +278,17 @@ class VehicleEncoder:
         applies (0..1, before its angle boost), nothing ignored."""
         return self.mav.attitude_target_encode(boot_ms, 0, list(q_wxyz), 0.0, 0.0, 0.0, throttle)
 
+    def hud(self, vehicle: VehicleKinematics, motor_throttle: float) -> Any:
+        """VFR_HUD as ArduCopter sends it: ground speed as airspeed (no wind), heading in
+        degrees, the motors' throttle in %, altitude AMSL, climb rate (up +)."""
+        pos = frames.model3_to_ned(vehicle.x_m, vehicle.y_m, vehicle.z_m)
+        vel = frames.model3_to_ned(vehicle.vx_m_s, vehicle.vy_m_s, vehicle.vz_m_s)
+        speed = math.hypot(vel.north_m, vel.east_m)
+        heading = round(math.degrees(frames.yaw_model_to_ned(vehicle.yaw_rad))) % 360
+        alt = self.home.altitude_amsl_m + self.home.below_origin_m - pos.down_m
+        throttle = max(0, min(100, round(motor_throttle * 100)))
+        return self.mav.vfr_hud_encode(speed, speed, heading, throttle, alt, -vel.down_m)
+
     def terrain_request(self, lat_e7: int, lon_e7: int, spacing_m: int, mask: int) -> Any:
         """A request for the 4 x 4 blocks of one terrain grid that are still missing."""
         return self.mav.terrain_request_encode(lat_e7, lon_e7, spacing_m, mask)

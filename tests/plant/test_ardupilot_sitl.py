@@ -463,3 +463,19 @@ def test_guided_hold_swings_between_the_free_and_the_fixed_pivot_and_damps(
     period, tau = _guided_swing(sitl, 5.0, 20.0)
     assert free < period < fixed
     assert tau < 1.0 / (p.swing_damping_per_s / 2.0)  # the line alone: 2 / alpha = 20 s
+
+
+def test_vfr_hud_in_extra2_reports_the_motors_throttle_in_percent(
+    params: Params, hover: Truth
+) -> None:
+    vehicle, _, sent = _vehicle(params)
+    vehicle.streams.request_group(0, StreamGroup.EXTRA2, 4, 0.0)
+    assert Stream.HUD in vehicle.streams.due(0, 0.0)
+    climbing = _at(hover, vx_m_s=3.0, vz_m_s=1.0)
+    assert climbing.thrust_cmd_n == pytest.approx(params.physics.hover_thrust_n)
+    vehicle.handle(StreamRequest(Stream.HUD, GCS, 512), 0, 1.0, climbing, lambda *a: None, ())
+    hud = sent.to[-1][1]
+    assert hud.get_type() == "VFR_HUD"
+    assert hud.throttle == 42  # the hover throttle 0.424 of the loaded vehicle, in %
+    assert hud.groundspeed == pytest.approx(3.0) and hud.climb == pytest.approx(1.0)
+    assert hud.heading == 0 and hud.alt == pytest.approx(Home().altitude_amsl_m + hover.z_m)

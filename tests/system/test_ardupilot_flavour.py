@@ -33,9 +33,11 @@ def _stamps(c: SitlClient, kind: str, system: int = 1) -> list[int]:
 
 
 def _not_faster_than(stamps_ms: list[int], interval_ms: float) -> bool:
-    """n messages of a schedule of `interval_ms` on the vehicle's clock span at least n - 1
-    intervals, less the lateness of the first send (well under half an interval here)."""
-    return stamps_ms[-1] - stamps_ms[0] >= (len(stamps_ms) - 1.5) * interval_ms
+    """A schedule of `interval_ms` on the vehicle's clock: message k is due at g0 + k I and
+    goes out at the sender's first turn after it, or is skipped once it is an interval late;
+    so however slow the turns (one up to an interval here), n messages span at least n - 3
+    intervals of their stamps. Twice the rate would break this for any n > 6."""
+    return len(stamps_ms) <= (stamps_ms[-1] - stamps_ms[0]) / interval_ms + 3
 
 
 def test_nothing_but_heartbeat_until_asked_then_each_link_what_it_asked(tmp_path: Path) -> None:
@@ -60,7 +62,7 @@ def test_nothing_but_heartbeat_until_asked_then_each_link_what_it_asked(tmp_path
             c.recv(1.5)
             att = _stamps(c, "ATTITUDE")
             quat = _stamps(c, "ATTITUDE_QUATERNION")
-            assert len(att) >= 3 and len(quat) >= 3
+            assert len(att) >= 7 and len(quat) >= 7  # enough for the check below to bite
             # a rate is a schedule on the vehicle's clock: never faster than asked
             assert _not_faster_than(att, 100.0) and _not_faster_than(quat, 20.0)
             # SRn_* by PARAM_SET: the position group
@@ -137,7 +139,7 @@ def test_guided_takeoff_payload_system_slack_line_terrain_position_target_and_la
             (m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed) == (0,) * 6 for m in att
         )
         pos = _stamps(c, "GLOBAL_POSITION_INT", PAYLOAD_SYSID)
-        assert len(pos) >= 5 and _not_faster_than(pos, 100.0)
+        assert len(pos) >= 7 and _not_faster_than(pos, 100.0)
         # HEARTBEAT 1 Hz and GLOBAL_POSITION_INT 10 Hz on one clock: 10 reports per beat
         kinds = [m.get_type() for m in c.seen if m.get_srcSystem() == PAYLOAD_SYSID]
         beats = [i for i, k in enumerate(kinds) if k == "HEARTBEAT"]
@@ -179,7 +181,8 @@ def test_guided_takeoff_payload_system_slack_line_terrain_position_target_and_la
         assert c.set_mode(LAND).result == mavlink.MAV_RESULT_ACCEPTED
         c.seen.clear()
         c.text("SlungPayload: landed", timeout_s=30.0)
-        c.data_stream(mavlink.MAV_DATA_STREAM_EXTENDED_STATUS, 2)
+        ack = c.message_interval(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 500_000)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED  # in no group, as on ArduCopter
         c.wait_for(
             "EXTENDED_SYS_STATE",
             lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND,
