@@ -57,8 +57,8 @@ examples:
   python -m plant_sim --scenario damping
   python -m plant_sim --scenario damping --start air --lockstep --log plant.mcap --duration 30
   python -m plant_sim --scenario step --autopilot ardupilot --start air --param GUID_OPTIONS=8
-  python -m plant_sim --scenario step --autopilot ardupilot --no-load-sensor \
-      --link tcpin:0.0.0.0:5760 --link tcpin:0.0.0.0:5762 --payload-sysid 2 --speed 5
+  python -m plant_sim --scenario step --autopilot ardupilot --no-load-sensor --speed 5 \\
+      --link tcpin:0.0.0.0:5760 --link tcpin:0.0.0.0:5762 --payload-sysid 2
   python -m plant_sim --link udpin:0.0.0.0:14550 --scenario my_scenario.toml --speed 5
   python -m plant_sim --scenario damping --link udpout:127.0.0.1:14540 --link udpout:127.0.0.1:14550
 
