@@ -285,7 +285,7 @@ class Autopilot:
                 self._taken_off_since_arming = False
                 self._say(
                     Severity.INFO,
-                    "Armed by external command",
+                    "Arming motors" if self.sitl else "Armed by external command",  # SITL's words
                     "commander_armed_by",
                     px4_events.ARM_REASON_EXTERNAL,
                 )

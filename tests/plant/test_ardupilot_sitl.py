@@ -265,6 +265,7 @@ def test_arming_is_refused_failed_with_the_reason_until_the_ekf_is_ready(
     notice = ap.take_notices()[-1]
     assert (notice.severity, notice.text) == (Severity.CRITICAL, "Arm: Gyros inconsistent")
     assert ap.on_arm(ARM, 5.0, landed, False) is Result.ACCEPTED and ap.armed
+    assert ap.take_notices()[-1].text == "Arming motors"  # ArduCopter SITL's words
     assert ap.counters.arming_refused == 1
 
 
