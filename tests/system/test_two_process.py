@@ -122,8 +122,7 @@ def test_setpoint_loss_failsafe_when_offboard_is_killed(tmp_path: Path) -> None:
 
 def test_ardupilot_refuses_without_guid_options_bit_3(tmp_path: Path) -> None:
     rc, summary, plant, offboard = fly(
-        tmp_path, "hover", "lqr",
-        plant_extra=("--lockstep", "--autopilot", "ardupilot", "--start", "air"),
+        tmp_path, "hover", "lqr", plant_extra=("--lockstep", "--autopilot", "ardupilot"),
         offboard_extra=("--autopilot", "ardupilot", "--duration", "1"),
     )  # fmt: skip
     assert rc == ExitCode.ENGAGE and summary == {}
@@ -135,8 +134,7 @@ def test_ardupilot_refuses_without_guid_options_bit_3(tmp_path: Path) -> None:
 def test_ardupilot_flies_with_guid_options_bit_3(tmp_path: Path) -> None:
     rc, summary, plant, offboard = fly(
         tmp_path, "damping", "nmpc",
-        plant_extra=("--lockstep", "--autopilot", "ardupilot", "--start", "air",
-                     "--param", "GUID_OPTIONS=8"),
+        plant_extra=("--lockstep", "--autopilot", "ardupilot", "--param", "GUID_OPTIONS=8"),
         offboard_extra=("--autopilot", "ardupilot", "--duration", "4"),
     )  # fmt: skip
     assert rc == 0, offboard.text
