@@ -27,6 +27,7 @@ LOAD = "#8c564b"
 ENGAGEMENT = "#17becf"  # the t = 0 marker
 # One colour per controller in comparisons (paper figures, simulate).
 CONTROLLERS = {"nmpc": STATE, "mpc": SETPOINT, "lqr": APPLIED}
+CONTROLLERS.update({"nmpc3d": STATE, "mpc3d": SETPOINT, "lqr3d": APPLIED})  # the 3-D ones
 
 STATE_LINE: dict[str, Any] = {"color": STATE, "linewidth": 1.4}
 SETPOINT_LINE: dict[str, Any] = {"color": SETPOINT, "linewidth": 1.1, "linestyle": "--"}
