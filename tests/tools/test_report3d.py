@@ -1,0 +1,83 @@
+"""paper_report.py --3d (tools/report3d.py): the issue's figures are checked against the
+numbers as the issue states them, and a short run writes the tables, JSON and figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import paper_report
+import pytest
+from report3d import CONTROLLERS3D, NO_TORQUE, PLANAR_SCENARIOS, SCENARIOS3D, Cell, figure_checks
+
+from mavlink_bridge.exit_codes import ExitCode
+from offboard.summary import LoopStats, RunMetrics, RunSummary, SolverStats
+
+BASE: dict[str, Any] = dict.fromkeys(f.name for f in RunMetrics.__dataclass_fields__.values())
+
+
+def _cell(scenario: str, controller: str, duration_s: float = 20.0, **metrics: Any) -> Cell:
+    values = {**BASE, "window_start_s": 0.0, "window_end_s": 6.0, **metrics}
+    summary = RunSummary(
+        scenario, controller, duration_s, RunMetrics(**values), SolverStats(1, 1.0, 1.0, 1.0, 0),
+        LoopStats(None, 0),
+    )  # fmt: skip
+    return Cell(scenario, controller, summary, 0.0, None)
+
+
+PLANAR = {"rms_x_m": 0.25, "rms_phi_dev_deg": 26.6, "rms_theta_deg": 8.6, "ce_deg_s": 0.38,
+          "settle_5deg_s": 3.06, "max_abs_x_m": 0.61, "max_abs_phi_deg": 75.0}  # fmt: skip
+
+
+def test_the_figures_are_checked_as_the_issue_states_them() -> None:
+    cells = [
+        _cell("damping_3d", "nmpc3d", swing_settle_s=2.9),
+        _cell("damping_3d", "mpc3d", swing_settle_s=None),  # not within 20 s: >= 20 s
+        _cell("figure8", "nmpc3d", rms_xy_m=0.05, max_swing_deg=7.1),
+        _cell("damping", "nmpc", **PLANAR),
+        # 0.5 % off, the settle one period later, CE off by 0.02 deg s (of RMS theta x 6 s)
+        _cell(
+            "damping",
+            "nmpc3d",
+            **{**PLANAR, "rms_x_m": 0.25125, "settle_5deg_s": 3.08, "ce_deg_s": 0.40},
+        ),
+        _cell("damping", NO_TORQUE, **{**PLANAR, "rms_x_m": 0.25 * (1 + 1e-9)}),
+        _cell("step", "nmpc", **PLANAR),
+        _cell("step", "nmpc3d", **{**PLANAR, "settle_5deg_s": 3.12}),  # three periods later
+    ]
+    checks = {k: v["met"] for k, v in figure_checks(cells, 50.0).items()}
+    assert checks == {
+        "damping_3d nmpc3d swing < 5 deg for good within 3.0 s": True,
+        "damping_3d mpc3d settles at least 2x later than nmpc3d": True,
+        "figure8 nmpc3d RMS xy <= 0.10 m": True,
+        "figure8 nmpc3d swing <= 5 deg": False,
+        "damping: nmpc3d in the plane = planar nmpc within 1 %": True,
+        "damping: nmpc3d, plant without rotor torque (k = 0) = planar nmpc within 1e-6": True,
+        "step: nmpc3d in the plane = planar nmpc within 1 %": False,
+    }
+    slow = [_cell("damping_3d", "nmpc3d", swing_settle_s=3.2),
+            _cell("damping_3d", "mpc3d", swing_settle_s=5.0)]  # fmt: skip
+    assert not any(v["met"] for v in figure_checks(slow, 50.0).values())
+
+
+@pytest.mark.slow
+def test_a_short_3d_report_writes_its_tables_json_and_figures(tmp_path: Path) -> None:
+    out = tmp_path / "r3d"
+    assert paper_report.main(["--3d", "--out", str(out), "--duration", "0.4"]) == ExitCode.OK
+    doc = json.loads((out / "results3d.json").read_text())
+    expected = {f"{s}/{c}" for s in SCENARIOS3D for c in CONTROLLERS3D}
+    expected |= {f"{s}/{c}" for s in PLANAR_SCENARIOS for c in ("nmpc", "nmpc3d", NO_TORQUE)}
+    assert set(doc["runs"]) == expected and doc["params"] == "paper"
+    for run in doc["runs"].values():
+        assert RunSummary.from_dict(run).duration_s == pytest.approx(0.4)
+    assert doc["runs"]["damping_3d/nmpc3d"]["metrics"]["max_swing_deg"] == pytest.approx(60.0)
+    table = (out / "three_d.md").read_text()
+    assert "## The planar system as the special case" in table and "parameters **paper**" in table
+    for name in SCENARIOS3D:
+        assert (out / f"fig_{name}.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_3d_refuses_what_it_does_not_do(tmp_path: Path) -> None:
+    rc = paper_report.main(["--3d", "--out", str(tmp_path / "x"), "--via", "mavlink"])
+    assert rc == ExitCode.USAGE
