@@ -62,6 +62,7 @@ DAMPING_SETTLE_TARGET_S = 3.0
 MPC_SETTLE_RATIO = 2.0
 FIGURE8_RMS_XY_TARGET_M = 0.10
 FIGURE8_SWING_TARGET_DEG = 5.0
+TOP_MARGIN_M = 2.0  # the top view: the reference's extent and this much around it
 
 
 @dataclass(frozen=True)
@@ -317,9 +318,14 @@ def plot_scenarios(cells: Sequence[Cell], out: Path, cable_m: float) -> list[Pat
                 color = style.CONTROLLERS.get(c.controller)
                 top.plot(-tr.states3[:, 1], tr.states3[:, 0], color=color, label=c.controller)
                 ax.plot(tr.t_s, swing_deg(tr.states3)[0], color=color, label=c.controller)
+            # the reference's extent and 2 m around it: a diverging loop leaves the plot
+            east_ref, north_ref = -first.p_ref_m[:, 1], first.p_ref_m[:, 0]
+            top.set_xlim(float(east_ref.min()) - TOP_MARGIN_M, float(east_ref.max()) + TOP_MARGIN_M)
+            top.set_ylim(float(north_ref.min()) - TOP_MARGIN_M,
+                         float(north_ref.max()) + TOP_MARGIN_M)  # fmt: skip
             top.set_xlabel("East [m]")
             top.set_ylabel("North [m]")
-            top.set_aspect("equal", adjustable="datalim")
+            top.set_aspect("equal", adjustable="box")
             top.set_title("top view (North up): the vehicle")
             top.legend(loc="upper right")
             w = first.scenario.metric_window
