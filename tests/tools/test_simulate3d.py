@@ -20,8 +20,6 @@ from slung_load_model import default_params, load_scenario
 from slung_load_model.frames import rotate_about_z
 from slung_load_model.scenario import scenario_from_dict
 
-pytestmark = pytest.mark.slow  # nmpc3d's solver is compiled on first use (then cached)
-
 CONTROL_PERIOD_S = 0.02  # simulate's default 50 Hz
 
 
@@ -31,6 +29,7 @@ def _run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
     return rc, out.out, out.err
 
 
+@pytest.mark.slow  # nmpc3d's solver is compiled on first use (then cached)
 def test_nmpc3d_flies_damping_3d_with_a_3d_summary_and_plot(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -81,6 +80,7 @@ def test_a_planar_controller_on_a_3d_scenario_is_a_config_error(
     assert rc == ExitCode.CONFIG and "unknown solver 'nope'" in err
 
 
+@pytest.mark.slow
 def test_nmpc3d_on_the_planar_damping_gives_the_planar_metrics_within_1_percent(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
