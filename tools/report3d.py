@@ -37,11 +37,11 @@ from slung_load_model import Params, Scenario, load_scenario
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .closed_loop import run_closed_loop
-    from .closed_loop3d import ClosedLoop3dResult, run_closed_loop3d
+    from .closed_loop3d import ClosedLoop3dResult, IdentityWire3d, run_closed_loop3d
     from .plot3d import swing_deg
 else:  # run as a script (python tools/<name>.py) or imported by the tests
     from closed_loop import run_closed_loop
-    from closed_loop3d import ClosedLoop3dResult, run_closed_loop3d
+    from closed_loop3d import ClosedLoop3dResult, IdentityWire3d, run_closed_loop3d
     from plot3d import swing_deg
 
 SCENARIOS3D = ("damping_3d", "figure8", "step_3d", "wind_3d")
@@ -89,12 +89,13 @@ def fly_cells(
         if controller == NO_TORQUE:
             summary = run_closed_loop3d(
                 params, scenario, "nmpc3d", duration_s=duration_s, rate_hz=rate_hz,
-                plant_params=no_torque,
+                plant_params=no_torque, wire=IdentityWire3d(),
             ).summary()  # fmt: skip
         elif controller in CONTROLLERS3D:
             trace = run_closed_loop3d(
-                params, scenario, controller, duration_s=duration_s, rate_hz=rate_hz
-            )
+                params, scenario, controller, duration_s=duration_s, rate_hz=rate_hz,
+                wire=IdentityWire3d(),
+            )  # fmt: skip
             summary = trace.summary()
         else:
             summary = run_closed_loop(

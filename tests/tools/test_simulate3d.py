@@ -43,7 +43,8 @@ def test_nmpc3d_flies_damping_3d_with_a_3d_summary_and_plot(
     s = RunSummary.read(summary)
     m = s.metrics
     assert s.scenario == "damping_3d" and s.controller == "nmpc3d" and s.duration_s == 2.0
-    assert m.max_swing_deg == pytest.approx(60.0, abs=1e-9)  # released at 60 deg at t = 0
+    # released at 60 deg at t = 0 (read through the wire's float32: 1e-4 deg)
+    assert m.max_swing_deg == pytest.approx(60.0, abs=1e-4)
     assert m.rms_xy_m is not None and 0.0 < m.rms_xy_m < 1.0
     assert m.swing_settle_s is None  # not under 5 deg for good within 2 s
     assert s.solver.calls == 101 and s.solver.failures == 0
@@ -137,7 +138,9 @@ def test_the_heading_frame_makes_a_turned_scenario_fly_the_turned_flight() -> No
     heading frame, the same problem: the flight is the first one turned, to rounding."""
     params = default_params()
     flights = [
-        run_closed_loop3d(params, scenario_from_dict(_turned_scenario(d)), "lqr3d")
+        run_closed_loop3d(
+            params, scenario_from_dict(_turned_scenario(d)), "lqr3d", wire=IdentityWire3d()
+        )  # float64: equal to rounding
         for d in (0.0, 100.0)
     ]
     turn = -math.radians(100.0)
