@@ -57,6 +57,7 @@ COMPARED = (
 NO_TORQUE = "nmpc3d_k0"
 NO_TORQUE_REL = 1e-6  # the solvers' tolerance
 REL_TOLERANCE = 0.01  # the issue's 1 %
+ON_OWN_SCALE = ("ce_deg_s", "settle_5deg_s")  # compared with their own tolerances (_floor)
 ABS_FLOOR = 1e-6  # metrics that are ~0 in both (e.g. no swing): compared absolutely
 DAMPING_SETTLE_TARGET_S = 3.0
 MPC_SETTLE_RATIO = 2.0
@@ -198,14 +199,16 @@ def figure_checks(cells: Sequence[Cell], rate_hz: float) -> dict[str, dict[str, 
         if a is None or b is None:
             continue
         ma, mb = a.summary.metrics, b.summary.metrics
-        worst, ok = 0.0, True
+        worst, outside = 0.0, []
         for key in COMPARED:
-            good, rel = _agree(getattr(ma, key), getattr(mb, key), _floor(key, a, rate_hz))
-            ok = ok and good
-            if rel is not None:
+            va, vb = getattr(ma, key), getattr(mb, key)
+            good, rel = _agree(va, vb, _floor(key, a, rate_hz))
+            if not good:
+                outside.append(f"{key} {_fmt(va, '.4g')} vs {_fmt(vb, '.4g')}")
+            if rel is not None and key not in ON_OWN_SCALE:
                 worst = max(worst, rel)
         out[f"{name}: nmpc3d in the plane = planar nmpc within 1 %"] = {
-            "value": worst, "met": ok,
+            "value": worst, "met": not outside, "outside": outside,
         }  # fmt: skip
         c0 = _find(cells, name, NO_TORQUE)
         if c0 is not None:
@@ -285,7 +288,14 @@ def tables_markdown(
     lines += ["", "## The issue's figures", "", "| figure | measured | reached |", "|---|---|---|"]
     for label, check in figure_checks(cells, rate_hz).items():
         value = check["value"]
-        shown = f"worst {value:.2e}" if "within 1" in label else _fmt(value, ".3f")
+        if "within 1 %" in label:
+            shown = f"worst {value:.2%} (CE, settle on their own scales)"
+            if check["outside"]:
+                shown += "; outside: " + ", ".join(check["outside"])
+        elif "within 1e-6" in label:
+            shown = f"worst {value:.1e}"
+        else:
+            shown = _fmt(value, ".3f")
         if check.get("never_settled"):
             shown = f"not within the run (>= {value:.1f} s)"
         lines.append(f"| {label} | {shown} | {'yes' if check['met'] else 'NO'} |")

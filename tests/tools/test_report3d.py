@@ -9,7 +9,15 @@ from typing import Any
 
 import paper_report
 import pytest
-from report3d import CONTROLLERS3D, NO_TORQUE, PLANAR_SCENARIOS, SCENARIOS3D, Cell, figure_checks
+from report3d import (
+    CONTROLLERS3D,
+    NO_TORQUE,
+    PLANAR_SCENARIOS,
+    SCENARIOS3D,
+    Cell,
+    figure_checks,
+    tables_markdown,
+)
 
 from mavlink_bridge.exit_codes import ExitCode
 from offboard.summary import LoopStats, RunMetrics, RunSummary, SolverStats
@@ -56,6 +64,9 @@ def test_the_figures_are_checked_as_the_issue_states_them() -> None:
         "damping: nmpc3d, plant without rotor torque (k = 0) = planar nmpc within 1e-6": True,
         "step: nmpc3d in the plane = planar nmpc within 1 %": False,
     }
+    table = tables_markdown(cells, "note", 50.0, 7.25)
+    assert "| figure8 nmpc3d swing <= 5 deg | 7.100 | NO |" in table
+    assert "outside: settle_5deg_s 3.06 vs 3.12" in table and "**7.25 deg**" in table
     slow = [_cell("damping_3d", "nmpc3d", swing_settle_s=3.2),
             _cell("damping_3d", "mpc3d", swing_settle_s=5.0)]  # fmt: skip
     assert not any(v["met"] for v in figure_checks(slow, 50.0).values())
