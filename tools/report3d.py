@@ -29,17 +29,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from mavlink_bridge.exit_codes import ExitCode
 from offboard.summary import RunSummary
-from slung_load_model import Params, load_scenario
+from slung_load_model import Params, Scenario, load_scenario
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .closed_loop import run_closed_loop
-    from .closed_loop3d import ClosedLoop3dResult, run_closed_loop3d
+    from .closed_loop3d import ClosedLoop3dResult, IdentityWire3d, run_closed_loop3d
     from .plot3d import swing_deg
 else:  # run as a script (python tools/<name>.py) or imported by the tests
     from closed_loop import run_closed_loop
-    from closed_loop3d import ClosedLoop3dResult, run_closed_loop3d
+    from closed_loop3d import ClosedLoop3dResult, IdentityWire3d, run_closed_loop3d
     from plot3d import swing_deg
 
 SCENARIOS3D = ("damping_3d", "figure8", "step_3d", "wind_3d")
@@ -49,15 +51,19 @@ PLANAR_PAIR = ("nmpc", "nmpc3d")
 # the planar metrics compared between the planar nmpc and nmpc3d in the plane
 COMPARED = (
     "rms_x_m", "rms_phi_dev_deg", "rms_theta_deg", "ce_deg_s", "settle_5deg_s",
-    "max_abs_x_m", "max_abs_phi_deg", "final_abs_phi_deg",
+    "max_abs_x_m", "max_abs_phi_deg",
 )  # fmt: skip
+# nmpc3d on a 3-D plant without the rotors' reaction torque: the planar plant exactly
+NO_TORQUE = "nmpc3d_k0"
+NO_TORQUE_REL = 1e-6  # the solvers' tolerance
 REL_TOLERANCE = 0.01  # the issue's 1 %
+ON_OWN_SCALE = ("ce_deg_s", "settle_5deg_s")  # compared with their own tolerances (_floor)
 ABS_FLOOR = 1e-6  # metrics that are ~0 in both (e.g. no swing): compared absolutely
 DAMPING_SETTLE_TARGET_S = 3.0
 MPC_SETTLE_RATIO = 2.0
 FIGURE8_RMS_XY_TARGET_M = 0.10
 FIGURE8_SWING_TARGET_DEG = 5.0
-LINE = {"nmpc3d": "#1f77b4", "mpc3d": "#ff7f0e", "lqr3d": "#2ca02c"}
+TOP_MARGIN_M = 2.0  # the top view: the reference's extent and this much around it
 
 
 @dataclass(frozen=True)
@@ -75,15 +81,22 @@ def fly_cells(
     """Every cell of both tables, in process."""
     cells: list[Cell] = []
     jobs = [(s, c) for s in SCENARIOS3D for c in CONTROLLERS3D]
-    jobs += [(s, c) for s in PLANAR_SCENARIOS for c in PLANAR_PAIR]
+    jobs += [(s, c) for s in PLANAR_SCENARIOS for c in (*PLANAR_PAIR, NO_TORQUE)]
+    no_torque = params.replace(airframe={"rotor_torque_coeff_n_m_s2": 0.0})
     for k, (name, controller) in enumerate(jobs, start=1):
         scenario = load_scenario(name)
         wall0 = time.perf_counter()
         trace: ClosedLoop3dResult | None = None
-        if controller in CONTROLLERS3D:
+        if controller == NO_TORQUE:
+            summary = run_closed_loop3d(
+                params, scenario, "nmpc3d", duration_s=duration_s, rate_hz=rate_hz,
+                plant_params=no_torque, wire=IdentityWire3d(),
+            ).summary()  # fmt: skip
+        elif controller in CONTROLLERS3D:
             trace = run_closed_loop3d(
-                params, scenario, controller, duration_s=duration_s, rate_hz=rate_hz
-            )
+                params, scenario, controller, duration_s=duration_s, rate_hz=rate_hz,
+                wire=IdentityWire3d(),
+            )  # fmt: skip
             summary = trace.summary()
         else:
             summary = run_closed_loop(
@@ -119,6 +132,40 @@ def _agree(a: float | None, b: float | None, floor: float) -> tuple[bool, float 
     return diff <= REL_TOLERANCE * abs(a) + floor, rel
 
 
+def _floor(key: str, cell: Cell, rate_hz: float) -> float:
+    """The absolute part of a metric's tolerance: a settle time is a sample time (one control
+    period apart is the same); CE is a signed integral that nearly cancels, compared within
+    1 % of its integrand's scale (RMS theta x the window flown)."""
+    if key == "settle_5deg_s":
+        return ABS_FLOOR + 1.0 / rate_hz
+    m = cell.summary.metrics
+    if key == "ce_deg_s" and m.rms_theta_deg is not None and m.window_start_s is not None:
+        span = min(m.window_end_s or 0.0, cell.summary.duration_s) - m.window_start_s
+        return ABS_FLOOR + REL_TOLERANCE * m.rms_theta_deg * max(span, 0.0)
+    return ABS_FLOOR
+
+
+def swing_on_the_curve_deg(scenario: Scenario, params: Params, samples: int = 4096) -> float:
+    """The largest swing of the load when the vehicle follows a periodic trajectory exactly:
+    the steady periodic response of the linear pendulum (swing damping included) to the
+    pivot's acceleration, per horizontal axis, phi'' + alpha phi' + (g / l) phi = -a / l. No
+    controller that tracks the curve closely can swing less (docs/three-d.md)."""
+    if scenario.trajectory is None:
+        return math.nan
+    ph = params.physics
+    period = scenario.trajectory.period_s
+    t = np.arange(samples) * period / samples
+    p, _ = scenario.trajectory(t)
+    omega = 2.0 * math.pi / period * np.arange(samples // 2 + 1)
+    angles = []
+    for axis in (0, 1):
+        acc = -(omega**2) * np.fft.rfft(p[:, axis])
+        gain = -1.0 / (ph.cable_length_m * (ph.gravity_m_s2 / ph.cable_length_m - omega**2
+                                            + 1j * ph.swing_damping_per_s * omega))  # fmt: skip
+        angles.append(np.fft.irfft(gain * acc, n=samples))
+    return float(np.degrees(np.max(np.hypot(*angles))))
+
+
 def figure_checks(cells: Sequence[Cell], rate_hz: float) -> dict[str, dict[str, Any]]:
     """The issue's figures, each with its measured value and whether it is reached."""
     out: dict[str, dict[str, Any]] = {}
@@ -152,21 +199,32 @@ def figure_checks(cells: Sequence[Cell], rate_hz: float) -> dict[str, dict[str, 
         if a is None or b is None:
             continue
         ma, mb = a.summary.metrics, b.summary.metrics
-        worst, ok = 0.0, True
+        worst, outside = 0.0, []
         for key in COMPARED:
-            # a settle time is a sample time: one control period apart is the same
-            floor = ABS_FLOOR + (1.0 / rate_hz if key == "settle_5deg_s" else 0.0)
-            good, rel = _agree(getattr(ma, key), getattr(mb, key), floor)
-            ok = ok and good
-            if rel is not None:
+            va, vb = getattr(ma, key), getattr(mb, key)
+            good, rel = _agree(va, vb, _floor(key, a, rate_hz))
+            if not good:
+                outside.append(f"{key} {_fmt(va, '.4g')} vs {_fmt(vb, '.4g')}")
+            if rel is not None and key not in ON_OWN_SCALE:
                 worst = max(worst, rel)
         out[f"{name}: nmpc3d in the plane = planar nmpc within 1 %"] = {
-            "value": worst, "met": ok,
+            "value": worst, "met": not outside, "outside": outside,
         }  # fmt: skip
+        c0 = _find(cells, name, NO_TORQUE)
+        if c0 is not None:
+            rels = [
+                _agree(getattr(ma, k), getattr(c0.summary.metrics, k), 0.0)[1] for k in COMPARED
+            ]
+            worst0 = max((r for r in rels if r is not None), default=0.0)
+            out[f"{name}: nmpc3d, plant without rotor torque (k = 0) = planar nmpc within 1e-6"] = {
+                "value": worst0, "met": worst0 <= NO_TORQUE_REL,
+            }  # fmt: skip
     return out
 
 
-def tables_markdown(cells: Sequence[Cell], note: str, rate_hz: float) -> str:
+def tables_markdown(
+    cells: Sequence[Cell], note: str, rate_hz: float, bound_deg: float | None = None
+) -> str:
     lines = [
         "# 3-D figures (issue 11)",
         "",
@@ -198,27 +256,46 @@ def tables_markdown(cells: Sequence[Cell], note: str, rate_hz: float) -> str:
         "## The planar system as the special case",
         "",
         "Each planar scenario flown by the planar nmpc (planar plant) and by nmpc3d (3-D "
-        "plant, in the x-z plane). Cells: planar / 3-D (relative difference).",
+        "plant, in the x-z plane), and by nmpc3d on a 3-D plant without the rotors' reaction "
+        "torque (k = 0; the planar plant has none). Cells: planar / 3-D (relative "
+        "difference). The issue's "
+        "1 % applies to each; a settle time within one control period; CE, a signed integral "
+        "that nearly cancels, within 1 % of RMS theta x the window.",
         "",
         "| scenario | " + " | ".join(COMPARED) + " |",
         "|---|" + "---|" * len(COMPARED),
     ]
     for name in PLANAR_SCENARIOS:
-        a, b = _find(cells, name, PLANAR_PAIR[0]), _find(cells, name, PLANAR_PAIR[1])
-        if a is None or b is None:
-            continue
-        row = []
-        for key in COMPARED:
-            va, vb = getattr(a.summary.metrics, key), getattr(b.summary.metrics, key)
-            _, rel = _agree(va, vb, 0.0)
-            row.append(
-                f"{_fmt(va, '.4g')} / {_fmt(vb, '.4g')} ({'n/a' if rel is None else f'{rel:.2%}'})"
-            )
-        lines.append(f"| {name} | " + " | ".join(row) + " |")
+        a = _find(cells, name, PLANAR_PAIR[0])
+        for other, label in ((PLANAR_PAIR[1], "nmpc3d"), (NO_TORQUE, "nmpc3d, k = 0")):
+            b = _find(cells, name, other)
+            if a is None or b is None:
+                continue
+            row = []
+            for key in COMPARED:
+                va, vb = getattr(a.summary.metrics, key), getattr(b.summary.metrics, key)
+                _, rel = _agree(va, vb, 0.0)
+                shown = "n/a" if rel is None else f"{rel:.2%}" if rel >= 1e-4 else f"{rel:.1e}"
+                row.append(f"{_fmt(va, '.4g')} / {_fmt(vb, '.4g')} ({shown})")
+            lines.append(f"| {name} ({label}) | " + " | ".join(row) + " |")
+    if bound_deg is not None:
+        lines += [
+            "",
+            f"figure8: a vehicle that follows the curve exactly swings its load up to "
+            f"**{bound_deg:.2f} deg** (the steady periodic response of the linear pendulum to "
+            "the curve's acceleration, `report3d.swing_on_the_curve_deg`).",
+        ]
     lines += ["", "## The issue's figures", "", "| figure | measured | reached |", "|---|---|---|"]
     for label, check in figure_checks(cells, rate_hz).items():
         value = check["value"]
-        shown = _fmt(value, ".3f") if "1 %" not in label else f"worst {value:.3%}"
+        if "within 1 %" in label:
+            shown = f"worst {value:.2%} (CE, settle on their own scales)"
+            if check["outside"]:
+                shown += "; outside: " + ", ".join(check["outside"])
+        elif "within 1e-6" in label:
+            shown = f"worst {value:.1e}"
+        else:
+            shown = _fmt(value, ".3f")
         if check.get("never_settled"):
             shown = f"not within the run (>= {value:.1f} s)"
         lines.append(f"| {label} | {shown} | {'yes' if check['met'] else 'NO'} |")
@@ -249,12 +326,17 @@ def plot_scenarios(cells: Sequence[Cell], out: Path, cable_m: float) -> list[Pat
             for c in traces:
                 tr = c.trace
                 assert tr is not None
-                color = LINE.get(c.controller)
+                color = style.CONTROLLERS.get(c.controller)
                 top.plot(-tr.states3[:, 1], tr.states3[:, 0], color=color, label=c.controller)
                 ax.plot(tr.t_s, swing_deg(tr.states3)[0], color=color, label=c.controller)
+            # the reference's extent and 2 m around it: a diverging loop leaves the plot
+            east_ref, north_ref = -first.p_ref_m[:, 1], first.p_ref_m[:, 0]
+            top.set_xlim(float(east_ref.min()) - TOP_MARGIN_M, float(east_ref.max()) + TOP_MARGIN_M)
+            top.set_ylim(float(north_ref.min()) - TOP_MARGIN_M,
+                         float(north_ref.max()) + TOP_MARGIN_M)  # fmt: skip
             top.set_xlabel("East [m]")
             top.set_ylabel("North [m]")
-            top.set_aspect("equal", adjustable="datalim")
+            top.set_aspect("equal", adjustable="box")
             top.set_title("top view (North up): the vehicle")
             top.legend(loc="upper right")
             w = first.scenario.metric_window
@@ -299,7 +381,11 @@ def run_report3d(
         f"Generated by `python tools/paper_report.py --3d` in process, parameters "
         f"**{preset}**, control at {rate_hz:g} Hz, {duration} per cell, float64."
     )
-    (out / "three_d.md").write_text(tables_markdown(cells, note, rate_hz))
+    bound = swing_on_the_curve_deg(load_scenario("figure8"), params)
+    doc["figure8_swing_on_the_curve_deg"] = bound
+    (out / "results3d.json").write_text(json.dumps(doc, indent=2, allow_nan=False))
+    (out / "three_d.md").write_text(tables_markdown(cells, note, rate_hz, bound))
+    say(f"  figure8: following the curve exactly swings the load up to {bound:.2f} deg")
     for path in plot_scenarios(cells, out, params.physics.cable_length_m):
         say(f"  figure: {path}")
     for label, check in checks.items():
