@@ -79,6 +79,15 @@ _MODE_FLAGS: dict[FlightMode, int] = {
     FlightMode.OFFBOARD: _PX4_AUTO_FLAGS,
 }
 
+# ArduCopter modes that run its horizontal position controller (base mode GUIDED_ENABLED).
+_ARDUPILOT_POSITION_MODES = (
+    FlightMode.GUIDED,
+    FlightMode.LOITER,
+    FlightMode.POSITION,
+    FlightMode.RETURN,
+    FlightMode.LAND,
+)
+
 # Firmware versions announced: major << 24 | minor << 16 | patch << 8 | type (official)
 _FW_VERSION = {Flavour.PX4: (1, 16, 0), Flavour.ARDUPILOT: (4, 7, 0)}
 _LANDED_STATES = {
@@ -106,6 +115,8 @@ class VehicleEncoder:
         return _ENCODERS[stream](self, vehicle, status, boot_ms)
 
     def _liveness(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
+        if self.flavour is Flavour.ARDUPILOT:
+            return self._ardupilot_heartbeat(status)
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | _MODE_FLAGS.get(status.mode, 0)
         if status.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -123,6 +134,35 @@ class VehicleEncoder:
         return self.mav.heartbeat_encode(
             mavlink.MAV_TYPE_QUADROTOR,
             autopilot,
+            base,
+            wire_mode(self.flavour, status.mode).custom_mode,
+            state,
+        )
+
+    def _ardupilot_heartbeat(self, status: VehicleStatus) -> Any:
+        """ArduCopter's heartbeat (GCS_MAVLINK_Copter): base mode STABILIZE | MANUAL_INPUT |
+        CUSTOM_MODE, GUIDED while its horizontal position controller runs, SAFETY_ARMED when
+        armed; state CRITICAL in a failsafe, STANDBY on the ground, else ACTIVE."""
+        base = (
+            mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+            | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        )
+        if status.mode in _ARDUPILOT_POSITION_MODES:
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if status.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if status.motors_stopped:
+            state = mavlink.MAV_STATE_EMERGENCY
+        elif status.failsafe:
+            state = mavlink.MAV_STATE_CRITICAL
+        elif status.landed_state is LandedState.ON_GROUND:
+            state = mavlink.MAV_STATE_STANDBY
+        else:
+            state = mavlink.MAV_STATE_ACTIVE
+        return self.mav.heartbeat_encode(
+            mavlink.MAV_TYPE_QUADROTOR,
+            mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
             base,
             wire_mode(self.flavour, status.mode).custom_mode,
             state,
@@ -170,22 +210,13 @@ class VehicleEncoder:
     def _global(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         pos = frames.model3_to_ned(vehicle.x_m, vehicle.y_m, vehicle.z_m)
         vel = frames.model3_to_ned(vehicle.vx_m_s, vehicle.vy_m_s, vehicle.vz_m_s)
-        home = self.home
-        lat = home.latitude_deg + math.degrees(pos.north_m / EARTH_RADIUS_M)
-        lon = home.longitude_deg + math.degrees(
-            pos.east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg)))
-        )
-        relative_m = home.below_origin_m - pos.down_m
         heading_cdeg = round(math.degrees(frames.yaw_model_to_ned(vehicle.yaw_rad)) * 100) % 36000
-        return self.mav.global_position_int_encode(
+        return global_position_int(
+            self.mav,
+            self.home,
+            (pos.north_m, pos.east_m, pos.down_m),
+            (vel.north_m, vel.east_m, vel.down_m),
             boot_ms,
-            round(lat * 1e7),
-            round(lon * 1e7),
-            round((home.altitude_amsl_m + relative_m) * 1000),
-            round(relative_m * 1000),
-            _cm_s(vel.north_m),
-            _cm_s(vel.east_m),
-            _cm_s(vel.down_m),
             heading_cdeg,
         )
 
@@ -241,6 +272,36 @@ class VehicleEncoder:
             caps, version, 0, 0, 0, zeros, zeros, zeros, 0, 0, 1, [0] * 18
         )
 
+    # -- ArduCopter only ---------------------------------------------------------------------
+    def attitude_target(self, q_wxyz: tuple[float, ...], throttle: float, boot_ms: int) -> Any:
+        """ATTITUDE_TARGET as ArduCopter sends it: the attitude target and the throttle it
+        applies (0..1, before its angle boost), nothing ignored."""
+        return self.mav.attitude_target_encode(boot_ms, 0, list(q_wxyz), 0.0, 0.0, 0.0, throttle)
+
+    def hud(self, vehicle: VehicleKinematics, motor_throttle: float) -> Any:
+        """VFR_HUD as ArduCopter sends it: ground speed as airspeed (no wind), heading in
+        degrees, the motors' throttle in %, altitude AMSL, climb rate (up +)."""
+        pos = frames.model3_to_ned(vehicle.x_m, vehicle.y_m, vehicle.z_m)
+        vel = frames.model3_to_ned(vehicle.vx_m_s, vehicle.vy_m_s, vehicle.vz_m_s)
+        speed = math.hypot(vel.north_m, vel.east_m)
+        heading = round(math.degrees(frames.yaw_model_to_ned(vehicle.yaw_rad))) % 360
+        alt = self.home.altitude_amsl_m + self.home.below_origin_m - pos.down_m
+        throttle = max(0, min(100, round(motor_throttle * 100)))
+        return self.mav.vfr_hud_encode(speed, speed, heading, throttle, alt, -vel.down_m)
+
+    def terrain_request(self, lat_e7: int, lon_e7: int, spacing_m: int, mask: int) -> Any:
+        """A request for the 4 x 4 blocks of one terrain grid that are still missing."""
+        return self.mav.terrain_request_encode(lat_e7, lon_e7, spacing_m, mask)
+
+    def terrain_report(
+        self, lat_e7: int, lon_e7: int, spacing_m: int, terrain_height_m: float,
+        current_height_m: float, pending: int, loaded: int,
+    ) -> Any:  # fmt: skip
+        """TERRAIN_REPORT: spacing 0 while the terrain under the vehicle is unknown."""
+        return self.mav.terrain_report_encode(
+            lat_e7, lon_e7, spacing_m, terrain_height_m, current_height_m, pending, loaded
+        )
+
     # -- answers -----------------------------------------------------------------------------
     def ack(self, command: int, result: Result, to_system: int, to_component: int) -> Any:
         return self.mav.command_ack_encode(command, _RESULTS[result], 0, 0, to_system, to_component)
@@ -272,6 +333,41 @@ class VehicleEncoder:
             (ts1,) = payload
             return self.mav.timesync_encode(boot_us * 1000, ts1)
         return None
+
+
+def global_position_int(
+    mav: Any,
+    home: Home,
+    p_ned_m: tuple[float, float, float],
+    v_ned_m_s: tuple[float, float, float],
+    boot_ms: int,
+    heading_cdeg: int = 0,
+) -> Any:
+    """GLOBAL_POSITION_INT of a point `p_ned_m` from the local origin (home `home`); heading
+    in centidegrees (0 for a payload, as ArduPilot's)."""
+    north, east, down = p_ned_m
+    lat, lon = latlon_of(home, north, east)
+    relative_m = home.below_origin_m - down
+    return mav.global_position_int_encode(
+        boot_ms,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        round((home.altitude_amsl_m + relative_m) * 1000),
+        round(relative_m * 1000),
+        _cm_s(v_ned_m_s[0]),
+        _cm_s(v_ned_m_s[1]),
+        _cm_s(v_ned_m_s[2]),
+        heading_cdeg,
+    )
+
+
+def latlon_of(home: Home, north_m: float, east_m: float) -> tuple[float, float]:
+    """Latitude and longitude [deg] of a point north / east of the local origin (flat Earth)."""
+    lat = home.latitude_deg + math.degrees(north_m / EARTH_RADIUS_M)
+    lon = home.longitude_deg + math.degrees(
+        east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg)))
+    )
+    return lat, lon
 
 
 def _cm_s(v_m_s: float) -> int:
