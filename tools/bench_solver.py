@@ -8,7 +8,9 @@ Plant: the EXACT model (no inner loop, no disturbance), integrated with RK4 betw
 (default 50 Hz: an offboard rate; at the paper's 1/3 s, most calls find the plan already
 optimal and the figures say little). Three episodes (75 deg swing, -60 deg swing, 45 deg swing
 with a position offset), each started by one cold solve that is not counted, then --calls
-warm-started calls. Solve time is the solver's own t_wall_total.
+warm-started calls. Solve time is the solver's own t_wall_total; beside it, for the 3-D
+configurations, the CPU time of the whole step() call (this thread only: on a machine shared
+with other work the wall time's tail is other processes' time slices, the CPU time is not).
 
 Each configuration's median is printed beside the fastest one's (ratio to the best) and its
 closed-loop cost beside IPOPT's on the same episodes. Where the time goes: the median per
@@ -35,13 +37,13 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
 from mavlink_bridge.exit_codes import ExitCode
-from offboard.controller_api import Reference, Reference3d, SolveStatus
+from offboard.controller_api import Diagnostics, Reference, Reference3d, SolveStatus
 from offboard.controllers import CACHE_ENV_VAR, DEFAULT_SOLVER, make_controller, make_controller3d
 from offboard.controllers.ocp3d import input_weights3, weights3
 from slung_load_model import (
@@ -116,6 +118,10 @@ class ConfigResult:
     median_ratio_to_ipopt: float = math.nan
     cost_ratio_to_ipopt: float = math.nan
     median_ratio_to_best: float = math.nan
+    # the CPU time of this thread over each whole step() (solver + the controller's Python):
+    # unlike the solver's wall time, not stretched by other processes on a shared machine
+    step_cpu_median_ms: float = math.nan
+    step_cpu_p99_ms: float = math.nan
 
     @staticmethod
     def of(
@@ -142,6 +148,33 @@ class ConfigResult:
         )
 
 
+@dataclass
+class _Tally:
+    """The solves of one configuration so far (times in ms, profile parts in s)."""
+
+    times_ms: list[float] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    failures: int = 0
+    parts: dict[str, list[float]] = field(default_factory=dict)
+
+    step_cpu_ms: list[float] = field(default_factory=list)
+
+    def record(self, ctrl: Any, d: Diagnostics, step_cpu_s: float) -> None:
+        self.step_cpu_ms.append(step_cpu_s * 1e3)
+        self.times_ms.append(d.solve_time_s * 1e3)
+        self.iterations.append(d.iterations)
+        _record_profile(ctrl, d.solve_time_s, self.parts)
+        self.failures += d.status is not SolveStatus.OK
+
+    def result(self, cost: float, build_s: float) -> ConfigResult:
+        r = ConfigResult.of(
+            self.times_ms, self.iterations, self.failures, cost, build_s, self.parts
+        )
+        r.step_cpu_median_ms = float(np.median(self.step_cpu_ms))
+        r.step_cpu_p99_ms = float(np.percentile(self.step_cpu_ms, 99))
+        return r
+
+
 def stage_cost(params: Params, x: FloatArray, u: FloatArray, ref: Reference) -> float:
     q, r = np.array(params.mpc.q_diag), np.array(params.mpc.r_diag)
     ex, eu = x - ref.state, u - ref.input
@@ -158,19 +191,15 @@ def run_config(
     plant = rk4_step(build_model(ModelKind.EXACT, params.physics).f, dt, 4)
     no_disturbance = np.zeros(3)
     ref = Reference.hover_at(params)
-    times, iters, failures, cost = [], [], 0, 0.0
-    parts: dict[str, list[float]] = {}
+    tally, cost = _Tally(), 0.0
     for episode, x0 in EPISODES.items():
         ctrl.reset()
         x = x0.copy()
         ctrl.step(-dt, x, ref)  # cold start, not counted
         for i in range(calls):
+            cpu0 = time.thread_time()
             out = ctrl.step(i * dt, x, ref)
-            d = out.diagnostics
-            times.append(d.solve_time_s * 1e3)
-            iters.append(d.iterations)
-            _record_profile(ctrl, d.solve_time_s, parts)
-            failures += d.status is not SolveStatus.OK
+            tally.record(ctrl, out.diagnostics, time.thread_time() - cpu0)
             u = out.command.as_array()
             cost += stage_cost(params, x, u, ref) * dt
             x = np.asarray(plant(x, u, no_disturbance), dtype=float).ravel()
@@ -179,7 +208,7 @@ def run_config(
             file=log,
             flush=True,
         )
-    return ConfigResult.of(times, iters, failures, cost, build_s, parts)
+    return tally.result(cost, build_s)
 
 
 def run_config3d(name: str, params: Params, rate_hz: float, calls: int, log: Any) -> ConfigResult:
@@ -193,26 +222,22 @@ def run_config3d(name: str, params: Params, rate_hz: float, calls: int, log: Any
     plant = rk4_step(build_model3d(ModelKind.EXACT, params.physics).f, dt, 20)
     q, r = weights3(params.mpc.q_diag), input_weights3(params.mpc.r_diag)
     ref = Reference3d.hover_at(params)
-    times, iters, failures, cost = [], [], 0, 0.0
-    parts: dict[str, list[float]] = {}
+    tally, cost = _Tally(), 0.0
     for episode, x0 in EPISODES3D.items():
         ctrl.reset()
         x = x0.copy()
         ctrl.step(-dt, exact_to_angles(x), ref)  # cold start, not counted
         for i in range(calls):
             xp = exact_to_angles(x)
+            cpu0 = time.thread_time()
             out = ctrl.step(i * dt, xp, ref)
-            d = out.diagnostics
-            times.append(d.solve_time_s * 1e3)
-            iters.append(d.iterations)
-            _record_profile(ctrl, d.solve_time_s, parts)
-            failures += d.status is not SolveStatus.OK
+            tally.record(ctrl, out.diagnostics, time.thread_time() - cpu0)
             u = out.command.as_array()
             eu = u - ref.input
             cost += 0.5 * float(xp @ (q * xp) + eu @ (r * eu)) * dt
             x = project_exact_state(np.asarray(plant(x, u, np.zeros(6)), dtype=float).ravel())
         print(f"  {name}: {episode} done", file=log, flush=True)
-    return ConfigResult.of(times, iters, failures, cost, build_s, parts)
+    return tally.result(cost, build_s)
 
 
 def _record_profile(ctrl: Any, total_s: float, parts: dict[str, list[float]]) -> None:
@@ -390,6 +415,16 @@ def main(argv: list[str] | None = None) -> int:
               "t/best t/ipopt cost/ipopt")  # fmt: skip
         for name, r in results3d.items():
             print(_fmt_row(name, r))
+        print("\nwhere the time goes, 3-D (median ms per call; solver_rest as above):")
+        for name, r in results3d.items():
+            print(_fmt_profile(name, r))
+        print(
+            "\nCPU time of a whole step (this thread: solver + controller; other processes'"
+            " load does not stretch it):"
+        )
+        for name, r in results3d.items():
+            cpu = f"median {r.step_cpu_median_ms:.3f} ms, p99 {r.step_cpu_p99_ms:.3f} ms"
+            print(f"{name:14s} {cpu}")
 
     compile_info: dict[str, float | bool] = {}
     if not args.no_compile_check and args.params is None:
