@@ -29,6 +29,8 @@ from numpy.typing import NDArray
 
 from slung_load_model import frames
 
+from . import ardupilot_wire
+from .ardupilot_wire import AppliedThrottle, TerrainRequest
 from .dialect import mavlink
 from .errors import CodecError
 from .flight_log import FlightLog, decoded_topic
@@ -188,9 +190,16 @@ class HomePosition:
 
 @dataclass(frozen=True)
 class GlobalPosition:
-    t_boot_s: float
+    """GLOBAL_POSITION_INT: the vehicle's (or, from another system, a payload's) position."""
+
+    t_boot_s: float  # the sender's boot clock
     altitude_amsl_m: float
     relative_altitude_m: float  # above home
+    latitude_deg: float = math.nan
+    longitude_deg: float = math.nan
+    v_ned_m_s: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    system_id: int = 1
+    component_id: int = 1
 
     @property
     def home_altitude_amsl_m(self) -> float:
@@ -216,6 +225,8 @@ Decoded = (
     | ExtendedState
     | HomePosition
     | GlobalPosition
+    | TerrainRequest
+    | AppliedThrottle
 )
 
 _LANDED_STATES = {
@@ -265,6 +276,9 @@ class TelemetryDecoder:
     first_position_t_s: float | None = None
     quaternions_seen: bool = False  # the vehicle sends ATTITUDE_QUATERNION
     attitude_from_quaternion: bool = False  # the newest attitude part came from one
+    # The load comes from elsewhere (a payload's own position, an estimator): every
+    # LOCAL_POSITION_NED closes a bundle at once, without waiting for a load vector.
+    position_closes_bundle: bool = False
 
     def _from_vehicle(self, msg: Any) -> bool:
         return bool(msg.get_srcSystem() == self.target_system)
@@ -284,19 +298,23 @@ class TelemetryDecoder:
         if not self._from_vehicle(msg):
             return None
         if kind == "ATTITUDE":
-            self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (msg.pitch,))
+            self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms),
+                                  (msg.pitch, msg.roll, msg.yaw))  # fmt: skip
             self.attitude_from_quaternion = False
         elif kind == "ATTITUDE_QUATERNION":
             q = (msg.q1, msg.q2, msg.q3, msg.q4)
-            pitch = frames.quaternion_to_euler(q)[1] if frames.quaternion_norm(q) > 0 else math.nan
-            self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms), (pitch,))
+            roll, pitch, yaw = (
+                frames.quaternion_to_euler(q) if frames.quaternion_norm(q) > 0 else (math.nan,) * 3
+            )
+            self.attitude = _Part(msg.time_boot_ms / 1e3, int(msg.time_boot_ms),
+                                  (pitch, roll, yaw))  # fmt: skip
             self.quaternions_seen = self.attitude_from_quaternion = True
         elif kind == "LOCAL_POSITION_NED":
             t_ms = int(msg.time_boot_ms)
             self.position = _Part(t_ms / 1e3, t_ms, (msg.x, msg.z, msg.vx, msg.vz), t_ms * 1000)
             if self.first_position_t_s is None:
                 self.first_position_t_s = self.position.t_s
-            if self.attitude.stamp_ms >= 0 and self._load_missing():
+            if self.attitude.stamp_ms >= 0 and (self.position_closes_bundle or self._load_missing()):
                 self.bundles += 1
                 return self._estimate(closer=self.position)
         elif kind == "DEBUG_VECT":
@@ -329,6 +347,12 @@ class TelemetryDecoder:
     def newest_stamp_ms(self) -> int:
         """The newest autopilot stamp of any telemetry part (-1 before any)."""
         return max(self.attitude.stamp_ms, self.position.stamp_ms, self.load.stamp_ms)
+
+    @property
+    def yaw_ned_rad(self) -> float:
+        """The newest heading (NED yaw, from North toward East) [rad]; NaN before any."""
+        values = self.attitude.values
+        return float(values[2]) if len(values) > 2 else math.nan
 
     def latest(self) -> StateEstimate | None:
         """The newest estimate from whatever parts have arrived (None before any position)."""
@@ -394,10 +418,39 @@ def _decode_status(kind: str, msg: Any) -> Decoded | None:
     if kind == "HOME_POSITION":
         return HomePosition(altitude_amsl_m=msg.altitude / 1e3, down_m=float(msg.z))
     if kind == "GLOBAL_POSITION_INT":
-        return GlobalPosition(
-            t_boot_s=msg.time_boot_ms / 1e3,
-            altitude_amsl_m=msg.alt / 1e3,
-            relative_altitude_m=msg.relative_alt / 1e3,
+        return decode_global_position(msg)
+    return ardupilot_wire.decode(kind, msg)
+
+
+def decode_global_position(msg: Any) -> GlobalPosition:
+    """GLOBAL_POSITION_INT (lat/lon 1e-7 deg, altitudes mm, velocities cm/s NED) of any sender."""
+    return GlobalPosition(
+        t_boot_s=msg.time_boot_ms / 1e3,
+        altitude_amsl_m=msg.alt / 1e3,
+        relative_altitude_m=msg.relative_alt / 1e3,
+        latitude_deg=msg.lat / 1e7,
+        longitude_deg=msg.lon / 1e7,
+        v_ned_m_s=(msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0),
+        system_id=int(msg.get_srcSystem()),
+        component_id=int(msg.get_srcComponent()),
+    )
+
+
+def decode_other_system(msg: Any) -> Heartbeat | GlobalPosition | None:
+    """What the offboard reads from a second system on the link (a payload reporting its own
+    position): its heartbeat and its GLOBAL_POSITION_INT; None for anything else."""
+    kind = msg.get_type()
+    if kind == "GLOBAL_POSITION_INT":
+        return decode_global_position(msg)
+    if kind == "HEARTBEAT":
+        return Heartbeat(
+            system_id=msg.get_srcSystem(),
+            component_id=msg.get_srcComponent(),
+            vehicle_type=msg.type,
+            autopilot=msg.autopilot,
+            base_flags=msg.base_mode,
+            custom_mode_value=msg.custom_mode,
+            state=msg.system_status,
         )
     return None
 
@@ -423,12 +476,19 @@ def encode_attitude_target(
     *,
     target_system: int = 1,
     target_component: int = 1,
+    yaw_ned_rad: float = 0.0,
 ) -> tuple[Any, bool]:
-    """(SET_ATTITUDE_TARGET message, whether the thrust was clamped) for a model command."""
+    """(SET_ATTITUDE_TARGET message, whether the thrust was clamped) for a model command.
+
+    `yaw_ned_rad` is the heading to hold: the full quaternion keeps the thrust tilted toward
+    North by theta whatever the heading (`frames.planar_tilt_to_quaternion`)."""
     if not math.isfinite(theta_rad):
         raise CodecError(f"pitch command is not finite ({theta_rad}); refusing to send it")
     normalised, clamped = scale.to_normalised(thrust_n)
-    q = [float(c) for c in frames.theta_to_quaternion(theta_rad)]
+    if yaw_ned_rad == 0.0:
+        q = [float(c) for c in frames.theta_to_quaternion(theta_rad)]
+    else:
+        q = [float(c) for c in frames.planar_tilt_to_quaternion(theta_rad, yaw_ned_rad)]
     msg = mavlink.MAVLink_set_attitude_target_message(
         time_boot_ms=int(min(max(stamp_ms, 0), UINT32_MAX)),
         target_system=target_system,
@@ -558,6 +618,7 @@ CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
 CMD_NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
 CMD_NAV_LAND = mavlink.MAV_CMD_NAV_LAND
 CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE
+CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 
 
 def takeoff_params(altitude_m: float) -> tuple[float, ...]:

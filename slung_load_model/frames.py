@@ -144,3 +144,15 @@ def rotate_about_z(v: Sequence[float], angle_rad: float) -> Vec3:
     in the model frame)."""
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     return (c * v[0] - s * v[1], s * v[0] + c * v[1], float(v[2]))
+
+
+def planar_tilt_to_quaternion(theta_rad: float, yaw_ned_rad: float) -> tuple[float, ...]:
+    """[w, x, y, z] (NED -> FRD) tilting the thrust toward North by the planar theta while the
+    nose points at NED yaw `yaw_ned_rad`: the thrust direction is the same at every heading
+    (at yaw 0 this is `theta_to_quaternion`). Body z (down) = (-sin theta, 0, cos theta) in
+    NED, seen in the yaw-turned frame: roll = asin(-sin yaw sin theta), pitch =
+    atan2(-cos yaw sin theta, cos theta)."""
+    s_t, c_t = math.sin(theta_rad), math.cos(theta_rad)
+    roll = math.asin(max(-1.0, min(1.0, -math.sin(yaw_ned_rad) * s_t)))
+    pitch = math.atan2(-math.cos(yaw_ned_rad) * s_t, c_t)
+    return euler_to_quaternion(roll, pitch, yaw_ned_rad)

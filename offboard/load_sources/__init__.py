@@ -1,0 +1,47 @@
+"""Where the offboard's load angle comes from (`--load-source`): the choice, and the sources.
+
+- ``message``: the vehicle's DEBUG_VECT ``LOAD`` (phi, phi rate, tension), as this project's
+  plant sends it: the bundle closes on the load vector (`mavlink_bridge.codec`).
+- ``payload``: a payload that reports its own position, a second MAVLink system's
+  GLOBAL_POSITION_INT (ArduCopter SITL's slung payload, or a payload with its own GPS and
+  autopilot): `payload.PayloadLoadSource` turns it into the cable direction and rate.
+- ``estimate``: an estimator of the load from the vehicle's own motion (the estimation
+  issue's); not available yet: choosing it is a configuration error that says so.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+from ..errors import ConfigurationError
+
+
+class LoadSourceKind(StrEnum):
+    MESSAGE = "message"
+    PAYLOAD = "payload"
+    ESTIMATE = "estimate"
+
+
+LOAD_SOURCE_HELP = (
+    "where the load angle comes from: 'message' (the vehicle's DEBUG_VECT LOAD, as the "
+    "plant sends it; the default), 'payload' (a payload that reports its own position: a "
+    "second MAVLink system's GLOBAL_POSITION_INT, --payload-sysid), 'estimate' (an estimator "
+    "from the vehicle's motion; not available yet)"
+)
+
+
+def check_load_source(kind: LoadSourceKind, payload_sysid: int | None) -> None:
+    """A clear configuration error for a choice that cannot fly (ConfigurationError)."""
+    if kind is LoadSourceKind.ESTIMATE:
+        raise ConfigurationError(
+            "--load-source estimate: the load estimator (the estimation issue) is not part of "
+            "this build yet; use --load-source message (a vehicle that sends DEBUG_VECT LOAD) "
+            "or --load-source payload --payload-sysid N (a payload that reports its position)"
+        )
+    if kind is LoadSourceKind.PAYLOAD and payload_sysid is None:
+        raise ConfigurationError(
+            "--load-source payload needs --payload-sysid N: the MAVLink system id the payload "
+            "reports its position with (ArduCopter SITL: SIM_SLUP_SYSID, default 2)"
+        )
+    if kind is not LoadSourceKind.PAYLOAD and payload_sysid is not None:
+        raise ConfigurationError("--payload-sysid is only used with --load-source payload")
