@@ -314,7 +314,9 @@ class TelemetryDecoder:
             self.position = _Part(t_ms / 1e3, t_ms, (msg.x, msg.z, msg.vx, msg.vz), t_ms * 1000)
             if self.first_position_t_s is None:
                 self.first_position_t_s = self.position.t_s
-            if self.attitude.stamp_ms >= 0 and (self.position_closes_bundle or self._load_missing()):
+            if self.attitude.stamp_ms >= 0 and (
+                self.position_closes_bundle or self._load_missing()
+            ):
                 self.bundles += 1
                 return self._estimate(closer=self.position)
         elif kind == "DEBUG_VECT":

@@ -46,6 +46,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from . import codec
+from .ardupilot_wire import (
+    AppliedThrottle,
+    TerrainRequest,
+    encode_position_target,
+    terrain_answers,
+)
 from .codec import (
     CommandAck,
     ExtendedState,
@@ -188,6 +194,8 @@ class VehicleClient:
         wall_clock_s: Callable[[], float] = time.monotonic,
         keepalive_hz: float | None = KEEPALIVE_HZ,
         on_notice: Callable[[VehicleNotice], None] | None = None,
+        payload_system: int | None = None,
+        answer_terrain: bool = False,
     ) -> None:
         self.link = link
         self.autopilot = autopilot
@@ -233,6 +241,23 @@ class VehicleClient:
         self.param_changes: list[ParamChange] = []
         self._refused_said = 0
         self._refused_said_s = -math.inf
+        # A payload that reports its own position (a second system on the link, heard
+        # through the vehicle): its messages are not strangers' (see `load_sources`).
+        self.payload_system = payload_system
+        self.payload_heartbeat: Heartbeat | None = None
+        self.payload_messages = 0
+        # Every GLOBAL_POSITION_INT (vehicle's and payload's) with its wall receive time.
+        self.position_listeners: list[Callable[[GlobalPosition, float], None]] = []
+        # Applied to each closed bundle before it is queued (a load source fills the load).
+        self.bundle_filter: Callable[[StateEstimate], StateEstimate] | None = None
+        self.applied_throttle: deque[tuple[float, AppliedThrottle]] = deque(maxlen=500)
+        self.answer_terrain = answer_terrain
+        self.terrain_requests = 0
+        self.terrain_blocks_sent = 0
+        self._terrain_warned = False
+        self.rx_times: dict[tuple[int, str], deque[float]] = {}
+        self.hold_yaw_ned_rad = 0.0  # the heading every setpoint holds (NED yaw)
+        self.angle_boost_compensation = False  # ArduPilot boosts thrust by 1/cos(tilt) itself
 
     # -- receiving ---------------------------------------------------------------------------
     def pump(self, timeout_s: float = 0.0) -> int:
@@ -244,6 +269,10 @@ class VehicleClient:
         n = 0
         for msg in self.link.poll(timeout_s):
             sender = self._sender(msg)
+            self._count_rx(sender.system, msg)
+            if self.payload_system is not None and sender.system == self.payload_system:
+                self._take_payload(msg)
+                continue
             if self.lock is not None and sender != self.lock:
                 self._ignore_stranger(sender, msg)
                 continue
@@ -253,6 +282,8 @@ class VehicleClient:
             self.rx_seq += 1
             self.newest_stamp_ms = max(self.newest_stamp_ms, self.decoder.newest_stamp_ms)
             if isinstance(rec, StateEstimate):
+                if self.bundle_filter is not None:
+                    rec = self.bundle_filter(rec)
                 self.bundles.append(ReceivedBundle(rec, self._now(), self.rx_seq))
                 n += 1
             else:
@@ -262,6 +293,56 @@ class VehicleClient:
                     self._heartbeat_source = sender
         self._say_refused_frames()
         return n
+
+    # -- the payload, rates, terrain -----------------------------------------------------------
+    def _take_payload(self, msg: Any) -> None:
+        rec = codec.decode_other_system(msg)
+        if rec is None:
+            return
+        self.payload_messages += 1
+        if isinstance(rec, Heartbeat):
+            self.payload_heartbeat = rec
+            return
+        now = self._now()
+        for listener in self.position_listeners:
+            listener(rec, now)
+
+    def _count_rx(self, system: int, msg: Any) -> None:
+        key = (system, str(msg.get_type()))
+        times = self.rx_times.get(key)
+        if times is None:
+            times = self.rx_times[key] = deque(maxlen=400)
+        times.append(self._now())
+
+    def received_rate_hz(self, message: str, *, system: int | None = None,
+                         window_s: float = 2.0) -> float:  # fmt: skip
+        """How often `message` arrived over the last `window_s` (from the vehicle, or from
+        `system`)."""
+        times = self.rx_times.get((self.target_system if system is None else system, message))
+        if not times:
+            return 0.0
+        since = self._now() - window_s
+        return sum(1 for t in times if t >= since) / window_s
+
+    def _take_terrain_request(self, req: TerrainRequest) -> None:
+        self.terrain_requests += 1
+        if not self.answer_terrain:
+            if not self._terrain_warned:
+                self._terrain_warned = True
+                self.say(
+                    "warning: the vehicle asks for terrain data (TERRAIN_REQUEST) and nobody "
+                    "here answers it; ArduCopter SITL's slung payload stays without gravity "
+                    "until a ground station does: pass --answer-terrain (flat terrain at home)"
+                )
+            return
+        home_m = self.home_altitude_amsl_m
+        if home_m is None:
+            return  # answered once home is known (the vehicle asks again)
+        for answer in terrain_answers(req, home_m):
+            self.link.send(answer)
+            self.terrain_blocks_sent += 1
+        if self.terrain_requests == 1:
+            self.say(f"answering the vehicle's terrain requests: flat at {home_m:.1f} m AMSL")
 
     # -- who is talking ----------------------------------------------------------------------
     def _sender(self, msg: Any) -> VehicleLock:
@@ -348,8 +429,16 @@ class VehicleClient:
                 self.landed_state, self.landed_state_seq = rec.landed_state, self.rx_seq
         elif isinstance(rec, HomePosition):
             self.home_altitude_amsl_m = rec.altitude_amsl_m
-        elif isinstance(rec, GlobalPosition) and self.home_altitude_amsl_m is None:
-            self.home_altitude_amsl_m = rec.home_altitude_amsl_m
+        elif isinstance(rec, GlobalPosition):
+            if self.home_altitude_amsl_m is None:
+                self.home_altitude_amsl_m = rec.home_altitude_amsl_m
+            now = self._now()
+            for listener in self.position_listeners:
+                listener(rec, now)
+        elif isinstance(rec, TerrainRequest):
+            self._take_terrain_request(rec)
+        elif isinstance(rec, AppliedThrottle):
+            self.applied_throttle.append((self._now(), rec))
 
     def _take_heartbeat(self, rec: Heartbeat) -> None:
         if (
@@ -367,6 +456,10 @@ class VehicleClient:
         self.notices.append(notice)
         if self.on_notice is not None:
             self.on_notice(notice)
+
+    def wall_s(self) -> float:
+        """This client's wall clock (monotonic seconds)."""
+        return self._now()
 
     def pump_for(self, duration_s: float) -> None:
         """Receive (and keep the stream alive) for `duration_s`."""
@@ -633,6 +726,10 @@ class VehicleClient:
         """Send one attitude + thrust setpoint; True if the thrust had to be clamped."""
         if self.scale is None:
             raise EngagementError("prepare() must run before setpoints are sent (no thrust scale)")
+        if self.angle_boost_compensation:
+            # ArduPilot divides the thrust by cos(tilt) itself (angle boost): send the
+            # thrust whose boosted value is thrust_n
+            thrust_n *= max(math.cos(theta_rad), 0.5)
         msg, clamped = codec.encode_attitude_target(
             theta_rad,
             thrust_n,
@@ -640,6 +737,7 @@ class VehicleClient:
             stamp_ms,
             target_system=self.target_system,
             target_component=self.target_component,
+            yaw_ned_rad=self.hold_yaw_ned_rad,
         )
         self.link.send(msg)
         now = self._now()
@@ -647,6 +745,27 @@ class VehicleClient:
             self._stream_start_s = now
         self._last_setpoint_s = now
         return clamped
+
+    def send_position_target(
+        self, p_ned_m: tuple[float, float, float], v_ned_m_s: tuple[float, float, float],
+        stamp_ms: int,
+    ) -> None:  # fmt: skip
+        """A SET_POSITION_TARGET_LOCAL_NED at the held heading (the autopilot's own position
+        controller flies it: ArduCopter GUIDED, PX4 OFFBOARD)."""
+        self.link.send(
+            encode_position_target(
+                p_ned_m,
+                v_ned_m_s,
+                self.hold_yaw_ned_rad,
+                stamp_ms,
+                target_system=self.target_system,
+                target_component=self.target_component,
+            )
+        )
+        now = self._now()
+        if now - self._last_setpoint_s > STREAM_GAP_S:
+            self._stream_start_s = now
+        self._last_setpoint_s = now
 
     def send_hold(self) -> None:
         """The hold setpoint: level, the hold thrust, the newest received stamp (during a
@@ -700,11 +819,19 @@ class VehicleClient:
         hover_thrust_n: float,
         hover_normalised_override: float | None = None,
         loop_rate_hz: float | None = None,
+        set_guid_options: bool = False,
+        thrust_is_thrust_needed: bool = True,
     ) -> VehicleSetup:
-        """Read the parameters engagement needs; in lockstep set the plant's step rate."""
+        """Read the parameters engagement needs; in lockstep set the plant's step rate.
+
+        ArduPilot: GUID_OPTIONS must have bit 3 (thrust is thrust) when attitude setpoints
+        will be flown (`thrust_is_thrust_needed`); with `set_guid_options` this process sets
+        it, otherwise a vehicle without it is refused."""
         ardupilot = self.autopilot is Flavour.ARDUPILOT
         if ardupilot:
-            self._check_guid_options()
+            if thrust_is_thrust_needed:
+                self._check_guid_options(set_guid_options)
+            self.angle_boost_compensation = True
         hover_param = "MOT_THST_HOVER" if ardupilot else "MPC_THR_HOVER"
         if hover_normalised_override is not None:
             hover, source = hover_normalised_override, "--hover-thrust"
@@ -740,7 +867,13 @@ class VehicleClient:
             setpoint_timeout_s=timeout,
         )
 
-    def _check_guid_options(self) -> None:
+    def use_hover_throttle(self, hover_normalised: float) -> None:
+        """Map the hover thrust to this throttle from now on (the in-flight calibration)."""
+        if self.scale is None:
+            raise EngagementError("prepare() must run before the hover throttle is set")
+        self.scale = ThrustScale(self.scale.hover_thrust_n, hover_normalised)
+
+    def _check_guid_options(self, set_bit: bool) -> None:
         options = self.read_param("GUID_OPTIONS")
         if options is None:
             raise EngagementError(
@@ -750,11 +883,25 @@ class VehicleClient:
             )
         if not int(options) & GUID_OPTIONS_THRUST_BIT:
             fixed = int(options) | GUID_OPTIONS_THRUST_BIT
+            if set_bit:
+                self._asking.add("GUID_OPTIONS")
+                got = self.set_param("GUID_OPTIONS", fixed)
+                if not int(got) & GUID_OPTIONS_THRUST_BIT:
+                    raise EngagementError(
+                        f"the autopilot kept GUID_OPTIONS = {int(got)} (asked {fixed}): "
+                        "set it with a ground station and retry"
+                    )
+                self.say(
+                    f"GUID_OPTIONS set from {int(options)} to {int(got)} (--set-guid-options: "
+                    "bit 3, thrust is thrust; set it back with a ground station if wanted)"
+                )
+                return
             raise EngagementError(
                 f"ArduPilot GUID_OPTIONS = {int(options)} lacks bit 3 (value 8), so "
                 "ArduCopter would read the thrust of each setpoint as a climb rate: "
                 f"refusing to fly. Set GUID_OPTIONS to {fixed} (e.g. `param set GUID_OPTIONS "
-                f"{fixed}` in MAVProxy) and retry"
+                f"{fixed}` in MAVProxy), or pass --set-guid-options to let this process set "
+                "it, and retry"
             )
 
     def engage(
@@ -765,9 +912,18 @@ class VehicleClient:
         Bundles received before that ACK are discarded, so the next bundle in `bundles` is
         the first of offboard control. In `lockstep` the keep-alive is off on return, so
         that only the controller answers the plant's bundles.
+
+        ArduCopter in GUIDED (its position hold after the take-off): no attitude target
+        before the switch (GUIDED would take it and leave its position hold); the
+        keep-alive starts with the accepted switch to GUIDED_NOGPS.
         """
-        self.start_keepalive(hold_thrust_n)
         px4 = self.autopilot is Flavour.PX4
+        in_guided = not px4 and self.flight_mode(self.heartbeat) is FlightMode.GUIDED
+        if in_guided:
+            self._hold_thrust_n = hold_thrust_n
+            self.stop_keepalive()
+        else:
+            self.start_keepalive(hold_thrust_n)
         if px4 and (missing := prestream_s - self.streaming_s()) > 0:
             self.say(f"streaming hold setpoints for {missing:.1f} s (PX4 needs >= 1 s) ...")
             self.stream_hold(missing)
@@ -777,6 +933,10 @@ class VehicleClient:
                 self.stream_hold(0.3)
         offboard = wire_mode(self.autopilot, FlightMode.OFFBOARD)
         mode_before = None if self.heartbeat is None else self.heartbeat.custom_mode_value
+        yaw = self.decoder.yaw_ned_rad
+        if math.isfinite(yaw) and abs(yaw) > 1e-6:
+            self.hold_yaw_ned_rad = yaw
+            self.say(f"holding the heading: {math.degrees(yaw):.1f} deg")
         self.say(f"switching to {offboard.name} ...")
         # A fresh setpoint just before the switch: on a fast link the keep-alive is then not
         # due again before the ACK, so nothing of ours but the controller's answers follows
@@ -786,7 +946,8 @@ class VehicleClient:
         if lockstep:
             self._hold_stamp_ms = max(0, self.newest_stamp_ms - 1)
         try:
-            self.send_hold()
+            if not in_guided:
+                self.send_hold()
             self.offboard_requested = True
             ack = self.command(
                 codec.CMD_DO_SET_MODE, (1.0, *offboard.command_params), retries=ENGAGE_RETRIES
@@ -795,6 +956,9 @@ class VehicleClient:
             self._hold_stamp_ms = None
         if not ack.accepted:
             raise EngagementError(self._mode_refusal(offboard.name, ack))
+        if in_guided and not lockstep:
+            self.start_keepalive(hold_thrust_n)
+            self.send_hold()
         if lockstep:
             self.stop_keepalive()
         ack_seq = self.ack_seq[codec.CMD_DO_SET_MODE]
@@ -817,6 +981,13 @@ class VehicleClient:
             hint,
         )
 
+    def hold_modes(self) -> tuple[FlightMode, ...]:
+        """Where the vehicle is handed back, in order: ArduCopter first to GUIDED (position
+        hold at the current position, like the take-off hover), PX4 to its hold modes."""
+        if self.autopilot is Flavour.ARDUPILOT:
+            return (FlightMode.GUIDED, *HOLD_MODES[self.autopilot])
+        return HOLD_MODES[self.autopilot]
+
     def release(self, *, timeout_s: float = 0.5) -> str:
         """Hand the vehicle back to a hold mode; returns the mode name now shown.
 
@@ -824,10 +995,11 @@ class VehicleClient:
         """
         if self._hold_thrust_n is not None:
             self.start_keepalive(self._hold_thrust_n)
-        names = " else ".join(wire_mode(self.autopilot, m).name for m in HOLD_MODES[self.autopilot])
+        modes = self.hold_modes()
+        names = " else ".join(wire_mode(self.autopilot, m).name for m in modes)
         self.say(f"handing the vehicle back ({names}) ...")
         results = []
-        for mode in HOLD_MODES[self.autopilot]:
+        for mode in modes:
             row = wire_mode(self.autopilot, mode)
             name, params = row.name, (1.0, *row.command_params)
             try:

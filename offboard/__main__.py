@@ -9,7 +9,9 @@ from mavlink_bridge.cli_args import positive_float, usage_exit_code
 from mavlink_bridge.modes import Flavour
 from slung_load_model.params import resolve_params_path
 
-from .app import Options, main_run
+from .app import BASELINE_CONTROLLER, Options, main_run
+from .ground import PREARM_TIMEOUT_S
+from .load_sources import LOAD_SOURCE_HELP, LoadSourceKind
 from .delay_compensation import CompensationMode
 from .link_guard import ROUND_TRIP_LIMIT_S, GuardConfig
 from .mission import parse_reference
@@ -38,7 +40,14 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"MAVLink URL: udpin:/udpout:/tcp:HOST:PORT or a serial device (default "
         f"{DEFAULT_CONNECT}, where PX4 SITL's onboard link sends)",
     )
-    p.add_argument("--controller", required=True, choices=("nmpc", "mpc", "lqr"))
+    p.add_argument(
+        "--controller",
+        required=True,
+        choices=("nmpc", "mpc", "lqr", BASELINE_CONTROLLER),
+        help="the controller; 'autopilot' is the load-blind baseline: the autopilot's own "
+        "position controller flies the same reference (SET_POSITION_TARGET_LOCAL_NED; "
+        "ArduCopter GUIDED, PX4 OFFBOARD)",
+    )
     p.add_argument("--autopilot", default="px4", choices=[a.value for a in Flavour])
     p.add_argument("--rate", type=positive_float, default=50.0, metavar="HZ", help="loop rate (50)")
     p.add_argument(
@@ -101,8 +110,54 @@ def build_parser() -> argparse.ArgumentParser:
         "with `slung-signing-key new FILE`): everything sent is signed, telemetry not signed "
         "with the key is not trusted (counted). Give the plant / autopilot the same key",
     )
+    _add_vehicle_options(p)
     _add_link_options(p)
     return p
+
+
+def _sysid(text: str) -> int:
+    v = int(text)
+    if not 1 <= v <= 255:
+        raise argparse.ArgumentTypeError(f"a MAVLink system id is 1..255, got {text!r}")
+    return v
+
+
+def _add_vehicle_options(p: argparse.ArgumentParser) -> None:
+    """Issue 16: ArduPilot as it is, a payload that reports its own position (docs/offboard.md)."""
+    g = p.add_argument_group("the vehicle and the load (docs/real-autopilot.md)")
+    g.add_argument(
+        "--load-source",
+        default=LoadSourceKind.MESSAGE.value,
+        choices=[k.value for k in LoadSourceKind],
+        help=LOAD_SOURCE_HELP,
+    )
+    g.add_argument(
+        "--payload-sysid",
+        type=_sysid,
+        metavar="N",
+        help="the payload's MAVLink system id for --load-source payload (ArduCopter SITL: "
+        "SIM_SLUP_SYSID, default 2)",
+    )
+    g.add_argument(
+        "--answer-terrain",
+        action="store_true",
+        help="answer the vehicle's TERRAIN_REQUEST with flat terrain at home's altitude, as a "
+        "ground station would (ArduCopter SITL's slung payload needs it)",
+    )
+    g.add_argument(
+        "--set-guid-options",
+        action="store_true",
+        help="ArduPilot: set GUID_OPTIONS bit 3 (thrust is thrust, not a climb rate) if it is "
+        "clear; without this flag such a vehicle is refused",
+    )
+    g.add_argument(
+        "--prearm-timeout",
+        type=positive_float,
+        default=PREARM_TIMEOUT_S,
+        metavar="S",
+        help="how long to wait for the vehicle's pre-arm checks (ArduCopter's EKF wait) "
+        f"before giving up (default {PREARM_TIMEOUT_S:g})",
+    )
 
 
 def _compensation(text: str) -> CompensationMode:
@@ -205,6 +260,11 @@ def parse_options(argv: list[str] | None) -> Options:
         signing_key=a.signing_key,
         guard=_guard_config(a),
         compensation=a.delay_compensation,
+        load_source=LoadSourceKind(a.load_source),
+        payload_sysid=a.payload_sysid,
+        answer_terrain=a.answer_terrain,
+        set_guid_options=a.set_guid_options,
+        prearm_timeout_s=a.prearm_timeout,
     )
 
 

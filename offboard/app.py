@@ -16,6 +16,8 @@ a failsafe, or telemetry stopped).
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import signal
 import sys
 import time
@@ -49,10 +51,15 @@ from .delay_compensation import CompensationMode
 from .diagnostics import DiagnosticsLog
 from .errors import ConfigurationError, OffboardError
 from .events_log import EventsLog
-from .ground import GroundPhases
+from .excitation import ExcitedController, PitchDoublets
+from .ground import PREARM_TIMEOUT_S, GroundPhases
+from .hover_calibration import HoverCalibration
 from .link_guard import GuardConfig
+from .load_sources import LoadSourceKind, check_load_source
+from .load_sources.payload import PayloadLoadSource
 from .loop import ControlLoop, LoopConfig, LoopResult, StopReason
 from .mission import Mission
+from .position_baseline import PositionBaselineLoop
 from .summary import RunSummary, build_summary, format_summary
 
 
@@ -76,6 +83,14 @@ class Options:
     signing_key: Path | None = None  # MAVLink 2 signing key file (docs/security.md)
     guard: GuardConfig = field(default_factory=GuardConfig)  # the delay guard's limits
     compensation: CompensationMode = field(default_factory=CompensationMode)
+    # issue 16: ArduPilot as it is, a payload that reports itself, missions
+    load_source: LoadSourceKind = LoadSourceKind.MESSAGE
+    payload_sysid: int | None = None
+    answer_terrain: bool = False
+    set_guid_options: bool = False
+    prearm_timeout_s: float = PREARM_TIMEOUT_S
+    excitation: PitchDoublets | None = None  # scripted pitch doublets before control
+    takeover_s: float = 0.0  # mission time at which the controller takes over
 
 
 TAKEOFF_CLEARANCE_M = 0.5  # the load must clear the ground: height >= cable + this
@@ -102,6 +117,9 @@ def _sigterm_raises() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+BASELINE_CONTROLLER = "autopilot"  # the autopilot's own position controller (load-blind)
 
 
 def build_mission(opts: Options, params: Params) -> Mission:
@@ -137,6 +155,8 @@ def _open_log(opts: Options, mission: Mission) -> Any:
         "mission": mission.name,  # for people; tools read the "mission" record
         "connect": opts.connect,
         "hover_thrust": "" if opts.hover_thrust is None else str(opts.hover_thrust),
+        "load_source": opts.load_source.value,
+        "payload_sysid": "" if opts.payload_sysid is None else str(opts.payload_sysid),
     }
     return FlightLogWriter(
         opts.log_path,
@@ -173,6 +193,7 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
         params = load_params(opts.params_path)
         mission = build_mission(opts, params)
         check_takeoff_height(opts, params)
+        check_load_source(opts.load_source, opts.payload_sysid)
     except (ConfigError, OffboardError) as exc:
         say(f"error: {exc}")
         return ExitCode.CONFIG
@@ -187,13 +208,17 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
         say(f"error: {exc}")
         return ExitCode.FILE
     t_start = time.monotonic()
-    say(f"controller {opts.controller}: building ...")
-    try:
-        controller = make_named_controller(opts.controller, params)
-    except OffboardError as exc:
-        say(f"error: {exc}")
-        return ExitCode.CONFIG
-    say(f"controller ready in {time.monotonic() - t_start:.1f} s")
+    controller: Controller | None = None
+    if opts.controller != BASELINE_CONTROLLER:
+        say(f"controller {opts.controller}: building ...")
+        try:
+            controller = make_named_controller(opts.controller, params)
+        except OffboardError as exc:
+            say(f"error: {exc}")
+            return ExitCode.CONFIG
+        say(f"controller ready in {time.monotonic() - t_start:.1f} s")
+        if opts.excitation is not None:
+            controller = ExcitedController(controller, opts.excitation, params, opts.takeover_s)
     try:
         log = _open_log(opts, mission)
     except (FlightLogError, OSError) as exc:
@@ -211,7 +236,7 @@ class _Flight:
         opts: Options,
         params: Params,
         mission: Mission,
-        controller: Controller,
+        controller: Controller | None,
         log: Any,
         say: Callable[[str], None],
     ) -> None:
@@ -227,6 +252,8 @@ class _Flight:
         self.ground: GroundPhases | None = None
         self.result: LoopResult | None = None
         self.engaged = False
+        self.payload: PayloadLoadSource | None = None
+        self.vehicle_facts: dict[str, Any] = {"autopilot": opts.autopilot.value}
 
     def run(self) -> int:
         code: int = ExitCode.OK
@@ -262,7 +289,8 @@ class _Flight:
         )
         on_notice = self.events.vehicle if self.events is not None else None
         client = VehicleClient(self.link, autopilot=opts.autopilot, say=self.say,
-                               on_notice=on_notice)  # fmt: skip
+                               on_notice=on_notice, payload_system=opts.payload_sysid,
+                               answer_terrain=opts.answer_terrain)  # fmt: skip
         self.client = client
         self.say(f"waiting for the autopilot on {opts.connect} ...")
         hb = client.wait_for_vehicle(opts.connect_timeout_s)
@@ -272,15 +300,26 @@ class _Flight:
     def _fly(self) -> int:
         opts, params = self.opts, self.params
         client = self._connect()
+        self._request_streams(client)
+        self._attach_load_source(client)
+        baseline = self.controller is None
         setup = client.prepare(
             hover_thrust_n=params.physics.hover_thrust_n,
             hover_normalised_override=opts.hover_thrust,
             loop_rate_hz=opts.rate_hz,
+            set_guid_options=opts.set_guid_options,
+            thrust_is_thrust_needed=not baseline or opts.excitation is not None,
         )
         self._describe_setup(setup)
         hold_n = params.physics.hover_thrust_n
-        self.ground = GroundPhases(client, hold_thrust_n=hold_n, say=self.say)
-        self.ground.take_off_if_landed(opts.takeoff_height_m)
+        self.ground = GroundPhases(client, hold_thrust_n=hold_n, say=self.say,
+                                   prearm_timeout_s=opts.prearm_timeout_s)  # fmt: skip
+        self.vehicle_facts["took_off"] = self.ground.take_off_if_landed(opts.takeoff_height_m)
+        if not setup.lockstep:
+            self._calibrate_hover(setup)
+        if baseline:
+            return self._fly_baseline()
+        assert self.controller is not None
         config = self._loop_config(setup)
         loop = ControlLoop(
             client,
@@ -309,6 +348,86 @@ class _Flight:
             return ExitCode.LOST
         if result.reason is StopReason.LINK_DEGRADED:
             return ExitCode.DEGRADED
+        return ExitCode.OK
+
+    def _request_streams(self, client: VehicleClient) -> None:
+        """ArduPilot streams only on request; a payload source needs the vehicle's global
+        position at the loop rate (PX4 streams the rest by itself)."""
+        opts = self.opts
+        rate = opts.rate_hz
+        wanted: dict[str, float] = {}
+        if opts.autopilot is Flavour.ARDUPILOT:
+            wanted = {"ATTITUDE": rate, "LOCAL_POSITION_NED": rate, "GLOBAL_POSITION_INT": 5.0,
+                      "EXTENDED_SYS_STATE": 2.0, "SYS_STATUS": 1.0, "ATTITUDE_TARGET": 10.0,
+                      "HOME_POSITION": 0.5}  # fmt: skip
+        if opts.load_source is LoadSourceKind.PAYLOAD:
+            wanted["GLOBAL_POSITION_INT"] = rate
+        if not wanted:
+            return
+        from mavlink_bridge.vehicle_readiness import request_streams
+
+        rates = request_streams(client, wanted, payload_system=opts.payload_sysid)
+        self.vehicle_facts["streams"] = [r.to_dict() for r in rates]
+
+    def _attach_load_source(self, client: VehicleClient) -> None:
+        opts = self.opts
+        self.vehicle_facts["load_source"] = opts.load_source.value
+        if opts.load_source is not LoadSourceKind.PAYLOAD:
+            return
+        assert opts.payload_sysid is not None
+        physics = self.params.physics
+        self.payload = PayloadLoadSource(
+            opts.payload_sysid,
+            cable_length_m=physics.cable_length_m,
+            gravity_m_s2=physics.gravity_m_s2,
+            vehicle_system=client.target_system,
+            say=self.say,
+        )
+        client.position_listeners.append(self.payload.on_position)
+        client.bundle_filter = self.payload.fill
+        client.decoder.position_closes_bundle = True
+        self.say(
+            f"load source: payload system {opts.payload_sysid} (its GLOBAL_POSITION_INT "
+            "against the vehicle's, time-aligned and predicted)"
+        )
+
+    def _calibrate_hover(self, setup: VehicleSetup) -> None:
+        assert self.client is not None and self.ground is not None
+        name = "MOT_THST_HOVER" if self.opts.autopilot is Flavour.ARDUPILOT else "MPC_THR_HOVER"
+        param = setup.hover_normalised if setup.hover_source == name else None
+        self.say("hovering under the autopilot's control to measure the hover throttle ...")
+        cal: HoverCalibration | None = self.ground.calibrate_hover(
+            name, param, override=self.opts.hover_thrust
+        )
+        if cal is None:
+            return
+        self.say(cal.describe())
+        self.vehicle_facts["hover"] = cal.to_dict()
+        if cal.measured:
+            self.client.use_hover_throttle(cal.hover_throttle)
+
+    def _fly_baseline(self) -> int:
+        assert self.client is not None
+        loop = PositionBaselineLoop(
+            self.client, self.params, self.mission, rate_hz=self.opts.rate_hz,
+            duration_s=self._duration_s(), excitation=self.opts.excitation,
+            takeover_s=self.opts.takeover_s, say=self.say,
+        )  # fmt: skip
+        loop.engage()
+        self.engaged = True
+        duration = self._duration_s()
+        self.say(
+            f"flying {self.mission.name} with the autopilot's position controller for "
+            f"{'ever (Ctrl-C to stop)' if duration is None else f'{duration:g} s'}"
+        )
+        try:
+            self.result = loop.run()
+        except (KeyboardInterrupt, Terminated):
+            self.say("interrupted: handing the vehicle back")
+            self.result = LoopResult(StopReason.INTERRUPTED, loop.record, loop.timer, loop.t_s)
+        self.say(self.result.timer.describe(False))
+        if self.result.reason in (StopReason.VEHICLE_LEFT, StopReason.TELEMETRY_LOST):
+            return ExitCode.LOST
         return ExitCode.OK
 
     def _describe_setup(self, setup: VehicleSetup) -> None:
@@ -371,7 +490,8 @@ class _Flight:
         """Summary (printed, logged, written), then close the log and the link."""
         opts, log = self.opts, self.log
         self._report_link()
-        summary = _summary(opts, self.mission, self.result)
+        self._report_vehicle()
+        summary = _summary(opts, self.mission, self.result, self.vehicle_facts)
         if summary is not None:
             if log is not None:
                 _log_summary(log, summary)
@@ -394,6 +514,23 @@ class _Flight:
         if self.link is not None:
             self.link.close()
         return code
+
+    def _report_vehicle(self) -> None:
+        """The payload source's counts and the terrain answers, said and kept for the summary."""
+        client, facts = self.client, self.vehicle_facts
+        if client is None:
+            return
+        facts["heading_deg"] = math.degrees(client.hold_yaw_ned_rad)
+        if client.terrain_requests:
+            facts["terrain"] = {"requests": client.terrain_requests,
+                                "blocks_sent": client.terrain_blocks_sent}  # fmt: skip
+        if self.payload is not None:
+            stats = self.payload.stats()
+            self.say(stats.describe())
+            if self.events is not None:
+                self.events.offboard(stats.describe())
+            facts["payload"] = dataclasses.asdict(stats)
+            facts["payload"]["system_id"] = self.opts.payload_sysid
 
     def _report_link(self) -> None:
         """Who else talked, what was not trusted, which safety parameters changed."""
@@ -420,12 +557,14 @@ class _Flight:
                 self.events.offboard(line)
 
 
-def _summary(opts: Options, mission: Mission, result: LoopResult | None) -> RunSummary | None:
+def _summary(
+    opts: Options, mission: Mission, result: LoopResult | None, vehicle: dict[str, Any]
+) -> RunSummary | None:
     if result is None:
         return None
     r = result.record
     trajectory = r.trajectory()  # bounded: the samples the metrics need (flight_record.py)
-    return build_summary(
+    summary = build_summary(
         mission.name,
         opts.controller,
         result.duration_s,
@@ -438,6 +577,7 @@ def _summary(opts: Options, mission: Mission, result: LoopResult | None) -> RunS
         result.timer.stats(),
         window=mission.window,
     )
+    return dataclasses.replace(summary, load_source=opts.load_source.value, vehicle=vehicle)
 
 
 SUMMARY_TOPIC = "/offboard/summary"

@@ -1,16 +1,25 @@
 """Before and after control: the autopilot's own take-off from the ground, and its landing.
 
-A flight starts on the ground. The NMPC does not fly the take-off: PX4's take-off flies the
-ground contact, its land detector and the load lifting off the ground with its own position
-controller, while the NMPC's model assumes an airborne vehicle with a taut cable, and every
+A flight starts on the ground. The NMPC does not fly the take-off: the autopilot's take-off
+flies the ground contact, its land detector and the load lifting off the ground with its own
+position controller, while the NMPC's model assumes an airborne vehicle with a taut cable, and every
 scenario starts from a hover. So a landed PX4 vehicle takes off with its own take-off
 (AUTO.TAKEOFF) to `--takeoff-height` above the take-off point, settles in AUTO.LOITER, and
 offboard control is engaged from that hover. With `--land` the flight ends with the
 autopilot's landing (AUTO.LAND) instead of a hand-back to a hold mode.
 
+ArduCopter: switch to GUIDED, arm once its pre-arm checks pass (the EKF wait, said in plain
+words; `vehicle_readiness.arm_when_ready`), NAV_TAKEOFF with param7 = the height above home,
+wait until it hovers at the height, still in GUIDED. No attitude setpoints are sent in GUIDED
+(ArduCopter would take them and leave its position hold); GUID_TIMEOUT covers the switch.
+
+After the take-off (or for a vehicle already in the air) `calibrate_hover` hovers a few
+seconds under the autopilot's own control and averages the throttle it reports applying
+(`hover_calibration`): the hover throttle the thrust scale then uses.
+
 Heights are above the take-off point: the local position's height when the take-off was
-commanded (the local origin need not be on the ground). The keep-alive streams hold
-setpoints throughout, so PX4's offboard signal never lapses between the phases.
+commanded (the local origin need not be on the ground). For PX4 the keep-alive streams hold
+setpoints throughout, so its offboard signal never lapses between the phases.
 """
 
 from __future__ import annotations
@@ -19,9 +28,13 @@ import math
 import time
 from collections.abc import Callable
 
-from mavlink_bridge.modes import Flavour, FlightMode
+from mavlink_bridge import codec
+from mavlink_bridge.modes import Flavour, FlightMode, wire_mode
 from mavlink_bridge.vehicle_client import EngagementError, VehicleClient
+from mavlink_bridge.vehicle_readiness import arm_when_ready
 from mavlink_bridge.vehicle_state import LandedState
+
+from .hover_calibration import HoverCalibration, HoverThrottleMeter
 
 LANDED_STATE_WAIT_S = 3.0
 HOME_WAIT_S = 3.0
@@ -31,6 +44,8 @@ PROGRESS_EVERY_S = 2.0
 HEIGHT_TOLERANCE_M = 0.3
 SPEED_TOLERANCE_M_S = 0.3
 SETTLE_S = 1.0
+PREARM_TIMEOUT_S = 120.0  # ArduCopter SITL needs 27-40 s at speed-up 1
+CALIBRATION_S = 3.0
 
 
 class GroundPhases:
@@ -43,8 +58,10 @@ class GroundPhases:
         hold_thrust_n: float,
         say: Callable[[str], None] = print,
         wall_clock_s: Callable[[], float] = time.monotonic,
+        prearm_timeout_s: float = PREARM_TIMEOUT_S,
     ) -> None:
         self.client = client
+        self.prearm_timeout_s = prearm_timeout_s
         self.hold_thrust_n = hold_thrust_n
         self.say = say
         self._now = wall_clock_s
@@ -64,13 +81,61 @@ class GroundPhases:
         if state is not LandedState.ON_GROUND:
             return False
         if self.client.autopilot is Flavour.ARDUPILOT:
-            raise EngagementError(
-                "the vehicle is on the ground, and taking off with ArduPilot is not supported "
-                "yet (ArduCopter take-off is a separate issue): take off and hover with the RC "
-                "or a ground station (e.g. in LOITER), then start this again"
-            )
-        self._take_off(height_m)
+            self._take_off_guided(height_m)
+        else:
+            self._take_off(height_m)
         return True
+
+    def _take_off_guided(self, height_m: float) -> None:
+        """ArduCopter: GUIDED, arm when ready, NAV_TAKEOFF above home, hover in GUIDED."""
+        client = self.client
+        client.stop_keepalive()
+        guided = wire_mode(client.autopilot, FlightMode.GUIDED)
+        ack = client.command(codec.CMD_DO_SET_MODE, (1.0, *guided.command_params), retries=8)
+        if not ack.accepted:
+            raise EngagementError(
+                client.explain(
+                    f"GUIDED refused before take-off ({ack.result_name})",
+                    "Check the vehicle's messages",
+                )
+            )
+        if not client.armed:
+            self.say("arming in GUIDED (waiting for the pre-arm checks if needed) ...")
+            arm_when_ready(client, self.prearm_timeout_s)
+        z_m = self._height_and_speed()[0]
+        if not math.isfinite(z_m):
+            raise EngagementError(
+                "cannot take off: the vehicle sends no local position and attitude (were the "
+                "streams refused?), so the height above the take-off point cannot be followed"
+            )
+        self.takeoff_z_m = z_m
+        self.say(f"taking off in GUIDED to {height_m:.1f} m above home ...")
+        ack_seq = client.take_off(height_m)
+        self.took_off = True
+        self._wait_for_hover(height_m, ack_seq, FlightMode.GUIDED)
+        self.say(f"hovering at {height_m:.1f} m above the take-off point (GUIDED)")
+
+    def calibrate_hover(
+        self,
+        parameter_name: str,
+        parameter_value: float | None,
+        *,
+        override: float | None = None,
+        duration_s: float = CALIBRATION_S,
+    ) -> HoverCalibration | None:
+        """Hover `duration_s` under the autopilot's control, averaging the throttle it says it
+        applies at a steady hover (see `hover_calibration`)."""
+        client, meter = self.client, HoverThrottleMeter()
+        client.applied_throttle.clear()
+        end = self._now() + duration_s
+        while self._now() < end:
+            client.pump(0.02)
+            est = client.decoder.latest()
+            while client.applied_throttle:
+                _, rec = client.applied_throttle.popleft()
+                if est is not None:
+                    meter.add(rec.throttle, float(est.x[3]), est.theta_rad, rec.source)
+        return meter.result(parameter_name, parameter_value, override=override)
 
     def _take_off(self, height_m: float) -> None:
         home_m = self.client.wait_for_home(HOME_WAIT_S)
@@ -100,9 +165,12 @@ class GroundPhases:
         self.say(f"hovering at {height_m:.1f} m above the take-off point; settling {SETTLE_S:g} s")
         self.client.pump_for(SETTLE_S)
 
-    def _wait_for_hover(self, height_m: float, ack_seq: int) -> None:
-        """Until the height is reached, the climb has stopped and the mode is back in LOITER
-        (judged by heartbeats received after the take-off's ACK)."""
+    def _wait_for_hover(
+        self, height_m: float, ack_seq: int, mode: FlightMode = FlightMode.LOITER
+    ) -> None:
+        """Until the height is reached, the climb has stopped and the mode is `mode` (PX4
+        back in LOITER, ArduCopter still in GUIDED), judged by heartbeats received after the
+        take-off's ACK."""
         start = self._now()
         next_progress = start + PROGRESS_EVERY_S
         while True:
@@ -112,7 +180,7 @@ class GroundPhases:
             if (
                 abs(h - height_m) < HEIGHT_TOLERANCE_M
                 and abs(vz) < SPEED_TOLERANCE_M_S
-                and self.client.flight_mode(hb) is FlightMode.LOITER
+                and self.client.flight_mode(hb) is mode
             ):
                 return
             now = self._now()

@@ -210,8 +210,7 @@ def predict_cable(
     h = dt_s / n
 
     def f(y: FloatArray) -> FloatArray:
-        return np.concatenate([y[3:], pendulum_rates(y[:3], y[3:], a_pivot, gravity_m_s2,
-                                                     cable_m)])  # fmt: skip
+        return np.concatenate([y[3:], pendulum_rates(y[:3], y[3:], a_pivot, gravity_m_s2, cable_m)])
 
     y = np.concatenate([q, q_dot])
     for _ in range(n):
@@ -334,8 +333,14 @@ class PayloadLoadSource:
         horizon = t_s - sample.t_s
         a_pivot = np.array(ned_to_model3(*self.track.acceleration_ned()))
         if not slack and 0.0 < horizon <= MAX_HORIZON_S:
-            q, q_dot = predict_cable(q, q_dot, a_pivot, horizon, gravity_m_s2=self.gravity_m_s2,
-                                     cable_m=self.cable_length_m)  # fmt: skip
+            q, q_dot = predict_cable(
+                q,
+                q_dot,
+                a_pivot,
+                horizon,
+                gravity_m_s2=self.gravity_m_s2,
+                cable_m=self.cable_length_m,
+            )
         valid = not slack and -MAX_HORIZON_S <= horizon <= MAX_HORIZON_S
         return CableEstimate(t_s, q, q_dot, distance, slack, horizon, valid)
 
@@ -352,8 +357,14 @@ class PayloadLoadSource:
         if cable is None or not cable.valid:
             self._fills_invalid += 1
             x[4:6] = math.nan
-            return dataclasses.replace(est, x=x, load_valid=False, load_age_s=math.inf,
-                                       cable_tension_n=math.nan, bundle_complete=complete)  # fmt: skip
+            return dataclasses.replace(
+                est,
+                x=x,
+                load_valid=False,
+                load_age_s=math.inf,
+                cable_tension_n=math.nan,
+                bundle_complete=complete,
+            )
         self._horizon_max_s = max(self._horizon_max_s, cable.horizon_s)
         x[4], x[5] = cable.phi_rad, cable.omega_rad_s
         return dataclasses.replace(
