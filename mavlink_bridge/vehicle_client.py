@@ -982,11 +982,19 @@ class VehicleClient:
         )
 
     def hold_modes(self) -> tuple[FlightMode, ...]:
-        """Where the vehicle is handed back, in order: ArduCopter first to GUIDED (position
-        hold at the current position, like the take-off hover), PX4 to its hold modes."""
-        if self.autopilot is Flavour.ARDUPILOT:
+        """Where the vehicle is handed back, in order: an ArduCopter taken from GUIDED (its
+        take-off hover) goes back to GUIDED first (position hold where it is), then to the
+        flavour's hold modes."""
+        if self.autopilot is Flavour.ARDUPILOT and self._taken_from_guided():
             return (FlightMode.GUIDED, *HOLD_MODES[self.autopilot])
         return HOLD_MODES[self.autopilot]
+
+    def _taken_from_guided(self) -> bool:
+        before = self.engagement.mode_before if self.engagement is not None else None
+        if before is None and self.heartbeat is not None and not self.offboard_requested:
+            before = self.heartbeat.custom_mode_value
+        guided = wire_mode(self.autopilot, FlightMode.GUIDED).custom_mode
+        return before == guided or self.flight_mode(self.heartbeat) is FlightMode.GUIDED
 
     def release(self, *, timeout_s: float = 0.5) -> str:
         """Hand the vehicle back to a hold mode; returns the mode name now shown.

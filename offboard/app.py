@@ -94,6 +94,8 @@ class Options:
 
 
 TAKEOFF_CLEARANCE_M = 0.5  # the load must clear the ground: height >= cable + this
+# The delay guard's load-rate prediction limit with the payload source (see _Flight._guard).
+PAYLOAD_PREDICTION_ERROR_RAD_S = 0.5
 
 
 class Terminated(BaseException):
@@ -315,7 +317,7 @@ class _Flight:
         self.ground = GroundPhases(client, hold_thrust_n=hold_n, say=self.say,
                                    prearm_timeout_s=opts.prearm_timeout_s)  # fmt: skip
         self.vehicle_facts["took_off"] = self.ground.take_off_if_landed(opts.takeoff_height_m)
-        if not setup.lockstep:
+        if not setup.lockstep and (opts.autopilot is Flavour.ARDUPILOT or client.applied_throttle):
             self._calibrate_hover(setup)
         if baseline:
             return self._fly_baseline()
@@ -440,6 +442,19 @@ class _Flight:
             f"{'unknown' if timeout is None else f'{timeout:g} s'}; {clock}"
         )
 
+    def _guard(self) -> GuardConfig:
+        """The payload source's load rate is re-anchored by each 10 Hz sample: the guard's
+        one-cycle prediction error sees those steps, so its default limit is widened."""
+        guard = self.opts.guard
+        default = GuardConfig().max_prediction_error_rad_s
+        if self.payload is None or guard.max_prediction_error_rad_s != default:
+            return guard
+        self.say(
+            f"delay guard: load rate prediction error limit {PAYLOAD_PREDICTION_ERROR_RAD_S:g} "
+            f"rad/s with the payload source (default {default:g}; --max-prediction-error)"
+        )
+        return dataclasses.replace(guard, max_prediction_error_rad_s=PAYLOAD_PREDICTION_ERROR_RAD_S)
+
     def _loop_config(self, setup: VehicleSetup) -> LoopConfig:
         opts = self.opts
         return LoopConfig(
@@ -449,7 +464,7 @@ class _Flight:
             solve_period_s=self.params.mpc.step_s,
             duration_s=self._duration_s(),
             progress_every_s=5.0 if setup.lockstep else 2.0,
-            guard=opts.guard,
+            guard=self._guard(),
             compensation=opts.compensation,
         )
 

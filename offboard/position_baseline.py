@@ -116,20 +116,22 @@ class PositionBaselineLoop:
         client = self.client
         last_rx = self._now()
         newest: ReceivedBundle | None = None
+        unused = False  # the newest bundle has not been acted on yet
         next_cycle = self._now()
         while True:
             client.pump(0.002)
             bundles = client.take_bundles()
             now = self._now()
             if bundles:
-                newest, last_rx = bundles[-1], now
+                newest, last_rx, unused = bundles[-1], now, True
             if now - last_rx > TELEMETRY_LOST_AFTER_S:
                 self.say("no telemetry for 5 s: stopping the baseline")
                 return StopReason.TELEMETRY_LOST
             if newest is None or now < next_cycle:
                 continue
             next_cycle = max(next_cycle + self.period_s, now + 0.5 * self.period_s)
-            if self._cycle(newest, fresh=bool(bundles)):
+            fresh, unused = unused, False
+            if self._cycle(newest, fresh=fresh):
                 return StopReason.DURATION
             if self._left(newest):
                 return StopReason.VEHICLE_LEFT
