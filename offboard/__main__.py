@@ -10,10 +10,11 @@ from mavlink_bridge.modes import Flavour
 from slung_load_model.params import resolve_params_path
 
 from .app import BASELINE_CONTROLLER, Options, main_run
-from .ground import PREARM_TIMEOUT_S
-from .load_sources import LOAD_SOURCE_HELP, LoadSourceKind
 from .delay_compensation import CompensationMode
+from .excitation import DEFAULT_AMPLITUDE_DEG, DEFAULT_CYCLES
+from .ground import PREARM_TIMEOUT_S
 from .link_guard import ROUND_TRIP_LIMIT_S, GuardConfig
+from .load_sources import LOAD_SOURCE_HELP, LoadSourceKind
 from .mission import parse_reference
 
 DEFAULT_CONNECT = "udpin:127.0.0.1:14540"
@@ -151,6 +152,14 @@ def _add_vehicle_options(p: argparse.ArgumentParser) -> None:
         "clear; without this flag such a vehicle is refused",
     )
     g.add_argument(
+        "--excite",
+        choices=("pitch-doublets",),
+        help="before the controller takes over, fly pitch doublets at the load's pendulum "
+        f"period ({DEFAULT_AMPLITUDE_DEG:g} deg, {DEFAULT_CYCLES} cycles) to leave it swinging; "
+        "the controller takes over at their end (mission time). The `swing` mission of "
+        "tools/mission.py",
+    )
+    g.add_argument(
         "--prearm-timeout",
         type=positive_float,
         default=PREARM_TIMEOUT_S,
@@ -236,6 +245,7 @@ def _guard_config(a: argparse.Namespace) -> GuardConfig:
 def parse_options(argv: list[str] | None) -> Options:
     parser = build_parser()
     a = parser.parse_args(argv)
+
     reference = None
     if a.reference is not None:
         try:
@@ -265,6 +275,7 @@ def parse_options(argv: list[str] | None) -> Options:
         answer_terrain=a.answer_terrain,
         set_guid_options=a.set_guid_options,
         prearm_timeout_s=a.prearm_timeout,
+        excite=a.excite,
     )
 
 

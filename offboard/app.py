@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import signal
 import sys
 import time
@@ -59,6 +60,7 @@ from .load_sources import LoadSourceKind, check_load_source
 from .load_sources.payload import PayloadLoadSource
 from .loop import ControlLoop, LoopConfig, LoopResult, StopReason
 from .mission import Mission
+from .mission_figures import step_overshoot_m, swing_before_takeover_deg
 from .position_baseline import PositionBaselineLoop
 from .summary import RunSummary, build_summary, format_summary
 
@@ -89,11 +91,14 @@ class Options:
     answer_terrain: bool = False
     set_guid_options: bool = False
     prearm_timeout_s: float = PREARM_TIMEOUT_S
-    excitation: PitchDoublets | None = None  # scripted pitch doublets before control
+    excite: str | None = None  # "pitch-doublets": the scripted excitation before control
+    excitation: PitchDoublets | None = None  # built from `excite` and the parameters
     takeover_s: float = 0.0  # mission time at which the controller takes over
 
 
 TAKEOFF_CLEARANCE_M = 0.5  # the load must clear the ground: height >= cable + this
+# What the vehicle says when it fails safe (PX4 "Failsafe activated", ArduCopter "... timeout").
+FAILSAFE_WORDS = re.compile(r"failsafe|timeout", re.IGNORECASE)
 # The delay guard's load-rate prediction limit with the payload source (see _Flight._guard).
 PAYLOAD_PREDICTION_ERROR_RAD_S = 0.5
 
@@ -196,6 +201,11 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
         mission = build_mission(opts, params)
         check_takeoff_height(opts, params)
         check_load_source(opts.load_source, opts.payload_sysid)
+        if opts.excite is not None:
+            excitation = PitchDoublets.for_params(params)
+            opts = dataclasses.replace(
+                opts, excitation=excitation, takeover_s=excitation.duration_s
+            )
     except (ConfigError, OffboardError) as exc:
         say(f"error: {exc}")
         return ExitCode.CONFIG
@@ -536,6 +546,9 @@ class _Flight:
         if client is None:
             return
         facts["heading_deg"] = math.degrees(client.hold_yaw_ned_rad)
+        facts["failsafe_notices"] = sum(
+            1 for n in client.notices if FAILSAFE_WORDS.search(n.text) is not None
+        )
         if client.terrain_requests:
             facts["terrain"] = {"requests": client.terrain_requests,
                                 "blocks_sent": client.terrain_blocks_sent}  # fmt: skip
@@ -592,7 +605,17 @@ def _summary(
         result.timer.stats(),
         window=mission.window,
     )
-    return dataclasses.replace(summary, load_source=opts.load_source.value, vehicle=vehicle)
+    figures: dict[str, Any] = {
+        "overshoot_m": step_overshoot_m(trajectory[:, 0], trajectory[:, 1], trajectory[:, 9])
+    }
+    if opts.excitation is not None:
+        figures["takeover_s"] = opts.takeover_s
+        figures["swing_at_takeover_deg"] = swing_before_takeover_deg(
+            trajectory[:, 0], trajectory[:, 5], opts.takeover_s, opts.excitation.period_s
+        )
+    return dataclasses.replace(
+        summary, load_source=opts.load_source.value, vehicle=vehicle, mission=figures
+    )
 
 
 SUMMARY_TOPIC = "/offboard/summary"

@@ -25,7 +25,7 @@ from .controller_api import (
     direct_diagnostics,
 )
 
-DEFAULT_AMPLITUDE_DEG = 12.0
+DEFAULT_AMPLITUDE_DEG = 6.0
 DEFAULT_CYCLES = 2
 
 

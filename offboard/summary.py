@@ -9,12 +9,13 @@ JSON form (every key always present; numbers may be null when undefined, e.g. no
                  "final_abs_phi_deg", "final_abs_x_m"},
      "solver": {"calls", "median_ms", "p99_ms", "max_ms", "failures"},
      "loop": {"latency_p99_ms", "overruns"},
-     "load_source": str, "vehicle": {...}}
+     "load_source": str, "vehicle": {...}, "mission": {...}}
 
 `load_source` says where the load angle came from (`offboard.load_sources`: "message",
 "payload", ...); `vehicle` holds what the offboard process learnt about the vehicle it flew
 (autopilot, hover throttle and its calibration, the stream rates it got, the payload source's
-counts; empty for the in-process simulator).
+counts; empty for the in-process simulator); `mission` the figures of a whole mission
+(`offboard.mission_figures`: the step's overshoot, the swing left by an excitation).
 
 Metrics are `slung_load_model.compute_metrics` over the recorded trajectory (its docstring
 says which window each figure uses: RMS and CE over window_start_s..window_end_s, settle from
@@ -89,6 +90,7 @@ class RunSummary:
     loop: LoopStats
     load_source: str = "message"
     vehicle: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    mission: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -109,6 +111,7 @@ class RunSummary:
                 loop=_section(LoopStats, data, "loop"),
                 load_source=str(data.get("load_source", "message")),
                 vehicle=dict(data.get("vehicle") or {}),
+                mission=dict(data.get("mission") or {}),
             )
         except KeyError as exc:
             raise ValueError(f"summary lacks {exc}") from None

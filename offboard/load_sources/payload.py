@@ -21,7 +21,10 @@ vehicle to the load, model frame x North, y West, z up) and its rate, and the pl
    older than `MAX_HORIZON_S` is not used (the load counts as lost: the loop holds).
 3. **Slack line.** ArduPilot's line is a spring that pulls only over the last 10 cm of its
    length: a payload closer than cable length - `SLACK_MARGIN_M` hangs on a slack line (or
-   rests on the ground), the pendulum model does not hold, and the load counts as lost.
+   rests on the ground) and the pendulum model does not hold. A brief slack (the elastic
+   line bouncing at the end of a hard pull, up to `SLACK_TOLERATED_S`) keeps the measured
+   direction and rate, carried forward linearly instead of by the pendulum; a longer one (the
+   payload on the ground, a line gone slack for good) and the load counts as lost.
 
 Pure: records in, estimates out; the caller (the offboard process) feeds it what the vehicle
 client receives.
@@ -47,6 +50,7 @@ SHARED_CLOCK_WINDOW_S = (-0.05, 0.5)  # payload stamp this close behind the vehi
 MAX_HORIZON_S = 0.4  # a payload sample older than this (after prediction) is not used
 PREDICT_STEP_S = 0.01
 SLACK_MARGIN_M = 0.10  # ArduPilot's tension ramps from 0 to full over the last 10 cm
+SLACK_TOLERATED_S = 0.5  # a slack line for longer than this: the load counts as lost
 TRACK_LENGTH = 200  # vehicle samples kept (4 s at 50 Hz)
 OFFSET_WINDOW = 50  # payload samples over which the smallest clock offset is taken
 ACCEL_BASELINE_S = 0.1  # the pivot acceleration: velocity difference over this long
@@ -62,6 +66,7 @@ class CableEstimate:
     q_dot_1_s: FloatArray
     distance_m: float  # measured at the sample (not predicted)
     slack: bool
+    slack_for_s: float  # how long the line has been slack at the sample (0: taut)
     horizon_s: float  # how far the prediction carried the newest sample
     valid: bool  # usable by a controller: a recent sample on a taut line
 
@@ -88,6 +93,7 @@ class PayloadStats:
     payload_samples: int
     vehicle_samples: int
     slack_samples: int
+    slack_episodes: int
     unusable_samples: int  # not aligned (no vehicle track around the sample's time)
     clock: str  # "shared", "mapped (offset X s)" or "unknown"
     line_length_mean_m: float | None
@@ -100,7 +106,8 @@ class PayloadStats:
         return (
             f"payload load source: {self.payload_samples} payload samples, "
             f"{self.vehicle_samples} vehicle samples, clock {self.clock}, measured line "
-            f"{length}, {self.slack_samples} slack samples, {self.unusable_samples} not "
+            f"{length}, {self.slack_samples} slack samples in {self.slack_episodes} episodes, "
+            f"{self.unusable_samples} not "
             f"aligned, prediction horizon max {self.horizon_max_s * 1e3:.0f} ms, "
             f"{self.fills_invalid} of {self.fills} bundles without a usable load"
         )
@@ -248,7 +255,8 @@ class PayloadLoadSource:
         self.track = VehicleTrack()
         self.clock = ClockAlignment()
         self._vehicle_receipt: tuple[float, float] | None = None  # (vehicle t, wall t)
-        self.newest: tuple[_Sample, float, bool] | None = None  # (payload sample, distance, slack)
+        # (payload sample, distance, seconds slack at it or -1 when taut)
+        self.newest: tuple[_Sample, float, float] | None = None
         self._payload_samples = 0
         self._vehicle_samples = 0
         self._slack_samples = 0
@@ -258,6 +266,8 @@ class PayloadLoadSource:
         self._fills = 0
         self._fills_invalid = 0
         self._slack_said: bool | None = None
+        self._slack_since_s: float | None = None  # vehicle time the line went slack
+        self._slack_episodes = 0
         self.latest: CableEstimate | None = None
 
     # -- input -------------------------------------------------------------------------------
@@ -299,10 +309,15 @@ class PayloadLoadSource:
         slack = distance < self.cable_length_m - SLACK_MARGIN_M
         if slack:
             self._slack_samples += 1
+            if self._slack_since_s is None:
+                self._slack_since_s = sample.t_s
+                self._slack_episodes += 1
         else:
             self._lengths.append(distance)
+            self._slack_since_s = None
         if self.newest is None or sample.t_s > self.newest[0].t_s:
-            self.newest = (sample, distance, slack)
+            slack_for = 0.0 if self._slack_since_s is None else sample.t_s - self._slack_since_s
+            self.newest = (sample, distance, slack_for if slack else -1.0)
         self._announce_slack(slack, sample.t_s, distance)
 
     def _announce_slack(self, slack: bool, t_s: float, distance_m: float) -> None:
@@ -310,7 +325,7 @@ class PayloadLoadSource:
             if slack:
                 self.say(
                     f"payload: slack line at t_boot={t_s:.2f} s (payload {distance_m:.2f} m from "
-                    f"the vehicle, cable {self.cable_length_m:g} m): load counts as lost"
+                    f"the vehicle, cable {self.cable_length_m:g} m)"
                 )
             elif self._slack_said is not None:
                 self.say(f"payload: line taut again at t_boot={t_s:.2f} s ({distance_m:.2f} m)")
@@ -321,7 +336,8 @@ class PayloadLoadSource:
         """The cable at vehicle time `t_s` from the newest payload sample (None before one)."""
         if self.newest is None:
             return None
-        sample, distance, slack = self.newest
+        sample, distance, slack_for = self.newest
+        slack = slack_for >= 0.0
         vehicle = self.track.at(sample.t_s)
         if vehicle is None:
             return None
@@ -332,17 +348,23 @@ class PayloadLoadSource:
         q_dot = (np.array(v_rel) - float(np.array(v_rel) @ q) * q) / max(distance, 1e-9)
         horizon = t_s - sample.t_s
         a_pivot = np.array(ned_to_model3(*self.track.acceleration_ned()))
-        if not slack and 0.0 < horizon <= MAX_HORIZON_S:
-            q, q_dot = predict_cable(
-                q,
-                q_dot,
-                a_pivot,
-                horizon,
-                gravity_m_s2=self.gravity_m_s2,
-                cable_m=self.cable_length_m,
-            )
-        valid = not slack and -MAX_HORIZON_S <= horizon <= MAX_HORIZON_S
-        return CableEstimate(t_s, q, q_dot, distance, slack, horizon, valid)
+        if 0.0 < horizon <= MAX_HORIZON_S:
+            if slack:  # no pendulum on a slack line: the direction carried on linearly
+                q = q + q_dot * horizon
+                q = q / float(np.linalg.norm(q))
+                q_dot = q_dot - float(q_dot @ q) * q
+            else:
+                q, q_dot = predict_cable(
+                    q,
+                    q_dot,
+                    a_pivot,
+                    horizon,
+                    gravity_m_s2=self.gravity_m_s2,
+                    cable_m=self.cable_length_m,
+                )
+        slack_for_s = max(slack_for, 0.0)
+        valid = -MAX_HORIZON_S <= horizon <= MAX_HORIZON_S and slack_for_s <= SLACK_TOLERATED_S
+        return CableEstimate(t_s, q, q_dot, distance, slack, slack_for_s, horizon, valid)
 
     def fill(self, est: StateEstimate) -> StateEstimate:
         """The bundle with the predicted load at its time (load lost when there is none)."""
@@ -381,6 +403,7 @@ class PayloadLoadSource:
             payload_samples=self._payload_samples,
             vehicle_samples=self._vehicle_samples,
             slack_samples=self._slack_samples,
+            slack_episodes=self._slack_episodes,
             unusable_samples=self._unusable,
             clock=self.clock.describe(),
             line_length_mean_m=float(np.mean(self._lengths)) if self._lengths else None,

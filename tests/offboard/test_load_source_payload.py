@@ -19,6 +19,7 @@ from offboard.load_sources import LoadSourceKind, check_load_source
 from offboard.load_sources.geodesy import EARTH_RADIUS_M
 from offboard.load_sources.payload import (
     MAX_HORIZON_S,
+    SLACK_TOLERATED_S,
     PayloadLoadSource,
     pendulum_rates,
     predict_cable,
@@ -177,28 +178,35 @@ def test_prediction_conserves_the_pendulum_energy() -> None:
     assert a[0] == pytest.approx(-2.0 / CABLE_M)
 
 
-def test_slack_line_is_no_load_measurement() -> None:
-    """The payload 1.0 m below the vehicle on a 1.5 m line (resting on the ground, or the line
-    gone slack): the load counts as lost; taut again at 1.5 m, it is back."""
+def test_slack_line_detected_brief_slack_tolerated_long_slack_is_no_load() -> None:
+    """The payload 1.0 m below the vehicle on a 1.5 m line: slack. For up to 0.5 s (the
+    elastic line bouncing) the measured direction is kept; slack for longer (resting on the
+    ground) the load counts as lost; taut again at 1.5 m, it is back."""
     said: list[str] = []
     src = PayloadLoadSource(PAYLOAD_SYSID, cable_length_m=CABLE_M, gravity_m_s2=G, say=said.append)
-    for k in range(20):
+    t = 0.0
+    for k in range(60):
         t = k * 0.02
         src.on_position(record(1, t, np.array([0.0, 0.0, -1.2]), np.zeros(3)), t)
-    src.on_position(record(PAYLOAD_SYSID, 0.3, np.array([0.0, 0.0, -0.2]), np.zeros(3)), 0.3)
-    slack = src.fill(bundle(0.38))
-    assert not slack.load_valid
-    assert src.latest is not None and src.latest.slack
-    assert src.latest.distance_m == pytest.approx(1.0, abs=1e-6)
-    for k in range(20, 40):
+        if k % 5 == 0 and k >= 15:  # 10 Hz payload samples from t = 0.3 s, 1.0 m below
+            src.on_position(record(PAYLOAD_SYSID, t, np.array([0.0, 0.0, -0.2]), np.zeros(3)), t)
+        if k == 30:  # slack for 0.3 s: tolerated
+            brief = src.fill(bundle(t + 0.01))
+            assert brief.load_valid and brief.x[4] == pytest.approx(0.0, abs=1e-6)
+            assert src.latest is not None and src.latest.slack
+            assert src.latest.distance_m == pytest.approx(1.0, abs=1e-6)
+    lost = src.fill(bundle(t + 0.01))  # slack for 0.85 s
+    assert not lost.load_valid
+    assert src.latest is not None and src.latest.slack_for_s > SLACK_TOLERATED_S
+    for k in range(60, 80):
         t = k * 0.02
         src.on_position(record(1, t, np.array([0.0, 0.0, -1.8]), np.zeros(3)), t)
-    src.on_position(record(PAYLOAD_SYSID, 0.7, np.array([0.0, 0.0, -0.3]), np.zeros(3)), 0.7)
-    taut = src.fill(bundle(0.78))
+    src.on_position(record(PAYLOAD_SYSID, t, np.array([0.0, 0.0, -0.3]), np.zeros(3)), t)
+    taut = src.fill(bundle(t + 0.02))
     assert taut.load_valid
     assert taut.x[4] == pytest.approx(0.0, abs=1e-6)
     stats = src.stats()
-    assert stats.slack_samples == 1
+    assert stats.slack_samples == 9 and stats.slack_episodes == 1
     assert stats.line_length_mean_m == pytest.approx(1.5, abs=1e-6)
     assert any("slack line" in s for s in said) and any("taut again" in s for s in said)
 
