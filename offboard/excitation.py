@@ -1,8 +1,10 @@
 """A scripted excitation before the controller takes over (the `swing` mission).
 
-`PitchDoublets`: pitch +A for half a pendulum period, -A for the other half, `cycles` times,
-at the thrust that holds the height at that tilt: in resonance with the load's swing, it
-leaves the payload swinging (>= 30 deg for the defaults on the Table I vehicle). Then
+`PitchDoublets`: per pendulum period, pitch +A for a quarter, -A for a half, +A for the last
+quarter, `cycles` times, at the thrust that holds the height at that tilt: in resonance with
+the load's swing it leaves the payload swinging (>= 30 deg for the defaults on the Table I
+vehicle), and the vehicle ends where it started and at rest (the pattern's net velocity and
+displacement are zero), so the controller takes over a swing, not a position error. Then
 `ExcitedController` hands over to the controller: from `takeover_s` on (mission time) every
 step is the controller's own.
 
@@ -54,7 +56,7 @@ class PitchDoublets:
         if not 0.0 <= t_s < self.duration_s:
             return 0.0
         phase = (t_s % self.period_s) / self.period_s
-        return self.amplitude_rad if phase < 0.5 else -self.amplitude_rad
+        return -self.amplitude_rad if 0.25 <= phase < 0.75 else self.amplitude_rad
 
     def command_at(self, t_s: float, hover_thrust_n: float) -> Command:
         theta = self.theta_at(t_s)

@@ -1,0 +1,109 @@
+"""Whole missions with real processes (`tools/mission.py`): the plant in its ArduCopter flavour
+(TCP server, streams only on request, the EKF wait, GUIDED take-off, terrain requests, the
+payload as its own MAVLink system 2 with a line that is slack until lift-off) and in its PX4
+flavour, the offboard process flying them, real MAVLink bytes over loopback.
+
+Figures (swing settling times, latency) are printed by the tool, not asserted; the asserts
+are about what happened: the streams were asked for and came, the pre-arm wait was waited
+out, the payload was heard as its own system and turned into a load angle, the slack line
+before lift-off was seen, terrain was answered, the hover throttle was measured, the vehicle
+was handed back or landed.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from processes import REPO
+
+from mavlink_bridge.exit_codes import ExitCode
+
+pytestmark = pytest.mark.slow
+MISSION_TIMEOUT_S = 600.0
+EKF_WAIT_S = 6.0  # simulated seconds: long enough to be waited for, short for a test
+
+
+def mission(tmp_path: Path, *args: str) -> tuple[int, str, dict[str, object] | None]:
+    summary = tmp_path / "summary.json"
+    proc = subprocess.run(
+        [sys.executable, "tools/mission.py", "--out", str(tmp_path), "--summary", str(summary),
+         "--plant-ekf-wait", str(EKF_WAIT_S), *args],
+        cwd=REPO, capture_output=True, text=True, timeout=MISSION_TIMEOUT_S,
+    )  # fmt: skip
+    data = json.loads(summary.read_text()) if summary.exists() else None
+    return proc.returncode, proc.stdout + proc.stderr, data
+
+
+def test_ardupilot_step_with_the_payload_as_its_own_system_then_land(tmp_path: Path) -> None:
+    rc, out, s = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "step",
+                         "--controller", "nmpc", "--land")  # fmt: skip
+    assert rc == ExitCode.OK, out
+    assert s is not None
+    assert s["load_source"] == "payload"
+    vehicle = s["vehicle"]
+    assert isinstance(vehicle, dict)
+    # the streams were asked for (ArduCopter sends nothing unasked) and came
+    streams = {r["message"]: r for r in vehicle["streams"]}
+    assert streams["ATTITUDE"]["got_hz"] > 0 and streams["LOCAL_POSITION_NED"]["got_hz"] > 0
+    assert streams["GLOBAL_POSITION_INT"]["got_hz"] > 0
+    assert "streams (measured): ATTITUDE" in out
+    # the pre-arm (EKF) wait, said in plain words, then the GUIDED take-off
+    assert "waiting for the vehicle to be ready to arm" in out, out
+    assert "its EKF has no position yet" in out
+    assert vehicle["took_off"] is True
+    # the payload as its own system: heard, aligned, the slack line before lift-off seen
+    payload = vehicle["payload"]
+    assert payload["system_id"] == 2 and payload["payload_samples"] > 50
+    assert payload["clock"] == "shared"
+    assert payload["slack_episodes"] >= 1 and "payload: slack line" in out
+    assert "line taut again" in out
+    # the measured line matches the cable within ArduPilot's 10 cm tension ramp
+    assert abs(payload["line_length_mean_m"] - 1.5) < 0.1
+    # terrain requests answered; the hover throttle measured, not read
+    assert vehicle["terrain"]["requests"] >= 1 and vehicle["terrain"]["blocks_sent"] >= 1
+    assert vehicle["hover"]["source"] == "measured"
+    assert "measured in flight" in out
+    # flown: the step was reached and the swing is gone at the end
+    metrics = s["metrics"]
+    assert isinstance(metrics, dict)
+    assert metrics["final_abs_x_m"] < 0.2
+    assert metrics["final_abs_phi_deg"] < 5.0
+    assert "landed and disarmed" in out
+    assert "figures:" in out and "swing under 5 deg for good" in out
+
+
+def test_ardupilot_autopilot_baseline_flies_the_step_by_position_targets(tmp_path: Path) -> None:
+    rc, out, s = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "step",
+                         "--controller", "autopilot")  # fmt: skip
+    assert rc == ExitCode.OK, out
+    assert s is not None and s["controller"] == "autopilot"
+    assert s["solver"]["calls"] == 0  # type: ignore[index]
+    assert "position baseline: the autopilot's position controller (GUIDED)" in out
+    assert s["metrics"]["final_abs_x_m"] < 0.2  # type: ignore[index]
+    assert "handed back: GUIDED" in out
+
+
+def test_px4_step_mission_with_the_load_message(tmp_path: Path) -> None:
+    rc, out, s = mission(tmp_path, "--autopilot", "px4", "--scenario", "step",
+                         "--controller", "nmpc")  # fmt: skip
+    assert rc == ExitCode.OK, out
+    assert s is not None and s["load_source"] == "message"
+    assert s["vehicle"]["took_off"] is True  # type: ignore[index]
+    assert s["metrics"]["final_abs_x_m"] < 0.2  # type: ignore[index]
+    assert "handed back: AUTO.LOITER" in out
+
+
+def test_3d_scenarios_and_bad_input_are_refused_before_anything_starts(tmp_path: Path) -> None:
+    rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "figure8",
+                         "--controller", "nmpc")  # fmt: skip
+    assert rc == ExitCode.CONFIG and "3-D" in out
+    rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "step",
+                         "--controller", "nmpc", "--connect", "tcp:127.0.0.1:99999")  # fmt: skip
+    assert rc == ExitCode.LINK and "99999" in out
+    rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "nope",
+                         "--controller", "nmpc")  # fmt: skip
+    assert rc == ExitCode.USAGE
