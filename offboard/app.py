@@ -60,7 +60,7 @@ from .load_sources import LoadSourceKind, check_load_source
 from .load_sources.payload import PayloadLoadSource
 from .loop import ControlLoop, LoopConfig, LoopResult, StopReason
 from .mission import Mission
-from .mission_figures import step_overshoot_m, swing_before_takeover_deg
+from .mission_figures import SwingAtTakeover, step_overshoot_m, swing_before_takeover_deg
 from .position_baseline import PositionBaselineLoop
 from .summary import RunSummary, build_summary, format_summary
 
@@ -265,6 +265,9 @@ class _Flight:
         self.result: LoopResult | None = None
         self.engaged = False
         self.payload: PayloadLoadSource | None = None
+        self.swing: SwingAtTakeover | None = (
+            controller.swing if isinstance(controller, ExcitedController) else None
+        )
         self.vehicle_facts: dict[str, Any] = {"autopilot": opts.autopilot.value}
 
     def run(self) -> int:
@@ -425,6 +428,8 @@ class _Flight:
             duration_s=self._duration_s(), excitation=self.opts.excitation,
             takeover_s=self.opts.takeover_s, say=self.say,
         )  # fmt: skip
+        if self.opts.excitation is not None:
+            self.swing = loop.swing
         loop.engage()
         self.engaged = True
         duration = self._duration_s()
@@ -516,7 +521,7 @@ class _Flight:
         opts, log = self.opts, self.log
         self._report_link()
         self._report_vehicle()
-        summary = _summary(opts, self.mission, self.result, self.vehicle_facts)
+        summary = _summary(opts, self.mission, self.result, self.vehicle_facts, self.swing)
         if summary is not None:
             if log is not None:
                 _log_summary(log, summary)
@@ -586,7 +591,11 @@ class _Flight:
 
 
 def _summary(
-    opts: Options, mission: Mission, result: LoopResult | None, vehicle: dict[str, Any]
+    opts: Options,
+    mission: Mission,
+    result: LoopResult | None,
+    vehicle: dict[str, Any],
+    swing: SwingAtTakeover | None = None,
 ) -> RunSummary | None:
     if result is None:
         return None
@@ -610,8 +619,12 @@ def _summary(
     }
     if opts.excitation is not None:
         figures["takeover_s"] = opts.takeover_s
-        figures["swing_at_takeover_deg"] = swing_before_takeover_deg(
-            trajectory[:, 0], trajectory[:, 5], opts.takeover_s, opts.excitation.period_s
+        figures["swing_at_takeover_deg"] = (
+            swing.deg
+            if swing is not None
+            else swing_before_takeover_deg(
+                trajectory[:, 0], trajectory[:, 5], opts.takeover_s, opts.excitation.period_s
+            )
         )
     return dataclasses.replace(
         summary, load_source=opts.load_source.value, vehicle=vehicle, mission=figures

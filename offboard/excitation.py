@@ -26,6 +26,7 @@ from .controller_api import (
     SolveStatus,
     direct_diagnostics,
 )
+from .mission_figures import SwingAtTakeover
 
 DEFAULT_AMPLITUDE_DEG = 6.0
 DEFAULT_CYCLES = 2
@@ -43,9 +44,12 @@ class PitchDoublets:
         amplitude_deg: float = DEFAULT_AMPLITUDE_DEG,
         cycles: int = DEFAULT_CYCLES,
     ) -> PitchDoublets:
-        """Doublets at the fixed-pivot pendulum period of the cable, 2 pi sqrt(l / g)."""
+        """Doublets at the swing period of the vehicle and load flying free (attitude held,
+        not position): 2 pi sqrt(l M / ((M + m) g)), shorter than the fixed pivot's (ArduCopter
+        SITL measured 2.275 s free against 2.457 s fixed for its 1.5 m line)."""
         p = params.physics
-        period = 2.0 * math.pi * math.sqrt(p.cable_length_m / p.gravity_m_s2)
+        ratio = p.vehicle_mass_kg / (p.vehicle_mass_kg + p.load_mass_kg)
+        period = 2.0 * math.pi * math.sqrt(p.cable_length_m * ratio / p.gravity_m_s2)
         return PitchDoublets(math.radians(amplitude_deg), period, cycles)
 
     @property
@@ -74,10 +78,12 @@ class ExcitedController:
         self.hover_thrust_n = params.physics.hover_thrust_n
         self.takeover_s = takeover_s
         self.name = inner.name
+        self.swing = SwingAtTakeover(takeover_s, excitation.period_s)
 
     def step(
         self, t_s: float, x: FloatArray, ref: Reference, theta_rad: float | None = None
     ) -> ControlOutput:
+        self.swing.observe(t_s, float(x[4]))
         if t_s < self.takeover_s:
             cmd = self.excitation.command_at(t_s, self.hover_thrust_n)
             return ControlOutput(cmd, direct_diagnostics(SolveStatus.OK, 0, "excitation"))

@@ -2,8 +2,9 @@
 
 - `step_overshoot_m`: how far the vehicle went past the final reference, in the direction of
   the step (0 if it never did); the metrics' max |x error| is the step itself.
-- `swing_before_takeover_deg`: the largest swing over the last pendulum period before the
-  controller took over (the `swing` mission's excitation must leave >= 30 deg).
+- `swing_before_takeover_deg`: the largest swing over the last half pendulum period before
+  the controller took over (its amplitude then; the `swing` mission's excitation must leave
+  >= 30 deg).
 
 Pure functions of the recorded trajectory (t, x, phi, x_ref).
 """
@@ -33,7 +34,27 @@ def swing_before_takeover_deg(
     t_s: ArrayLike, phi_rad: ArrayLike, takeover_s: float, period_s: float
 ) -> float | None:
     t, phi = np.asarray(t_s, dtype=float), np.asarray(phi_rad, dtype=float)
-    sel = (t >= takeover_s - period_s) & (t <= takeover_s)
+    sel = (t >= takeover_s - 0.5 * period_s) & (t <= takeover_s)
     if not np.any(sel):
         return None
     return float(np.degrees(np.max(np.abs(phi[sel]))))
+
+
+class SwingAtTakeover:
+    """`swing_before_takeover_deg` live, from the states the excitation sees (the flight
+    record keeps only the metric window, which starts at the takeover)."""
+
+    def __init__(self, takeover_s: float, period_s: float) -> None:
+        self.takeover_s = takeover_s
+        self.period_s = period_s
+        self.max_abs_phi_rad: float | None = None
+
+    def observe(self, t_s: float, phi_rad: float) -> None:
+        if self.takeover_s - 0.5 * self.period_s <= t_s <= self.takeover_s and math.isfinite(
+            phi_rad
+        ):
+            self.max_abs_phi_rad = max(self.max_abs_phi_rad or 0.0, abs(phi_rad))
+
+    @property
+    def deg(self) -> float | None:
+        return None if self.max_abs_phi_rad is None else math.degrees(self.max_abs_phi_rad)

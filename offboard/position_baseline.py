@@ -29,6 +29,7 @@ from .excitation import PitchDoublets
 from .flight_record import FlightRecord
 from .loop import LoopResult, StopReason
 from .mission import Mission, shift_to_mission_frame
+from .mission_figures import SwingAtTakeover
 from .timing import LoopTimer
 
 TELEMETRY_LOST_AFTER_S = 5.0
@@ -67,6 +68,8 @@ class PositionBaselineLoop:
         self._offset_xz_m = (0.0, 0.0)
         self._position_phase = False
         self._next_progress_t_s = 0.0
+        period = excitation.period_s if excitation is not None else 1.0
+        self.swing = SwingAtTakeover(self.takeover_s, period)
 
     @property
     def _position_mode(self) -> FlightMode:
@@ -155,6 +158,7 @@ class PositionBaselineLoop:
         t = (est.t_boot_us - self._t0_us) / 1e6
         self.t_s = t
         x = shift_to_mission_frame(est.x, self._offset_xz_m)
+        self.swing.observe(t, float(x[4]))
         if not self._position_phase and t >= self.takeover_s:
             self._start_position_phase()
         x_ref, z_ref = self.mission.reference_xz_m(t)
