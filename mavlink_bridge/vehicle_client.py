@@ -504,6 +504,11 @@ class VehicleClient:
 
     # -- vehicle state -----------------------------------------------------------------------
     @property
+    def vehicle_system(self) -> int:
+        """The vehicle's MAVLink system id."""
+        return self.target_system
+
+    @property
     def armed(self) -> bool:
         return self.heartbeat is not None and self.heartbeat.armed
 

@@ -59,6 +59,26 @@ class StreamRate:
         }
 
 
+def offboard_streams(rate_hz: float, *, ardupilot: bool, payload: bool) -> dict[str, float]:
+    """The messages (name -> Hz) the offboard asks for: ArduCopter streams only on request;
+    a payload source needs the vehicle's global position at the loop rate (PX4 streams the
+    rest by itself). Empty: nothing to ask."""
+    wanted: dict[str, float] = {}
+    if ardupilot:
+        wanted = {
+            "ATTITUDE": rate_hz,
+            "LOCAL_POSITION_NED": rate_hz,
+            "GLOBAL_POSITION_INT": 5.0,
+            "EXTENDED_SYS_STATE": 2.0,
+            "SYS_STATUS": 1.0,
+            "ATTITUDE_TARGET": 10.0,
+            "HOME_POSITION": 0.5,
+        }
+    if payload:
+        wanted["GLOBAL_POSITION_INT"] = rate_hz
+    return wanted
+
+
 def request_streams(
     client: VehicleClient,
     wanted_hz: Mapping[str, float],
@@ -144,7 +164,7 @@ def arm_when_ready(client: VehicleClient, timeout_s: float) -> float:
 
     EngagementError (with the vehicle's reasons) if it still refuses after `timeout_s`."""
     start = client.wall_s()
-    next_report = start + REPORT_EVERY_S
+    next_report = start  # the first refusal is said at once, then every REPORT_EVERY_S
     while True:
         ack = client.command(codec.CMD_ARM_DISARM, (1.0,), retries=3)
         now = client.wall_s()

@@ -44,6 +44,7 @@ from mavlink_bridge.vehicle_client import (
     VehicleClient,
     VehicleSetup,
 )
+from mavlink_bridge.vehicle_readiness import offboard_streams, request_streams
 from slung_load_model import ConfigError, Params, load_params, state
 from slung_load_model.params import DEFAULT_PARAMS_FILE
 
@@ -367,22 +368,16 @@ class _Flight:
 
     def _request_streams(self, client: VehicleClient) -> None:
         """ArduPilot streams only on request; a payload source needs the vehicle's global
-        position at the loop rate (PX4 streams the rest by itself)."""
+        position at the loop rate (`vehicle_readiness.offboard_streams`)."""
         opts = self.opts
-        rate = opts.rate_hz
-        wanted: dict[str, float] = {}
-        if opts.autopilot is Flavour.ARDUPILOT:
-            wanted = {"ATTITUDE": rate, "LOCAL_POSITION_NED": rate, "GLOBAL_POSITION_INT": 5.0,
-                      "EXTENDED_SYS_STATE": 2.0, "SYS_STATUS": 1.0, "ATTITUDE_TARGET": 10.0,
-                      "HOME_POSITION": 0.5}  # fmt: skip
-        if opts.load_source is LoadSourceKind.PAYLOAD:
-            wanted["GLOBAL_POSITION_INT"] = rate
-        if not wanted:
-            return
-        from mavlink_bridge.vehicle_readiness import request_streams
-
-        rates = request_streams(client, wanted, payload_system=opts.payload_sysid)
-        self.vehicle_facts["streams"] = [r.to_dict() for r in rates]
+        wanted = offboard_streams(
+            opts.rate_hz,
+            ardupilot=opts.autopilot is Flavour.ARDUPILOT,
+            payload=opts.load_source is LoadSourceKind.PAYLOAD,
+        )
+        if wanted:
+            rates = request_streams(client, wanted, payload_system=opts.payload_sysid)
+            self.vehicle_facts["streams"] = [r.to_dict() for r in rates]
 
     def _attach_load_source(self, client: VehicleClient) -> None:
         opts = self.opts
@@ -395,7 +390,7 @@ class _Flight:
             opts.payload_sysid,
             cable_length_m=physics.cable_length_m,
             gravity_m_s2=physics.gravity_m_s2,
-            vehicle_system=client.target_system,
+            vehicle_system=client.vehicle_system,
             say=self.say,
         )
         client.position_listeners.append(self.payload.on_position)

@@ -1002,7 +1002,8 @@ def test_the_full_wording_of_each_refusal() -> None:
     assert str(bit3.value) == (
         "ArduPilot GUID_OPTIONS = 1 lacks bit 3 (value 8), so ArduCopter would read the thrust "
         "of each setpoint as a climb rate: refusing to fly. Set GUID_OPTIONS to 9 (e.g. "
-        "`param set GUID_OPTIONS 9` in MAVProxy) and retry"
+        "`param set GUID_OPTIONS 9` in MAVProxy), or pass --set-guid-options to let this "
+        "process set it, and retry"
     )
     c.scale = None
     with pytest.raises(EngagementError) as no_scale:

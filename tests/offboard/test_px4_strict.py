@@ -122,13 +122,19 @@ def test_takeoff_from_the_ground_fly_and_land(capsys: pytest.CaptureFixture[str]
     )  # streamed through take-off and control
 
 
-def test_ardupilot_on_the_ground_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+def test_ardupilot_on_the_ground_asks_for_guided_and_sends_no_attitude_target_in_it(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """ArduCopter takes off in GUIDED (docs/offboard.md, "ArduCopter as it is"): GUIDED is the
+    first mode asked for, and no SET_ATTITUDE_TARGET goes out while in it (ArduCopter would
+    take it and leave its position hold). This fake cannot take off: the flight stops there."""
     fake = FakeAutopilot(free_udp_port(), ardupilot=True, on_ground=True)
     fake.params["GUID_OPTIONS"] = 8.0
     rc = fly(fake, "--autopilot", "ardupilot")
-    assert rc == ExitCode.ENGAGE
-    assert "taking off with ArduPilot is not supported yet" in capsys.readouterr().out
-    assert not fake.command_log and not fake.setpoints  # nothing was flown
+    out = capsys.readouterr().out
+    assert rc == ExitCode.ENGAGE, out
+    assert fake.mode_commands()[0][0] == 4  # GUIDED
+    assert not fake.setpoints  # nothing was flown by attitude
 
 
 def test_takeoff_height_below_cable_length_is_a_config_error(

@@ -24,7 +24,7 @@ from mavlink_bridge.exit_codes import ExitCode
 
 pytestmark = pytest.mark.slow
 MISSION_TIMEOUT_S = 600.0
-EKF_WAIT_S = 6.0  # simulated seconds: long enough to be waited for, short for a test
+EKF_WAIT_S = 12.0  # simulated seconds: long enough to be waited for, short for a test
 
 
 def mission(tmp_path: Path, *args: str) -> tuple[int, str, dict[str, object] | None]:
