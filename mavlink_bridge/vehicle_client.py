@@ -45,6 +45,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from slung_load_model.frames import planar_tilt_to_quaternion, quaternion_to_attitude3
+
 from . import codec
 from .ardupilot_wire import (
     AppliedThrottle,
@@ -229,6 +231,7 @@ class VehicleClient:
         self.offboard_requested = False
         self.engagement: Engagement | None = None
         self._hold_thrust_n: float | None = None
+        self.hold_yaw_ned_rad = 0.0  # heading of planar setpoints and the hold (3-D: held yaw)
         self._hold_stamp_ms: int | None = None  # frozen keep-alive stamp (lockstep switch)
         self._keepalive_on = False
         self._last_setpoint_s = -math.inf
@@ -256,7 +259,6 @@ class VehicleClient:
         self.terrain_blocks_sent = 0
         self._terrain_warned = False
         self.rx_times: dict[tuple[int, str], deque[float]] = {}
-        self.hold_yaw_ned_rad = 0.0  # the heading every setpoint holds (NED yaw)
         self.angle_boost_compensation = False  # ArduPilot boosts thrust by 1/cos(tilt) itself
 
     # -- receiving ---------------------------------------------------------------------------
@@ -728,21 +730,38 @@ class VehicleClient:
 
     # -- setpoints ---------------------------------------------------------------------------
     def send_setpoint(self, theta_rad: float, thrust_n: float, stamp_ms: int) -> bool:
-        """Send one attitude + thrust setpoint; True if the thrust had to be clamped."""
+        """Send one attitude + thrust setpoint; True if the thrust had to be clamped.
+
+        Planar: at the hold heading `hold_yaw_ned_rad` (0, North, unless the vehicle pointed
+        elsewhere at the switch, or a 3-D flight set it), with theta still tilting the thrust
+        toward North (`frames.planar_tilt_to_quaternion`): the planar model's x is North."""
+        yaw = self.hold_yaw_ned_rad
+        if yaw == 0.0 or theta_rad == 0.0:
+            return self.send_setpoint3(0.0, theta_rad, yaw, thrust_n, stamp_ms)
+        roll, theta_h, _ = quaternion_to_attitude3(planar_tilt_to_quaternion(theta_rad, yaw))
+        return self.send_setpoint3(roll, theta_h, yaw, thrust_n, stamp_ms)
+
+    def send_setpoint3(
+        self, roll_rad: float, theta_rad: float, yaw_ned_rad: float, thrust_n: float,
+        stamp_ms: int,
+    ) -> bool:  # fmt: skip
+        """Send one 3-D attitude (roll, model pitch, NED yaw) + thrust setpoint; True if the
+        thrust had to be clamped."""
         if self.scale is None:
             raise EngagementError("prepare() must run before setpoints are sent (no thrust scale)")
         if self.angle_boost_compensation:
             # ArduPilot divides the thrust by cos(tilt) itself (angle boost): send the
             # thrust whose boosted value is thrust_n
-            thrust_n *= max(math.cos(theta_rad), 0.5)
-        msg, clamped = codec.encode_attitude_target(
+            thrust_n *= max(math.cos(roll_rad) * math.cos(theta_rad), 0.5)
+        msg, clamped = codec.encode_attitude_target3(
+            roll_rad,
             theta_rad,
+            yaw_ned_rad,
             thrust_n,
             self.scale,
             stamp_ms,
             target_system=self.target_system,
             target_component=self.target_component,
-            yaw_ned_rad=self.hold_yaw_ned_rad,
         )
         self.link.send(msg)
         now = self._now()

@@ -48,13 +48,16 @@ class Stream(StrEnum):
     """Telemetry the vehicle sends, periodically or on request.
 
     The first four make the state bundle, sent in this order with one stamp; LOAD_ANGLE is
-    always last (the load-angle sensor: phi, phi rate, cable tension).
+    always last (the load-angle sensor: phi, phi rate, cable tension). A 3-D vehicle sends
+    LOAD_DIRECTION (the cable direction in NED, its rate, the tension) just before it
+    (`BUNDLE3`).
     """
 
     EULER_ANGLES = "euler_angles"
     QUATERNION = "quaternion"
     LOCAL_NED = "local_ned"
     LOAD_ANGLE = "load_angle"
+    LOAD_DIRECTION = "load_direction"  # the 3-D load (DEBUG_FLOAT_ARRAY "LOAD3")
     LIVENESS = "liveness"  # the 1 Hz vehicle beacon: type, mode, armed, state
     GLOBAL_FIX = "global_fix"
     HOME = "home"
@@ -62,7 +65,7 @@ class Stream(StrEnum):
     EXTENDED_STATE = "extended_state"  # landed state
     EVENT_SEQUENCE = "event_sequence"  # PX4: the newest event's sequence number, every 3 s
     VERSION = "version"  # capabilities and firmware version; on request only
-    ATTITUDE_TARGET = "attitude_target"  # ArduCopter: the attitude target and throttle applied
+    ATTITUDE_DEMAND = "attitude_demand"  # ArduCopter: its attitude target, the throttle applied
     TERRAIN = "terrain"  # ArduCopter: terrain report, and a request for missing terrain data
 
 
@@ -73,7 +76,7 @@ class StreamGroup(StrEnum):
 
     RAW_SENSORS = "raw_sensors"
     EXTENDED_STATUS = "extended_status"
-    RC_CHANNELS = "rc_channels"
+    RADIO = "radio"  # the RC channels
     RAW_CONTROLLER = "raw_controller"
     POSITION = "position"
     EXTRA1 = "extra1"
@@ -84,6 +87,13 @@ class StreamGroup(StrEnum):
 
 
 BUNDLE = (Stream.EULER_ANGLES, Stream.QUATERNION, Stream.LOCAL_NED, Stream.LOAD_ANGLE)
+BUNDLE3 = (
+    Stream.EULER_ANGLES,
+    Stream.QUATERNION,
+    Stream.LOCAL_NED,
+    Stream.LOAD_DIRECTION,
+    Stream.LOAD_ANGLE,
+)
 
 
 # -- requests ---------------------------------------------------------------------------------

@@ -44,10 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--controller",
         required=True,
-        choices=("nmpc", "mpc", "lqr", BASELINE_CONTROLLER),
-        help="the controller; 'autopilot' is the load-blind baseline: the autopilot's own "
-        "position controller flies the same reference (SET_POSITION_TARGET_LOCAL_NED; "
-        "ArduCopter GUIDED, PX4 OFFBOARD)",
+        choices=("nmpc", "mpc", "lqr", "nmpc3d", "mpc3d", "lqr3d", BASELINE_CONTROLLER),
+        help="planar (the paper's x-z plane: pitch and thrust) or 3-D (roll, pitch, thrust and "
+        "the scenario's heading; flies planar scenarios too, in the x-z plane). A 3-D "
+        "scenario needs a 3-D controller. 'autopilot' is the load-blind baseline: the "
+        "autopilot's own position controller flies the same (planar) reference "
+        "(SET_POSITION_TARGET_LOCAL_NED; ArduCopter GUIDED, PX4 OFFBOARD)",
     )
     p.add_argument("--autopilot", default="px4", choices=[a.value for a in Flavour])
     p.add_argument("--rate", type=positive_float, default=50.0, metavar="HZ", help="loop rate (50)")

@@ -46,9 +46,11 @@ from mavlink_bridge.vehicle_client import (
 )
 from mavlink_bridge.vehicle_readiness import offboard_streams, request_streams
 from slung_load_model import ConfigError, Params, load_params, state
+from slung_load_model.layout3d import cable_from_swing, exact_to_angles, state3
 from slung_load_model.params import DEFAULT_PARAMS_FILE
 
-from .controller_api import Controller, Reference
+from .controller_api import Controller, Controller3d, Reference, Reference3d
+from .controllers import CONTROLLER3D_NAMES  # importing compiles nothing (see the package)
 from .delay_compensation import CompensationMode
 from .diagnostics import DiagnosticsLog
 from .errors import ConfigurationError, OffboardError
@@ -60,10 +62,11 @@ from .link_guard import GuardConfig
 from .load_sources import LoadSourceKind, check_load_source
 from .load_sources.payload import PayloadLoadSource
 from .loop import ControlLoop, LoopConfig, LoopResult, StopReason
+from .loop3d import ControlLoop3d
 from .mission import Mission
 from .mission_figures import SwingAtTakeover, step_overshoot_m, swing_before_takeover_deg
 from .position_baseline import PositionBaselineLoop
-from .summary import RunSummary, build_summary, format_summary
+from .summary import RunSummary, build_summary, build_summary3, format_summary
 
 
 @dataclass(frozen=True)
@@ -136,12 +139,52 @@ def build_mission(opts: Options, params: Params) -> Mission:
     return Mission.from_scenario(opts.scenario or "hover", params)
 
 
-def make_named_controller(name: str, params: Params) -> Controller:
+def is_3d_controller(name: str) -> bool:
+    return name in CONTROLLER3D_NAMES
+
+
+def check_controller_fits(name: str, mission: Mission) -> None:
+    """A planar controller cannot fly a 3-D scenario: ConfigurationError naming the 3-D ones."""
+    if mission.is_3d and not is_3d_controller(name):
+        raise ConfigurationError(
+            f"scenario {mission.name!r} is 3-D: controller {name!r} flies the x-z plane only; "
+            f"choose a 3-D controller ({', '.join(CONTROLLER3D_NAMES)})"
+        )
+
+
+def check_planar_only_options(opts: Options) -> None:
+    """What this build flies with planar controllers only: the payload load source, the
+    excitation (ConfigurationError naming it)."""
+    if not is_3d_controller(opts.controller):
+        return
+    if opts.load_source is LoadSourceKind.PAYLOAD:
+        raise ConfigurationError(
+            f"--load-source payload feeds the planar controllers in this build, not "
+            f"{opts.controller}: use nmpc, mpc or lqr, or the vehicle's 3-D load message"
+        )
+    if opts.excite is not None:
+        raise ConfigurationError(f"--excite is planar: use nmpc, mpc or lqr, not {opts.controller}")
+
+
+def make_named_controller(name: str, params: Params) -> Controller | Controller3d:
+    if is_3d_controller(name):
+        return make_named_controller3d(name, params)
     from .controllers import make_controller  # may compile C code on first use (cached)
 
     controller = make_controller(name, params)
     # Warm up (first call allocations, solver caches), then forget the warm start.
     controller.step(0.0, state(phi_rad=0.1), Reference.hover_at(params))
+    controller.reset()
+    return controller
+
+
+def make_named_controller3d(name: str, params: Params) -> Controller3d:
+    from .controllers import make_controller3d  # may compile C code on first use (cached)
+
+    controller = make_controller3d(name, params)
+    # Warm up with a small swing (first call allocations, solver caches), then reset.
+    x = exact_to_angles(state3(q=cable_from_swing(0.1, 0.5)))
+    controller.step(0.0, x, Reference3d.hover_at(params))
     controller.reset()
     return controller
 
@@ -200,8 +243,10 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
     try:
         params = load_params(opts.params_path)
         mission = build_mission(opts, params)
+        check_controller_fits(opts.controller, mission)
         check_takeoff_height(opts, params)
         check_load_source(opts.load_source, opts.payload_sysid)
+        check_planar_only_options(opts)
         if opts.excite is not None:
             excitation = PitchDoublets.for_params(params)
             opts = dataclasses.replace(
@@ -221,7 +266,7 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
         say(f"error: {exc}")
         return ExitCode.FILE
     t_start = time.monotonic()
-    controller: Controller | None = None
+    controller: Controller | Controller3d | None = None
     if opts.controller != BASELINE_CONTROLLER:
         say(f"controller {opts.controller}: building ...")
         try:
@@ -230,7 +275,7 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
             say(f"error: {exc}")
             return ExitCode.CONFIG
         say(f"controller ready in {time.monotonic() - t_start:.1f} s")
-        if opts.excitation is not None:
+        if opts.excitation is not None and isinstance(controller, Controller):
             controller = ExcitedController(controller, opts.excitation, params, opts.takeover_s)
     try:
         log = _open_log(opts, mission)
@@ -249,7 +294,7 @@ class _Flight:
         opts: Options,
         params: Params,
         mission: Mission,
-        controller: Controller | None,
+        controller: Controller | Controller3d | None,
         log: Any,
         say: Callable[[str], None],
     ) -> None:
@@ -264,6 +309,7 @@ class _Flight:
         self.client: VehicleClient | None = None
         self.ground: GroundPhases | None = None
         self.result: LoopResult | None = None
+        self.loop3d: ControlLoop3d | None = None
         self.engaged = False
         self.payload: PayloadLoadSource | None = None
         self.swing: SwingAtTakeover | None = (
@@ -337,7 +383,8 @@ class _Flight:
             return self._fly_baseline()
         assert self.controller is not None
         config = self._loop_config(setup)
-        loop = ControlLoop(
+        loop_class = ControlLoop3d if is_3d_controller(opts.controller) else ControlLoop
+        loop = loop_class(
             client,
             self.controller,
             params,
@@ -346,6 +393,8 @@ class _Flight:
             diagnostics=DiagnosticsLog(self.log) if self.log is not None else None,
             say=self.say,
         )
+        if isinstance(loop, ControlLoop3d):
+            self.loop3d = loop
         client.engage(hold_thrust_n=hold_n, lockstep=setup.lockstep)
         self.engaged = True
         self._announce(config)
@@ -467,6 +516,9 @@ class _Flight:
 
     def _loop_config(self, setup: VehicleSetup) -> LoopConfig:
         opts = self.opts
+        three_d = is_3d_controller(opts.controller)
+        if three_d and not setup.lockstep and not opts.compensation.off:
+            self.say("note: no delay compensation in 3-D (its prediction model is planar)")
         return LoopConfig(
             rate_hz=opts.rate_hz,
             lockstep=setup.lockstep,
@@ -474,8 +526,8 @@ class _Flight:
             solve_period_s=self.params.mpc.step_s,
             duration_s=self._duration_s(),
             progress_every_s=5.0 if setup.lockstep else 2.0,
-            guard=self._guard(),
-            compensation=opts.compensation,
+            guard=None if three_d else self._guard(),  # planar prediction model: not in 3-D
+            compensation=CompensationMode() if three_d else opts.compensation,
         )
 
     def _duration_s(self) -> float | None:
@@ -516,7 +568,9 @@ class _Flight:
         opts, log = self.opts, self.log
         self._report_link()
         self._report_vehicle()
-        summary = _summary(opts, self.mission, self.result, self.vehicle_facts, self.swing)
+        summary = _summary(
+            opts, self.mission, self.result, self.loop3d, self.vehicle_facts, self.swing
+        )
         if summary is not None:
             if log is not None:
                 _log_summary(log, summary)
@@ -589,12 +643,32 @@ def _summary(
     opts: Options,
     mission: Mission,
     result: LoopResult | None,
-    vehicle: dict[str, Any],
+    loop3d: ControlLoop3d | None,
+    vehicle: dict[str, Any] | None = None,
     swing: SwingAtTakeover | None = None,
 ) -> RunSummary | None:
     if result is None:
         return None
     r = result.record
+    if loop3d is not None:
+        rows = loop3d.record3.array()
+        p_ref_m, _ = mission.reference3(rows[:, 0])
+        summary3 = build_summary3(
+            mission.name,
+            opts.controller,
+            result.duration_s,
+            rows[:, 0],
+            rows[:, 1:13],
+            rows[:, 14],
+            p_ref_m,
+            r.solve_times,
+            r.failures,
+            result.timer.stats(),
+            window=mission.window,
+        )
+        return dataclasses.replace(
+            summary3, load_source=opts.load_source.value, vehicle=vehicle or {}
+        )
     trajectory = r.trajectory()  # bounded: the samples the metrics need (flight_record.py)
     summary = build_summary(
         mission.name,
@@ -622,7 +696,7 @@ def _summary(
             )
         )
     return dataclasses.replace(
-        summary, load_source=opts.load_source.value, vehicle=vehicle, mission=figures
+        summary, load_source=opts.load_source.value, vehicle=vehicle or {}, mission=figures
     )
 
 

@@ -37,11 +37,12 @@ from mavlink_bridge.vehicle_events import (
     Severity,
     Stream,
     StreamIntervalRequest,
+    StreamRequest,
     TerrainData,
 )
 from mavlink_bridge.vehicle_state import Home
 from slung_load_model import Params
-from slung_load_model.frames import theta_to_quaternion
+from slung_load_model.frames import attitude3_to_quaternion, theta_to_quaternion, yaw_model_to_ned
 
 from . import ardupilot_guided, ardupilot_terrain, ardupilot_throttle
 from .ardupilot_payload import LIFTOFF_TEXT, landed_text, payload_kinematics
@@ -52,9 +53,10 @@ from .ardupilot_throttle import DEFAULT_HOVER_THROTTLE, HoverLearner, ThrottleMa
 from .autopilot import Autopilot
 from .params import ParamSpec
 from .physics import Truth
+from .plant3d import Truth3dView
 
-PAYLOAD_REPORT_INTERVAL_S = 0.1  # SIM_SlungPayload's GLOBAL_POSITION_INT and ATTITUDE
-PAYLOAD_HEARTBEAT_INTERVAL_S = 1.0
+PAYLOAD_REPORT_INTERVAL_MS = 100  # SIM_SlungPayload's GLOBAL_POSITION_INT and ATTITUDE
+PAYLOAD_HEARTBEAT_INTERVAL_MS = 1000
 MANUAL_THROTTLE_MODES = (FlightMode.STABILIZED, FlightMode.ACRO)
 
 
@@ -72,6 +74,8 @@ def sitl_param_specs(
     p = params.physics
     payload = cfg.payload_sysid is not None
     fixed = (
+        ParamSpec("DISARM_DELAY", 10, 0, 127, integer=True,
+                  description="disarm this long on the ground without taking off [s] (0: never)"),
         ParamSpec("SIM_SPEEDUP", speed, 0.01, 1000.0, read_only=True,
                   description="simulation speed-up (--speed)"),
         ParamSpec("SIM_SLUP_ENABLE", 1 if payload else 0, 0, 1, integer=True, read_only=True,
@@ -124,8 +128,8 @@ class ArduSitlVehicle:
         self.payload = (
             PayloadEncoder(cfg.payload_sysid, home) if cfg.payload_sysid is not None else None
         )
-        self._payload_next_s = 0.0
-        self._payload_heartbeat_next_s = 0.0
+        self._payload_next_ms = 0  # boot clock
+        self._payload_heartbeat_next_ms = 0
         self._payload_resting: bool | None = None  # as last announced (needs terrain)
         self.payload_messages = 0
         autopilot.sitl = True
@@ -133,8 +137,19 @@ class ArduSitlVehicle:
         autopilot.throttle_map = self.throttle
 
     # -- events ------------------------------------------------------------------------------
-    def handle(self, ev: Event, link: int, now_s: float, truth: Truth, ack: Ack) -> bool:
-        """Take `ev` if it is ArduCopter SITL's business; True if taken."""
+    def handle(
+        self, ev: Event, link: int, now_s: float, truth: Truth, ack: Ack, bundle: tuple[Stream, ...]
+    ) -> bool:
+        """Take `ev` if it is ArduCopter SITL's business; True if taken. `bundle`: the state
+        bundle's streams (which load message the vehicle has, if any)."""
+        if isinstance(ev, StreamRequest):  # REQUEST_MESSAGE: once, on the link that asked
+            stream = ev.stream
+            if stream is None or stream is Stream.VERSION or not self._sendable(stream, bundle):
+                return False  # the process answers (AUTOPILOT_VERSION, or UNSUPPORTED)
+            ack(ev.command, Result.ACCEPTED, ev.peer)
+            boot_ms = round(now_s * 1000.0)
+            self._send_one(link, stream, boot_ms, truth, now_s, force_terrain=True)
+            return True
         if isinstance(ev, StreamIntervalRequest):
             ok = ev.stream is not None and self.streams.set_interval(
                 link, ev.stream, ev.interval_s, now_s
@@ -181,7 +196,7 @@ class ArduSitlVehicle:
 
     # -- telemetry ---------------------------------------------------------------------------
     def grid_under(self, truth: Truth) -> GridId:
-        lat, lon = latlon_of(self.home, truth.x_m, 0.0)
+        lat, lon = latlon_of(self.home, truth.x_m, -truth.y_m)
         return grid_of(lat, lon, int(self.store.get("TERRAIN_SPACING")))
 
     def send_due(
@@ -189,34 +204,49 @@ class ArduSitlVehicle:
         now_s: float,
         boot_ms: int,
         truth: Truth,
-        send_stream: Callable[[int, Stream, int], None],
         rest_xz_m: tuple[float, float],
-        load_sensor: bool,
+        bundle: tuple[Stream, ...],
     ) -> None:
-        """Each link's due streams (`send_stream(link, stream, boot_ms)` for the encoder's
-        own), then the payload system's messages (routed to every link)."""
+        """Each link's due streams, then the payload system's messages (routed to every
+        link). `bundle`: the state bundle's streams (which load message there is)."""
         for link in range(self.links):
             for stream in self.streams.due(link, now_s):
-                if stream is Stream.ATTITUDE_TARGET:
-                    self.send_to(link, self._attitude_target(truth, boot_ms))
-                elif stream is Stream.TERRAIN:
-                    self._terrain(link, now_s, truth)
-                elif stream is Stream.LOAD_ANGLE and not load_sensor:
-                    continue
-                else:
-                    send_stream(link, stream, boot_ms)
-        self._send_payload(now_s, boot_ms, truth, rest_xz_m)
+                if self._sendable(stream, bundle):
+                    self._send_one(link, stream, boot_ms, truth, now_s)
+        self._send_payload(boot_ms, truth, rest_xz_m)
+
+    @staticmethod
+    def _sendable(stream: Stream, bundle: tuple[Stream, ...]) -> bool:
+        """A load message only if the vehicle has that load sensor (in its bundle)."""
+        return stream not in (Stream.LOAD_ANGLE, Stream.LOAD_DIRECTION) or stream in bundle
+
+    def _send_one(
+        self, link: int, stream: Stream, boot_ms: int, truth: Truth, now_s: float,
+        *, force_terrain: bool = False,
+    ) -> None:  # fmt: skip
+        if stream is Stream.ATTITUDE_DEMAND:
+            self.send_to(link, self._attitude_target(truth, boot_ms))
+        elif stream is Stream.TERRAIN:
+            self._terrain(link, now_s, truth, force_terrain)
+        else:
+            self.send_to(link, self.encoder.stream(stream, truth, self.autopilot.status, boot_ms))
 
     def _attitude_target(self, truth: Truth, boot_ms: int) -> Any:
-        q = theta_to_quaternion(truth.theta_cmd_rad)
+        if isinstance(truth, Truth3dView):  # roll, pitch and heading commanded
+            roll, theta, yaw, _ = truth.command3
+            q = attitude3_to_quaternion(roll, theta, yaw_model_to_ned(yaw))
+        else:
+            q = theta_to_quaternion(truth.theta_cmd_rad)
         throttle = self.autopilot.applied_throttle or 0.0
         return self.encoder.attitude_target(tuple(float(c) for c in q), throttle, boot_ms)
 
-    def _terrain(self, link: int, now_s: float, truth: Truth) -> None:
+    def _terrain(self, link: int, now_s: float, truth: Truth, force: bool = False) -> None:
+        """TERRAIN_REPORT, and TERRAIN_REQUEST when due (`force`: asked for by
+        REQUEST_MESSAGE, sent if anything is missing)."""
         if self.store.get("TERRAIN_ENABLE") < 1:
             return
         grid = self.grid_under(truth)
-        lat, lon = latlon_of(self.home, truth.x_m, 0.0)
+        lat, lon = latlon_of(self.home, truth.x_m, -truth.y_m)
         known = self.terrain.known(grid)
         missing = self.terrain.missing(grid)
         height_above_home_m = self.home.below_origin_m + truth.z_m  # flat ground at home
@@ -232,24 +262,25 @@ class ArduSitlVehicle:
                 self.terrain.loaded_blocks(),
             ),
         )
-        if self.terrain.request_due(link, grid, now_s):
+        if (force and missing) or self.terrain.request_due(link, grid, now_s):
             self.send_to(
                 link,
                 self.encoder.terrain_request(grid.lat_e7, grid.lon_e7, grid.spacing_m, missing),
             )
 
-    def _send_payload(
-        self, now_s: float, boot_ms: int, truth: Truth, rest_xz_m: tuple[float, float]
-    ) -> None:
+    def _send_payload(self, boot_ms: int, truth: Truth, rest_xz_m: tuple[float, float]) -> None:
         payload = self.payload
         if payload is None:
             return
-        if now_s >= self._payload_heartbeat_next_s:
-            self._payload_heartbeat_next_s = _next(self._payload_heartbeat_next_s, now_s,
-                                                   PAYLOAD_HEARTBEAT_INTERVAL_S)  # fmt: skip
+        if boot_ms >= self._payload_heartbeat_next_ms:
+            self._payload_heartbeat_next_ms = _next(
+                self._payload_heartbeat_next_ms, boot_ms, PAYLOAD_HEARTBEAT_INTERVAL_MS
+            )
             self._route(payload, payload.heartbeat())
-        if now_s >= self._payload_next_s:
-            self._payload_next_s = _next(self._payload_next_s, now_s, PAYLOAD_REPORT_INTERVAL_S)
+        if boot_ms >= self._payload_next_ms:
+            self._payload_next_ms = _next(
+                self._payload_next_ms, boot_ms, PAYLOAD_REPORT_INTERVAL_MS
+            )
             kin = payload_kinematics(truth, self.params.physics.cable_length_m, rest_xz_m)
             self._route(payload, payload.position(kin.p_ned_m, kin.v_ned_m_s, boot_ms))
             self._route(payload, payload.attitude(boot_ms))
@@ -270,9 +301,10 @@ class ArduSitlVehicle:
         }
 
 
-def _next(due_s: float, now_s: float, interval_s: float) -> float:
-    nxt = due_s + interval_s
-    return nxt if nxt > now_s else now_s + interval_s
+def _next(due_ms: int, now_ms: int, interval_ms: int) -> int:
+    """The next time of a schedule on whole milliseconds; a late turn skips, never bunches."""
+    nxt = due_ms + interval_ms
+    return nxt if nxt > now_ms else now_ms + interval_ms
 
 
 __all__ = ["ArduSitlConfig", "ArduSitlVehicle", "sitl_param_specs"]

@@ -30,6 +30,11 @@ ArduCopter flavour
 
 The vehicle is *engaged* (the physics runs) while armed and in OFFBOARD; `take_engagement()`
 reports the moment it becomes so.
+
+3-D: a setpoint's quaternion gives roll, pitch and yaw (`command3`: roll, theta, yaw in the
+model frame, thrust); a planar setpoint is roll 0, yaw 0. Outside OFFBOARD the hold modes
+hold the x-z plane as in the plane (`command`), the East-West position with a roll PD of the
+same gains, and the heading the vehicle had when the hold began.
 """
 
 from __future__ import annotations
@@ -54,11 +59,11 @@ from mavlink_bridge.vehicle_events import (
 from mavlink_bridge.vehicle_state import Home, LandedState, VehicleStatus
 from mavlink_bridge.wire import GUID_OPTIONS_THRUST_IS_THRUST
 from slung_load_model import Params
-from slung_load_model.frames import quaternion_norm, quaternion_to_theta
+from slung_load_model.frames import quaternion_norm, quaternion_to_attitude3, yaw_ned_to_model
 
 from .ardupilot_guided import guided_command
 from .ardupilot_throttle import ThrottleMap
-from .hold import HoldPoint, climb_rate_thrust, hold_command, hold_x_theta
+from .hold import HoldPoint, climb_rate_thrust, hold_command, hold_x_theta, hold_y_roll
 from .params import ParamError, ParamStore
 from .physics import Truth
 
@@ -155,6 +160,10 @@ class Autopilot:
         self._stream_start_s: float | None = None
         self._last_setpoint_s: float | None = None
         self._theta_sp_rad = 0.0
+        self._roll_sp_rad = 0.0  # 3-D: the setpoint's roll and (model) yaw
+        self._yaw_sp_rad = 0.0
+        self._hold_y_m: float | None = None  # 3-D hold: East-West position and heading
+        self._hold_yaw_rad: float | None = None
         self._thrust_sp_n = params.physics.hover_thrust_n
         self._climb_rate_sp_m_s: float | None = None  # ArduCopter climb-rate mode
         self._guided_timed_out = False
@@ -357,7 +366,7 @@ class Autopilot:
         if req.mode is not self.mode:
             if req.mode is FlightMode.OFFBOARD and self.flavour is Flavour.ARDUPILOT:
                 # entering GUIDED_NOGPS: level and hold altitude until the first target
-                self._theta_sp_rad = 0.0
+                self._theta_sp_rad = self._roll_sp_rad = 0.0
                 self._climb_rate_sp_m_s = 0.0
                 self._last_setpoint_s = now_s
                 self._guided_timed_out = False
@@ -401,7 +410,7 @@ class Autopilot:
         if self.flavour is Flavour.ARDUPILOT:
             return self._take_ardupilot(sp, now_s)
         if sp.q_wxyz is not None:
-            self._theta_sp_rad = quaternion_to_theta(sp.q_wxyz)
+            self._take_attitude(sp.q_wxyz)
         if sp.thrust is not None:
             self._thrust_sp_n = sp.thrust * self.params.physics.hover_thrust_n / self.hover_norm
         self._note_stream(now_s)
@@ -420,11 +429,11 @@ class Autopilot:
             return False
         if sp.thrust is None:  # ArduCopter: ignore-thrust drops the target (hold)
             self.counters.setpoints_ignored += 1
-            self._theta_sp_rad = 0.0
+            self._theta_sp_rad = self._roll_sp_rad = 0.0
             self._climb_rate_sp_m_s = 0.0
             return False
         if sp.q_wxyz is not None:
-            self._theta_sp_rad = quaternion_to_theta(sp.q_wxyz)
+            self._take_attitude(sp.q_wxyz)
         if int(self.store.get("GUID_OPTIONS")) & GUID_OPTIONS_THRUST_IS_THRUST:
             self._thrust_sp_n = sp.thrust * self.params.physics.hover_thrust_n / self.hover_norm
             self._throttle_sp = sp.thrust
@@ -442,8 +451,9 @@ class Autopilot:
 
     def on_position_target(self, target: PositionTarget, now_s: float, truth: Truth) -> bool:
         """ArduCopter GUIDED: fly to the target with its own position controller (x North,
-        height -down); an invalid one (frame, NaN, no position) holds where the vehicle is,
-        as ArduCopter's `init(true)`. Ignored outside GUIDED (False)."""
+        height -down; East by the 3-D physics' hold); an invalid one (frame, NaN, no
+        position) holds where the vehicle is, as ArduCopter's `init(true)`. Ignored outside
+        GUIDED (False)."""
         if self.flavour is not Flavour.ARDUPILOT or self.mode is not FlightMode.GUIDED:
             self.counters.setpoints_ignored += 1
             return False
@@ -453,10 +463,12 @@ class Autopilot:
         self._takeoff_z_m = None
         if not target.valid or target.p_ned_m is None:
             self._hold_point = HoldPoint(truth.x_m, truth.z_m)
+            self._hold_y_m = truth.y_m
             self.counters.setpoints_ignored += 1
             return False
-        north, _, down = target.p_ned_m
+        north, east, down = target.p_ned_m
         self._hold_point = HoldPoint(north, -down)
+        self._hold_y_m = -east  # the 3-D physics holds it (model y: West)
         self.counters.position_targets += 1
         return True
 
@@ -464,6 +476,12 @@ class Autopilot:
     def applied_throttle(self) -> float | None:
         """ArduCopter SITL: the throttle (0..1, before angle boost) the motors get now."""
         return self._applied_throttle
+
+    def _take_attitude(self, q_wxyz: tuple[float, ...]) -> None:
+        """Roll, model pitch and model yaw of a setpoint's quaternion (NED -> FRD)."""
+        roll, theta, yaw_ned = quaternion_to_attitude3(q_wxyz)
+        self._theta_sp_rad, self._roll_sp_rad = theta, roll
+        self._yaw_sp_rad = yaw_ned_to_model(yaw_ned)
 
     def _check(self, sp: AttitudeSetpoint) -> tuple[str, str] | None:
         """(kind, detail) of what is wrong with a setpoint, or None if it is valid."""
@@ -510,7 +528,7 @@ class Autopilot:
             self.failsafe_now(now_s, truth, "offboard setpoints lost")
         elif not self._guided_timed_out:
             self._guided_timed_out = True
-            self._theta_sp_rad = 0.0
+            self._theta_sp_rad = self._roll_sp_rad = 0.0
             self._climb_rate_sp_m_s = 0.0
             self._say(Severity.WARNING, "Guided attitude target timeout: levelling")
 
@@ -519,7 +537,7 @@ class Autopilot:
         self.counters.failsafes += 1
         if self.flavour is Flavour.ARDUPILOT:
             self._guided_timed_out = True
-            self._theta_sp_rad = 0.0
+            self._theta_sp_rad = self._roll_sp_rad = 0.0
             self._climb_rate_sp_m_s = 0.0
             self._say(Severity.WARNING, f"Guided timeout ({reason}): levelling"[:50])
             return
@@ -552,8 +570,18 @@ class Autopilot:
 
     def _auto_disarm(self, now_s: float, truth: Truth) -> None:
         """PX4: disarm COM_DISARM_PRFLT after arming without a take-off, COM_DISARM_LAND
-        after landing (<= 0 disables either)."""
-        if self.flavour is not Flavour.PX4 or not (self.armed and self.landed):
+        after landing (<= 0 disables either). ArduCopter SITL: LAND disarms on touching down;
+        on the ground otherwise after DISARM_DELAY (0 disables it), unless taking off."""
+        if self.flavour is Flavour.ARDUPILOT:
+            if self.sitl and self.armed and self.landed and self._takeoff_z_m is None:
+                delay = self.store.get("DISARM_DELAY")
+                since = max(self._armed_at_s, self._landed_since_s)
+                if self.mode is FlightMode.LAND or (delay > 0 and now_s - since >= delay):
+                    self.armed = False
+                    self._say(Severity.INFO, "Disarming motors")
+                    self._update_engagement(truth)
+            return
+        if not (self.armed and self.landed):
             return
         if self._taken_off_since_arming:
             limit, since, reason = (
@@ -615,6 +643,29 @@ class Autopilot:
                 self.store.get("WPNAV_ACCEL"),
             )
         return hold_command(self.params, truth, self._hold_point)
+
+    def command3(self, truth: Truth) -> tuple[float, float, float, float]:
+        """(roll_cmd_rad, theta_cmd_rad, yaw_cmd_rad (model frame), thrust_cmd_n) for the 3-D
+        physics now: `command`'s pitch and thrust, the setpoint's roll and yaw in OFFBOARD,
+        else an East-West hold by roll and the heading held."""
+        theta, thrust = self.command(truth)
+        if self.mode is FlightMode.OFFBOARD and self.armed and not self.motors_stopped:
+            self._hold_y_m = self._hold_yaw_rad = None
+            return self._roll_sp_rad, theta, self._yaw_sp_rad, thrust
+        if self._hold_yaw_rad is None:
+            self._hold_yaw_rad = truth.yaw_rad
+        if self._hold_y_m is None:
+            self._hold_y_m = truth.y_m
+        yaw = self._hold_yaw_rad
+        if self.motors_stopped or not self.armed or truth.landed:
+            return 0.0, theta, yaw, thrust
+        # The holds tilt toward North (theta) and West (-roll); at a heading yaw the body
+        # tilts the same world direction: the tilt vector turned into the heading frame.
+        tilt_north, tilt_west = theta, -hold_y_roll(truth, self._hold_y_m)
+        c, s = math.cos(yaw), math.sin(yaw)
+        theta_body = c * tilt_north + s * tilt_west
+        roll_body = -(-s * tilt_north + c * tilt_west)
+        return roll_body, theta_body, yaw, thrust
 
     def _x_hold_theta(self, truth: Truth) -> float:
         point = self._hold_point or HoldPoint(truth.x_m, truth.z_m)

@@ -106,6 +106,20 @@ def pitch_quaternion(theta_rad: float) -> QuatXYZW:
     return (0.0, math.sin(half), 0.0, math.cos(half))
 
 
+def model3_to_world(x_m: float, y_m: float, z_m: float) -> Vec3:
+    """A 3-D model position (x North, y West, z up) in the scene's world frame: the same NWU
+    axes, so it reads unchanged."""
+    return (x_m, y_m, z_m)
+
+
+def attitude3_world_quaternion(roll_rad: float, theta_rad: float, yaw_rad: float) -> QuatXYZW:
+    """Orientation of the FLU body in the NWU world for a 3-D attitude, R = R_z(yaw)
+    R_y(theta) R_x(roll) (roll + = right side down, theta + = nose down, yaw the model yaw,
+    North toward West), as (x, y, z, w). At roll = yaw = 0 it is `pitch_quaternion(theta)`."""
+    w, x, y, z = euler_to_quaternion(roll_rad, theta_rad, yaw_rad)  # the same ZYX product
+    return (x, y, z, w)
+
+
 def load_on_line(x_m: float, z_m: float, phi_rad: float, cable_m: float) -> tuple[float, float]:
     """The load's (x, z) at the end of a taut line: r + l (sin phi, -cos phi)."""
     return x_m + cable_m * math.sin(phi_rad), z_m - cable_m * math.cos(phi_rad)
@@ -139,6 +153,17 @@ def quaternion_to_attitude3(q: Sequence[float]) -> tuple[float, float, float]:
     return roll, pitch_frd_to_theta(pitch), yaw
 
 
+def yaw_model_to_ned(yaw_rad: float) -> float:
+    """NED yaw (from North toward East) of a model yaw (from North toward West). Written
+    0 - yaw so that a zero yaw stays +0.0 on the wire."""
+    return 0.0 - yaw_rad
+
+
+def yaw_ned_to_model(yaw_ned_rad: float) -> float:
+    """Model yaw (from North toward West) of a NED yaw (from North toward East)."""
+    return 0.0 - yaw_ned_rad
+
+
 def rotate_about_z(v: Sequence[float], angle_rad: float) -> Vec3:
     """v turned by `angle_rad` about +z (counter-clockwise seen from above: North toward West
     in the model frame)."""
@@ -156,3 +181,16 @@ def planar_tilt_to_quaternion(theta_rad: float, yaw_ned_rad: float) -> tuple[flo
     roll = math.asin(max(-1.0, min(1.0, -math.sin(yaw_ned_rad) * s_t)))
     pitch = math.atan2(-math.cos(yaw_ned_rad) * s_t, c_t)
     return euler_to_quaternion(roll, pitch, yaw_ned_rad)
+
+
+def compass_to_model_rad(bearing_deg: float) -> float:
+    """A compass-style angle (NED yaw or bearing: from North toward East) [deg] as a model
+    angle (from North toward West) [rad]: its negative."""
+    return 0.0 - math.radians(bearing_deg)  # 0.0 - : no negative zero
+
+
+def bearing_to_model3(bearing_deg: float) -> Vec3:
+    """The horizontal unit vector toward a compass bearing [deg] (from North toward East) in
+    the 3-D model frame (x North, y West)."""
+    b = math.radians(bearing_deg)
+    return (math.cos(b), -math.sin(b), 0.0)
