@@ -59,10 +59,13 @@ class StreamRate:
         }
 
 
-def offboard_streams(rate_hz: float, *, ardupilot: bool, payload: bool) -> dict[str, float]:
-    """The messages (name -> Hz) the offboard asks for: ArduCopter streams only on request;
-    a payload source needs the vehicle's global position at the loop rate (PX4 streams the
-    rest by itself). Empty: nothing to ask."""
+def offboard_streams(
+    rate_hz: float, *, ardupilot: bool, payload: bool, load_3d: bool = False
+) -> dict[str, float]:
+    """The messages (name -> Hz) the offboard asks for: ArduCopter streams only on request
+    (with the load messages of this project's plant: DEBUG_VECT, in 3-D DEBUG_FLOAT_ARRAY too,
+    unless the load comes from the payload); a payload source needs the vehicle's global
+    position at the loop rate (PX4 streams the rest by itself). Empty: nothing to ask."""
     wanted: dict[str, float] = {}
     if ardupilot:
         wanted = {
@@ -74,6 +77,10 @@ def offboard_streams(rate_hz: float, *, ardupilot: bool, payload: bool) -> dict[
             "ATTITUDE_TARGET": 10.0,
             "HOME_POSITION": 0.5,
         }
+        if not payload:
+            wanted["DEBUG_VECT"] = rate_hz  # the load angle: it closes the bundle
+            if load_3d:
+                wanted["DEBUG_FLOAT_ARRAY"] = rate_hz  # the 3-D load direction before it
     if payload:
         wanted["GLOBAL_POSITION_INT"] = rate_hz
     return wanted

@@ -423,6 +423,7 @@ class _Flight:
             opts.rate_hz,
             ardupilot=opts.autopilot is Flavour.ARDUPILOT,
             payload=opts.load_source is LoadSourceKind.PAYLOAD,
+            load_3d=is_3d_controller(opts.controller),
         )
         if wanted:
             rates = request_streams(client, wanted, payload_system=opts.payload_sysid)

@@ -17,17 +17,18 @@ source and the vehicle's facts) is written to `--summary`.
 
 Scenarios (all from a hover): `step` (2 m North at t = 1 s, the paper's step), `swing` (pitch
 doublets at the load's pendulum period leave it swinging >= 30 deg, then the controller takes
-over: figures from the takeover), `step_3d` and `figure8` (3-D: need the 3-D offboard of
-issue 11, not in this build: exit 3). `--controller autopilot` is the load-blind baseline:
-the autopilot's own position controller flies the same reference (SET_POSITION_TARGET_
-LOCAL_NED). `--compare-with autopilot` flies the baseline as a second mission and prints the
-comparison: the time to bring the swing under 5 deg for good, the overshoot, failsafes,
-solver failures and the telemetry-to-setpoint latency p99.
+over: figures from the takeover), `step_3d` and `figure8` (3-D: flown by nmpc3d, mpc3d or
+lqr3d on the plant's 3-D physics, the load from the vehicle's 3-D load message; the payload
+source and the position baseline are planar in this build). `--controller autopilot` is
+the load-blind baseline: the autopilot's own position controller flies the same reference
+(SET_POSITION_TARGET_LOCAL_NED). `--compare-with autopilot` flies the baseline as a second
+mission and prints the comparison: the time to bring the swing under 5 deg for good, the
+overshoot, failsafes, solver failures and the telemetry-to-setpoint latency p99.
 
-Exit codes (mavlink_bridge.exit_codes): 0 every mission flew; 2 usage; 3 configuration (an
-unknown scenario, a 3-D scenario); 4 an output file cannot be written; otherwise the
-offboard process's own code of the first mission that failed (5 link, 6 engage, 7 lost, 8
-degraded).
+Exit codes (mavlink_bridge.exit_codes): 0 every mission flew; 2 usage; 3 configuration (a
+controller that does not fit the scenario, bad parameters); 4 an output file cannot be
+written; otherwise the offboard process's own code of the first mission that failed (5
+link, 6 engage, 7 lost, 8 degraded).
 """
 
 from __future__ import annotations
@@ -57,7 +58,8 @@ else:  # run as a script (python tools/<name>.py) or imported by the tests
 
 SCENARIOS = ("step", "swing", "step_3d", "figure8")
 SCENARIOS_3D = ("step_3d", "figure8")
-CONTROLLERS = ("nmpc", "mpc", "lqr", "autopilot")
+CONTROLLERS = ("nmpc", "mpc", "lqr", "nmpc3d", "mpc3d", "lqr3d", "autopilot")
+CONTROLLERS_3D = ("nmpc3d", "mpc3d", "lqr3d")
 STEP_DURATION_S = 12.0
 SWING_AFTER_TAKEOVER_S = 10.0
 PAYLOAD_SYSID = 2  # ArduCopter SITL's SIM_SLUP_SYSID default, and the plant's payload
@@ -162,6 +164,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _misfit(a: argparse.Namespace, controller: str) -> str:
+    """Why a controller cannot fly the mission ("" if it can)."""
+    three_d = a.scenario in SCENARIOS_3D
+    if three_d and controller not in CONTROLLERS_3D:
+        return (
+            f"--scenario {a.scenario} is 3-D: fly it with {', '.join(CONTROLLERS_3D)} "
+            f"(not {controller}; the position baseline is planar in this build)"
+        )
+    if three_d and a.load_source == "payload":
+        return "--load-source payload feeds the planar controllers in this build"
+    if a.scenario == "swing" and controller in CONTROLLERS_3D:
+        return "the swing mission's excitation is planar: fly it with nmpc, mpc or lqr"
+    return ""
+
+
 def _free_tcp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -209,7 +226,8 @@ def _offboard_args(a: argparse.Namespace, controller: str, connect: str, own_pla
         args += ["--excite", "pitch-doublets"]
     if a.land:
         args.append("--land")
-    source = a.load_source or ("payload" if a.autopilot == "ardupilot" else "message")
+    planar_payload = a.autopilot == "ardupilot" and a.scenario not in SCENARIOS_3D
+    source = a.load_source or ("payload" if planar_payload else "message")
     args += ["--load-source", source]
     if source == "payload":
         args += ["--payload-sysid", str(a.payload_sysid or PAYLOAD_SYSID)]
@@ -224,7 +242,7 @@ def fly_mission(
     a: argparse.Namespace, controller: str, out: Path, *, stem: str, echo: Echo | None
 ) -> MissionRun:
     """One mission: the plant (unless --connect) and the offboard process, both stopped."""
-    scenario = "step"
+    scenario = "step" if a.scenario == "step" else a.scenario
     if a.scenario == "swing":
         scenario = str(swing_scenario_file(out, a.params)[0])
     plant: _Process | None = None
@@ -251,6 +269,8 @@ def _start_plant(
 ) -> tuple[str, _Process]:
     args = ["-m", "plant_sim", "--autopilot", a.autopilot, "--scenario", "hover",
             "--params", a.params, "--log", str(out / f"{stem}plant.mcap")]  # fmt: skip
+    if a.scenario in SCENARIOS_3D:
+        args += ["--physics", "3d"]
     if a.autopilot == "ardupilot":
         port = _free_tcp_port()
         args += ["--link", f"tcpin:127.0.0.1:{port}", "--payload-sysid", str(PAYLOAD_SYSID)]
@@ -342,13 +362,10 @@ def main(argv: list[str] | None = None) -> int:
         a = parser.parse_args(argv)
     except SystemExit as exc:
         return usage_exit_code(exc)
-    if a.scenario in SCENARIOS_3D:
-        print(
-            f"mission.py: error: --scenario {a.scenario} is 3-D: it needs the 3-D offboard "
-            "(nmpc3d over MAVLink, issue 11), which is not in this build; fly step or swing",
-            file=sys.stderr,
-        )
-        return ExitCode.CONFIG
+    for controller in [a.controller, *([a.compare_with] if a.compare_with else [])]:
+        if problem := _misfit(a, controller):
+            print(f"mission.py: error: {problem}", file=sys.stderr)
+            return ExitCode.CONFIG
     try:
         load_params(resolve_params_path(a.params))
     except (ModelError, argparse.ArgumentTypeError) as exc:

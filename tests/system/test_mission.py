@@ -97,10 +97,13 @@ def test_px4_step_mission_with_the_load_message(tmp_path: Path) -> None:
     assert "handed back: AUTO.LOITER" in out
 
 
-def test_3d_scenarios_and_bad_input_are_refused_before_anything_starts(tmp_path: Path) -> None:
+def test_misfits_and_bad_input_are_refused_before_anything_starts(tmp_path: Path) -> None:
     rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "figure8",
                          "--controller", "nmpc")  # fmt: skip
-    assert rc == ExitCode.CONFIG and "3-D" in out
+    assert rc == ExitCode.CONFIG and "3-D" in out and "nmpc3d" in out
+    rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "swing",
+                         "--controller", "nmpc3d")  # fmt: skip
+    assert rc == ExitCode.CONFIG and "planar" in out
     rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "step",
                          "--controller", "nmpc", "--connect", "tcp:127.0.0.1:99999")  # fmt: skip
     assert rc == ExitCode.LINK and "99999" in out
