@@ -41,13 +41,21 @@ class StreamRate:
     asked_hz: float
     how: str  # "SET_MESSAGE_INTERVAL", "REQUEST_DATA_STREAM" or "refused"
     got_hz: float
+    measured_s: float = MEASURE_S
+
+    @property
+    def judged(self) -> bool:
+        """Enough messages were due in the measurement to judge the rate (at least 4)."""
+        return self.asked_hz * self.measured_s >= 4.0
 
     @property
     def short(self) -> bool:
-        return self.got_hz < ENOUGH_FRACTION * self.asked_hz
+        return self.judged and self.got_hz < ENOUGH_FRACTION * self.asked_hz
 
     def describe(self) -> str:
         flag = " (LESS than asked)" if self.short else ""
+        if not self.judged:
+            flag = f" (asked {self.asked_hz:g} Hz: too slow to judge in {self.measured_s:g} s)"
         return f"{self.message} {self.got_hz:.1f} Hz{flag}"
 
     def to_dict(self) -> dict[str, object]:
@@ -60,12 +68,18 @@ class StreamRate:
 
 
 def offboard_streams(
-    rate_hz: float, *, ardupilot: bool, payload: bool, load_3d: bool = False
+    rate_hz: float,
+    *,
+    ardupilot: bool,
+    payload: bool,
+    load_3d: bool = False,
+    terrain: bool = False,
 ) -> dict[str, float]:
     """The messages (name -> Hz) the offboard asks for: ArduCopter streams only on request
     (with the load messages of this project's plant: DEBUG_VECT, in 3-D DEBUG_FLOAT_ARRAY too,
     unless the load comes from the payload); a payload source needs the vehicle's global
-    position at the loop rate (PX4 streams the rest by itself). Empty: nothing to ask."""
+    position at the loop rate (PX4 streams the rest by itself); answering terrain needs the
+    vehicle's TERRAIN_REQUEST, in ArduPilot's EXTRA3 group. Empty: nothing to ask."""
     wanted: dict[str, float] = {}
     if ardupilot:
         wanted = {
@@ -81,6 +95,8 @@ def offboard_streams(
             wanted["DEBUG_VECT"] = rate_hz  # the load angle: it closes the bundle
             if load_3d:
                 wanted["DEBUG_FLOAT_ARRAY"] = rate_hz  # the 3-D load direction before it
+    if ardupilot and terrain:
+        wanted["TERRAIN_REQUEST"] = 1.0
     if payload:
         wanted["GLOBAL_POSITION_INT"] = rate_hz
     return wanted
@@ -126,7 +142,9 @@ def request_streams(
         )
     client.pump_for(measure_s)
     rates = [
-        StreamRate(name, hz, how[name], client.received_rate_hz(name, window_s=measure_s))
+        StreamRate(
+            name, hz, how[name], client.received_rate_hz(name, window_s=measure_s), measure_s
+        )
         for name, hz in wanted_hz.items()
     ]
     client.say("streams (measured): " + ", ".join(r.describe() for r in rates))

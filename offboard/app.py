@@ -424,6 +424,7 @@ class _Flight:
             ardupilot=opts.autopilot is Flavour.ARDUPILOT,
             payload=opts.load_source is LoadSourceKind.PAYLOAD,
             load_3d=is_3d_controller(opts.controller),
+            terrain=opts.answer_terrain,
         )
         if wanted:
             rates = request_streams(client, wanted, payload_system=opts.payload_sysid)
