@@ -21,13 +21,13 @@ from typing import Any
 
 from .dialect import mavlink
 
-# REQUEST_DATA_STREAM groups (ArduPilot's SRn_* parameters) of the messages the offboard reads.
+# REQUEST_DATA_STREAM groups (ArduPilot's SRn_* parameters) of the messages the offboard reads
+# (EXTENDED_SYS_STATE is in none of ArduCopter's groups: SET_MESSAGE_INTERVAL only).
 MESSAGE_GROUPS: dict[str, int] = {
     "ATTITUDE": mavlink.MAV_DATA_STREAM_EXTRA1,
     "ATTITUDE_QUATERNION": mavlink.MAV_DATA_STREAM_EXTRA1,
     "LOCAL_POSITION_NED": mavlink.MAV_DATA_STREAM_POSITION,
     "GLOBAL_POSITION_INT": mavlink.MAV_DATA_STREAM_POSITION,
-    "EXTENDED_SYS_STATE": mavlink.MAV_DATA_STREAM_EXTENDED_STATUS,
     "SYS_STATUS": mavlink.MAV_DATA_STREAM_EXTENDED_STATUS,
     "ATTITUDE_TARGET": mavlink.MAV_DATA_STREAM_EXTRA1,
     "VFR_HUD": mavlink.MAV_DATA_STREAM_EXTRA2,
