@@ -16,6 +16,9 @@ a failsafe, or telemetry stopped).
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import re
 import signal
 import sys
 import time
@@ -41,6 +44,7 @@ from mavlink_bridge.vehicle_client import (
     VehicleClient,
     VehicleSetup,
 )
+from mavlink_bridge.vehicle_readiness import offboard_streams, request_streams
 from slung_load_model import ConfigError, Params, load_params, state
 from slung_load_model.layout3d import cable_from_swing, exact_to_angles, state3
 from slung_load_model.params import DEFAULT_PARAMS_FILE
@@ -51,11 +55,17 @@ from .delay_compensation import CompensationMode
 from .diagnostics import DiagnosticsLog
 from .errors import ConfigurationError, OffboardError
 from .events_log import EventsLog
-from .ground import GroundPhases
+from .excitation import ExcitedController, PitchDoublets
+from .ground import PREARM_TIMEOUT_S, GroundPhases
+from .hover_calibration import HoverCalibration
 from .link_guard import GuardConfig
+from .load_sources import LoadSourceKind, check_load_source
+from .load_sources.payload import PayloadLoadSource
 from .loop import ControlLoop, LoopConfig, LoopResult, StopReason
 from .loop3d import ControlLoop3d
 from .mission import Mission
+from .mission_figures import SwingAtTakeover, step_overshoot_m, swing_before_takeover_deg
+from .position_baseline import PositionBaselineLoop
 from .summary import RunSummary, build_summary, build_summary3, format_summary
 
 
@@ -79,9 +89,22 @@ class Options:
     signing_key: Path | None = None  # MAVLink 2 signing key file (docs/security.md)
     guard: GuardConfig = field(default_factory=GuardConfig)  # the delay guard's limits
     compensation: CompensationMode = field(default_factory=CompensationMode)
+    # issue 16: ArduPilot as it is, a payload that reports itself, missions
+    load_source: LoadSourceKind = LoadSourceKind.MESSAGE
+    payload_sysid: int | None = None
+    answer_terrain: bool = False
+    set_guid_options: bool = False
+    prearm_timeout_s: float = PREARM_TIMEOUT_S
+    excite: str | None = None  # "pitch-doublets": the scripted excitation before control
+    excitation: PitchDoublets | None = None  # built from `excite` and the parameters
+    takeover_s: float = 0.0  # mission time at which the controller takes over
 
 
 TAKEOFF_CLEARANCE_M = 0.5  # the load must clear the ground: height >= cable + this
+# What the vehicle says when it fails safe (PX4 "Failsafe activated", ArduCopter "... timeout").
+FAILSAFE_WORDS = re.compile(r"failsafe|timeout", re.IGNORECASE)
+# The delay guard's load-rate prediction limit with the payload source (see _Flight._guard).
+PAYLOAD_PREDICTION_ERROR_RAD_S = 0.5
 
 
 class Terminated(BaseException):
@@ -107,6 +130,9 @@ def _sigterm_raises() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+BASELINE_CONTROLLER = "autopilot"  # the autopilot's own position controller (load-blind)
+
+
 def build_mission(opts: Options, params: Params) -> Mission:
     if opts.reference_xz_m is not None:
         return Mission.fixed(*opts.reference_xz_m, params)
@@ -124,6 +150,20 @@ def check_controller_fits(name: str, mission: Mission) -> None:
             f"scenario {mission.name!r} is 3-D: controller {name!r} flies the x-z plane only; "
             f"choose a 3-D controller ({', '.join(CONTROLLER3D_NAMES)})"
         )
+
+
+def check_planar_only_options(opts: Options) -> None:
+    """What this build flies with planar controllers only: the payload load source, the
+    excitation (ConfigurationError naming it)."""
+    if not is_3d_controller(opts.controller):
+        return
+    if opts.load_source is LoadSourceKind.PAYLOAD:
+        raise ConfigurationError(
+            f"--load-source payload feeds the planar controllers in this build, not "
+            f"{opts.controller}: use nmpc, mpc or lqr, or the vehicle's 3-D load message"
+        )
+    if opts.excite is not None:
+        raise ConfigurationError(f"--excite is planar: use nmpc, mpc or lqr, not {opts.controller}")
 
 
 def make_named_controller(name: str, params: Params) -> Controller | Controller3d:
@@ -166,6 +206,8 @@ def _open_log(opts: Options, mission: Mission) -> Any:
         "mission": mission.name,  # for people; tools read the "mission" record
         "connect": opts.connect,
         "hover_thrust": "" if opts.hover_thrust is None else str(opts.hover_thrust),
+        "load_source": opts.load_source.value,
+        "payload_sysid": "" if opts.payload_sysid is None else str(opts.payload_sysid),
     }
     return FlightLogWriter(
         opts.log_path,
@@ -203,6 +245,13 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
         mission = build_mission(opts, params)
         check_controller_fits(opts.controller, mission)
         check_takeoff_height(opts, params)
+        check_load_source(opts.load_source, opts.payload_sysid)
+        check_planar_only_options(opts)
+        if opts.excite is not None:
+            excitation = PitchDoublets.for_params(params)
+            opts = dataclasses.replace(
+                opts, excitation=excitation, takeover_s=excitation.duration_s
+            )
     except (ConfigError, OffboardError) as exc:
         say(f"error: {exc}")
         return ExitCode.CONFIG
@@ -217,13 +266,17 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
         say(f"error: {exc}")
         return ExitCode.FILE
     t_start = time.monotonic()
-    say(f"controller {opts.controller}: building ...")
-    try:
-        controller = make_named_controller(opts.controller, params)
-    except OffboardError as exc:
-        say(f"error: {exc}")
-        return ExitCode.CONFIG
-    say(f"controller ready in {time.monotonic() - t_start:.1f} s")
+    controller: Controller | Controller3d | None = None
+    if opts.controller != BASELINE_CONTROLLER:
+        say(f"controller {opts.controller}: building ...")
+        try:
+            controller = make_named_controller(opts.controller, params)
+        except OffboardError as exc:
+            say(f"error: {exc}")
+            return ExitCode.CONFIG
+        say(f"controller ready in {time.monotonic() - t_start:.1f} s")
+        if opts.excitation is not None and isinstance(controller, Controller):
+            controller = ExcitedController(controller, opts.excitation, params, opts.takeover_s)
     try:
         log = _open_log(opts, mission)
     except (FlightLogError, OSError) as exc:
@@ -241,7 +294,7 @@ class _Flight:
         opts: Options,
         params: Params,
         mission: Mission,
-        controller: Controller | Controller3d,
+        controller: Controller | Controller3d | None,
         log: Any,
         say: Callable[[str], None],
     ) -> None:
@@ -258,6 +311,11 @@ class _Flight:
         self.result: LoopResult | None = None
         self.loop3d: ControlLoop3d | None = None
         self.engaged = False
+        self.payload: PayloadLoadSource | None = None
+        self.swing: SwingAtTakeover | None = (
+            controller.swing if isinstance(controller, ExcitedController) else None
+        )
+        self.vehicle_facts: dict[str, Any] = {"autopilot": opts.autopilot.value}
 
     def run(self) -> int:
         code: int = ExitCode.OK
@@ -293,7 +351,8 @@ class _Flight:
         )
         on_notice = self.events.vehicle if self.events is not None else None
         client = VehicleClient(self.link, autopilot=opts.autopilot, say=self.say,
-                               on_notice=on_notice)  # fmt: skip
+                               on_notice=on_notice, payload_system=opts.payload_sysid,
+                               answer_terrain=opts.answer_terrain)  # fmt: skip
         self.client = client
         self.say(f"waiting for the autopilot on {opts.connect} ...")
         hb = client.wait_for_vehicle(opts.connect_timeout_s)
@@ -303,15 +362,26 @@ class _Flight:
     def _fly(self) -> int:
         opts, params = self.opts, self.params
         client = self._connect()
+        self._request_streams(client)
+        self._attach_load_source(client)
+        baseline = self.controller is None
         setup = client.prepare(
             hover_thrust_n=params.physics.hover_thrust_n,
             hover_normalised_override=opts.hover_thrust,
             loop_rate_hz=opts.rate_hz,
+            set_guid_options=opts.set_guid_options,
+            thrust_is_thrust_needed=not baseline or opts.excitation is not None,
         )
         self._describe_setup(setup)
         hold_n = params.physics.hover_thrust_n
-        self.ground = GroundPhases(client, hold_thrust_n=hold_n, say=self.say)
-        self.ground.take_off_if_landed(opts.takeoff_height_m)
+        self.ground = GroundPhases(client, hold_thrust_n=hold_n, say=self.say,
+                                   prearm_timeout_s=opts.prearm_timeout_s)  # fmt: skip
+        self.vehicle_facts["took_off"] = self.ground.take_off_if_landed(opts.takeoff_height_m)
+        if not setup.lockstep and (opts.autopilot is Flavour.ARDUPILOT or client.applied_throttle):
+            self._calibrate_hover(setup)
+        if baseline:
+            return self._fly_baseline()
+        assert self.controller is not None
         config = self._loop_config(setup)
         loop_class = ControlLoop3d if is_3d_controller(opts.controller) else ControlLoop
         loop = loop_class(
@@ -345,6 +415,84 @@ class _Flight:
             return ExitCode.DEGRADED
         return ExitCode.OK
 
+    def _request_streams(self, client: VehicleClient) -> None:
+        """ArduPilot streams only on request; a payload source needs the vehicle's global
+        position at the loop rate (`vehicle_readiness.offboard_streams`)."""
+        opts = self.opts
+        wanted = offboard_streams(
+            opts.rate_hz,
+            ardupilot=opts.autopilot is Flavour.ARDUPILOT,
+            payload=opts.load_source is LoadSourceKind.PAYLOAD,
+            load_3d=is_3d_controller(opts.controller),
+            terrain=opts.answer_terrain,
+        )
+        if wanted:
+            rates = request_streams(client, wanted, payload_system=opts.payload_sysid)
+            self.vehicle_facts["streams"] = [r.to_dict() for r in rates]
+
+    def _attach_load_source(self, client: VehicleClient) -> None:
+        opts = self.opts
+        self.vehicle_facts["load_source"] = opts.load_source.value
+        if opts.load_source is not LoadSourceKind.PAYLOAD:
+            return
+        assert opts.payload_sysid is not None
+        physics = self.params.physics
+        self.payload = PayloadLoadSource(
+            opts.payload_sysid,
+            cable_length_m=physics.cable_length_m,
+            gravity_m_s2=physics.gravity_m_s2,
+            vehicle_system=client.vehicle_system,
+            say=self.say,
+        )
+        client.position_listeners.append(self.payload.on_position)
+        client.bundle_filter = self.payload.fill
+        client.decoder.position_closes_bundle = True
+        self.say(
+            f"load source: payload system {opts.payload_sysid} (its GLOBAL_POSITION_INT "
+            "against the vehicle's, time-aligned and predicted)"
+        )
+
+    def _calibrate_hover(self, setup: VehicleSetup) -> None:
+        assert self.client is not None and self.ground is not None
+        name = "MOT_THST_HOVER" if self.opts.autopilot is Flavour.ARDUPILOT else "MPC_THR_HOVER"
+        param = setup.hover_normalised if setup.hover_source == name else None
+        self.say("hovering under the autopilot's control to measure the hover throttle ...")
+        cal: HoverCalibration | None = self.ground.calibrate_hover(
+            name, param, override=self.opts.hover_thrust
+        )
+        if cal is None:
+            return
+        self.say(cal.describe())
+        self.vehicle_facts["hover"] = cal.to_dict()
+        if cal.measured:
+            self.client.use_hover_throttle(cal.hover_throttle)
+
+    def _fly_baseline(self) -> int:
+        assert self.client is not None
+        loop = PositionBaselineLoop(
+            self.client, self.params, self.mission, rate_hz=self.opts.rate_hz,
+            duration_s=self._duration_s(), excitation=self.opts.excitation,
+            takeover_s=self.opts.takeover_s, say=self.say,
+        )  # fmt: skip
+        if self.opts.excitation is not None:
+            self.swing = loop.swing
+        loop.engage()
+        self.engaged = True
+        duration = self._duration_s()
+        self.say(
+            f"flying {self.mission.name} with the autopilot's position controller for "
+            f"{'ever (Ctrl-C to stop)' if duration is None else f'{duration:g} s'}"
+        )
+        try:
+            self.result = loop.run()
+        except (KeyboardInterrupt, Terminated):
+            self.say("interrupted: handing the vehicle back")
+            self.result = LoopResult(StopReason.INTERRUPTED, loop.record, loop.timer, loop.t_s)
+        self.say(self.result.timer.describe(False))
+        if self.result.reason in (StopReason.VEHICLE_LEFT, StopReason.TELEMETRY_LOST):
+            return ExitCode.LOST
+        return ExitCode.OK
+
     def _describe_setup(self, setup: VehicleSetup) -> None:
         timeout = setup.setpoint_timeout_s
         rate = self.opts.rate_hz
@@ -354,6 +502,19 @@ class _Flight:
             f"{self.params.physics.hover_thrust_n:.2f} N; setpoint timeout "
             f"{'unknown' if timeout is None else f'{timeout:g} s'}; {clock}"
         )
+
+    def _guard(self) -> GuardConfig:
+        """The payload source's load rate is re-anchored by each 10 Hz sample: the guard's
+        one-cycle prediction error sees those steps, so its default limit is widened."""
+        guard = self.opts.guard
+        default = GuardConfig().max_prediction_error_rad_s
+        if self.payload is None or guard.max_prediction_error_rad_s != default:
+            return guard
+        self.say(
+            f"delay guard: load rate prediction error limit {PAYLOAD_PREDICTION_ERROR_RAD_S:g} "
+            f"rad/s with the payload source (default {default:g}; --max-prediction-error)"
+        )
+        return dataclasses.replace(guard, max_prediction_error_rad_s=PAYLOAD_PREDICTION_ERROR_RAD_S)
 
     def _loop_config(self, setup: VehicleSetup) -> LoopConfig:
         opts = self.opts
@@ -367,7 +528,7 @@ class _Flight:
             solve_period_s=self.params.mpc.step_s,
             duration_s=self._duration_s(),
             progress_every_s=5.0 if setup.lockstep else 2.0,
-            guard=None if three_d else opts.guard,  # planar prediction model: not in 3-D
+            guard=None if three_d else self._guard(),  # planar prediction model: not in 3-D
             compensation=CompensationMode() if three_d else opts.compensation,
         )
 
@@ -408,7 +569,10 @@ class _Flight:
         """Summary (printed, logged, written), then close the log and the link."""
         opts, log = self.opts, self.log
         self._report_link()
-        summary = _summary(opts, self.mission, self.result, self.loop3d)
+        self._report_vehicle()
+        summary = _summary(
+            opts, self.mission, self.result, self.loop3d, self.vehicle_facts, self.swing
+        )
         if summary is not None:
             if log is not None:
                 _log_summary(log, summary)
@@ -431,6 +595,26 @@ class _Flight:
         if self.link is not None:
             self.link.close()
         return code
+
+    def _report_vehicle(self) -> None:
+        """The payload source's counts and the terrain answers, said and kept for the summary."""
+        client, facts = self.client, self.vehicle_facts
+        if client is None:
+            return
+        facts["heading_deg"] = math.degrees(client.hold_yaw_ned_rad)
+        facts["failsafe_notices"] = sum(
+            1 for n in client.notices if FAILSAFE_WORDS.search(n.text) is not None
+        )
+        if client.terrain_requests:
+            facts["terrain"] = {"requests": client.terrain_requests,
+                                "blocks_sent": client.terrain_blocks_sent}  # fmt: skip
+        if self.payload is not None:
+            stats = self.payload.stats()
+            self.say(stats.describe())
+            if self.events is not None:
+                self.events.offboard(stats.describe())
+            facts["payload"] = dataclasses.asdict(stats)
+            facts["payload"]["system_id"] = self.opts.payload_sysid
 
     def _report_link(self) -> None:
         """Who else talked, what was not trusted, which safety parameters changed."""
@@ -458,7 +642,12 @@ class _Flight:
 
 
 def _summary(
-    opts: Options, mission: Mission, result: LoopResult | None, loop3d: ControlLoop3d | None
+    opts: Options,
+    mission: Mission,
+    result: LoopResult | None,
+    loop3d: ControlLoop3d | None,
+    vehicle: dict[str, Any] | None = None,
+    swing: SwingAtTakeover | None = None,
 ) -> RunSummary | None:
     if result is None:
         return None
@@ -466,7 +655,7 @@ def _summary(
     if loop3d is not None:
         rows = loop3d.record3.array()
         p_ref_m, _ = mission.reference3(rows[:, 0])
-        return build_summary3(
+        summary3 = build_summary3(
             mission.name,
             opts.controller,
             result.duration_s,
@@ -479,8 +668,11 @@ def _summary(
             result.timer.stats(),
             window=mission.window,
         )
+        return dataclasses.replace(
+            summary3, load_source=opts.load_source.value, vehicle=vehicle or {}
+        )
     trajectory = r.trajectory()  # bounded: the samples the metrics need (flight_record.py)
-    return build_summary(
+    summary = build_summary(
         mission.name,
         opts.controller,
         result.duration_s,
@@ -492,6 +684,21 @@ def _summary(
         r.failures,
         result.timer.stats(),
         window=mission.window,
+    )
+    figures: dict[str, Any] = {
+        "overshoot_m": step_overshoot_m(trajectory[:, 0], trajectory[:, 1], trajectory[:, 9])
+    }
+    if opts.excitation is not None:
+        figures["takeover_s"] = opts.takeover_s
+        figures["swing_at_takeover_deg"] = (
+            swing.deg
+            if swing is not None
+            else swing_before_takeover_deg(
+                trajectory[:, 0], trajectory[:, 5], opts.takeover_s, opts.excitation.period_s
+            )
+        )
+    return dataclasses.replace(
+        summary, load_source=opts.load_source.value, vehicle=vehicle or {}, mission=figures
     )
 
 
