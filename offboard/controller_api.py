@@ -89,16 +89,25 @@ class ControlOutput:
 
 @runtime_checkable
 class Controller(Protocol):
-    """One control step: `step(t_s, x, ref, theta_rad) -> ControlOutput`. See module docstring.
+    """One control step: `step(t_s, x, ref, theta_rad, disturbance) -> ControlOutput`. See
+    module docstring.
 
     `theta_rad` is the measured pitch (model frame), used by controllers whose prediction
     models the attitude loop; without it they estimate it from their own commands.
+    `disturbance` is [Fx, Fz, T_phi] (`slung_load_model.layout.D`) held over the prediction,
+    e.g. an estimator's wind and hover-thrust estimates (`offboard.estimation`); None = none.
+    Controllers without a disturbance model ignore it.
     """
 
     name: str
 
     def step(
-        self, t_s: float, x: FloatArray, ref: Reference, theta_rad: float | None = None
+        self,
+        t_s: float,
+        x: FloatArray,
+        ref: Reference,
+        theta_rad: float | None = None,
+        disturbance: FloatArray | None = None,
     ) -> ControlOutput: ...
 
     def reset(self) -> None:

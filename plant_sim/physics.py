@@ -246,6 +246,7 @@ class PlantPhysics:
         self._samples: list[Truth] = []
         self._truth_cache: Truth | None = None
         self._last: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        self._changes = list(scenario.plant_changes)  # pending, in time order
         self._gust_windows = [
             (g.start_s, g.start_s + g.duration_s) for g in scenario.disturbance.gusts
         ]
@@ -291,6 +292,12 @@ class PlantPhysics:
         remaining = max(0, int(n_steps))
         while remaining > 0:
             n = min(remaining, self._chunk_limit())
+            change_at = self._next_change_step()
+            if change_at is not None and change_at - self._steps < n:
+                n = change_at - self._steps
+                if n <= 0:
+                    self._apply_change()
+                    continue
             if self.contact is Contact.LANDED:
                 self._run_landed(n)
             else:
@@ -300,6 +307,25 @@ class PlantPhysics:
         # keep the accumulated end time consistent with direct step calls
         if self._t_end_s < self._steps * self.dt_s - 0.5 * self.dt_s:
             self._t_end_s = self._steps * self.dt_s
+
+    # -- the scenario's plant changes (a payload picked up in flight) ------------------------
+    def _next_change_step(self) -> int | None:
+        """The physics step of the next pending `PlantChange` (None: none pending, or the
+        scenario has not begun)."""
+        if not self._changes or self.scenario_t0_s is None:
+            return None
+        return round((self.scenario_t0_s + self._changes[0].t_s) * self.rate_hz)
+
+    def _apply_change(self) -> None:
+        """The plant's physics change now: its functions are rebuilt on the new parameters,
+        the state carries on."""
+        change = self._changes.pop(0)
+        self.params = self.params.replace(physics={"load_mass_kg": change.load_mass_kg})
+        step, outputs = build_plant_functions(self.params)
+        self._fn = _Functions(step=step, outputs=outputs)
+        self._free = None
+        self._truth_cache = None
+        self._last = None
 
     def _chunk_limit(self) -> int:
         """Steps per chunk: contact changes are checked between chunks, so near the ground

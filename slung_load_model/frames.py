@@ -144,3 +144,48 @@ def rotate_about_z(v: Sequence[float], angle_rad: float) -> Vec3:
     in the model frame)."""
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     return (c * v[0] - s * v[1], s * v[0] + c * v[1], float(v[2]))
+
+
+def _body_flu_to_model3(roll_rad: float, theta_rad: float, yaw_rad: float) -> list[list[float]]:
+    """Rotation matrix body FLU -> 3-D model frame (NWU): R_z(yaw) R_y(theta) R_x(roll), with
+    the model yaw from North toward West (= -NED yaw) and theta + = nose down."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    ct, st = math.cos(theta_rad), math.sin(theta_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    ry_rx = [[ct, st * sr, st * cr], [0.0, cr, -sr], [-st, ct * sr, ct * cr]]
+    rz = [[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]]
+    return [[sum(rz[i][k] * ry_rx[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+
+
+def frd_to_model3(
+    v_frd: Sequence[float], roll_rad: float, theta_rad: float, yaw_rad: float = 0.0
+) -> Vec3:
+    """A body-FRD vector (an IMU's specific force, HIGHRES_IMU xacc/yacc/zacc) in the 3-D model
+    frame, for the attitude (roll, model theta, model yaw from North toward West)."""
+    flu = (float(v_frd[0]), -float(v_frd[1]), -float(v_frd[2]))
+    r = _body_flu_to_model3(roll_rad, theta_rad, yaw_rad)
+    x, y, z = (sum(r[i][j] * flu[j] for j in range(3)) for i in range(3))
+    return (x, y, z)
+
+
+def model3_to_frd(
+    v_model: Sequence[float], roll_rad: float, theta_rad: float, yaw_rad: float = 0.0
+) -> Vec3:
+    """The inverse of `frd_to_model3`: a model-frame vector in body FRD."""
+    r = _body_flu_to_model3(roll_rad, theta_rad, yaw_rad)
+    flu = [sum(r[j][i] * float(v_model[j]) for j in range(3)) for i in range(3)]
+    return (flu[0], -flu[1], -flu[2])
+
+
+def specific_force_frd_to_accel(
+    f_frd_m_s2: Sequence[float],
+    roll_rad: float,
+    theta_rad: float,
+    yaw_rad: float = 0.0,
+    gravity_m_s2: float = 9.81,
+) -> Vec3:
+    """The vehicle's acceleration in the model frame (gravity removed) from an accelerometer's
+    specific force in body FRD: a = R f - g e_z (at rest and level an IMU reads f = -g on its
+    down axis)."""
+    x, y, z = frd_to_model3(f_frd_m_s2, roll_rad, theta_rad, yaw_rad)
+    return (x, y, z - gravity_m_s2)

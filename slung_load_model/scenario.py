@@ -62,6 +62,16 @@ class Disturbance:
 
 
 @dataclass(frozen=True)
+class PlantChange:
+    """A change of the plant's own physics at scenario time `t_s` (file: `[[plant_change]]`):
+    the load's mass becomes `load_mass_kg` (a payload picked up or dropped). The plant alone
+    changes; the controllers keep the parameters they were built with."""
+
+    t_s: float
+    load_mass_kg: float
+
+
+@dataclass(frozen=True)
 class MetricWindow:
     start_s: float
     end_s: float
@@ -77,6 +87,7 @@ class Scenario:
     disturbance: Disturbance
     metric_window: MetricWindow
     source: str = ""
+    plant_changes: tuple[PlantChange, ...] = ()
 
     def reference_at(self, t_s: float) -> tuple[float, float]:
         """The (x, z) reference in force at time t: the last waypoint with t_s <= t."""
@@ -127,6 +138,7 @@ def scenario_from_dict(data: dict[str, Any], where: str = "<dict>") -> Scenario:
         "reference",
         "disturbance",
         "metrics",
+        "plant_change",
     }
     check_keys(where, data, top, {"name", "duration_s", "reference"})
     name = data["name"]
@@ -203,6 +215,18 @@ def scenario_from_dict(data: dict[str, Any], where: str = "<dict>") -> Scenario:
     )
     if window.end_s <= window.start_s:
         raise ConfigError(f"{mw}: end_s must be after start_s")
+    changes = []
+    for i, c in enumerate(data.get("plant_change", [])):
+        cw = f"{where}.plant_change[{i}]"
+        check_keys(cw, c, {"t_s", "load_mass_kg"}, {"t_s", "load_mass_kg"})
+        changes.append(
+            PlantChange(
+                number(cw, "t_s", c["t_s"], 0.0, _BIG),
+                number(cw, "load_mass_kg", c["load_mass_kg"], 0.0, 1000.0),
+            )
+        )
+    if any(b.t_s <= a.t_s for a, b in itertools.pairwise(changes)):
+        raise ConfigError(f"{where}.plant_change: t_s must increase strictly")
     desc = data.get("description", "")
     if not isinstance(desc, str):
         raise ConfigError(f"{where}.description: expected a string")
@@ -215,4 +239,5 @@ def scenario_from_dict(data: dict[str, Any], where: str = "<dict>") -> Scenario:
         disturbance=disturbance,
         metric_window=window,
         source=where,
+        plant_changes=tuple(changes),
     )

@@ -13,6 +13,16 @@ Thrust reaches the plant as PX4 reads it, normalised by the hover throttle; with
 scales the normalised thrust to the plant's own hover thrust: the controller's nominal hover
 command holds the real vehicle up, and a heavier vehicle looks nominal in the vertical. With
 `hover_calibrated=False` the thrust arrives in newtons, as the controller meant it.
+
+Load source: with `load_source="truth"` (default) the controller flies on the plant's state
+as the wire carries it (load angle included: this project's plant has a load sensor). With
+`load_source="estimate"` the truth goes through the plant's sensor model
+(`plant_sim.sensors`, `sensor_noise` level, `load_sensor` on or off) into an estimator
+(`offboard.estimation`, the planar EKF by default), and the controller flies on the estimate,
+with the estimated wind and hover thrust as its prediction's disturbance (offset-free). The
+recorded `states` are then the plant's truth (the metrics judge the flight, not the
+estimate); `est_states`, `est_hover_thrust_n`, `est_force_n` and `est_update_s` hold what the
+estimator said and how long it took.
 """
 
 from __future__ import annotations
@@ -27,9 +37,12 @@ import numpy as np
 
 from offboard.controller_api import Command, Controller, ControlOutput, Reference, SolveStatus
 from offboard.controllers import make_controller
+from offboard.estimation import CommandInput, Estimate, Estimator, Measurement, PlanarEkf
 from offboard.summary import LoopStats, RunSummary, build_summary
 from plant_sim.physics import PlantPhysics
+from plant_sim.sensors import SensorModel, SensorReading
 from slung_load_model import FloatArray, Params, Scenario
+from slung_load_model.frames import specific_force_frd_to_accel
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .wire_roundtrip import WireRoundTrip
@@ -37,6 +50,7 @@ else:  # run as a script (python tools/<name>.py) or imported by the tests
     from wire_roundtrip import WireRoundTrip
 
 PAPER_RESOLVE_PERIOD_S = 1.0 / 3.0
+LOAD_SOURCES = ("truth", "estimate")
 BOOT_AT_ENGAGEMENT_MS = 10_000  # any whole ms: only differences of stamps matter
 
 
@@ -59,6 +73,12 @@ class ClosedLoopResult:
     failures: int = 0
     wall_s: float = 0.0
     plant_params: Params | None = None  # None: the plant flew the controller's parameters
+    load_source: str = "truth"
+    # load_source = "estimate": what the estimator said at each sample, and its time per update
+    est_states: FloatArray | None = None  # (n + 1, 6)
+    est_hover_thrust_n: FloatArray | None = None  # (n + 1,)
+    est_force_n: FloatArray | None = None  # (n + 1,) horizontal wind Fx
+    est_update_s: list[float] = field(default_factory=list)
 
     def summary(self) -> RunSummary:
         return build_summary(
@@ -90,10 +110,19 @@ def run_closed_loop(
     plant_params: Params | None = None,
     hover_calibrated: bool = True,
     controller: Controller | None = None,
+    load_source: str = "truth",
+    sensor_noise: str = "realistic",
+    load_sensor: bool = False,
+    seed: int = 0,
+    estimator: Estimator | None = None,
 ) -> ClosedLoopResult:
     """Fly `scenario`: `controller_name` built on `params` (or `controller`, reset first, e.g.
     one built once and reused across flights), the plant on `plant_params` (default
-    `params`)."""
+    `params`). `load_source`, `sensor_noise`, `load_sensor`, `seed` and `estimator` (default:
+    a `PlanarEkf` on `params`): see the module docstring; they matter only for
+    `load_source="estimate"`."""
+    if load_source not in LOAD_SOURCES:
+        raise ValueError(f"load_source must be one of {', '.join(LOAD_SOURCES)}: {load_source!r}")
     duration = scenario.duration_s if duration_s is None else duration_s
     plant_p = params if plant_params is None else plant_params
     # the thrust the autopilot reads the hover throttle as: the plant's if calibrated
@@ -135,18 +164,42 @@ def run_closed_loop(
         plant_params=plant_params,
     )
     cmd = Command(0.0, params.physics.hover_thrust_n)
+    estimating = load_source == "estimate"
+    sensors: SensorModel | None = None
+    if estimating:
+        sensors = SensorModel(plant_p, sensor_noise, seed=seed, load_sensor=load_sensor)
+        estimator = PlanarEkf(params) if estimator is None else estimator
+        estimator.reset()
+        result.load_source = load_source
+        result.est_states = np.zeros((n + 1, 6))
+        result.est_hover_thrust_n = np.zeros(n + 1)
+        result.est_force_n = np.zeros(n + 1)
+    flown: CommandInput | None = None
     wall0 = time.perf_counter()
     for k in range(n + 1):
         truth = plant.truth()
         tk = float(t[k])
         x_r, z_r = scenario.reference_at(tk)
         x, theta_meas = truth.state, truth.theta_rad
+        x_true = truth.state
+        disturbance: FloatArray | None = None
         if link is not None:
             est = link.telemetry(truth, BOOT_AT_ENGAGEMENT_MS + k * period_ms)
             x, theta_meas = est.x, est.theta_rad
+        if sensors is not None and estimator is not None:
+            reading = sensors.read_planar(truth, plant.params.physics)
+            t_est0 = time.perf_counter()
+            estimate = estimator.update(tk, measurement_of(reading, params), flown)
+            result.est_update_s.append(time.perf_counter() - t_est0)
+            x, theta_meas, disturbance = _control_inputs(estimate, reading)
+            _record_estimate(result, k, estimate)
         if k % resolve_every == 0:
             out: ControlOutput = controller.step(
-                tk, x, Reference.hover_at(params, x_r, z_r), theta_rad=theta_meas
+                tk,
+                x,
+                Reference.hover_at(params, x_r, z_r),
+                theta_rad=theta_meas,
+                disturbance=disturbance,
             )
             cmd = out.command
             diag = out.diagnostics
@@ -154,7 +207,7 @@ def run_closed_loop(
             result.statuses.append(diag.status.value)
             if diag.status is not SolveStatus.OK:
                 result.failures += 1
-        states[k] = x
+        states[k] = x_true if estimating else x
         theta[k] = theta_meas
         theta_cmd[k] = cmd.theta_rad
         thrust_cmd[k] = cmd.thrust_n
@@ -168,7 +221,47 @@ def run_closed_loop(
             else:
                 theta_sp, thrust_sp = cmd.theta_rad, cmd.thrust_n * thrust_scale
             plant.advance(period, theta_sp, thrust_sp)
+            flown = CommandInput(0.0, cmd.theta_rad, cmd.thrust_n)
         if progress is not None and k % round(rate_hz) == 0:
             progress(tk, duration)
     result.wall_s = time.perf_counter() - wall0
     return result
+
+
+def measurement_of(reading: SensorReading, params: Params) -> Measurement:
+    """What the offboard side makes of one sensor reading: the IMU's specific force turned
+    into the model frame with the (noisy) attitude, gravity removed."""
+    accel = specific_force_frd_to_accel(
+        reading.specific_force_frd_m_s2,
+        reading.roll_rad,
+        reading.theta_rad,
+        reading.yaw_rad,
+        params.physics.gravity_m_s2,
+    )
+    return Measurement(
+        roll_rad=reading.roll_rad,
+        theta_rad=reading.theta_rad,
+        p_m=reading.p_m,
+        v_m_s=reading.v_m_s,
+        accel_m_s2=np.array(accel),
+        load_q=reading.load_q,
+    )
+
+
+def _control_inputs(
+    estimate: Estimate, reading: SensorReading
+) -> tuple[FloatArray, float, FloatArray | None]:
+    """(state, pitch, disturbance) for the controller: the estimate's, or, while the
+    estimator has nothing yet, the measured position and velocity with the load hanging."""
+    if estimate.valid:
+        return estimate.x, reading.theta_rad, estimate.disturbance
+    p, v = reading.p_m, reading.v_m_s
+    return np.array([p[0], p[2], v[0], v[2], 0.0, 0.0]), reading.theta_rad, None
+
+
+def _record_estimate(result: ClosedLoopResult, k: int, estimate: Estimate) -> None:
+    assert result.est_states is not None
+    assert result.est_hover_thrust_n is not None and result.est_force_n is not None
+    result.est_states[k] = estimate.x
+    result.est_hover_thrust_n[k] = estimate.hover_thrust_n
+    result.est_force_n[k] = float(estimate.force_n[0]) if estimate.force_n.size else math.nan

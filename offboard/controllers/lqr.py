@@ -79,9 +79,15 @@ class LqrController:
         return np.clip(u, self.u_min, self.u_max)
 
     def step(
-        self, t_s: float, x: FloatArray, ref: Reference, theta_rad: float | None = None
+        self,
+        t_s: float,
+        x: FloatArray,
+        ref: Reference,
+        theta_rad: float | None = None,
+        disturbance: FloatArray | None = None,
     ) -> ControlOutput:
-        """`theta_rad` is not used: the hover LQR treats pitch as instantaneous."""
+        """`theta_rad` is not used: the hover LQR treats pitch as instantaneous; nor is
+        `disturbance` (the hover LQR has no disturbance model)."""
         try:
             xv = np.asarray(x, dtype=float).reshape(NX)
             finite = bool(

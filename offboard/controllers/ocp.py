@@ -6,7 +6,10 @@ bounds (none without them). Constraints: x_0 - p_x0 = 0 first, then per stage k
 x_{k+1} - F_k(x_k, u_k) = 0 with F_k = RK4 over interval k, followed by the soft bounds of x_k
 if any (fatrop's stage layout: the gap-closing constraint, then the stage's path
 constraints). Input bounds and s_k >= 0 live in lbw/ubw.
-Parameters p = [x_0 (nx), x_ref (6), u_ref (2)]; the prediction assumes no disturbance.
+Parameters p = [x_0 (nx), x_ref (6), u_ref (2), d (3)]: d = [Fx, Fz, T_phi] is the disturbance
+held over the whole horizon (zeros by default: the paper's prediction, which assumes none; an
+estimator's force and hover-thrust estimates make the controller offset-free,
+docs/estimation.md).
 
 Beyond the paper (all off in Table I's configuration, which gives the paper's NLP exactly):
 - a non-uniform grid ([mpc] fine_steps intervals of fine_step_s, then step_s). Stage k's
@@ -103,8 +106,15 @@ class Ocp:
         return self.step_functions[0]
 
     @staticmethod
-    def parameters(x0: FloatArray, x_ref: FloatArray, u_ref: FloatArray) -> FloatArray:
-        return np.concatenate([x0, x_ref, u_ref]).astype(float)
+    def parameters(
+        x0: FloatArray,
+        x_ref: FloatArray,
+        u_ref: FloatArray,
+        disturbance: FloatArray | None = None,
+    ) -> FloatArray:
+        """p of the NLP; `disturbance` [Fx, Fz, T_phi] held over the horizon (None: zeros)."""
+        d = np.zeros(ND) if disturbance is None else np.asarray(disturbance, dtype=float)
+        return np.concatenate([x0, x_ref, u_ref, d.reshape(ND)]).astype(float)
 
     def interval_at(self, t_s: float) -> int:
         """The interval that holds time `t_s` after the plan's start (clipped to the grid)."""
@@ -195,12 +205,12 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
     soft = [b for b in soft if b[1] > 0.0]
     n_soft = len(soft)
 
-    p = ca.SX.sym("p", nx + NX + NU)
-    x0, x_ref, u_ref = p[:nx], p[nx : nx + NX], p[nx + NX :]
+    p = ca.SX.sym("p", nx + NX + NU + ND)
+    x0, x_ref = p[:nx], p[nx : nx + NX]
+    u_ref, dist = p[nx + NX : nx + NX + NU], p[nx + NX + NU :]
     xs = [ca.SX.sym(f"x_{k}", nx) for k in range(n + 1)]
     us = [ca.SX.sym(f"u_{k}", NU) for k in range(n)]
     ss = [ca.SX.sym(f"s_{k}", n_soft) for k in range(n)]
-    no_disturbance = ca.DM.zeros(ND)
 
     w: list[ca.SX] = []
     g: list[ca.SX] = [xs[0] - x0]
@@ -216,7 +226,7 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
         cost += stage_cost if weight == 1.0 else weight * stage_cost
         # fatrop's stage layout: the gap-closing constraint of stage k, then its path
         # constraints (those on x_k, u_k, s_k).
-        g.append(xs[k + 1] - step_functions[k](xs[k], us[k], no_disturbance))
+        g.append(xs[k + 1] - step_functions[k](xs[k], us[k], dist))
         lbg += [0.0] * nx
         ubg += [0.0] * nx
         for j, (index, bound, l1, l2) in enumerate(soft):

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from slung_load_model import NX, FloatArray, ModelKind, Params, hover_input
+from slung_load_model.layout import ND
 
 from ..controller_api import (
     Command,
@@ -30,6 +31,17 @@ from .ocp import Ocp, build_ocp
 from .options import PredictiveOptions
 from .solvers import BuiltSolver, SolverSpec, build_solver, solver_spec
 from .warm_start import shift_plan
+
+def _finite_disturbance(d: FloatArray | None) -> FloatArray | None:
+    """The disturbance as [Fx, Fz, T_phi], or None (no disturbance) if absent or not finite:
+    an estimator that has lost its way must not take the controller with it."""
+    if d is None:
+        return None
+    dv = np.asarray(d, dtype=float).reshape(-1)
+    if dv.size != ND or not np.all(np.isfinite(dv)):
+        return None
+    return dv
+
 
 # sqpmethod's status when it stops at max_iter: the expected outcome of one RTI step.
 _RTI_OK_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
@@ -74,15 +86,22 @@ class PredictiveController:
 
     # --- the control step -------------------------------------------------------------
     def step(
-        self, t_s: float, x: FloatArray, ref: Reference, theta_rad: float | None = None
+        self,
+        t_s: float,
+        x: FloatArray,
+        ref: Reference,
+        theta_rad: float | None = None,
+        disturbance: FloatArray | None = None,
     ) -> ControlOutput:
+        """`disturbance`: [Fx, Fz, T_phi] held over the prediction (an estimator's force and
+        hover thrust: offset-free control); None (or non-finite) predicts none, as the paper."""
         t = math.nan  # a time that is not a number at all counts as a non-finite one
         theta_now = 0.0
         try:
             t = float(t_s)
             theta_now = self._pitch_now(t, theta_rad)
             xv = np.asarray(x, dtype=float).reshape(NX)
-            out = self._solve_step(t, xv, ref, theta_now)
+            out = self._solve_step(t, xv, ref, theta_now, _finite_disturbance(disturbance))
         except Exception as exc:  # the last line of defence: a control step never raises
             out = self._fallback(
                 t, x, ref, SolveStatus.SOLVER_ERROR, 0.0, 0, f"{type(exc).__name__}: {exc}"
@@ -104,7 +123,12 @@ class PredictiveController:
         return cmd + (theta0 - cmd) * math.exp(-dt / self.params.mpc.attitude_lag_s)
 
     def _solve_step(
-        self, t_s: float, x: FloatArray, ref: Reference, theta_now: float
+        self,
+        t_s: float,
+        x: FloatArray,
+        ref: Reference,
+        theta_now: float,
+        disturbance: FloatArray | None = None,
     ) -> ControlOutput:
         x_ref = np.asarray(ref.state, dtype=float).reshape(NX)
         u_ref = np.asarray(ref.input, dtype=float).reshape(2)
@@ -123,7 +147,7 @@ class PredictiveController:
         try:
             sol = solver(
                 x0=w0,
-                p=Ocp.parameters(xo, x_ref, u_ref),
+                p=Ocp.parameters(xo, x_ref, u_ref, disturbance),
                 lbx=self.ocp.lbw,
                 ubx=self.ocp.ubw,
                 lbg=self.ocp.lbg,

@@ -75,7 +75,16 @@ def test_replace_validates(params: Params) -> None:
 
 
 def test_packaged_scenarios() -> None:
-    assert scenario_names() == ["damping", "disturbance", "hover", "step", "step_10m"]
+    assert scenario_names() == [
+        "damping",
+        "disturbance",
+        "hover",
+        "mass_step",
+        "step",
+        "step_10m",
+        "wind_steady",
+        "wind_steady_7n",
+    ]
     damping = load_scenario("damping")
     assert damping.initial_state[S.PHI] == pytest.approx(math.radians(75))
     step = load_scenario("step")

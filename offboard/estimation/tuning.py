@@ -1,0 +1,42 @@
+"""The estimators' noise model: what they assume about the sensors and the world.
+
+Measurement sigmas match `plant_sim.sensors`' "realistic" level (docs/estimation.md lists
+the sources); a filter tuned for it also runs on noise-free data (it is then merely
+conservative). Process noise is per unit time (spectral density, sigma per sqrt(s)): how fast
+each state may wander away from the model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class EkfTuning:
+    # measurement one-sigma
+    position_sigma_m: float = 0.02
+    velocity_sigma_m_s: float = 0.03
+    accel_sigma_m_s2: float = 0.15
+    load_angle_sigma_rad: float = 0.01
+    # The thrust the vehicle really makes differs from the command while the attitude loop
+    # works hard (its differential saturates the rotors): one-sigma thrust error
+    # thrust_sigma_n + thrust_sigma_per_rad_n |theta_cmd - theta|, counted in the
+    # accelerometer's variance and the velocity's process noise (docs/estimation.md).
+    thrust_sigma_n: float = 0.3
+    thrust_sigma_per_rad_n: float = 300
+    # process noise (sigma per sqrt(s))
+    accel_process_m_s2: float = 0.05  # unmodelled vehicle acceleration (velocity states)
+    swing_process_rad_s2: float = 0.08  # unmodelled swing acceleration (omega)
+    force_process_n: float = 0.3  # how fast the wind may change [N / sqrt(s)]
+    hover_process_n: float = 0.15  # how fast the hover thrust may change [N / sqrt(s)]
+    bias_process_m_s2: float = 0.002  # accelerometer bias random walk [m/s^2 / sqrt(s)]
+    # initial one-sigma
+    initial_position_m: float = 0.05
+    initial_velocity_m_s: float = 0.1
+    initial_swing_rad: float = 0.3
+    initial_swing_rate_rad_s: float = 1.5
+    initial_force_n: float = 3.0
+    initial_hover_fraction: float = 0.1  # of the nominal hover thrust
+    initial_bias_m_s2: float = 0.1
+    # a gap longer than this (or time going backwards) restarts the filter
+    restart_after_s: float = 1.0

@@ -1,0 +1,188 @@
+"""What the vehicle's sensors report: the plant's truth with realistic noise and bias (pure,
+seeded; docs/estimation.md "Sensor noise" gives every figure's source).
+
+A `SensorModel` turns one truth sample into a `SensorReading` as an autopilot would publish
+it: local position and velocity (its navigation filter's output, GNSS-aided), attitude
+(roll, model pitch theta, yaw), the accelerometer's specific force in body FRD
+(HIGHRES_IMU xacc/yacc/zacc), and the load's cable direction only when the vehicle carries a
+load sensor (`load_sensor`; `--no-load-sensor` withholds it).
+
+Noise levels (`NOISE_LEVELS`): "none" (the truth, exactly), "realistic" (RTK-aided
+position, a calibrated MEMS IMU in a vibrating airframe), "high" (plain GNSS, a poorly
+isolated IMU). Each channel has white noise per sample, a constant bias drawn once per
+flight (turn-on bias) and, for position and accelerometer, a bias random walk; everything is
+drawn from one seeded generator, so a (level, seed) pair gives the same flight every time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from slung_load_model import FloatArray, Model, ModelKind, Params, build_model
+from slung_load_model.params import Physics
+from slung_load_model.frames import model3_to_frd
+
+from .physics import Truth
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """One-sigma figures of one noise level (white: per sample at the telemetry rate)."""
+
+    position_m: float = 0.0  # white
+    position_walk_m: float = 0.0  # random walk per sqrt(s) (GNSS drift)
+    velocity_m_s: float = 0.0
+    attitude_rad: float = 0.0  # white, each axis
+    attitude_bias_rad: float = 0.0  # turn-on bias, each axis (the AHRS's tilt error)
+    accel_m_s2: float = 0.0  # white, each axis (vibration after the autopilot's low-pass)
+    accel_bias_m_s2: float = 0.0  # turn-on bias, each axis (after calibration)
+    accel_walk_m_s2: float = 0.0  # bias random walk per sqrt(s)
+
+
+NOISE_LEVELS: dict[str, SensorNoise] = {
+    "none": SensorNoise(),
+    "realistic": SensorNoise(
+        position_m=0.02,
+        position_walk_m=0.001,
+        velocity_m_s=0.03,
+        attitude_rad=math.radians(0.1),
+        attitude_bias_rad=math.radians(0.3),
+        accel_m_s2=0.15,
+        accel_bias_m_s2=0.05,
+        accel_walk_m_s2=0.006,
+    ),
+    "high": SensorNoise(
+        position_m=0.1,
+        position_walk_m=0.02,
+        velocity_m_s=0.1,
+        attitude_rad=math.radians(0.3),
+        attitude_bias_rad=math.radians(1.0),
+        accel_m_s2=0.5,
+        accel_bias_m_s2=0.15,
+        accel_walk_m_s2=0.02,
+    ),
+}
+
+
+@dataclass(frozen=True)
+class SensorReading:
+    """One sample as the autopilot publishes it (model frame except the body-frame IMU)."""
+
+    t_s: float
+    p_m: FloatArray  # (3,) model frame, x North, y West, z up
+    v_m_s: FloatArray  # (3,)
+    roll_rad: float
+    theta_rad: float  # + = nose down
+    yaw_rad: float  # model yaw, from North toward West
+    specific_force_frd_m_s2: FloatArray  # (3,) body FRD, what an accelerometer reads
+    load_q: FloatArray | None  # (3,) cable direction, None without a load sensor
+
+
+def noise_level(name: str) -> SensorNoise:
+    """The `SensorNoise` of a level name; ValueError naming the levels for an unknown one."""
+    try:
+        return NOISE_LEVELS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown sensor noise level {name!r}; choose one of {', '.join(NOISE_LEVELS)}"
+        ) from None
+
+
+class SensorModel:
+    """Seeded sensor noise over truth samples; `read_planar(truth)` for the planar plant,
+    `read(...)` for any truth given as vectors."""
+
+    def __init__(
+        self,
+        params: Params,
+        level: str | SensorNoise = "realistic",
+        *,
+        seed: int = 0,
+        load_sensor: bool = True,
+    ) -> None:
+        self.params = params
+        self.noise = noise_level(level) if isinstance(level, str) else level
+        self.load_sensor = load_sensor
+        self._rng = np.random.default_rng(seed)
+        n = self.noise
+        self._attitude_bias = self._rng.normal(0.0, 1.0, 3) * n.attitude_bias_rad
+        self._accel_bias = self._rng.normal(0.0, 1.0, 3) * n.accel_bias_m_s2
+        self._position_drift = np.zeros(3)
+        self._t_s: float | None = None
+        self._models: dict[Physics, Model] = {}
+
+    def read(
+        self,
+        t_s: float,
+        p_m: FloatArray,
+        v_m_s: FloatArray,
+        attitude_rad: tuple[float, float, float],
+        accel_m_s2: FloatArray,
+        load_q: FloatArray | None,
+    ) -> SensorReading:
+        """Corrupt one truth sample: position, velocity, (roll, theta, yaw), the vehicle's
+        true acceleration (model frame) and cable direction."""
+        n, rng = self.noise, self._rng
+        dt = 0.0 if self._t_s is None else max(0.0, t_s - self._t_s)
+        self._t_s = t_s
+        if dt > 0.0:
+            root = math.sqrt(dt)
+            self._position_drift += rng.normal(0.0, 1.0, 3) * n.position_walk_m * root
+            self._accel_bias += rng.normal(0.0, 1.0, 3) * n.accel_walk_m_s2 * root
+        roll, theta, yaw = attitude_rad
+        g = self.params.physics.gravity_m_s2
+        specific_world = np.asarray(accel_m_s2, dtype=float) + np.array([0.0, 0.0, g])
+        f_frd = np.array(model3_to_frd(specific_world, roll, theta, yaw))
+        f_frd = f_frd + self._accel_bias + rng.normal(0.0, 1.0, 3) * n.accel_m_s2
+        att = (
+            np.array([roll, theta, yaw])
+            + self._attitude_bias
+            + rng.normal(0.0, 1.0, 3) * n.attitude_rad
+        )
+        p = np.asarray(p_m, dtype=float) + self._position_drift
+        p = p + rng.normal(0.0, 1.0, 3) * n.position_m
+        v = np.asarray(v_m_s, dtype=float) + rng.normal(0.0, 1.0, 3) * n.velocity_m_s
+        q = None
+        if self.load_sensor and load_q is not None:
+            q = np.asarray(load_q, dtype=float).copy()
+        return SensorReading(
+            t_s=t_s,
+            p_m=p,
+            v_m_s=v,
+            roll_rad=float(att[0]),
+            theta_rad=float(att[1]),
+            yaw_rad=float(att[2]),
+            specific_force_frd_m_s2=f_frd,
+            load_q=q,
+        )
+
+    def true_accel_planar(self, truth: Truth, physics: Physics | None = None) -> FloatArray:
+        """The planar vehicle's acceleration (model frame, 3-vector with y = 0) at a truth
+        sample: the exact model at the produced thrust and the acting disturbance, on the
+        physics the plant flies now (`physics`, default the constructor's: pass the plant's
+        after a `PlantChange`)."""
+        phys = self.params.physics if physics is None else physics
+        model = self._models.get(phys)
+        if model is None:
+            model = self._models[phys] = build_model(ModelKind.EXACT, phys)
+        xdot = model.xdot(
+            truth.state, np.array([truth.theta_rad, truth.thrust_n]), truth.disturbance
+        )
+        return np.array([xdot[2], 0.0, xdot[3]])
+
+    def read_planar(self, truth: Truth, physics: Physics | None = None) -> SensorReading:
+        """A planar plant's truth sample through the sensors (the plane y = 0, wings level);
+        `physics`: the plant's current physics (see `true_accel_planar`)."""
+        s = truth.state
+        phi = float(s[4])
+        return self.read(
+            truth.t_s,
+            np.array([s[0], 0.0, s[1]]),
+            np.array([s[2], 0.0, s[3]]),
+            (0.0, truth.theta_rad, 0.0),
+            self.true_accel_planar(truth, physics),
+            np.array([math.sin(phi), 0.0, -math.cos(phi)]),
+        )
