@@ -82,16 +82,22 @@ def build_planar_functions(params: Params) -> EkfFunctions:
 def cable_angle_from_accel(
     params: Params, accel_m_s2: FloatArray, theta_rad: float, thrust_n: float
 ) -> float | None:
-    """phi from the cable's pull on the vehicle: M a - thrust + M g e_z points along the cable
-    (whatever the swing rate: the tension only scales it). None when the pull is too weak to
-    give a direction (a slack line, or a free fall)."""
+    """The swing at the first sample, from the cable's pull on the vehicle,
+    F = M a - thrust + M g e_z = S (sin phi, -cos phi) (+ the wind).
+
+    Its vertical part alone is used for the angle: a horizontal wind adds to the horizontal
+    part, not to the vertical one. For a load at rest at the turning point (omega = 0) the
+    tension is S = m T cos(phi + theta) / (M + m), so -F_z = S cos phi gives cos^2 phi (about
+    theta = 0); the horizontal part gives the side. None when the pull is too weak to tell
+    (a slack line, a free fall)."""
     p = params.physics
-    m_v = p.vehicle_mass_kg
+    m_v, m_l = p.vehicle_mass_kg, p.load_mass_kg
     fx = m_v * accel_m_s2[0] - thrust_n * math.sin(theta_rad)
     fz = m_v * accel_m_s2[1] - thrust_n * math.cos(theta_rad) + m_v * p.gravity_m_s2
-    if math.hypot(fx, fz) < 0.2 * p.load_mass_kg * p.gravity_m_s2:
+    if m_l <= 0.0 or thrust_n <= 0.0 or math.hypot(fx, fz) < 0.05 * m_l * p.gravity_m_s2:
         return None
-    return math.atan2(fx, -fz)
+    cos2 = min(1.0, max(0.0, -fz * (m_v + m_l) / (m_l * thrust_n)))
+    return math.copysign(math.acos(math.sqrt(cos2)), fx) - theta_rad * (1.0 - cos2)
 
 
 class PlanarEkf:

@@ -27,14 +27,14 @@ class EkfTuning:
     # process noise (sigma per sqrt(s))
     accel_process_m_s2: float = 0.05  # unmodelled vehicle acceleration (velocity states)
     swing_process_rad_s2: float = 0.08  # unmodelled swing acceleration (omega)
-    force_process_n: float = 0.3  # how fast the wind may change [N / sqrt(s)]
-    hover_process_n: float = 0.15  # how fast the hover thrust may change [N / sqrt(s)]
+    force_process_n: float = 4.0  # how fast the wind may change [N / sqrt(s)]
+    hover_process_n: float = 1.0  # how fast the hover thrust may change [N / sqrt(s)]
     bias_process_m_s2: float = 0.002  # accelerometer bias random walk [m/s^2 / sqrt(s)]
     # initial one-sigma
     initial_position_m: float = 0.05
     initial_velocity_m_s: float = 0.1
     initial_swing_rad: float = 0.3
-    initial_swing_rate_rad_s: float = 1.5
+    initial_swing_rate_rad_s: float = 0.3
     initial_force_n: float = 3.0
     initial_hover_fraction: float = 0.1  # of the nominal hover thrust
     initial_bias_m_s2: float = 0.1
