@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from slung_load_model import FloatArray, Model, ModelKind, Params, build_model
-from slung_load_model.params import Physics
 from slung_load_model.frames import model3_to_frd
+from slung_load_model.params import Physics
 
 from .physics import Truth
 

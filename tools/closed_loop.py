@@ -232,7 +232,7 @@ def measurement_of(reading: SensorReading, params: Params) -> Measurement:
     """What the offboard side makes of one sensor reading: the IMU's specific force turned
     into the model frame with the (noisy) attitude, gravity removed."""
     accel = specific_force_frd_to_accel(
-        reading.specific_force_frd_m_s2,
+        reading.specific_force_frd_m_s2.tolist(),
         reading.roll_rad,
         reading.theta_rad,
         reading.yaw_rad,

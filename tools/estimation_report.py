@@ -147,9 +147,8 @@ def hover_settle_s(r: ClosedLoopResult, t_change_s: float, true_hover_n: float) 
 
 def _median(values: Sequence[float | None]) -> float | None:
     finite = [v for v in values if v is not None]
-    if len(finite) < len(values):  # an unsettled flight makes the median unsettled if most are
-        if len(values) - len(finite) > len(values) // 2:
-            return None
+    if len(values) - len(finite) > len(values) // 2:  # most never settled: neither does it
+        return None
     return float(np.median(finite)) if finite else None
 
 

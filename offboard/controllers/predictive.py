@@ -32,6 +32,7 @@ from .options import PredictiveOptions
 from .solvers import BuiltSolver, SolverSpec, build_solver, solver_spec
 from .warm_start import shift_plan
 
+
 def _finite_disturbance(d: FloatArray | None) -> FloatArray | None:
     """The disturbance as [Fx, Fz, T_phi], or None (no disturbance) if absent or not finite:
     an estimator that has lost its way must not take the controller with it."""

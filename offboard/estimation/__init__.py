@@ -1,8 +1,8 @@
 """State estimation without a payload sensor (docs/estimation.md): pure, like the controllers.
 
-    est = PlanarEkf(params)                      # the planar EKF (exact model + wind + hover)
-    e = est.update(t_s, Measurement(...), CommandInput(...))
-    controller.step(t_s, e.x, ref, theta_rad=..., disturbance=e.disturbance)
+est = PlanarEkf(params)  # the planar EKF (exact model + wind + hover thrust)
+e = est.update(t_s, Measurement(...), CommandInput(...))
+controller.step(t_s, e.x, ref, theta_rad=..., disturbance=e.disturbance)
 """
 
 from __future__ import annotations

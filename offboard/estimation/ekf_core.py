@@ -121,9 +121,9 @@ class BufferedStep:
         self._ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
         self._outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
         for i, a in enumerate(self._ins):
-            self._buffer.set_arg(i, memoryview(a))
+            self._buffer.set_arg(i, a.data)  # type: ignore[call-arg]  # the stub's size is optional
         for i, a in enumerate(self._outs):
-            self._buffer.set_res(i, memoryview(a))
+            self._buffer.set_res(i, a.data)  # type: ignore[call-arg]
         self._out_shapes = [(fn.size1_out(i), fn.size2_out(i)) for i in range(fn.n_out())]
 
     def __call__(self, *args: object) -> list[FloatArray]:

@@ -163,7 +163,12 @@ class RecordingController:
         self.calls: list[tuple[float, FloatArray, Reference, float | None]] = []
 
     def step(
-        self, t_s: float, x: FloatArray, ref: Reference, theta_rad: float | None = None
+        self,
+        t_s: float,
+        x: FloatArray,
+        ref: Reference,
+        theta_rad: float | None = None,
+        disturbance: FloatArray | None = None,
     ) -> ControlOutput:
         self.calls.append((t_s, np.array(x), ref, theta_rad))
         out = self.inner.step(t_s, x, ref, theta_rad)
