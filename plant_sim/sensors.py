@@ -22,10 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from slung_load_model import FloatArray, Model, ModelKind, Params, build_model
-from slung_load_model.frames import model3_to_frd
+from slung_load_model.dynamics3d import Model3d, build_model3d
+from slung_load_model.frames import frd_to_model3, model3_to_frd
 from slung_load_model.params import Physics
 
 from .physics import Truth
+from .physics3d import Truth3d
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,7 @@ class SensorModel:
         self._position_drift = np.zeros(3)
         self._t_s: float | None = None
         self._models: dict[Physics, Model] = {}
+        self._models3d: dict[Physics, Model3d] = {}
 
     def read(
         self,
@@ -185,4 +188,31 @@ class SensorModel:
             (0.0, truth.theta_rad, 0.0),
             self.true_accel_planar(truth, physics),
             np.array([math.sin(phi), 0.0, -math.cos(phi)]),
+        )
+
+    def true_accel_3d(self, truth: Truth3d, physics: Physics | None = None) -> FloatArray:
+        """The 3-D vehicle's acceleration (model frame) at a truth sample: the exact 3-D model
+        with the produced thrust along the body's up axis."""
+        phys = self.params.physics if physics is None else physics
+        model = self._models3d.get(phys)
+        if model is None:
+            model = self._models3d[phys] = build_model3d(ModelKind.EXACT, phys)
+        assert model.f_force is not None
+        up = np.array(
+            frd_to_model3((0.0, 0.0, -1.0), truth.roll_rad, truth.theta_rad, truth.yaw_rad)
+        )
+        xdot = np.asarray(
+            model.f_force(truth.state, truth.thrust_n * up, truth.disturbance), dtype=float
+        ).reshape(-1)
+        return xdot[3:6]
+
+    def read_3d(self, truth: Truth3d, physics: Physics | None = None) -> SensorReading:
+        """A 3-D plant's truth sample through the sensors."""
+        return self.read(
+            truth.t_s,
+            truth.p_m,
+            truth.v_m_s,
+            (truth.roll_rad, truth.theta_rad, truth.yaw_rad),
+            self.true_accel_3d(truth, physics),
+            truth.q_cable,
         )

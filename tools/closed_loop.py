@@ -241,6 +241,7 @@ def measurement_of(reading: SensorReading, params: Params) -> Measurement:
     return Measurement(
         roll_rad=reading.roll_rad,
         theta_rad=reading.theta_rad,
+        yaw_rad=reading.yaw_rad,
         p_m=reading.p_m,
         v_m_s=reading.v_m_s,
         accel_m_s2=np.array(accel),

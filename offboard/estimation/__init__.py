@@ -9,6 +9,15 @@ from __future__ import annotations
 
 from .contract import CommandInput, Estimate, Estimator, Measurement
 from .planar import PlanarEkf
+from .spatial import SpatialEkf
 from .tuning import EkfTuning
 
-__all__ = ["CommandInput", "EkfTuning", "Estimate", "Estimator", "Measurement", "PlanarEkf"]
+__all__ = [
+    "CommandInput",
+    "EkfTuning",
+    "Estimate",
+    "Estimator",
+    "Measurement",
+    "PlanarEkf",
+    "SpatialEkf",
+]

@@ -28,7 +28,8 @@ from slung_load_model import FloatArray
 class Measurement:
     """One telemetry sample, model frame (x North, y West, z up), SI units.
 
-    - `roll_rad`, `theta_rad`: the autopilot's attitude estimate (theta: + = nose down).
+    - `roll_rad`, `theta_rad`, `yaw_rad`: the autopilot's attitude estimate (theta: + = nose
+      down; yaw: the model's, from North toward West; the planar filter ignores roll and yaw).
     - `p_m`, `v_m_s`: local position and velocity (3 each; planar: y = 0).
     - `accel_m_s2`: the vehicle's acceleration (gravity removed), e.g. HIGHRES_IMU's specific
       force turned into the model frame with the attitude plus gravity
@@ -41,6 +42,7 @@ class Measurement:
 
     roll_rad: float | None = 0.0
     theta_rad: float | None = 0.0
+    yaw_rad: float | None = 0.0  # model yaw, from North toward West
     p_m: FloatArray | None = None
     v_m_s: FloatArray | None = None
     accel_m_s2: FloatArray | None = None

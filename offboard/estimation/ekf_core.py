@@ -126,11 +126,12 @@ class BufferedStep:
             self._buffer.set_res(i, a.data)  # type: ignore[call-arg]
         self._out_shapes = [(fn.size1_out(i), fn.size2_out(i)) for i in range(fn.n_out())]
 
-    def __call__(self, *args: object) -> list[FloatArray]:
+    def __call__(self, *args: object) -> tuple[FloatArray, FloatArray, FloatArray]:
         for a, v in zip(self._ins, args, strict=True):
             a[:] = np.ravel(np.asarray(v, dtype=float), order="F")
         self._trigger()
-        return [
+        x, p, innovation = (
             o.reshape(shape, order="F").copy() if shape[1] > 1 else o.copy()
             for o, shape in zip(self._outs, self._out_shapes, strict=True)
-        ]
+        )
+        return x, p, innovation

@@ -20,9 +20,9 @@ import numpy as np
 
 from slung_load_model import FloatArray, ModelKind, Params, build_model
 
-from .contract import CommandInput, Estimate, Measurement, finite_float, finite_vector
-from .ekf_core import BufferedStep, EkfFunctions, build_ekf
-from .tuning import EkfTuning
+from .contract import Estimate, Measurement, finite_vector
+from .ekf_core import EkfFunctions, build_ekf
+from .filter_base import EkfEstimator
 
 
 class E(IntEnum):
@@ -79,148 +79,60 @@ def build_planar_functions(params: Params) -> EkfFunctions:
     return build_ekf(f, h, "planar")
 
 
-def cable_angle_from_accel(
-    params: Params, accel_m_s2: FloatArray, theta_rad: float, thrust_n: float
-) -> float | None:
-    """The swing at the first sample, from the cable's pull on the vehicle,
-    F = M a - thrust + M g e_z = S (sin phi, -cos phi) (+ the wind).
+def swing_from_pull(
+    params: Params, accel_m_s2: FloatArray, tilt_rad: float, thrust_n: float
+) -> tuple[float, FloatArray] | None:
+    """The swing at the first sample from the cable's pull on the vehicle,
+    F = M a - thrust + M g e_z = S q (+ the wind): (swing from hanging [rad], the horizontal
+    part of F, pointing toward the load).
 
-    Its vertical part alone is used for the angle: a horizontal wind adds to the horizontal
-    part, not to the vertical one. For a load at rest at the turning point (omega = 0) the
-    tension is S = m T cos(phi + theta) / (M + m), so -F_z = S cos phi gives cos^2 phi (about
-    theta = 0); the horizontal part gives the side. None when the pull is too weak to tell
-    (a slack line, a free fall)."""
+    Only the vertical part sets the swing's size: a horizontal wind adds to the horizontal
+    part, not to the vertical one. For a load at rest at its turning point the tension is
+    S = m T cos(beta) / (M + m) (level), so -F_z = S cos(beta) gives cos^2 beta. `accel` and
+    the thrust direction are 3-vectors (model frame); `tilt_rad` is the thrust's tilt. None
+    when the pull is too weak to tell (a slack line, a free fall)."""
     p = params.physics
     m_v, m_l = p.vehicle_mass_kg, p.load_mass_kg
-    fx = m_v * accel_m_s2[0] - thrust_n * math.sin(theta_rad)
-    fz = m_v * accel_m_s2[1] - thrust_n * math.cos(theta_rad) + m_v * p.gravity_m_s2
-    if m_l <= 0.0 or thrust_n <= 0.0 or math.hypot(fx, fz) < 0.05 * m_l * p.gravity_m_s2:
+    f = m_v * np.asarray(accel_m_s2, dtype=float)
+    f[2] += m_v * p.gravity_m_s2 - thrust_n * math.cos(tilt_rad)
+    if m_l <= 0.0 or thrust_n <= 0.0 or float(np.linalg.norm(f)) < 0.05 * m_l * p.gravity_m_s2:
         return None
-    cos2 = min(1.0, max(0.0, -fz * (m_v + m_l) / (m_l * thrust_n)))
-    return math.copysign(math.acos(math.sqrt(cos2)), fx) - theta_rad * (1.0 - cos2)
+    cos2 = min(1.0, max(0.0, -f[2] * (m_v + m_l) / (m_l * thrust_n)))
+    return math.acos(math.sqrt(cos2)), f[:2]
 
 
-class PlanarEkf:
+class PlanarEkf(EkfEstimator):
     """The planar estimator (`Estimator`); see the module docstring."""
 
     name = "ekf"
+    velocity_states = (E.VX, E.VZ)
+    accel_measurements = (Z.AX, Z.AZ)
+    angle_states = (E.PHI,)
+    measurement_names = tuple(n.name.lower() for n in Z)
 
-    def __init__(self, params: Params, tuning: EkfTuning | None = None) -> None:
-        self.params = params
-        self.tuning = tuning or EkfTuning()
-        self.fn = build_planar_functions(params)
-        self._step = BufferedStep(self.fn.step)
-        self.hover0_n = params.physics.hover_thrust_n
+    def _functions(self) -> EkfFunctions:
+        return build_planar_functions(self.params)
+
+    def _base_noise(self) -> tuple[FloatArray, FloatArray]:
         t = self.tuning
-        self._q = np.array(
-            [
-                0.0,
-                0.0,
-                t.accel_process_m_s2**2,
-                t.accel_process_m_s2**2,
-                0.0,
-                t.swing_process_rad_s2**2,
-                t.force_process_n**2,
-                t.hover_process_n**2,
-                t.bias_process_m_s2**2,
-                t.bias_process_m_s2**2,
-            ]
-        )
-        self._r = np.array(
-            [
-                t.position_sigma_m**2,
-                t.position_sigma_m**2,
-                t.velocity_sigma_m_s**2,
-                t.velocity_sigma_m_s**2,
-                t.accel_sigma_m_s2**2,
-                t.accel_sigma_m_s2**2,
-                t.load_angle_sigma_rad**2,
-            ]
-        )
-        self.reset()
-
-    def reset(self) -> None:
-        self._x: FloatArray | None = None
-        self._p: FloatArray | None = None
-        self._t_s: float | None = None
-        self._theta_rad = 0.0
-        self._updates = 0
-        self._last: Estimate | None = None
-
-    # --- one update ---------------------------------------------------------------------
-    def update(
-        self, t_s: float, measurement: Measurement, command: CommandInput | None
-    ) -> Estimate:
-        try:
-            return self._update(t_s, measurement, command)
-        except Exception as exc:  # an estimator never raises: restart on the next sample
-            self.reset()
-            return self._invalid(t_s, f"{type(exc).__name__}: {exc}")
-
-    def _update(self, t_s: float, meas: Measurement, command: CommandInput | None) -> Estimate:
-        t = finite_float(t_s)
-        if t is None:
-            return self._invalid(math.nan, "non-finite time: update skipped")
-        theta_now = finite_float(meas.theta_rad)
-        thrust_cmd = self.hover0_n
-        if command is not None and finite_float(command.thrust_n) is not None:
-            thrust_cmd = float(command.thrust_n)
-        if theta_now is None:  # no attitude: the last one measured (else the command)
-            theta_now = self._theta_rad
-            if command is not None and finite_float(command.theta_rad) is not None:
-                theta_now = float(command.theta_rad)
-        z, mask = self._measurement_vector(meas)
-        if self._x is None or self._p is None or self._t_s is None:
-            return self._initialise(t, meas, z, mask, theta_now, thrust_cmd)
-        dt = t - self._t_s
-        if dt < 0.0 or dt > self.tuning.restart_after_s:
-            self.reset()
-            return self._initialise(t, meas, z, mask, theta_now, thrust_cmd)
-        if mask[Z.PHI]:  # the measured angle unwrapped to the estimate's turn
-            z[Z.PHI] += 2.0 * math.pi * round((self._x[E.PHI] - z[Z.PHI]) / (2.0 * math.pi))
-        theta_flown = 0.5 * (self._theta_rad + theta_now)
-        q, r = self._noise(theta_now, command, dt)
-        out = self._step(
-            self._x,
-            self._p,
-            dt,
-            [theta_flown, thrust_cmd],
-            [theta_now, thrust_cmd],
-            z,
-            mask,
-            q,
-            r,
-        )
-        x_new = np.asarray(out[0], dtype=float).reshape(NE)
-        p_new = np.asarray(out[1], dtype=float)
-        if not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(p_new))):
-            self.reset()
-            return self._invalid(t, "the filter diverged: restarting on the next sample")
-        x_new[E.PHI] = math.remainder(x_new[E.PHI], 2.0 * math.pi)
-        self._x, self._p, self._t_s, self._theta_rad = x_new, p_new, t, theta_now
-        self._updates += 1
-        innov = np.asarray(out[2], dtype=float).reshape(NZ)
-        return self._estimate(t, innov, mask)
-
-    def _noise(
-        self, theta_now: float, command: CommandInput | None, dt: float
-    ) -> tuple[FloatArray, FloatArray]:
-        """Process and measurement noise of this cycle: the thrust's uncertainty (larger while
-        the attitude loop chases a far setpoint) added to the velocities and accelerations."""
-        tu = self.tuning
-        error = 0.0
-        if command is not None and finite_float(command.theta_rad) is not None:
-            error = abs(float(command.theta_rad) - theta_now)
-        sigma_a = (tu.thrust_sigma_n + tu.thrust_sigma_per_rad_n * error) / (
-            self.params.physics.vehicle_mass_kg
-        )
-        s, c = math.sin(theta_now) ** 2, math.cos(theta_now) ** 2
-        q, r = self._q.copy(), self._r.copy()
-        q[E.VX] += sigma_a**2 * s * dt
-        q[E.VZ] += sigma_a**2 * c * dt
-        r[Z.AX] += sigma_a**2 * s
-        r[Z.AZ] += sigma_a**2 * c
+        q = np.zeros(NE)
+        q[[E.VX, E.VZ]] = t.accel_process_m_s2**2
+        q[E.OMEGA] = t.swing_process_rad_s2**2
+        q[E.FX] = t.force_process_n**2
+        q[E.HOVER] = t.hover_process_n**2
+        q[[E.BX, E.BZ]] = t.bias_process_m_s2**2
+        r = np.zeros(NZ)
+        r[[Z.X, Z.Z]] = t.position_sigma_m**2
+        r[[Z.VX, Z.VZ]] = t.velocity_sigma_m_s**2
+        r[[Z.AX, Z.AZ]] = t.accel_sigma_m_s2**2
+        r[Z.PHI] = t.load_angle_sigma_rad**2
         return q, r
+
+    def _inputs(self, attitude: tuple[float, float, float], thrust_n: float) -> FloatArray:
+        return np.array([attitude[1], thrust_n])
+
+    def _thrust_direction(self, attitude: tuple[float, float, float]) -> FloatArray:
+        return np.array([math.sin(attitude[1]), math.cos(attitude[1])])
 
     def _measurement_vector(self, meas: Measurement) -> tuple[FloatArray, FloatArray]:
         z = np.zeros(NZ)
@@ -246,17 +158,15 @@ class PlanarEkf:
             mask[Z.PHI] = 1.0
         return z, mask
 
-    def _initialise(
-        self,
-        t: float,
-        meas: Measurement,
-        z: FloatArray,
-        mask: FloatArray,
-        theta_now: float,
-        thrust_cmd: float,
-    ) -> Estimate:
+    def _unwrap_measurement(self, z: FloatArray, mask: FloatArray, x: FloatArray) -> None:
+        if mask[Z.PHI]:
+            z[Z.PHI] += 2.0 * math.pi * round((x[E.PHI] - z[Z.PHI]) / (2.0 * math.pi))
+
+    def _initial(
+        self, z: FloatArray, mask: FloatArray, attitude: tuple[float, float, float], thrust: float
+    ) -> tuple[FloatArray, FloatArray] | None:
         if not (mask[Z.X] and mask[Z.Z] and mask[Z.VX] and mask[Z.VZ]):
-            return self._invalid(t, "waiting for position and velocity")
+            return None
         tu = self.tuning
         x = np.zeros(NE)
         x[[E.X, E.Z, E.VX, E.VZ]] = z[[Z.X, Z.Z, Z.VX, Z.VZ]]
@@ -265,12 +175,14 @@ class PlanarEkf:
         if mask[Z.PHI]:
             x[E.PHI], swing_sigma = z[Z.PHI], tu.load_angle_sigma_rad
         elif mask[Z.AX]:
-            phi = cable_angle_from_accel(
-                self.params, np.array([z[Z.AX], z[Z.AZ]]), theta_now, thrust_cmd
-            )
-            if phi is not None:
-                x[E.PHI], swing_sigma = phi, tu.initial_swing_rad
-        sig = np.array(
+            theta = attitude[1]
+            accel = np.array([z[Z.AX], 0.0, z[Z.AZ]])
+            accel[0] -= thrust * math.sin(theta) / self.params.physics.vehicle_mass_kg
+            pull = swing_from_pull(self.params, accel, theta, thrust)
+            if pull is not None:
+                x[E.PHI] = math.copysign(pull[0], pull[1][0])
+                swing_sigma = tu.initial_swing_rad
+        sigma = np.array(
             [
                 tu.initial_position_m,
                 tu.initial_position_m,
@@ -284,50 +196,24 @@ class PlanarEkf:
                 tu.initial_bias_m_s2,
             ]
         )
-        self._x, self._p = x, np.diag(sig**2)
-        self._t_s, self._theta_rad = t, theta_now
-        self._updates = 1
-        return self._estimate(t, np.full(NZ, math.nan), mask)
+        return x, sigma
 
-    # --- the records ----------------------------------------------------------------------
-    def _estimate(self, t: float, innov: FloatArray, mask: FloatArray) -> Estimate:
-        assert self._x is not None and self._p is not None
-        x, sig = self._x, np.sqrt(np.maximum(np.diag(self._p), 0.0))
+    def _record(self, t: float, x: FloatArray, sigma: FloatArray) -> Estimate:
         hover = float(x[E.HOVER])
-        est = Estimate(
+        return Estimate(
             t_s=t,
             x=x[:6].copy(),
-            x_sigma=sig[:6].copy(),
+            x_sigma=sigma[:6].copy(),
             hover_thrust_n=hover,
-            hover_thrust_sigma_n=float(sig[E.HOVER]),
+            hover_thrust_sigma_n=float(sigma[E.HOVER]),
             force_n=x[[E.FX]].copy(),
-            force_sigma_n=sig[[E.FX]].copy(),
+            force_sigma_n=sigma[[E.FX]].copy(),
             accel_bias_m_s2=np.array([x[E.BX], 0.0, x[E.BZ]]),
             disturbance=np.array([x[E.FX], self.hover0_n - hover, 0.0]),
             valid=True,
-            updates=self._updates,
-            innovations={n.name.lower(): float(innov[n]) for n in Z if mask[n]},
         )
-        self._last = est
-        return est
 
-    def _invalid(self, t: float, message: str) -> Estimate:
-        last = self._last
-        if last is not None:
-            return Estimate(
-                t_s=t,
-                x=last.x,
-                x_sigma=last.x_sigma,
-                hover_thrust_n=last.hover_thrust_n,
-                hover_thrust_sigma_n=last.hover_thrust_sigma_n,
-                force_n=last.force_n,
-                force_sigma_n=last.force_sigma_n,
-                accel_bias_m_s2=last.accel_bias_m_s2,
-                disturbance=last.disturbance,
-                valid=False,
-                updates=self._updates,
-                message=message,
-            )
+    def _invalid_record(self, t: float) -> Estimate:
         nan6 = np.full(6, math.nan)
         return Estimate(
             t_s=t,
@@ -340,6 +226,4 @@ class PlanarEkf:
             accel_bias_m_s2=np.zeros(3),
             disturbance=np.zeros(3),
             valid=False,
-            updates=self._updates,
-            message=message,
         )

@@ -23,14 +23,26 @@ from controller_support import compiled_controller
 
 from offboard.controller_api import Reference
 from offboard.controllers.ocp import Ocp
-from offboard.estimation import CommandInput, Estimate, Estimator, Measurement, PlanarEkf
+from offboard.estimation import (
+    CommandInput,
+    Estimate,
+    Estimator,
+    Measurement,
+    PlanarEkf,
+    SpatialEkf,
+)
 from plant_sim.physics import PlantPhysics
+from plant_sim.physics3d import PlantPhysics3d
 from plant_sim.sensors import NOISE_LEVELS, SensorModel, noise_level
 from slung_load_model import ConfigError, Params, Scenario, load_scenario, state
 from slung_load_model.frames import frd_to_model3, model3_to_frd, specific_force_frd_to_accel
+from slung_load_model.layout3d import cable_from_swing, exact_to_angles, state3
 from slung_load_model.scenario import scenario_from_dict
 
-ESTIMATORS: dict[str, Callable[[Params], Estimator]] = {"planar_ekf": PlanarEkf}
+ESTIMATORS: dict[str, Callable[[Params], Estimator]] = {
+    "planar_ekf": PlanarEkf,
+    "spatial_ekf": SpatialEkf,
+}
 PERIOD_S = 0.02
 
 
@@ -141,6 +153,33 @@ def test_converges_on_the_truth_of_a_noisy_flight_without_load_sensor(
     assert np.degrees(np.abs(truth[after, 4]).max()) > 20.0
     pos_err = np.abs(est[after, :2] - truth[after, :2]).max()
     assert pos_err < 0.1  # 5 sigma of the realistic position noise plus its slow wander
+
+
+def test_the_3d_filter_finds_a_swing_out_of_the_plane(params: Params) -> None:
+    """A 3-D plant flight: a 25 deg swing toward North-West and a roll and pitch wave; the
+    3-D EKF, on noisy sensors and no load sensor, finds both swing angles."""
+    q0 = cable_from_swing(math.radians(25.0), math.radians(135.0))
+    plant = PlantPhysics3d(params, state3(p_m=(0.0, 0.0, 10.0), q=q0), initial_yaw_rad=0.4)
+    sensors = SensorModel(params, "realistic", seed=5, load_sensor=False)
+    est = SpatialEkf(params)
+    thrust = params.physics.hover_thrust_n
+    flown: CommandInput | None = None
+    errors = []
+    for k in range(round(8.0 / PERIOD_S) + 1):
+        truth = plant.truth()
+        reading = sensors.read_3d(truth)
+        m = measurement_of(reading, params)
+        e = est.update(k * PERIOD_S, m, flown)
+        if k * PERIOD_S >= 2.0:
+            true_angles = exact_to_angles(truth.state)[6:10]
+            errors.append(np.asarray(e.x[6:10]) - true_angles)
+        wave = math.radians(3.0) * math.sin(2.0 * math.pi * 0.3 * k * PERIOD_S)
+        plant.advance(PERIOD_S, 0.5 * wave, wave, 0.4, thrust)
+        flown = CommandInput(0.5 * wave, wave, thrust)
+    err = np.degrees(np.sqrt(np.mean(np.array(errors) ** 2, axis=0)))
+    assert err[0] <= 2.0 and err[1] <= 2.0, err  # phi_x, phi_y [deg]
+    assert err[2] <= 5.0 and err[3] <= 5.0, err  # their rates [deg/s]
+    assert abs(e.hover_thrust_n - thrust) < 0.02 * thrust
 
 
 @pytest.mark.parametrize("name", sorted(ESTIMATORS))

@@ -1,0 +1,217 @@
+"""What the planar and the 3-D EKF share: the update's bookkeeping around one EKF cycle.
+
+A subclass gives the model (`_functions`), how telemetry becomes the measurement vector and
+the inputs, how the filter starts, and how its state reads as an `Estimate`. This class
+handles time (a gap or a backward step restarts the filter), missing or non-finite parts
+(masked out), the thrust's uncertainty while the attitude loop works hard, divergence (a
+restart) and the promise never to raise.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import replace
+
+import numpy as np
+
+from slung_load_model import FloatArray, Params
+
+from .contract import CommandInput, Estimate, Measurement, finite_float
+from .ekf_core import BufferedStep, EkfFunctions
+from .tuning import EkfTuning
+
+
+class EkfEstimator(ABC):
+    """An `Estimator` around one EKF cycle (`ekf_core`); see the module docstring."""
+
+    name = "ekf"
+    # indices a subclass sets: velocity states and acceleration measurements, axis by axis
+    velocity_states: tuple[int, ...] = ()
+    accel_measurements: tuple[int, ...] = ()
+    angle_states: tuple[int, ...] = ()  # wrapped to (-pi, pi] after each update
+    measurement_names: tuple[str, ...] = ()
+
+    def __init__(self, params: Params, tuning: EkfTuning | None = None) -> None:
+        self.params = params
+        self.tuning = tuning or EkfTuning()
+        self.hover0_n = params.physics.hover_thrust_n
+        self.fn = self._functions()
+        self._step = BufferedStep(self.fn.step)
+        self._q, self._r = self._base_noise()
+        self.reset()
+
+    # --- what a subclass gives -----------------------------------------------------------
+    @abstractmethod
+    def _functions(self) -> EkfFunctions: ...
+
+    @abstractmethod
+    def _base_noise(self) -> tuple[FloatArray, FloatArray]:
+        """(process spectral densities per state, measurement variances)."""
+
+    @abstractmethod
+    def _measurement_vector(self, meas: Measurement) -> tuple[FloatArray, FloatArray]:
+        """(z, mask): z zero where the mask is 0 (missing or non-finite)."""
+
+    @abstractmethod
+    def _inputs(self, attitude: tuple[float, float, float], thrust_n: float) -> FloatArray: ...
+
+    @abstractmethod
+    def _thrust_direction(self, attitude: tuple[float, float, float]) -> FloatArray:
+        """The thrust's unit direction over the velocity axes."""
+
+    @abstractmethod
+    def _initial(
+        self, z: FloatArray, mask: FloatArray, attitude: tuple[float, float, float], thrust: float
+    ) -> tuple[FloatArray, FloatArray] | None:
+        """(state, one-sigma) to start from, or None while that is not possible."""
+
+    @abstractmethod
+    def _unwrap_measurement(self, z: FloatArray, mask: FloatArray, x: FloatArray) -> None:
+        """Bring measured angles to the estimate's turn (in place)."""
+
+    @abstractmethod
+    def _record(self, t: float, x: FloatArray, sigma: FloatArray) -> Estimate: ...
+
+    @abstractmethod
+    def _invalid_record(self, t: float) -> Estimate:
+        """The estimate before any valid one (NaN state, no disturbance)."""
+
+    # --- the update -----------------------------------------------------------------------
+    def reset(self) -> None:
+        self._x: FloatArray | None = None
+        self._p: FloatArray | None = None
+        self._t_s: float | None = None
+        self._attitude = (0.0, 0.0, 0.0)
+        self._updates = 0
+        self._last: Estimate | None = None
+
+    def update(
+        self, t_s: float, measurement: Measurement, command: CommandInput | None
+    ) -> Estimate:
+        try:
+            return self._update(t_s, measurement, command)
+        except Exception as exc:  # an estimator never raises: restart on the next sample
+            self.reset()
+            return self._invalid(math.nan, f"{type(exc).__name__}: {exc}")
+
+    def _attitude_now(
+        self, meas: Measurement, command: CommandInput | None
+    ) -> tuple[float, float, float]:
+        """(roll, theta, yaw): measured where given, else the last one measured (before any,
+        the command's; yaw: 0)."""
+        commanded = (None, None) if command is None else (command.roll_rad, command.theta_rad)
+
+        def pick(measured: object, last: float, cmd: object) -> float:
+            v = finite_float(measured)
+            if v is not None:
+                return v
+            c = finite_float(cmd)
+            return c if (self._updates == 0 and c is not None) else last
+
+        last = self._attitude
+        return (
+            pick(meas.roll_rad, last[0], commanded[0]),
+            pick(meas.theta_rad, last[1], commanded[1]),
+            pick(meas.yaw_rad, last[2], None),
+        )
+
+    def _update(self, t_s: float, meas: Measurement, command: CommandInput | None) -> Estimate:
+        t = finite_float(t_s)
+        if t is None:
+            return self._invalid(math.nan, "non-finite time: update skipped")
+        thrust = self.hover0_n
+        if command is not None:
+            tc = finite_float(command.thrust_n)
+            if tc is not None and abs(tc) < 1e6:
+                thrust = tc
+        attitude = self._attitude_now(meas, command)
+        z, mask = self._measurement_vector(meas)
+        if self._x is None or self._p is None or self._t_s is None:
+            return self._initialise(t, z, mask, attitude, thrust)
+        dt = t - self._t_s
+        if dt < 0.0 or dt > self.tuning.restart_after_s:
+            self.reset()
+            return self._initialise(t, z, mask, attitude, thrust)
+        self._unwrap_measurement(z, mask, self._x)
+        flown = tuple(0.5 * (a + b) for a, b in zip(self._attitude, attitude, strict=True))
+        q, r = self._noise(attitude, command, dt)
+        x_new, p_new, innov = self._step(
+            self._x,
+            self._p,
+            dt,
+            self._inputs((flown[0], flown[1], flown[2]), thrust),
+            self._inputs(attitude, thrust),
+            z,
+            mask,
+            q,
+            r,
+        )
+        if not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(p_new))):
+            self.reset()
+            return self._invalid(t, "the filter diverged: restarting on the next sample")
+        for i in self.angle_states:
+            x_new[i] = math.remainder(x_new[i], 2.0 * math.pi)
+        self._x, self._p, self._t_s, self._attitude = x_new, p_new, t, attitude
+        self._updates += 1
+        return self._publish(t, innov, mask)
+
+    def _noise(
+        self,
+        attitude: tuple[float, float, float],
+        command: CommandInput | None,
+        dt: float,
+    ) -> tuple[FloatArray, FloatArray]:
+        """This cycle's noise: the thrust's uncertainty (larger while the attitude loop
+        chases a far setpoint) added along the thrust to velocities and accelerations."""
+        tu = self.tuning
+        error = 0.0
+        if command is not None:
+            cr, ct = finite_float(command.roll_rad), finite_float(command.theta_rad)
+            if cr is not None and ct is not None:
+                error = math.hypot(cr - attitude[0], ct - attitude[1])
+        sigma_a = (tu.thrust_sigma_n + tu.thrust_sigma_per_rad_n * error) / (
+            self.params.physics.vehicle_mass_kg
+        )
+        direction = self._thrust_direction(attitude) ** 2
+        q, r = self._q.copy(), self._r.copy()
+        q[list(self.velocity_states)] += sigma_a**2 * direction * dt
+        r[list(self.accel_measurements)] += sigma_a**2 * direction
+        return q, r
+
+    def _initialise(
+        self,
+        t: float,
+        z: FloatArray,
+        mask: FloatArray,
+        attitude: tuple[float, float, float],
+        thrust: float,
+    ) -> Estimate:
+        start = self._initial(z, mask, attitude, thrust)
+        if start is None:
+            return self._invalid(t, "waiting for position and velocity")
+        x, sigma = start
+        self._x, self._p = x, np.diag(sigma**2)
+        self._t_s, self._attitude = t, attitude
+        self._updates = 1
+        return self._publish(t, np.full(z.size, math.nan), mask)
+
+    def _publish(self, t: float, innov: FloatArray, mask: FloatArray) -> Estimate:
+        assert self._x is not None and self._p is not None
+        sigma = np.sqrt(np.maximum(np.diag(self._p), 0.0))
+        est = self._record(t, self._x, sigma)
+        est = _with(est, updates=self._updates, innovations=self._innovations(innov, mask))
+        self._last = est
+        return est
+
+    def _innovations(self, innov: FloatArray, mask: FloatArray) -> dict[str, float]:
+        names = self.measurement_names
+        return {names[i]: float(innov[i]) for i in range(innov.size) if mask[i]}
+
+    def _invalid(self, t: float, message: str) -> Estimate:
+        base = self._last if self._last is not None else self._invalid_record(t)
+        return _with(base, t_s=t, valid=False, updates=self._updates, message=message)
+
+
+def _with(est: Estimate, **changes: object) -> Estimate:
+    return replace(est, **changes)  # type: ignore[arg-type]

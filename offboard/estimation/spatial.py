@@ -1,0 +1,242 @@
+"""The 3-D EKF: the controllers' 3-D state (`P3`: position, velocity, two swing angles and
+their rates) on the exact 3-D dynamics, plus the horizontal wind (Fx, Fy), the hover thrust
+and the accelerometer's bias (3).
+
+State (16): `P3` (10), Fx, Fy [N], T_h [N, command units], (b_x, b_y, b_z) [m/s^2]. The model
+is `dynamics3d`'s EXACT (the plant's) written in the swing angles: from the angles and
+their rates the cable direction q and q_dot, from the exact equations q_ddot, and back to the
+angles through J' (q_ddot - J_dot omega) = J' J omega_dot (J = dq/d(phi_x, phi_y), CasADi).
+The thrust is T_cmd (M + m) g / T_h along the measured attitude at the measured heading
+(model frame: x North, y West, z up). Measurements: position, velocity, acceleration (3
+each) and the swing angles from a load sensor or the payload's position when there is one.
+The angles are singular where the cable lies along y (|phi_y| = 90 deg; docs/model.md §5.4).
+"""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+
+import casadi as ca
+import numpy as np
+
+from slung_load_model import FloatArray, ModelKind, Params
+from slung_load_model.dynamics3d import build_model3d, cable_direction_sx, thrust_direction_sx
+from slung_load_model.layout3d import ND3, NP3, NX3, cable_from_swing
+
+from .contract import Estimate, Measurement, finite_vector
+from .ekf_core import EkfFunctions, build_ekf
+from .filter_base import EkfEstimator
+from .planar import swing_from_pull
+
+
+class E3(IntEnum):
+    """Index of each 3-D EKF state (the first ten are `layout3d.P3`)."""
+
+    X = 0
+    Y = 1
+    Z = 2
+    VX = 3
+    VY = 4
+    VZ = 5
+    PHI_X = 6
+    PHI_Y = 7
+    OMEGA_X = 8
+    OMEGA_Y = 9
+    FX = 10
+    FY = 11
+    HOVER = 12
+    BX = 13
+    BY = 14
+    BZ = 15
+
+
+class Z3(IntEnum):
+    X = 0
+    Y = 1
+    Z = 2
+    VX = 3
+    VY = 4
+    VZ = 5
+    AX = 6
+    AY = 7
+    AZ = 8
+    PHI_X = 9
+    PHI_Y = 10
+
+
+NE3 = len(E3)
+NZ3 = len(Z3)
+
+
+def _rot_z(yaw: ca.SX) -> ca.SX:
+    c, s = ca.cos(yaw), ca.sin(yaw)
+    return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+
+
+def build_spatial_functions(params: Params) -> EkfFunctions:
+    physics = params.physics
+    exact = build_model3d(ModelKind.EXACT, physics)
+    assert exact.f_force is not None
+    hover0 = physics.hover_thrust_n
+    xe = ca.SX.sym("xe", NE3)
+    u = ca.SX.sym("u", 4)  # [roll, theta, yaw (model), thrust commanded]
+    phis, om = xe[6:8], xe[8:10]
+    q = cable_direction_sx(phis[0], phis[1])
+    jac = ca.jacobian(q, phis)
+    qd = jac @ om
+    hover = ca.fmax(xe[E3.HOVER], 0.2 * hover0)
+    thrust = u[3] * hover0 / hover
+    f_thrust = thrust * (_rot_z(u[2]) @ thrust_direction_sx(u[0], u[1]))
+    d = ca.vertcat(xe[E3.FX], xe[E3.FY], ca.DM.zeros(ND3 - 2))
+    xs3 = ca.vertcat(xe[0:6], q, qd)
+    xdot3 = exact.f_force(xs3, f_thrust, d)
+    acc, qdd = xdot3[3:6], xdot3[9:12]
+    jdot_om = ca.jtimes(qd, phis, om)
+    rhs = jac.T @ (qdd - jdot_om)
+    om_dot = ca.vertcat(rhs[0] / ca.cos(phis[1]) ** 2, rhs[1])
+    xdot = ca.vertcat(xe[3:6], acc, om, om_dot, ca.DM.zeros(NE3 - NP3))
+    f = ca.Function("spatial_est_f", [xe, u], [xdot])
+    z = ca.vertcat(xe[0:6], acc + xe[E3.BX : E3.BZ + 1], phis)
+    h = ca.Function("spatial_est_h", [xe, u], [z])
+    assert NX3 == 12
+    return build_ekf(f, h, "spatial")
+
+
+def angles_of(q: FloatArray) -> tuple[float, float]:
+    """(phi_x, phi_y) of a cable direction (`layout3d.exact_to_angles`' map)."""
+    qn = q / float(np.linalg.norm(q))
+    return math.atan2(float(qn[0]), float(-qn[2])), math.asin(float(np.clip(qn[1], -1.0, 1.0)))
+
+
+class SpatialEkf(EkfEstimator):
+    """The 3-D estimator (`Estimator`); see the module docstring. `Estimate.x` is `P3` in the
+    model frame (the caller turns it into a controller's heading frame)."""
+
+    name = "ekf3d"
+    velocity_states = (E3.VX, E3.VY, E3.VZ)
+    accel_measurements = (Z3.AX, Z3.AY, Z3.AZ)
+    angle_states = (E3.PHI_X, E3.PHI_Y)
+    measurement_names = tuple(n.name.lower() for n in Z3)
+
+    def _functions(self) -> EkfFunctions:
+        return build_spatial_functions(self.params)
+
+    def _base_noise(self) -> tuple[FloatArray, FloatArray]:
+        t = self.tuning
+        q = np.zeros(NE3)
+        q[[E3.VX, E3.VY, E3.VZ]] = t.accel_process_m_s2**2
+        q[[E3.OMEGA_X, E3.OMEGA_Y]] = t.swing_process_rad_s2**2
+        q[[E3.FX, E3.FY]] = t.force_process_n**2
+        q[E3.HOVER] = t.hover_process_n**2
+        q[[E3.BX, E3.BY, E3.BZ]] = t.bias_process_m_s2**2
+        r = np.zeros(NZ3)
+        r[[Z3.X, Z3.Y, Z3.Z]] = t.position_sigma_m**2
+        r[[Z3.VX, Z3.VY, Z3.VZ]] = t.velocity_sigma_m_s**2
+        r[[Z3.AX, Z3.AY, Z3.AZ]] = t.accel_sigma_m_s2**2
+        r[[Z3.PHI_X, Z3.PHI_Y]] = t.load_angle_sigma_rad**2
+        return q, r
+
+    def _inputs(self, attitude: tuple[float, float, float], thrust_n: float) -> FloatArray:
+        return np.array([attitude[0], attitude[1], attitude[2], thrust_n])
+
+    def _thrust_direction(self, attitude: tuple[float, float, float]) -> FloatArray:
+        roll, theta, yaw = attitude
+        d = np.array(
+            [math.cos(roll) * math.sin(theta), -math.sin(roll), math.cos(roll) * math.cos(theta)]
+        )
+        c, s = math.cos(yaw), math.sin(yaw)
+        return np.array([c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]])
+
+    def _measurement_vector(self, meas: Measurement) -> tuple[FloatArray, FloatArray]:
+        z = np.zeros(NZ3)
+        mask = np.zeros(NZ3)
+        for part, first in ((meas.p_m, Z3.X), (meas.v_m_s, Z3.VX), (meas.accel_m_s2, Z3.AX)):
+            v = finite_vector(part, 3)
+            if v is not None:
+                z[first : first + 3] = v
+                mask[first : first + 3] = 1.0
+        q = finite_vector(meas.load_q, 3)
+        load_p = finite_vector(meas.load_p_m, 3)
+        p = finite_vector(meas.p_m, 3)
+        if q is None and load_p is not None and p is not None:
+            q = load_p - p
+        if q is not None and float(np.linalg.norm(q)) > 1e-6:
+            z[Z3.PHI_X], z[Z3.PHI_Y] = angles_of(q)
+            mask[[Z3.PHI_X, Z3.PHI_Y]] = 1.0
+        return z, mask
+
+    def _unwrap_measurement(self, z: FloatArray, mask: FloatArray, x: FloatArray) -> None:
+        if mask[Z3.PHI_X]:
+            turn = round((x[E3.PHI_X] - z[Z3.PHI_X]) / (2.0 * math.pi))
+            z[Z3.PHI_X] += 2.0 * math.pi * turn
+
+    def _initial(
+        self, z: FloatArray, mask: FloatArray, attitude: tuple[float, float, float], thrust: float
+    ) -> tuple[FloatArray, FloatArray] | None:
+        if not (np.all(mask[Z3.X : Z3.Z + 1]) and np.all(mask[Z3.VX : Z3.VZ + 1])):
+            return None
+        tu = self.tuning
+        x = np.zeros(NE3)
+        x[0:6] = z[0:6]
+        x[E3.HOVER] = self.hover0_n
+        swing_sigma = math.pi / 2.0
+        if mask[Z3.PHI_X]:
+            x[E3.PHI_X], x[E3.PHI_Y] = z[Z3.PHI_X], z[Z3.PHI_Y]
+            swing_sigma = tu.load_angle_sigma_rad
+        elif mask[Z3.AX]:
+            direction = self._thrust_direction(attitude)
+            accel = z[Z3.AX : Z3.AZ + 1].copy()
+            accel[:2] -= thrust * direction[:2] / self.params.physics.vehicle_mass_kg
+            tilt = math.acos(float(np.clip(direction[2], -1.0, 1.0)))
+            pull = swing_from_pull(self.params, accel, tilt, thrust)
+            if pull is not None:
+                beta, horizontal = pull
+                azimuth = math.atan2(float(horizontal[1]), float(horizontal[0]))
+                x[E3.PHI_X], x[E3.PHI_Y] = angles_of(cable_from_swing(beta, azimuth))
+                swing_sigma = tu.initial_swing_rad
+        sigma = np.concatenate(
+            [
+                np.full(3, tu.initial_position_m),
+                np.full(3, tu.initial_velocity_m_s),
+                np.full(2, swing_sigma),
+                np.full(2, tu.initial_swing_rate_rad_s),
+                np.full(2, tu.initial_force_n),
+                [tu.initial_hover_fraction * self.hover0_n],
+                np.full(3, tu.initial_bias_m_s2),
+            ]
+        )
+        return x, sigma
+
+    def _record(self, t: float, x: FloatArray, sigma: FloatArray) -> Estimate:
+        hover = float(x[E3.HOVER])
+        disturbance = np.zeros(ND3)
+        disturbance[0:2] = x[[E3.FX, E3.FY]]
+        disturbance[2] = self.hover0_n - hover
+        return Estimate(
+            t_s=t,
+            x=x[:NP3].copy(),
+            x_sigma=sigma[:NP3].copy(),
+            hover_thrust_n=hover,
+            hover_thrust_sigma_n=float(sigma[E3.HOVER]),
+            force_n=x[[E3.FX, E3.FY]].copy(),
+            force_sigma_n=sigma[[E3.FX, E3.FY]].copy(),
+            accel_bias_m_s2=x[E3.BX : E3.BZ + 1].copy(),
+            disturbance=disturbance,
+            valid=True,
+        )
+
+    def _invalid_record(self, t: float) -> Estimate:
+        nan = np.full(NP3, math.nan)
+        return Estimate(
+            t_s=t,
+            x=nan,
+            x_sigma=nan.copy(),
+            hover_thrust_n=self.hover0_n,
+            hover_thrust_sigma_n=math.nan,
+            force_n=np.zeros(2),
+            force_sigma_n=np.full(2, math.nan),
+            accel_bias_m_s2=np.zeros(3),
+            disturbance=np.zeros(ND3),
+            valid=False,
+        )
