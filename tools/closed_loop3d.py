@@ -18,6 +18,13 @@ reach the controller turned into the heading frame (`offboard.heading_frame`), i
 pitch are tilts in that frame and the plant's attitude loop holds the yaw. Planar scenarios
 fly in the x-z plane.
 
+Load source as in the planar loop: `load_source="estimate"` feeds the controller the 3-D
+estimator's state (`offboard.estimation.SpatialEkf` by default) from the plant's sensor
+model (`plant_sim.sensors`: no load sensor unless `load_sensor`, `sensor_noise`), with its
+wind and hover-thrust estimates as the controller's disturbance (turned into the heading
+frame); the recorded `states3` are then the plant's truth and `est_states` (P3, model frame)
+what the estimator said.
+
 Model mismatch and hover calibration as in the planar loop: `plant_params` (default the
 controller's `params`) is what the plant flies; with `hover_calibrated` the plant's autopilot
 scales the thrust to its own hover thrust.
@@ -29,18 +36,26 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from offboard.controller_api import Command3d, Controller3d, ControlOutput3d, SolveStatus
 from offboard.controllers import make_controller3d
+from offboard.estimation import CommandInput, Estimator, SpatialEkf
 from offboard.heading_frame import prediction_state, scenario_reference
 from offboard.summary import LoopStats, RunSummary, build_summary3
 from plant_sim.physics3d import PlantPhysics3d, Truth3d
+from plant_sim.sensors import SensorModel
 from slung_load_model import FloatArray, Params, Scenario
 from slung_load_model.dynamics3d import hover_input3
-from slung_load_model.layout3d import NX3
+from slung_load_model.frames import rotate_about_z
+from slung_load_model.layout3d import ND3, NP3, NX3, angles_to_exact
+
+if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
+    from .closed_loop import LOAD_SOURCES, measurement_of
+else:  # run as a script (python tools/<name>.py) or imported by the tests
+    from closed_loop import LOAD_SOURCES, measurement_of
 
 PAPER_RESOLVE_PERIOD_S = 1.0 / 3.0
 BOOT_AT_ENGAGEMENT_MS = 10_000  # any whole ms: only differences of stamps matter
@@ -115,6 +130,11 @@ class ClosedLoop3dResult:
     failures: int = 0
     wall_s: float = 0.0
     plant_params: Params | None = None
+    load_source: str = "truth"
+    est_states: FloatArray | None = None  # (n + 1, 10) P3, model frame (load_source estimate)
+    est_hover_thrust_n: FloatArray | None = None
+    est_force_n: FloatArray | None = None  # (n + 1, 2) horizontal wind, model frame
+    est_update_s: list[float] = field(default_factory=list)
 
     def summary(self) -> RunSummary:
         return build_summary3(
@@ -146,9 +166,17 @@ def run_closed_loop3d(
     plant_params: Params | None = None,
     hover_calibrated: bool = True,
     controller: Controller3d | None = None,
+    load_source: str = "truth",
+    sensor_noise: str = "realistic",
+    load_sensor: bool = False,
+    seed: int = 0,
+    estimator: Estimator | None = None,
 ) -> ClosedLoop3dResult:
     """Fly `scenario` (planar or 3-D) with the 3-D controller `controller_name` built on
-    `params` (or `controller`, reset first), the 3-D plant on `plant_params`."""
+    `params` (or `controller`, reset first), the 3-D plant on `plant_params`; `load_source`
+    and the sensor options: see the module docstring."""
+    if load_source not in LOAD_SOURCES:
+        raise ValueError(f"load_source must be one of {', '.join(LOAD_SOURCES)}: {load_source!r}")
     duration = scenario.duration_s if duration_s is None else duration_s
     plant_p = params if plant_params is None else plant_params
     plant_hover_n = (plant_p if hover_calibrated else params).physics.hover_thrust_n
@@ -193,16 +221,46 @@ def run_closed_loop3d(
         plant_params=plant_params,
     )
     cmd = Command3d(0.0, 0.0, params.physics.hover_thrust_n, yaw)
+    sensors: SensorModel | None = None
+    if load_source == "estimate":
+        sensors = SensorModel(plant_p, sensor_noise, seed=seed, load_sensor=load_sensor)
+        estimator = SpatialEkf(params) if estimator is None else estimator
+        estimator.reset()
+        result.load_source = load_source
+        result.est_states = np.zeros((n + 1, NP3))
+        result.est_hover_thrust_n = np.zeros(n + 1)
+        result.est_force_n = np.zeros((n + 1, 2))
+    flown: CommandInput | None = None
     wall0 = time.perf_counter()
     for k in range(n + 1):
         tk = float(t[k])
-        seen = link.telemetry(plant.truth(), BOOT_AT_ENGAGEMENT_MS + k * period_ms)
+        truth = plant.truth()
+        seen = link.telemetry(truth, BOOT_AT_ENGAGEMENT_MS + k * period_ms)
+        x_ctrl = prediction_state(seen.x_s3, yaw)
+        attitude = (seen.roll_rad, seen.theta_rad)
+        disturbance: FloatArray | None = None
+        if sensors is not None and estimator is not None:
+            reading = sensors.read_3d(truth, plant.params.physics)
+            t_est0 = time.perf_counter()
+            est = estimator.update(tk, measurement_of(reading, params), flown)
+            result.est_update_s.append(time.perf_counter() - t_est0)
+            attitude = (reading.roll_rad, reading.theta_rad)
+            if est.valid:
+                x_ctrl = prediction_state(angles_to_exact(est.x), yaw)
+                disturbance = heading_disturbance(est.disturbance, yaw)
+            assert result.est_states is not None
+            assert result.est_hover_thrust_n is not None and result.est_force_n is not None
+            result.est_states[k] = est.x
+            result.est_hover_thrust_n[k] = est.hover_thrust_n
+            result.est_force_n[k] = est.force_n[:2]
+            seen = Observed3d(truth.state, seen.roll_rad, seen.theta_rad, seen.yaw_rad)
         if k % resolve_every == 0:
             out: ControlOutput3d = controller.step(
                 tk,
-                prediction_state(seen.x_s3, yaw),
+                x_ctrl,
                 scenario_reference(scenario, tk, hover, yaw),
-                attitude=(seen.roll_rad, seen.theta_rad),
+                attitude=attitude,
+                disturbance=disturbance,
             )
             cmd = out.command
             diag = out.diagnostics
@@ -218,7 +276,15 @@ def run_closed_loop3d(
                 raise FloatingPointError(f"{controller_name} returned a non-finite command")
             sp = link.command(cmd, BOOT_AT_ENGAGEMENT_MS + k * period_ms)
             plant.advance(period, sp.roll_rad, sp.theta_rad, sp.yaw_rad, sp.thrust_n)
+            flown = CommandInput(cmd.roll_rad, cmd.theta_rad, cmd.thrust_n)
         if progress is not None and k % round(rate_hz) == 0:
             progress(tk, duration)
     result.wall_s = time.perf_counter() - wall0
     return result
+
+
+def heading_disturbance(d_model: FloatArray, yaw_rad: float) -> FloatArray:
+    """A `D3` disturbance in the model frame as the heading frame sees it (both forces turned
+    by -yaw about z)."""
+    d = np.asarray(d_model, dtype=float).reshape(ND3)
+    return np.concatenate([rotate_about_z(d[0:3], -yaw_rad), rotate_about_z(d[3:6], -yaw_rad)])

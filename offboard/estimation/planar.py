@@ -80,7 +80,11 @@ def build_planar_functions(params: Params) -> EkfFunctions:
 
 
 def swing_from_pull(
-    params: Params, accel_m_s2: FloatArray, tilt_rad: float, thrust_n: float
+    params: Params,
+    accel_m_s2: FloatArray,
+    tilt_rad: float,
+    thrust_n: float,
+    noise_n: float = 0.0,
 ) -> tuple[float, FloatArray] | None:
     """The swing at the first sample from the cable's pull on the vehicle,
     F = M a - thrust + M g e_z = S q (+ the wind): (swing from hanging [rad], the horizontal
@@ -89,15 +93,20 @@ def swing_from_pull(
     Only the vertical part sets the swing's size: a horizontal wind adds to the horizontal
     part, not to the vertical one. For a load at rest at its turning point the tension is
     S = m T cos(beta) / (M + m) (level), so -F_z = S cos(beta) gives cos^2 beta. `accel` and
-    the thrust direction are 3-vectors (model frame); `tilt_rad` is the thrust's tilt. None
-    when the pull is too weak to tell (a slack line, a free fall)."""
+    the thrust direction are 3-vectors (model frame); `tilt_rad` is the thrust's tilt. Near
+    hanging cos^2 is flat, so the accelerometer's noise swamps the angle: a vertical pull
+    within 3 `noise_n` of the hanging load's is read as hanging. None when the pull is too
+    weak to tell (a slack line, a free fall)."""
     p = params.physics
     m_v, m_l = p.vehicle_mass_kg, p.load_mass_kg
     f = m_v * np.asarray(accel_m_s2, dtype=float)
     f[2] += m_v * p.gravity_m_s2 - thrust_n * math.cos(tilt_rad)
     if m_l <= 0.0 or thrust_n <= 0.0 or float(np.linalg.norm(f)) < 0.05 * m_l * p.gravity_m_s2:
         return None
-    cos2 = min(1.0, max(0.0, -f[2] * (m_v + m_l) / (m_l * thrust_n)))
+    hanging_n = m_l * thrust_n / (m_v + m_l)
+    if -f[2] > hanging_n - 3.0 * noise_n:
+        return 0.0, f[:2]
+    cos2 = min(1.0, max(0.0, -f[2] / hanging_n))
     return math.acos(math.sqrt(cos2)), f[:2]
 
 
@@ -178,7 +187,8 @@ class PlanarEkf(EkfEstimator):
             theta = attitude[1]
             accel = np.array([z[Z.AX], 0.0, z[Z.AZ]])
             accel[0] -= thrust * math.sin(theta) / self.params.physics.vehicle_mass_kg
-            pull = swing_from_pull(self.params, accel, theta, thrust)
+            noise = self.params.physics.vehicle_mass_kg * self.tuning.accel_sigma_m_s2
+            pull = swing_from_pull(self.params, accel, theta, thrust, noise)
             if pull is not None:
                 x[E.PHI] = math.copysign(pull[0], pull[1][0])
                 swing_sigma = tu.initial_swing_rad

@@ -189,7 +189,8 @@ class SpatialEkf(EkfEstimator):
             accel = z[Z3.AX : Z3.AZ + 1].copy()
             accel[:2] -= thrust * direction[:2] / self.params.physics.vehicle_mass_kg
             tilt = math.acos(float(np.clip(direction[2], -1.0, 1.0)))
-            pull = swing_from_pull(self.params, accel, tilt, thrust)
+            noise = self.params.physics.vehicle_mass_kg * tu.accel_sigma_m_s2
+            pull = swing_from_pull(self.params, accel, tilt, thrust, noise)
             if pull is not None:
                 beta, horizontal = pull
                 azimuth = math.atan2(float(horizontal[1]), float(horizontal[0]))
