@@ -15,7 +15,11 @@ Prints, in process (`tools/closed_loop.py`, `load_source="estimate"`):
 3. the load's mass +30 % at 5 s (`mass_step`): how long the hover-thrust estimate takes to
    come, and stay, within 2 % of the new hover thrust (target 3 s), and the largest height
    error after the step (target 0.1 m);
-4. the estimator's time per update (median and p99; target median 0.2 ms).
+4. in 3-D (`--only wind3d`, not in the default set: nmpc3d compiles for minutes on a first
+   run): a steady 3.5 N wind from an unknown direction (`wind_steady_3d`, compass 200 deg,
+   heading 30 deg) flown by nmpc3d on the 3-D estimate, the horizontal offset against the
+   truth-fed nmpc3d's;
+5. the estimator's time per update (median and p99; target median 0.2 ms).
 
 With `--seeds N` every estimate-fed flight is flown with N noise seeds and the figures are
 the median over them (with the worst beside it). Exit codes: 0 when every figure was
@@ -39,18 +43,21 @@ import numpy as np
 from mavlink_bridge.exit_codes import ExitCode
 from mavlink_bridge.output_paths import OutputPathError, check_output_file
 from offboard.controller_api import Controller
-from offboard.controllers import CONTROLLER_NAMES, make_controller
+from offboard.controllers import CONTROLLER_NAMES, make_controller, make_controller3d
 from plant_sim.sensors import NOISE_LEVELS
 from slung_load_model import ModelError, Params, load_params, load_scenario
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .closed_loop import ClosedLoopResult, run_closed_loop
+    from .closed_loop3d import ClosedLoop3dResult, run_closed_loop3d
 else:  # run as a script (python tools/<name>.py) or imported by the tests
     from closed_loop import ClosedLoopResult, run_closed_loop
+    from closed_loop3d import ClosedLoop3dResult, run_closed_loop3d
 
 COMPARED_SCENARIOS = ("damping", "step", "disturbance")
 WIND_SCENARIOS = (("wind_steady", 3.5), ("wind_steady_7n", 7.0))
 MASS_SCENARIO = "mass_step"
+WIND3D_SCENARIO = "wind_steady_3d"
 TARGETS = {
     "ratio_pct": 6.0,
     "phi_rms_deg": 2.0,
@@ -95,6 +102,14 @@ class MassRow:
 
 
 @dataclass(frozen=True)
+class Wind3dRow:
+    scenario: str
+    truth_offset_m: float  # horizontal, the truth-fed nmpc3d (no disturbance in its prediction)
+    estimate_offset_m: float  # horizontal, nmpc3d on the 3-D estimate with noise (median)
+    estimate_vertical_m: float
+
+
+@dataclass(frozen=True)
 class Report:
     controller: str
     noise: str
@@ -102,6 +117,7 @@ class Report:
     comparison: list[ComparisonRow]
     wind: list[WindRow]
     mass: MassRow | None
+    wind3d: Wind3dRow | None
     median_update_ms: float
     p99_update_ms: float
 
@@ -162,6 +178,7 @@ def build_report(
     scenarios: Sequence[str] = COMPARED_SCENARIOS,
     wind: bool = True,
     mass: bool = True,
+    wind3d: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> Report:
     """Fly every figure's flights (see the module docstring)."""
@@ -240,6 +257,37 @@ def build_report(
             height_error_m=float(np.median([height_error(r) for r in noisy])),
             truth_height_error_m=height_error(truth),
         )
+    wind3d_row = None
+    if wind3d:
+        controller3d = make_controller3d("nmpc3d", params)
+
+        def fly3d(source: str, seed: int = 0) -> ClosedLoop3dResult:
+            say(f"{WIND3D_SCENARIO}: nmpc3d on the {source}")
+            r = run_closed_loop3d(
+                params,
+                load_scenario(WIND3D_SCENARIO),
+                "nmpc3d",
+                duration_s=duration_s,
+                controller=controller3d,
+                load_source=source,
+                sensor_noise=noise,
+                seed=seed,
+            )
+            update_s.extend(r.est_update_s)
+            return r
+
+        def offset3(r: ClosedLoop3dResult) -> tuple[float, float]:
+            tail = r.t_s >= r.t_s[-1] - STEADY_TAIL_S
+            mean = np.mean(r.states3[tail, :3] - r.p_ref_m[tail], axis=0)
+            return float(np.hypot(mean[0], mean[1])), abs(float(mean[2]))
+
+        noisy3 = [offset3(fly3d("estimate", seed)) for seed in range(seeds)]
+        wind3d_row = Wind3dRow(
+            scenario=WIND3D_SCENARIO,
+            truth_offset_m=offset3(fly3d("truth"))[0],
+            estimate_offset_m=float(np.median([o[0] for o in noisy3])),
+            estimate_vertical_m=float(np.median([o[1] for o in noisy3])),
+        )
     times_ms = 1000.0 * np.asarray(update_s) if update_s else np.array([math.nan])
     return Report(
         controller=controller_name,
@@ -248,6 +296,7 @@ def build_report(
         comparison=rows,
         wind=wind_rows,
         mass=mass_row,
+        wind3d=wind3d_row,
         median_update_ms=float(np.median(times_ms)),
         p99_update_ms=float(np.percentile(times_ms, 99)),
     )
@@ -328,6 +377,15 @@ def format_report(rep: Report) -> str:
             f"error {m.height_error_m:.3f} m {_mark(m.height_error_m <= t['height_error_m'])} "
             f"(truth-fed NMPC with the nominal hover thrust: {m.truth_height_error_m:.3f} m)",
         ]
+    if rep.wind3d is not None:
+        w3 = rep.wind3d
+        lines += [
+            "",
+            f"3-D steady wind 3.5 N from an unknown direction ({w3.scenario}, nmpc3d): "
+            f"horizontal offset on the estimate {w3.estimate_offset_m:.3f} m "
+            f"{_mark(w3.estimate_offset_m <= t['offset_m'])} (vertical "
+            f"{w3.estimate_vertical_m:.3f} m), truth-fed today {w3.truth_offset_m:.3f} m",
+        ]
     lines += [
         "",
         f"estimator time per update: median {rep.median_update_ms:.3f} ms "
@@ -360,9 +418,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--only",
-        choices=("comparison", "wind", "mass"),
+        choices=("comparison", "wind", "mass", "wind3d"),
         action="append",
-        help="only these figures (repeatable; default all)",
+        help="only these figures (repeatable; default comparison, wind and mass; wind3d "
+        "flies nmpc3d, whose first compile takes minutes)",
     )
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -401,6 +460,7 @@ def main(argv: list[str] | None = None) -> int:
             scenarios=COMPARED_SCENARIOS if "comparison" in only else (),
             wind="wind" in only,
             mass="mass" in only,
+            wind3d="wind3d" in only,
             progress=progress,
         )
     except (FloatingPointError, ArithmeticError) as exc:
