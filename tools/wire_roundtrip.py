@@ -6,11 +6,20 @@ encoders and decoders the two processes use (plant telemetry encoder -> packed b
 offboard telemetry decoder; offboard setpoint encoder -> packed bytes -> the plant's reading),
 so the in-process simulation and a lockstep flight compute the same thing. That matters where
 the closed loop is unstable (the LQR far from hover), which amplifies any rounding difference.
+
+`WireRoundTrip3d` does the same for the 3-D plant and a 3-D controller (the `Wire3d` of
+`closed_loop3d`): the 3-D state bundle (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED,
+DEBUG_FLOAT_ARRAY LOAD3, DEBUG_VECT LOAD) into the offboard's 3-D estimate, and a `Command3d`
+through SET_ATTITUDE_TARGET's full quaternion into the roll, pitch, yaw and thrust the 3-D
+plant's autopilot flies.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from mavlink_bridge.autopilot_side.encode import VehicleEncoder
 from mavlink_bridge.codec import (
@@ -18,16 +27,47 @@ from mavlink_bridge.codec import (
     TelemetryDecoder,
     ThrustScale,
     encode_attitude_target,
+    encode_attitude_target3,
 )
 from mavlink_bridge.dialect import mavlink
 from mavlink_bridge.modes import Flavour, FlightMode
-from mavlink_bridge.vehicle_events import BUNDLE
+from mavlink_bridge.vehicle_events import BUNDLE, BUNDLE3
 from mavlink_bridge.vehicle_state import VehicleStatus
+from offboard.controller_api import Command3d
+from plant_sim.contact import Contact
 from plant_sim.physics import Truth
-from slung_load_model import Params
-from slung_load_model.frames import quaternion_to_theta
+from plant_sim.physics3d import Truth3d
+from plant_sim.plant3d import view_of
+from slung_load_model import FloatArray, Params
+from slung_load_model.frames import (
+    quaternion_to_attitude3,
+    quaternion_to_theta,
+    yaw_model_to_ned,
+    yaw_ned_to_model,
+)
 
 PX4_DEFAULT_HOVER_THROTTLE = 0.5  # MPC_THR_HOVER
+
+
+@dataclass(frozen=True)
+class Observed3d:
+    """What the offboard side knows at a step: the exact 3-D state (`S3`, model frame NWU)
+    and the attitude (roll, model pitch theta, model yaw) [rad]."""
+
+    x_s3: FloatArray
+    roll_rad: float
+    theta_rad: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class Setpoint3d:
+    """What the plant's autopilot reads: roll, model pitch, model yaw [rad], thrust [N]."""
+
+    roll_rad: float
+    theta_rad: float
+    yaw_rad: float
+    thrust_n: float
 
 
 class WireRoundTrip:
@@ -71,3 +111,47 @@ class WireRoundTrip:
         return quaternion_to_theta(
             list(sp.q)
         ), sp.thrust * self.plant_hover_thrust_n / self.hover_throttle
+
+
+class WireRoundTrip3d:
+    """The 3-D wire, a `closed_loop3d.Wire3d`: `telemetry` (a `PlantPhysics3d` truth -> what
+    the offboard's 3-D loop reads from its estimate: `x3`, roll, theta, yaw) and `command` (a
+    `Command3d` -> the roll, theta, yaw (model frame) and thrust the plant's autopilot holds),
+    through the processes' encoders and decoders, bytes included."""
+
+    def __init__(
+        self,
+        params: Params,
+        hover_throttle: float = PX4_DEFAULT_HOVER_THROTTLE,
+        plant_hover_thrust_n: float | None = None,
+    ) -> None:
+        """Arguments as `WireRoundTrip`'s."""
+        self._planar = WireRoundTrip(params, hover_throttle, plant_hover_thrust_n)
+        self.cable_m = params.physics.cable_length_m
+
+    def estimate(self, truth: Truth3d, boot_ms: int) -> StateEstimate:
+        """The offboard's estimate of the plant's 3-D state bundle at `truth`."""
+        w = self._planar
+        vehicle = view_of(truth, Contact.TAUT, truth.state[0:3], self.cable_m)
+        est = None
+        for stream in BUNDLE3:
+            msg = w._encoder.stream(stream, vehicle, w._status, boot_ms)
+            est = w._decoder.decode(w._bytes(w._offboard, msg))
+        assert isinstance(est, StateEstimate), "the load vector closes the bundle"
+        return est
+
+    def telemetry(self, truth: Truth3d, boot_ms: int) -> Observed3d:
+        est = self.estimate(truth, boot_ms)
+        return Observed3d(np.array(est.x3, dtype=float), est.roll_rad, est.theta_rad,
+                          est.yaw_rad)  # fmt: skip
+
+    def command(self, command: Command3d, stamp_ms: int) -> Setpoint3d:
+        w = self._planar
+        yaw_ned = yaw_model_to_ned(command.yaw_rad)
+        msg, _ = encode_attitude_target3(
+            command.roll_rad, command.theta_rad, yaw_ned, command.thrust_n, w._scale, stamp_ms
+        )
+        sp = w._bytes(w._vehicle, msg)
+        roll, theta, yaw_sp_ned = quaternion_to_attitude3(tuple(float(c) for c in sp.q))
+        thrust = float(sp.thrust) * w.plant_hover_thrust_n / w.hover_throttle
+        return Setpoint3d(roll, theta, yaw_ned_to_model(yaw_sp_ned), thrust)
