@@ -278,4 +278,6 @@ def heading_disturbance(d_model: FloatArray, yaw_rad: float) -> FloatArray:
     """A `D3` disturbance in the model frame as the heading frame sees it (both forces turned
     by -yaw about z)."""
     d = np.asarray(d_model, dtype=float).reshape(ND3)
-    return np.concatenate([rotate_about_z(d[0:3], -yaw_rad), rotate_about_z(d[3:6], -yaw_rad)])
+    return np.concatenate(
+        [rotate_about_z(d[0:3].tolist(), -yaw_rad), rotate_about_z(d[3:6].tolist(), -yaw_rad)]
+    )

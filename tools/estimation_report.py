@@ -332,11 +332,14 @@ def format_report(rep: Report) -> str:
     lines = [
         f"Estimator report: {rep.controller} on the estimate (no load sensor, sensor noise "
         f"{rep.noise!r}, median of {rep.seeds} seed(s)) vs the same controller on the truth",
-        "",
-        "| scenario | settle truth / est [s] | worse by | RMS x truth / est [m] | worse by "
-        "| phi err RMS [deg] | omega err RMS [deg/s] |",
-        "|---|---|---|---|---|---|---|",
     ]
+    if rep.comparison:
+        lines += [
+            "",
+            "| scenario | settle truth / est [s] | worse by | RMS x truth / est [m] | worse by "
+            "| phi err RMS [deg] | omega err RMS [deg/s] |",
+            "|---|---|---|---|---|---|---|",
+        ]
     for r in rep.comparison:
         ds = _ratio_pct(r.estimate_settle_s, r.truth_settle_s)
         dx = _ratio_pct(r.estimate_rms_x_m, r.truth_rms_x_m)

@@ -116,7 +116,7 @@ def finite_vector(v: object, n: int) -> FloatArray | None:
         a = np.asarray(v, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         return None
-    if a.size != n or not np.all(np.isfinite(a)):
+    if a.size != n or not np.isfinite(a).all():
         return None
     return a
 

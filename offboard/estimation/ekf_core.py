@@ -128,7 +128,10 @@ class BufferedStep:
 
     def __call__(self, *args: object) -> tuple[FloatArray, FloatArray, FloatArray]:
         for a, v in zip(self._ins, args, strict=True):
-            a[:] = np.ravel(np.asarray(v, dtype=float), order="F")
+            if isinstance(v, np.ndarray) and v.ndim == 2:
+                a[:] = v.ravel(order="F")
+            else:
+                a[:] = v  # type: ignore[call-overload]  # scalars and vectors broadcast
         self._trigger()
         x, p, innovation = (
             o.reshape(shape, order="F").copy() if shape[1] > 1 else o.copy()

@@ -71,7 +71,14 @@ class EkfEstimator(ABC):
         """Bring measured angles to the estimate's turn (in place)."""
 
     @abstractmethod
-    def _record(self, t: float, x: FloatArray, sigma: FloatArray) -> Estimate: ...
+    def _record(
+        self,
+        t: float,
+        x: FloatArray,
+        sigma: FloatArray,
+        updates: int,
+        innovations: dict[str, float],
+    ) -> Estimate: ...
 
     @abstractmethod
     def _invalid_record(self, t: float) -> Estimate:
@@ -147,7 +154,7 @@ class EkfEstimator(ABC):
             q,
             r,
         )
-        if not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(p_new))):
+        if not (np.isfinite(x_new).all() and np.isfinite(p_new).all()):
             self.reset()
             return self._invalid(t, "the filter diverged: restarting on the next sample")
         for i in self.angle_states:
@@ -199,8 +206,7 @@ class EkfEstimator(ABC):
     def _publish(self, t: float, innov: FloatArray, mask: FloatArray) -> Estimate:
         assert self._x is not None and self._p is not None
         sigma = np.sqrt(np.maximum(np.diag(self._p), 0.0))
-        est = self._record(t, self._x, sigma)
-        est = _with(est, updates=self._updates, innovations=self._innovations(innov, mask))
+        est = self._record(t, self._x, sigma, self._updates, self._innovations(innov, mask))
         self._last = est
         return est
 

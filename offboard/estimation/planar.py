@@ -208,7 +208,14 @@ class PlanarEkf(EkfEstimator):
         )
         return x, sigma
 
-    def _record(self, t: float, x: FloatArray, sigma: FloatArray) -> Estimate:
+    def _record(
+        self,
+        t: float,
+        x: FloatArray,
+        sigma: FloatArray,
+        updates: int,
+        innovations: dict[str, float],
+    ) -> Estimate:
         hover = float(x[E.HOVER])
         return Estimate(
             t_s=t,
@@ -221,6 +228,8 @@ class PlanarEkf(EkfEstimator):
             accel_bias_m_s2=np.array([x[E.BX], 0.0, x[E.BZ]]),
             disturbance=np.array([x[E.FX], self.hover0_n - hover, 0.0]),
             valid=True,
+            updates=updates,
+            innovations=innovations,
         )
 
     def _invalid_record(self, t: float) -> Estimate:

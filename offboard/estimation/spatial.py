@@ -209,7 +209,14 @@ class SpatialEkf(EkfEstimator):
         )
         return x, sigma
 
-    def _record(self, t: float, x: FloatArray, sigma: FloatArray) -> Estimate:
+    def _record(
+        self,
+        t: float,
+        x: FloatArray,
+        sigma: FloatArray,
+        updates: int,
+        innovations: dict[str, float],
+    ) -> Estimate:
         hover = float(x[E3.HOVER])
         disturbance = np.zeros(ND3)
         disturbance[0:2] = x[[E3.FX, E3.FY]]
@@ -225,6 +232,8 @@ class SpatialEkf(EkfEstimator):
             accel_bias_m_s2=x[E3.BX : E3.BZ + 1].copy(),
             disturbance=disturbance,
             valid=True,
+            updates=updates,
+            innovations=innovations,
         )
 
     def _invalid_record(self, t: float) -> Estimate:
