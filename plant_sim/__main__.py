@@ -22,6 +22,7 @@ from slung_load_model.scenario import resolve_scenario_path
 
 from .app import PhysicsKind, PlantApp, SimConfig, scenario_source_bytes
 from .errors import PlantError
+from .sensors import NOISE_LEVELS
 
 _DEFAULT_START = {Flavour.PX4: "ground", Flavour.ARDUPILOT: "air"}
 DEFAULT_LINK = "udpout:127.0.0.1:14540"
@@ -131,6 +132,20 @@ def build_parser() -> argparse.ArgumentParser:
         "(real time only)",
     )
     p.add_argument(
+        "--sensor-noise",
+        choices=tuple(NOISE_LEVELS),
+        default="none",
+        help="corrupt the telemetry's position, velocity and attitude as real sensors would: "
+        "none (default: the truth), realistic (RTK-aided position, a calibrated MEMS IMU), "
+        "high (plain GNSS); white noise, a turn-on bias and a slow drift (docs/estimation.md)",
+    )
+    p.add_argument(
+        "--sensor-seed",
+        type=int,
+        default=0,
+        help="seed of the sensor noise (default 0: the same noise every run)",
+    )
+    p.add_argument(
         "--lockstep",
         action="store_true",
         help="deterministic lockstep with the offboard process (SIM_LOCKSTEP = 1)",
@@ -213,6 +228,8 @@ def main(argv: list[str] | None = None) -> int:
             params=params,
             flavour=Flavour(args.autopilot),
             load_sensor=not args.no_load_sensor,
+            sensor_noise=args.sensor_noise,
+            sensor_seed=args.sensor_seed,
             ground_start=(args.start or _DEFAULT_START[Flavour(args.autopilot)]) == "ground",
             lockstep=args.lockstep,
             speed=args.speed,

@@ -75,6 +75,7 @@ from .errors import PlantConfigError
 from .params import ParamStore
 from .physics import PlantPhysics, Truth
 from .plant3d import Plant3d, Truth3dView
+from .sensors import NoisyTelemetry
 from .source_rules import Source, SourceRules
 from .truth_log import EVENTS_TOPIC, TRUTH_TOPIC, register_channels, truth_record, truth_record3
 
@@ -159,6 +160,8 @@ class SimConfig:
     component_id: int = 1
     ground_start: bool = False  # start landed and disarmed (PX4 SITL's way), else in the air
     load_sensor: bool = True  # send the load angle (DEBUG_VECT "LOAD"); real autopilots don't
+    sensor_noise: str = "none"  # plant_sim.sensors level of the telemetry's noise and bias
+    sensor_seed: int = 0
     extra_links: tuple[str, ...] = ()  # further links (a ground station's): telemetry to all
     signing_key: Path | None = None  # MAVLink 2 signing: sign all, act on signed only
     allowed_sysids: tuple[int, ...] = ()  # besides the engaged controller (docs/security.md)
@@ -269,6 +272,11 @@ class PlantApp:
         load_streams = (Stream.LOAD_ANGLE, Stream.LOAD_DIRECTION)
         self.bundle = (
             bundle if cfg.load_sensor else tuple(b for b in bundle if b not in load_streams)
+        )
+        self.noisy = (
+            NoisyTelemetry(cfg.params, cfg.sensor_noise, seed=cfg.sensor_seed)
+            if cfg.sensor_noise != "none"
+            else None
         )
         self.defaults = default_intervals(cfg.telemetry_hz, cfg.flavour, self.three_d)
         self.intervals = dict(self.defaults)
@@ -662,7 +670,10 @@ class PlantApp:
     # -- telemetry ---------------------------------------------------------------------------
     def send_stream(self, stream: Stream, boot_ms: int | None = None) -> None:
         stamp = self.boot_ms() if boot_ms is None else boot_ms
-        msg = self.encoder.stream(stream, self.physics.truth(), self.autopilot.status, stamp)
+        truth = self.physics.truth()
+        if self.noisy is not None:  # --sensor-noise: what the autopilot's sensors would say
+            truth = self.noisy.telemetry(truth, self.physics.params.physics)
+        msg = self.encoder.stream(stream, truth, self.autopilot.status, stamp)
         self.link.send(msg)
 
     def send_bundle(self) -> None:

@@ -17,17 +17,18 @@ drawn from one seeded generator, so a (level, seed) pair gives the same flight e
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from slung_load_model import FloatArray, Model, ModelKind, Params, build_model
 from slung_load_model.dynamics3d import Model3d, build_model3d
-from slung_load_model.frames import frd_to_model3, model3_to_frd
+from slung_load_model.frames import attitude3_to_quaternion, frd_to_model3, model3_to_frd
 from slung_load_model.params import Physics
 
 from .physics import Truth
 from .physics3d import Truth3d
+from .plant3d import Truth3dView
 
 
 @dataclass(frozen=True)
@@ -193,18 +194,30 @@ class SensorModel:
     def true_accel_3d(self, truth: Truth3d, physics: Physics | None = None) -> FloatArray:
         """The 3-D vehicle's acceleration (model frame) at a truth sample: the exact 3-D model
         with the produced thrust along the body's up axis."""
+        return self._accel_3d(
+            truth.state,
+            (truth.roll_rad, truth.theta_rad, truth.yaw_rad),
+            truth.thrust_n,
+            truth.disturbance,
+            physics,
+        )
+
+    def _accel_3d(
+        self,
+        x_s3: FloatArray,
+        attitude: tuple[float, float, float],
+        thrust_n: float,
+        disturbance: FloatArray,
+        physics: Physics | None,
+    ) -> FloatArray:
         phys = self.params.physics if physics is None else physics
         model = self._models3d.get(phys)
         if model is None:
             model = self._models3d[phys] = build_model3d(ModelKind.EXACT, phys)
         assert model.f_force is not None
-        up = np.array(
-            frd_to_model3((0.0, 0.0, -1.0), truth.roll_rad, truth.theta_rad, truth.yaw_rad)
-        )
-        xdot = np.asarray(
-            model.f_force(truth.state, truth.thrust_n * up, truth.disturbance), dtype=float
-        ).reshape(-1)
-        return xdot[3:6]
+        up = np.array(frd_to_model3((0.0, 0.0, -1.0), *attitude))
+        xdot = np.asarray(model.f_force(x_s3, thrust_n * up, disturbance), dtype=float)
+        return xdot.reshape(-1)[3:6]
 
     def read_3d(self, truth: Truth3d, physics: Physics | None = None) -> SensorReading:
         """A 3-D plant's truth sample through the sensors."""
@@ -216,3 +229,60 @@ class SensorModel:
             self.true_accel_3d(truth, physics),
             truth.q_cable,
         )
+
+
+class NoisyTelemetry:
+    """The plant process's `--sensor-noise LEVEL`: the truth the telemetry encoder reads,
+    with position, velocity and attitude as `SensorModel` corrupts them (the load sensor's
+    angle and the ground-truth log stay exact). One draw per truth sample, so every message of
+    a bundle carries the same corrupted sample."""
+
+    def __init__(self, params: Params, level: str, *, seed: int = 0) -> None:
+        self.sensors = SensorModel(params, level, seed=seed)
+        self._t_s: float | None = None
+        self._last: Truth | None = None
+
+    def telemetry(self, truth: Truth, physics: Physics | None = None) -> Truth:
+        if self._last is not None and self._t_s == truth.t_s:
+            return self._last
+        if isinstance(truth, Truth3dView):
+            x3 = truth.exact_state
+            attitude = (truth.roll_rad, truth.theta_rad, truth.yaw_rad)
+            accel = self.sensors._accel_3d(
+                x3, attitude, truth.thrust_n, truth.disturbance3, physics
+            )
+            r = self.sensors.read(
+                truth.t_s, x3[0:3], x3[3:6], attitude, accel, np.asarray(truth.load_direction)
+            )
+            exact = np.array(x3, dtype=float)
+            exact[0:3], exact[3:6] = r.p_m, r.v_m_s
+            noisy: Truth = replace(
+                truth,
+                state=_planar_state(truth.state, r),
+                exact_state=exact,
+                theta_rad=r.theta_rad,
+                roll_angle_rad=r.roll_rad,
+                yaw_angle_rad=r.yaw_rad,
+                attitude_q_wxyz=_quaternion(r.roll_rad, r.theta_rad, r.yaw_rad),
+            )
+        else:
+            r = self.sensors.read_planar(truth, physics)
+            noisy = replace(
+                truth,
+                state=_planar_state(truth.state, r),
+                theta_rad=r.theta_rad,
+                attitude_q_wxyz=_quaternion(0.0, r.theta_rad, 0.0),
+            )
+        self._t_s, self._last = truth.t_s, noisy
+        return noisy
+
+
+def _planar_state(state: FloatArray, r: SensorReading) -> FloatArray:
+    s = np.array(state, dtype=float)
+    s[0], s[1], s[2], s[3] = r.p_m[0], r.p_m[2], r.v_m_s[0], r.v_m_s[2]
+    return s
+
+
+def _quaternion(roll: float, theta: float, yaw_model: float) -> tuple[float, float, float, float]:
+    q = attitude3_to_quaternion(roll, theta, -yaw_model)  # NED yaw = -model yaw
+    return float(q[0]), float(q[1]), float(q[2]), float(q[3])

@@ -357,3 +357,28 @@ def test_a_bad_plant_change_is_a_config_error() -> None:
                 ],
             }
         )
+
+
+@pytest.mark.slow
+def test_nmpc3d_on_the_3d_estimate_holds_against_a_wind_from_an_unknown_direction(
+    params: Params,
+) -> None:
+    from closed_loop3d import run_closed_loop3d
+
+    from offboard.controllers import make_controller3d
+
+    ctrl = make_controller3d("nmpc3d", params)
+    scenario = load_scenario("wind_steady_3d")
+    r = run_closed_loop3d(
+        params, scenario, "nmpc3d", controller=ctrl, load_source="estimate", duration_s=15.0
+    )
+    tail = r.t_s >= r.t_s[-1] - 5.0
+    offset = np.mean(r.states3[tail, :3] - r.p_ref_m[tail], axis=0)
+    assert math.hypot(offset[0], offset[1]) <= 0.02, offset
+    assert r.est_force_n is not None
+    # the wind (3.5 N from compass 200 deg: toward 20 deg, x North, y West) was found
+    wind = 3.5 * np.array([math.cos(math.radians(20.0)), -math.sin(math.radians(20.0))])
+    assert np.allclose(np.mean(r.est_force_n[tail], axis=0), wind, atol=0.3)
+    truth_fed = run_closed_loop3d(params, scenario, "nmpc3d", controller=ctrl, duration_s=15.0)
+    truth_offset = np.mean(truth_fed.states3[tail, :3] - truth_fed.p_ref_m[tail], axis=0)
+    assert math.hypot(truth_offset[0], truth_offset[1]) > 0.15
