@@ -58,6 +58,7 @@ class Stream(StrEnum):
     LOCAL_NED = "local_ned"
     LOAD_ANGLE = "load_angle"
     LOAD_DIRECTION = "load_direction"  # the 3-D load (DEBUG_FLOAT_ARRAY "LOAD3")
+    IMU = "imu"  # HIGHRES_IMU: the accelerometer's specific force and the gyro, body FRD
     LIVENESS = "liveness"  # the 1 Hz vehicle beacon: type, mode, armed, state
     GLOBAL_FIX = "global_fix"
     HOME = "home"

@@ -179,6 +179,9 @@ def default_intervals(
     bundle = 1.0 / telemetry_hz
     return {
         Stream.LOAD_DIRECTION: bundle if three_d else math.inf,
+        # HIGHRES_IMU: PX4 streams it on an onboard link at the state's rate; ArduPilot on
+        # request (SET_MESSAGE_INTERVAL)
+        Stream.IMU: bundle if flavour is Flavour.PX4 else math.inf,
         Stream.LIVENESS: 1.0,
         Stream.EULER_ANGLES: bundle,
         Stream.QUATERNION: bundle,
@@ -273,11 +276,7 @@ class PlantApp:
         self.bundle = (
             bundle if cfg.load_sensor else tuple(b for b in bundle if b not in load_streams)
         )
-        self.noisy = (
-            NoisyTelemetry(cfg.params, cfg.sensor_noise, seed=cfg.sensor_seed)
-            if cfg.sensor_noise != "none"
-            else None
-        )
+        self.sensors = NoisyTelemetry(cfg.params, cfg.sensor_noise, seed=cfg.sensor_seed)
         self.defaults = default_intervals(cfg.telemetry_hz, cfg.flavour, self.three_d)
         self.intervals = dict(self.defaults)
         self.next_due = {s: 0.0 for s in self.intervals}
@@ -671,8 +670,10 @@ class PlantApp:
     def send_stream(self, stream: Stream, boot_ms: int | None = None) -> None:
         stamp = self.boot_ms() if boot_ms is None else boot_ms
         truth = self.physics.truth()
-        if self.noisy is not None:  # --sensor-noise: what the autopilot's sensors would say
-            truth = self.noisy.telemetry(truth, self.physics.params.physics)
+        if stream is Stream.IMU:  # the accelerometer (noisy with --sensor-noise)
+            truth = self.sensors.with_imu(truth, self.physics.params.physics)
+        elif self.cfg.sensor_noise != "none":  # what the autopilot's sensors would say
+            truth = self.sensors.telemetry(truth, self.physics.params.physics)
         msg = self.encoder.stream(stream, truth, self.autopilot.status, stamp)
         self.link.send(msg)
 

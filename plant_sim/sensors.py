@@ -17,7 +17,7 @@ drawn from one seeded generator, so a (level, seed) pair gives the same flight e
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -231,20 +231,36 @@ class SensorModel:
         )
 
 
+@dataclass(frozen=True)
+class SensedTruth(Truth):
+    """A planar truth with the accelerometer's reading (what HIGHRES_IMU carries)."""
+
+    specific_force_frd_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class SensedTruth3d(Truth3dView):
+    """A 3-D truth with the accelerometer's reading."""
+
+    specific_force_frd_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
 class NoisyTelemetry:
-    """The plant process's `--sensor-noise LEVEL`: the truth the telemetry encoder reads,
-    with position, velocity and attitude as `SensorModel` corrupts them (the load sensor's
-    angle and the ground-truth log stay exact). One draw per truth sample, so every message of
-    a bundle carries the same corrupted sample."""
+    """The plant process's sensors: `telemetry(truth)` is the truth the telemetry encoder
+    reads with position, velocity and attitude as `SensorModel` corrupts them
+    (`--sensor-noise`; the load sensor's angle and the ground-truth log stay exact), and
+    `with_imu(truth)` adds the accelerometer's specific force (HIGHRES_IMU). One draw per truth
+    sample, so every message of a bundle carries the same corrupted sample."""
 
     def __init__(self, params: Params, level: str, *, seed: int = 0) -> None:
         self.sensors = SensorModel(params, level, seed=seed)
         self._t_s: float | None = None
-        self._last: Truth | None = None
+        self._last: tuple[Truth, SensorReading] | None = None
 
-    def telemetry(self, truth: Truth, physics: Physics | None = None) -> Truth:
+    def _sample(self, truth: Truth, physics: Physics | None) -> tuple[Truth, SensorReading]:
         if self._last is not None and self._t_s == truth.t_s:
             return self._last
+        noisy: Truth
         if isinstance(truth, Truth3dView):
             x3 = truth.exact_state
             attitude = (truth.roll_rad, truth.theta_rad, truth.yaw_rad)
@@ -256,7 +272,7 @@ class NoisyTelemetry:
             )
             exact = np.array(x3, dtype=float)
             exact[0:3], exact[3:6] = r.p_m, r.v_m_s
-            noisy: Truth = replace(
+            noisy = replace(
                 truth,
                 state=_planar_state(truth.state, r),
                 exact_state=exact,
@@ -273,8 +289,22 @@ class NoisyTelemetry:
                 theta_rad=r.theta_rad,
                 attitude_q_wxyz=_quaternion(0.0, r.theta_rad, 0.0),
             )
-        self._t_s, self._last = truth.t_s, noisy
-        return noisy
+        self._t_s, self._last = truth.t_s, (noisy, r)
+        return noisy, r
+
+    def telemetry(self, truth: Truth, physics: Physics | None = None) -> Truth:
+        return self._sample(truth, physics)[0]
+
+    def with_imu(self, truth: Truth, physics: Physics | None = None) -> Truth:
+        """`truth` (as it is: the IMU stream's other fields are the gyro's) with the
+        accelerometer's specific force of this sample."""
+        _, r = self._sample(truth, physics)
+        f = r.specific_force_frd_m_s2
+        values = {fl.name: getattr(truth, fl.name) for fl in fields(truth) if fl.init}
+        values["specific_force_frd_m_s2"] = (float(f[0]), float(f[1]), float(f[2]))
+        if isinstance(truth, Truth3dView):
+            return SensedTruth3d(**values)
+        return SensedTruth(**values)
 
 
 def _planar_state(state: FloatArray, r: SensorReading) -> FloatArray:

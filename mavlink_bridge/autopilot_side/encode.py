@@ -167,6 +167,19 @@ class VehicleEncoder:
             boot_ms * 1000, LOAD3_ARRAY_NAME.encode(), LOAD3_ARRAY_ID, data
         )
 
+    def _imu(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
+        """HIGHRES_IMU: the accelerometer's specific force [m/s^2] and the body rates [rad/s]
+        in FRD. A vehicle without an accelerometer reading (no `specific_force_frd_m_s2`)
+        sends the gyro alone, its accelerations NaN and marked not updated."""
+        f = getattr(vehicle, "specific_force_frd_m_s2", None)
+        p, q, r = vehicle.body_rates_frd_rad_s
+        nan = math.nan
+        ax, ay, az = (nan, nan, nan) if f is None else (float(f[0]), float(f[1]), float(f[2]))
+        updated = _IMU_GYRO_BITS | (0 if f is None else _IMU_ACCEL_BITS)
+        return self.mav.highres_imu_encode(
+            boot_ms * 1000, ax, ay, az, p, q, r, nan, nan, nan, nan, nan, nan, nan, updated
+        )
+
     def _global(self, vehicle: VehicleKinematics, status: VehicleStatus, boot_ms: int) -> Any:
         pos = frames.model3_to_ned(vehicle.x_m, vehicle.y_m, vehicle.z_m)
         vel = frames.model3_to_ned(vehicle.vx_m_s, vehicle.vy_m_s, vehicle.vz_m_s)
@@ -274,6 +287,10 @@ class VehicleEncoder:
         return None
 
 
+_IMU_ACCEL_BITS = 0b000111  # HIGHRES_IMU fields_updated: xacc, yacc, zacc
+_IMU_GYRO_BITS = 0b111000  # xgyro, ygyro, zgyro
+
+
 def _cm_s(v_m_s: float) -> int:
     return max(-32768, min(32767, round(v_m_s * 100)))
 
@@ -285,6 +302,7 @@ _ENCODERS = {
     Stream.LOCAL_NED: VehicleEncoder._local_ned,
     Stream.LOAD_ANGLE: VehicleEncoder._load,
     Stream.LOAD_DIRECTION: VehicleEncoder._load3,
+    Stream.IMU: VehicleEncoder._imu,
     Stream.GLOBAL_FIX: VehicleEncoder._global,
     Stream.HOME: VehicleEncoder._home,
     Stream.HEALTH: VehicleEncoder._health,

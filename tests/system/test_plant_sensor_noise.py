@@ -57,3 +57,19 @@ def test_an_unknown_noise_level_is_a_usage_error() -> None:
     )
     assert run.returncode == 2
     assert "realistic" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_px4_streams_highres_imu_with_the_accelerometer(tmp_path: Path) -> None:
+    """HIGHRES_IMU at the state's rate (PX4's onboard link). Hovering at rest the vehicle's
+    acceleration is zero, so the accelerometer reads -g on its down axis: the thrust
+    (M + m) g less the cable's pull m g, over the vehicle's mass M."""
+    with plant(["--scenario", "hover"], tmp_path) as (_, c):
+        c.engage_px4(thrust=0.5)
+        c.seen.clear()
+        c.stream(0.0, 0.5, 1.0)
+        imu = [m for m in c.seen if m.get_type() == "HIGHRES_IMU"]
+        att = [m for m in c.seen if m.get_type() == "ATTITUDE"]
+    assert len(imu) >= 0.8 * len(att) > 20
+    assert all(m.fields_updated & 0b111111 == 0b111111 for m in imu)
+    assert statistics.fmean(m.zacc for m in imu) == pytest.approx(-9.81, abs=1e-3)
+    assert abs(statistics.fmean(m.xacc for m in imu)) < 1e-3
