@@ -20,10 +20,10 @@ class EkfTuning:
     load_angle_sigma_rad: float = 0.01
     # The thrust the vehicle really makes differs from the command while the attitude loop
     # works hard (its differential saturates the rotors): one-sigma thrust error
-    # thrust_sigma_n + thrust_sigma_per_rad_n |theta_cmd - theta|, counted in the
+    # thrust_sigma_n + thrust_sigma_per_rad_n |attitude setpoint - attitude|, counted in the
     # accelerometer's variance and the velocity's process noise (docs/estimation.md).
     thrust_sigma_n: float = 0.3
-    thrust_sigma_per_rad_n: float = 300
+    thrust_sigma_per_rad_n: float = 300.0
     # process noise (sigma per sqrt(s))
     accel_process_m_s2: float = 0.05  # unmodelled vehicle acceleration (velocity states)
     swing_process_rad_s2: float = 0.08  # unmodelled swing acceleration (omega)
