@@ -77,7 +77,7 @@ def test_replace_validates(params: Params) -> None:
 def test_packaged_scenarios() -> None:
     assert scenario_names() == [
         "damping", "damping_3d", "disturbance", "figure8", "hover", "mass_step", "step",
-        "step_10m", "step_3d", "wind_3d", "wind_steady", "wind_steady_7n",
+        "step_10m", "step_3d", "wind_3d", "wind_steady", "wind_steady_3d", "wind_steady_7n",
     ]  # fmt: skip
     damping = load_scenario("damping")
     assert damping.initial_state[S.PHI] == pytest.approx(math.radians(75))
