@@ -20,8 +20,6 @@ from slung_load_model import default_params, load_scenario
 from slung_load_model.frames import rotate_about_z
 from slung_load_model.scenario import scenario_from_dict
 
-pytestmark = pytest.mark.slow  # nmpc3d's solver is compiled on first use (then cached)
-
 CONTROL_PERIOD_S = 0.02  # simulate's default 50 Hz
 
 
@@ -31,6 +29,7 @@ def _run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
     return rc, out.out, out.err
 
 
+@pytest.mark.slow  # nmpc3d's solver is compiled on first use (then cached)
 def test_nmpc3d_flies_damping_3d_with_a_3d_summary_and_plot(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -44,7 +43,8 @@ def test_nmpc3d_flies_damping_3d_with_a_3d_summary_and_plot(
     s = RunSummary.read(summary)
     m = s.metrics
     assert s.scenario == "damping_3d" and s.controller == "nmpc3d" and s.duration_s == 2.0
-    assert m.max_swing_deg == pytest.approx(60.0, abs=1e-9)  # released at 60 deg at t = 0
+    # released at 60 deg at t = 0 (read through the wire's float32: 1e-4 deg)
+    assert m.max_swing_deg == pytest.approx(60.0, abs=1e-4)
     assert m.rms_xy_m is not None and 0.0 < m.rms_xy_m < 1.0
     assert m.swing_settle_s is None  # not under 5 deg for good within 2 s
     assert s.solver.calls == 101 and s.solver.failures == 0
@@ -81,6 +81,7 @@ def test_a_planar_controller_on_a_3d_scenario_is_a_config_error(
     assert rc == ExitCode.CONFIG and "unknown solver 'nope'" in err
 
 
+@pytest.mark.slow
 def test_nmpc3d_on_the_planar_damping_gives_the_planar_metrics_within_1_percent(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -137,7 +138,9 @@ def test_the_heading_frame_makes_a_turned_scenario_fly_the_turned_flight() -> No
     heading frame, the same problem: the flight is the first one turned, to rounding."""
     params = default_params()
     flights = [
-        run_closed_loop3d(params, scenario_from_dict(_turned_scenario(d)), "lqr3d")
+        run_closed_loop3d(
+            params, scenario_from_dict(_turned_scenario(d)), "lqr3d", wire=IdentityWire3d()
+        )  # float64: equal to rounding
         for d in (0.0, 100.0)
     ]
     turn = -math.radians(100.0)
