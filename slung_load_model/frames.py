@@ -182,6 +182,8 @@ def bearing_to_model3(bearing_deg: float) -> Vec3:
     the 3-D model frame (x North, y West)."""
     b = math.radians(bearing_deg)
     return (math.cos(b), -math.sin(b), 0.0)
+
+
 def _body_flu_to_model3(roll_rad: float, theta_rad: float, yaw_rad: float) -> list[list[float]]:
     """Rotation matrix body FLU -> 3-D model frame (NWU): R_z(yaw) R_y(theta) R_x(roll), with
     the model yaw from North toward West (= -NED yaw) and theta + = nose down."""
