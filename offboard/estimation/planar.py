@@ -192,6 +192,8 @@ class PlanarEkf(EkfEstimator):
             if pull is not None:
                 x[E.PHI] = math.copysign(pull[0], pull[1][0])
                 swing_sigma = tu.initial_swing_rad
+                if pull[0] == 0.0:  # hanging: a horizontal pull is a force on the vehicle
+                    x[E.FX] = pull[1][0]
         sigma = np.array(
             [
                 tu.initial_position_m,

@@ -196,6 +196,8 @@ class SpatialEkf(EkfEstimator):
                 azimuth = math.atan2(float(horizontal[1]), float(horizontal[0]))
                 x[E3.PHI_X], x[E3.PHI_Y] = angles_of(cable_from_swing(beta, azimuth))
                 swing_sigma = tu.initial_swing_rad
+                if beta == 0.0:  # hanging: a horizontal pull is a force on the vehicle
+                    x[E3.FX], x[E3.FY] = horizontal[0], horizontal[1]
         sigma = np.concatenate(
             [
                 np.full(3, tu.initial_position_m),

@@ -27,8 +27,8 @@ class EkfTuning:
     # process noise (sigma per sqrt(s))
     accel_process_m_s2: float = 0.05  # unmodelled vehicle acceleration (velocity states)
     swing_process_rad_s2: float = 0.08  # unmodelled swing acceleration (omega)
-    force_process_n: float = 4.0  # how fast the wind may change [N / sqrt(s)]
-    hover_process_n: float = 1.0  # how fast the hover thrust may change [N / sqrt(s)]
+    force_process_n: float = 6.0  # how fast the wind may change [N / sqrt(s)]
+    hover_process_n: float = 1.5  # how fast the hover thrust may change [N / sqrt(s)]
     bias_process_m_s2: float = 0.002  # accelerometer bias random walk [m/s^2 / sqrt(s)]
     # initial one-sigma
     initial_position_m: float = 0.05
