@@ -25,6 +25,7 @@ from .ardupilot_prearm import DEFAULT_EKF_WAIT_S
 from .ardupilot_sitl import ArduSitlConfig
 from .ardupilot_throttle import DEFAULT_HOVER_THROTTLE
 from .errors import PlantConfigError, PlantError
+from .sensors import NOISE_LEVELS
 
 _DEFAULT_START = {Flavour.PX4: "ground", Flavour.ARDUPILOT: "ground"}
 DEFAULT_LINK = "udpout:127.0.0.1:14540"
@@ -182,6 +183,20 @@ def build_parser() -> argparse.ArgumentParser:
         "(real time only)",
     )
     p.add_argument(
+        "--sensor-noise",
+        choices=tuple(NOISE_LEVELS),
+        default="none",
+        help="corrupt the telemetry's position, velocity and attitude as real sensors would: "
+        "none (default: the truth), realistic (RTK-aided position, a calibrated MEMS IMU), "
+        "high (plain GNSS); white noise, a turn-on bias and a slow drift (docs/estimation.md)",
+    )
+    p.add_argument(
+        "--sensor-seed",
+        type=int,
+        default=0,
+        help="seed of the sensor noise (default 0: the same noise every run)",
+    )
+    p.add_argument(
         "--lockstep",
         action="store_true",
         help="deterministic lockstep with the offboard process (SIM_LOCKSTEP = 1)",
@@ -294,6 +309,8 @@ def main(argv: list[str] | None = None) -> int:
             params=params,
             flavour=flavour,
             load_sensor=not args.no_load_sensor,
+            sensor_noise=args.sensor_noise,
+            sensor_seed=args.sensor_seed,
             ground_start=ground,
             ardu_sitl=_ardu_sitl(args, flavour, ground),
             lockstep=args.lockstep,
