@@ -81,13 +81,18 @@ class ExcitedController:
         self.swing = SwingAtTakeover(takeover_s, excitation.period_s)
 
     def step(
-        self, t_s: float, x: FloatArray, ref: Reference, theta_rad: float | None = None
+        self,
+        t_s: float,
+        x: FloatArray,
+        ref: Reference,
+        theta_rad: float | None = None,
+        disturbance: FloatArray | None = None,
     ) -> ControlOutput:
         self.swing.observe(t_s, float(x[4]))
         if t_s < self.takeover_s:
             cmd = self.excitation.command_at(t_s, self.hover_thrust_n)
             return ControlOutput(cmd, direct_diagnostics(SolveStatus.OK, 0, "excitation"))
-        return self.inner.step(t_s, x, ref, theta_rad)
+        return self.inner.step(t_s, x, ref, theta_rad, disturbance)
 
     def reset(self) -> None:
         self.inner.reset()
