@@ -182,6 +182,10 @@ class CommandAck:
         return self.result == mavlink.MAV_RESULT_IN_PROGRESS
 
     @property
+    def temporarily_rejected(self) -> bool:
+        return self.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+
+    @property
     def result_name(self) -> str:
         return result_name(self.result)
 

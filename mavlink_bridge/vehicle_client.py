@@ -100,6 +100,9 @@ SAFETY_PARAMS = frozenset({
 # on a lossy link a command and its ACK both have to arrive (20 % loss each way: 64 % a try;
 # 3 tries fail 4.7 % of the time, 8 tries 0.03 %; 50 % loss one way: 12.5 % and 0.4 %).
 ENGAGE_RETRIES = 8
+# How often a PX4 "not available" refusal of the switch is answered by streaming on and asking
+# again (each costs one pre-stream, 1.2 s).
+OFFBOARD_REJECT_RETRIES = 2
 
 
 class EngagementError(BridgeError):
@@ -976,6 +979,21 @@ class VehicleClient:
             ack = self.command(
                 codec.CMD_DO_SET_MODE, (1.0, *offboard.command_params), retries=ENGAGE_RETRIES
             )
+            # PX4 refuses the switch while its setpoint stream is younger than 1 s; a gap of
+            # over 0.5 s (a loaded machine, a lossy link) restarts that clock. Stream on and
+            # ask again, as a pilot would, a bounded number of times.
+            for attempt in range(1, OFFBOARD_REJECT_RETRIES + 1):
+                if not (px4 and ack.temporarily_rejected):
+                    break
+                self.say(
+                    f"PX4 refused OFFBOARD for now ({ack.result_name}): streaming setpoints "
+                    f"{prestream_s:.1f} s more and asking again ({attempt} of "
+                    f"{OFFBOARD_REJECT_RETRIES})"
+                )
+                self.stream_hold(prestream_s)
+                ack = self.command(
+                    codec.CMD_DO_SET_MODE, (1.0, *offboard.command_params), retries=ENGAGE_RETRIES
+                )
         finally:
             self._hold_stamp_ms = None
         if not ack.accepted:

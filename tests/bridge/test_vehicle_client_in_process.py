@@ -23,6 +23,7 @@ from mavlink_bridge.dialect import mavlink
 from mavlink_bridge.link import MavLink
 from mavlink_bridge.modes import Flavour, FlightMode, wire_mode
 from mavlink_bridge.vehicle_client import (
+    OFFBOARD_REJECT_RETRIES,
     EngagementError,
     NoVehicleError,
     VehicleClient,
@@ -36,6 +37,7 @@ URL = "udpin:127.0.0.1:14540"
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 DENIED = mavlink.MAV_RESULT_DENIED
 IN_PROGRESS = mavlink.MAV_RESULT_IN_PROGRESS
+NOT_NOW = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
@@ -683,6 +685,38 @@ def test_a_refused_switch_names_the_result_the_reasons_and_the_px4_hint() -> Non
     assert "OFFBOARD refused: the autopilot rejected DO_SET_MODE (result DENIED)" in msg
     assert '"Offboard: no position estimate"' in msg and "above 2 Hz for 1 s" in msg
     assert c.offboard_requested and c.engagement is None and c.keepalive_on
+
+
+def test_px4_not_available_yet_is_answered_by_streaming_on_and_asking_again() -> None:
+    """PX4 says TEMPORARILY_REJECTED while its setpoint stream is younger than 1 s (a gap of
+    over 0.5 s on a loaded machine restarts that clock): stream a pre-stream more, ask again."""
+    ap = ScriptedAutopilot()
+    c, log = client(ap)
+    with_heartbeat(ap, c)
+    ap.answer(codec.CMD_DO_SET_MODE, [(0.05, NOT_NOW)])
+    n0 = len(ap.setpoint_times())
+    engagement = c.engage(hold_thrust_n=HOVER_N, prestream_s=1.2)
+    assert engagement is not None and c.engagement is engagement
+    switches = [t - T0 for t, m in ap.sent_of("COMMAND_LONG") if m.command == codec.CMD_DO_SET_MODE]
+    assert len(switches) == 2
+    # between the refusal and the second request, setpoints streamed for a pre-stream
+    assert switches[1] - switches[0] >= 1.2
+    between = [t for t in ap.setpoint_times()[n0:] if switches[0] < t < switches[1]]
+    assert len(between) >= 1.2 * 2  # above PX4's 2 Hz
+    assert any("refused OFFBOARD for now (TEMPORARILY_REJECTED)" in line for line in log)
+
+
+def test_px4_refusing_for_good_ends_with_the_refusal_after_bounded_retries() -> None:
+    ap = ScriptedAutopilot()
+    c, _ = client(ap)
+    with_heartbeat(ap, c)
+    ap.answer(codec.CMD_DO_SET_MODE, *([[(0.05, NOT_NOW)]] * 10))
+    with pytest.raises(EngagementError) as err:
+        c.engage(hold_thrust_n=HOVER_N, prestream_s=1.2)
+    assert "result TEMPORARILY_REJECTED" in str(err.value)
+    switches = [m for _, m in ap.sent_of("COMMAND_LONG") if m.command == codec.CMD_DO_SET_MODE]
+    assert len(switches) == 1 + OFFBOARD_REJECT_RETRIES
+    assert c.engagement is None
 
 
 def test_a_refused_ardupilot_switch_has_the_ardupilot_hint() -> None:
