@@ -79,9 +79,13 @@ def test_ardupilot_swing_with_the_payload_as_its_own_system_then_land(tmp_path: 
     assert streams["ATTITUDE"]["got_hz"] > 0 and streams["LOCAL_POSITION_NED"]["got_hz"] > 0
     assert streams["GLOBAL_POSITION_INT"]["got_hz"] > 0
     assert "streams (measured): ATTITUDE" in out
-    # the pre-arm (EKF) wait, said in plain words, then the GUIDED take-off
-    assert "waiting for the vehicle to be ready to arm" in out, out
-    assert "its EKF has no position yet" in out
+    # the pre-arm (EKF) wait, said in plain words, then the GUIDED take-off; on a loaded
+    # machine the offboard process may only start after the plant's EKF is ready, and then
+    # there is nothing to wait for (as with a real SITL joined late)
+    ekf_ready_first = out.index("EKF3 IMU0 is using GPS") < out.index("vehicle found")
+    if not ekf_ready_first:
+        assert "waiting for the vehicle to be ready to arm" in out, out
+        assert "its EKF has no position yet" in out
     assert vehicle["took_off"] is True
     # the payload as its own system: heard, aligned, the slack line before lift-off seen
     payload = vehicle["payload"]
