@@ -35,30 +35,12 @@ from slung_load_model.dynamics3d import hover_input3
 from slung_load_model.layout3d import S3
 
 from .controller_api import Command, Command3d, Controller3d, ControlOutput3d
+from .flight_record3d import FlightRecord3d
 from .heading_frame import prediction_state
 from .loop import ControlLoop
 
-_ROW3 = 1 + 12 + 3  # t, S3, the roll / theta / thrust commands
-
-
-class Record3d:
-    """Every usable sample of a 3-D flight (the summary's input): t, the exact state (model
-    frame, mission-anchored), the command. Unlike the planar `FlightRecord` it keeps all rows
-    (16 floats per cycle: ~6.4 kB per second at 50 Hz). The reference is the mission's at the
-    rows' times (`Mission.reference3`, evaluated once for all of them, as the in-process loop
-    does)."""
-
-    def __init__(self) -> None:
-        self.rows: list[FloatArray] = []
-
-    def add(self, t_s: float, x_s3: FloatArray, cmd: Command3d) -> None:
-        row = np.empty(_ROW3)
-        row[0], row[1:13] = t_s, x_s3
-        row[13:16] = cmd.roll_rad, cmd.theta_rad, cmd.thrust_n
-        self.rows.append(row)
-
-    def array(self) -> FloatArray:
-        return np.array(self.rows, dtype=float).reshape(-1, _ROW3)
+# the bounded record of a 3-D flight (flight_record3d.py); the old name stays importable
+Record3d = FlightRecord3d
 
 
 class ControlLoop3d(ControlLoop):
@@ -75,7 +57,7 @@ class ControlLoop3d(ControlLoop):
         self._held3: Command3d | None = None
         self._offset3 = np.zeros(3)
         self._hover_input = hover_input3(self.params.physics)
-        self.record3 = Record3d()
+        self.record3 = FlightRecord3d(self.mission.window, self.mission.reference3)
 
     def _cycle(self, bundle: ReceivedBundle, *, fresh: bool) -> bool:
         cfg = self.config
