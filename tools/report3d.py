@@ -20,6 +20,7 @@ magnitude of every controller). Performance figures are printed, never asserted.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -166,6 +167,66 @@ def swing_on_the_curve_deg(scenario: Scenario, params: Params, samples: int = 40
     return float(np.degrees(np.max(np.hypot(*angles))))
 
 
+@dataclass(frozen=True)
+class Figure8TradeOff:
+    """Why figure8's two targets (RMS xy <= 0.10 m, swing <= 5 deg) cannot both hold: the
+    linear pendulum's swing is linear in the vehicle's path, so following the curve exactly
+    swings the load `on_curve_deg`; the curve scaled about its centre by
+    `scale = 5 deg / on_curve_deg` swings exactly 5 deg but is `scaled_rms_m` (RMS) from the
+    curve; an error of 0.10 m RMS at the lap's first / second harmonic (the curve's own
+    frequencies) moves the swing by at most `per_harmonic_deg`, less than the
+    `on_curve_deg - 5` needed."""
+
+    on_curve_deg: float
+    quasi_static_deg: float  # atan(max |a| / g): the vehicle's peak acceleration alone
+    scale: float
+    scaled_rms_m: float
+    per_harmonic_deg: tuple[float, float]
+
+
+def figure8_trade_off(scenario: Scenario, params: Params, samples: int = 4096) -> Figure8TradeOff:
+    """The numbers of `Figure8TradeOff` for a periodic trajectory scenario."""
+    ph = params.physics
+    on_curve = swing_on_the_curve_deg(scenario, params, samples)
+    assert scenario.trajectory is not None
+    period = scenario.trajectory.period_s
+    t = np.arange(samples) * period / samples
+    p, _ = scenario.trajectory(t)
+    xy = p[:, 0:2] - p[:, 0:2].mean(axis=0)
+    omega = 2.0 * math.pi / period * np.arange(samples // 2 + 1)
+    acc = np.stack([np.fft.irfft(-(omega**2) * np.fft.rfft(xy[:, k]), n=samples)
+                    for k in (0, 1)], axis=1)  # fmt: skip
+    quasi = math.degrees(math.atan(float(np.max(np.hypot(acc[:, 0], acc[:, 1]))) / ph.gravity_m_s2))
+    scale = FIGURE8_SWING_TARGET_DEG / on_curve
+    scaled_rms = (1.0 - scale) * float(np.sqrt(np.mean(np.sum(xy**2, axis=1))))
+    gains = []
+    for k in (1, 2):
+        w = 2.0 * math.pi * k / period
+        g = w**2 / abs(ph.cable_length_m * complex(ph.gravity_m_s2 / ph.cable_length_m - w**2,
+                                                    ph.swing_damping_per_s * w))  # fmt: skip
+        gains.append(math.degrees(g * FIGURE8_RMS_XY_TARGET_M * math.sqrt(2.0)))
+    return Figure8TradeOff(on_curve, quasi, scale, scaled_rms, (gains[0], gains[1]))
+
+
+def trade_off_lines(tr: Figure8TradeOff) -> list[str]:
+    """The physics argument, in words and numbers (printed and in three_d.md)."""
+    need = tr.on_curve_deg - FIGURE8_SWING_TARGET_DEG
+    return [
+        f"figure8: a vehicle that follows the curve exactly swings its load up to "
+        f"**{tr.on_curve_deg:.2f} deg** (the steady periodic response of the linear pendulum "
+        f"to the curve's acceleration, `report3d.swing_on_the_curve_deg`; the quasi-static "
+        f"tilt of the peak acceleration alone, atan(max |a| / g), is "
+        f"{tr.quasi_static_deg:.2f} deg), against the 5 deg target.",
+        f"The swing is linear in the vehicle's path: the curve scaled by {tr.scale:.3f} about "
+        f"its centre swings 5 deg, and is {tr.scaled_rms_m:.3f} m RMS from the curve "
+        f"(the RMS target: {FIGURE8_RMS_XY_TARGET_M:.2f} m). An error of "
+        f"{FIGURE8_RMS_XY_TARGET_M:.2f} m RMS at the lap's first or second harmonic moves "
+        f"the swing by at most {tr.per_harmonic_deg[0]:.2f} / {tr.per_harmonic_deg[1]:.2f} "
+        f"deg, less than the {need:.2f} deg needed: the two targets (RMS <= 0.10 m, swing <= "
+        "5 deg) cannot both hold on this curve.",
+    ]
+
+
 def figure_checks(cells: Sequence[Cell], rate_hz: float) -> dict[str, dict[str, Any]]:
     """The issue's figures, each with its measured value and whether it is reached."""
     out: dict[str, dict[str, Any]] = {}
@@ -223,7 +284,7 @@ def figure_checks(cells: Sequence[Cell], rate_hz: float) -> dict[str, dict[str, 
 
 
 def tables_markdown(
-    cells: Sequence[Cell], note: str, rate_hz: float, bound_deg: float | None = None
+    cells: Sequence[Cell], note: str, rate_hz: float, trade_off: Figure8TradeOff | None = None
 ) -> str:
     lines = [
         "# 3-D figures (issue 11)",
@@ -278,13 +339,9 @@ def tables_markdown(
                 shown = "n/a" if rel is None else f"{rel:.2%}" if rel >= 1e-4 else f"{rel:.1e}"
                 row.append(f"{_fmt(va, '.4g')} / {_fmt(vb, '.4g')} ({shown})")
             lines.append(f"| {name} ({label}) | " + " | ".join(row) + " |")
-    if bound_deg is not None:
-        lines += [
-            "",
-            f"figure8: a vehicle that follows the curve exactly swings its load up to "
-            f"**{bound_deg:.2f} deg** (the steady periodic response of the linear pendulum to "
-            "the curve's acceleration, `report3d.swing_on_the_curve_deg`).",
-        ]
+    if trade_off is not None:
+        for line in trade_off_lines(trade_off):
+            lines += ["", line]
     lines += ["", "## The issue's figures", "", "| figure | measured | reached |", "|---|---|---|"]
     for label, check in figure_checks(cells, rate_hz).items():
         value = check["value"]
@@ -300,6 +357,27 @@ def tables_markdown(
             shown = f"not within the run (>= {value:.1f} s)"
         lines.append(f"| {label} | {shown} | {'yes' if check['met'] else 'NO'} |")
     return "\n".join(lines) + "\n"
+
+
+def planar_case_line(cells: Sequence[Cell]) -> str:
+    """The planar special case in one line: the worst relative difference of the compared
+    metrics (CE, settle times on their own scales) between the planar nmpc and nmpc3d in the
+    plane, with the rotors' reaction torque and without it (k = 0)."""
+    parts = []
+    for other, label in ((PLANAR_PAIR[1], "with rotor torque"), (NO_TORQUE, "without (k = 0)")):
+        worst = 0.0
+        for name in PLANAR_SCENARIOS:
+            a, b = _find(cells, name, PLANAR_PAIR[0]), _find(cells, name, other)
+            if a is None or b is None:
+                continue
+            for key in COMPARED:
+                if key in ON_OWN_SCALE:
+                    continue
+                rel = _agree(getattr(a.summary.metrics, key), getattr(b.summary.metrics, key),
+                             0.0)[1]  # fmt: skip
+                worst = max(worst, rel or 0.0)
+        parts.append(f"{label}: worst {worst:.2e}")
+    return "nmpc3d in the x-z plane vs the planar nmpc, " + "; ".join(parts)
 
 
 def plot_scenarios(cells: Sequence[Cell], out: Path, cable_m: float) -> list[Path]:
@@ -381,11 +459,14 @@ def run_report3d(
         f"Generated by `python tools/paper_report.py --3d` in process, parameters "
         f"**{preset}**, control at {rate_hz:g} Hz, {duration} per cell, float64."
     )
-    bound = swing_on_the_curve_deg(load_scenario("figure8"), params)
-    doc["figure8_swing_on_the_curve_deg"] = bound
+    trade_off = figure8_trade_off(load_scenario("figure8"), params)
+    doc["figure8_swing_on_the_curve_deg"] = trade_off.on_curve_deg
+    doc["figure8_trade_off"] = dataclasses.asdict(trade_off)
     (out / "results3d.json").write_text(json.dumps(doc, indent=2, allow_nan=False))
-    (out / "three_d.md").write_text(tables_markdown(cells, note, rate_hz, bound))
-    say(f"  figure8: following the curve exactly swings the load up to {bound:.2f} deg")
+    (out / "three_d.md").write_text(tables_markdown(cells, note, rate_hz, trade_off))
+    for line in trade_off_lines(trade_off):
+        say("  " + line.replace("**", ""))
+    say("  the planar special case: " + planar_case_line(cells))
     for path in plot_scenarios(cells, out, params.physics.cable_length_m):
         say(f"  figure: {path}")
     for label, check in checks.items():

@@ -15,12 +15,16 @@ from report3d import (
     PLANAR_SCENARIOS,
     SCENARIOS3D,
     Cell,
+    figure8_trade_off,
     figure_checks,
     tables_markdown,
 )
 
 from mavlink_bridge.exit_codes import ExitCode
 from offboard.summary import LoopStats, RunMetrics, RunSummary, SolverStats
+from slung_load_model import default_params, load_scenario
+
+FIGURE8 = load_scenario("figure8")
 
 BASE: dict[str, Any] = dict.fromkeys(f.name for f in RunMetrics.__dataclass_fields__.values())
 
@@ -64,12 +68,23 @@ def test_the_figures_are_checked_as_the_issue_states_them() -> None:
         "damping: nmpc3d, plant without rotor torque (k = 0) = planar nmpc within 1e-6": True,
         "step: nmpc3d in the plane = planar nmpc within 1 %": False,
     }
-    table = tables_markdown(cells, "note", 50.0, 7.25)
+    table = tables_markdown(cells, "note", 50.0, figure8_trade_off(FIGURE8, default_params()))
     assert "| figure8 nmpc3d swing <= 5 deg | 7.100 | NO |" in table
     assert "outside: settle_5deg_s 3.06 vs 3.12" in table and "**7.25 deg**" in table
     slow = [_cell("damping_3d", "nmpc3d", swing_settle_s=3.2),
             _cell("damping_3d", "mpc3d", swing_settle_s=5.0)]  # fmt: skip
     assert not any(v["met"] for v in figure_checks(slow, 50.0).values())
+
+
+def test_the_figure8_targets_cannot_both_hold_on_the_curve() -> None:
+    """The physics argument the report prints: following the curve exactly swings the load
+    more than 5 deg; the scaled curve that swings 5 deg is far more than 0.10 m RMS from it,
+    and 0.10 m RMS at the curve's own harmonics cannot buy the missing degrees."""
+    tr = figure8_trade_off(FIGURE8, default_params())
+    assert tr.on_curve_deg > 5.0 and tr.quasi_static_deg > 5.0
+    assert tr.on_curve_deg * tr.scale == pytest.approx(5.0, rel=1e-12)
+    assert tr.scaled_rms_m > 0.10
+    assert max(tr.per_harmonic_deg) < tr.on_curve_deg - 5.0
 
 
 @pytest.mark.slow
