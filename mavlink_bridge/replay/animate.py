@@ -2,7 +2,11 @@
 
 Left, the side view (x north, z up) of the vehicle body and its rotors, the cable, the load
 (with its recent track), the reference and, where the log has it, the NMPC's predicted path of
-the vehicle and the load; right, the load angle against time with a moving cursor. Time is the
+the vehicle and the load; right, the load angle against time with a moving cursor. A 3-D log
+(a 3-D plant's truth with `y_m`, or an offboard log with `state3`) gains a top view between
+them (east right, north up: the vehicle, the cable and the load seen from above, the load's
+recent track, the reference path and point), and its angle panel shows the swing magnitude
+(the cable's angle from the downward vertical); a planar log is drawn as before. Time is the
 flight time, t = 0 at engagement (as in `plot`), on the vehicle's boot clock where the log has
 one, so a lockstep log plays at flight speed (`--speed` scales it).
 
@@ -28,13 +32,18 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
 from matplotlib.artist import Artist
+from matplotlib.axes import Axes
+from matplotlib.lines import Line2D
 
 from ..errors import FlightLogError
 from ..flight_log import FlightLog, open_flight_log
 from ..foxglove.sources import (
+    DIAGNOSTICS_TOPIC,
     SIM_EVENTS_TOPIC,
+    TRUTH_TOPIC,
     SceneInputs,
     Stamp,
+    VehicleSample,
     scene_inputs,
     with_offboard,
 )
@@ -44,6 +53,24 @@ from .progress import Progress
 FORMATS = (".gif", ".mp4")
 TRACK_S = 2.0  # how much of the load's past track is drawn
 FIGSIZE_IN = (8.0, 3.6)
+FIGSIZE_3D_IN = (11.0, 3.6)  # side view, top view, swing
+
+
+def is_3d_log(log: FlightLog) -> bool:
+    """A 3-D plant's truth (it has `y_m`) or a 3-D offboard's diagnostics (`state3`)."""
+    for m in log.messages([TRUTH_TOPIC]):
+        return "y_m" in m.json()
+    for m in log.messages([DIAGNOSTICS_TOPIC]):
+        return isinstance(m.json().get("state3"), list)
+    return False
+
+
+def swing_deg(v: VehicleSample, cable_m: float) -> float:
+    """The swing magnitude [deg]: the angle of the vehicle-to-load line from the downward
+    vertical (model frame: y West, z up)."""
+    dx, dy = v.load_xz_m[0] - v.x_m, v.load_y_m - v.y_m
+    dz = v.load_xz_m[1] - v.z_m
+    return math.degrees(math.atan2(math.hypot(dx, dy), -dz)) if cable_m > 0 else 0.0
 
 
 class AnimationError(FlightLogError):
@@ -114,6 +141,23 @@ def _bounds(inputs: SceneInputs) -> tuple[float, float, float, float]:
     return x0, x1, z0, z1
 
 
+def _top_bounds(inputs: SceneInputs) -> tuple[float, float, float, float]:
+    """East and north extents (east = -y, north = x) of the vehicle, load and reference,
+    squared so the top view is not squashed."""
+    es, ns = [], []
+    for v in inputs.vehicle:
+        es += [-v.y_m, -v.load_y_m]
+        ns += [v.x_m, v.load_xz_m[0]]
+    for r in inputs.references:
+        es.append(-r.y_m)
+        ns.append(r.x_m)
+    margin = inputs.drawing.arm_m + 0.3
+    e0, e1, n0, n1 = min(es) - margin, max(es) + margin, min(ns) - margin, max(ns) + margin
+    half = 0.5 * max(e1 - e0, n1 - n0)
+    ce, cn = 0.5 * (e0 + e1), 0.5 * (n0 + n1)
+    return ce - half, ce + half, cn - half, cn + half
+
+
 def animate(
     path: Path,
     out: Path,
@@ -137,15 +181,26 @@ def animate(
     t_v = [_time_s(v.stamp, boot) - t0 for v in inputs.vehicle]
     t_p = [_time_s(p.stamp, boot) - t0 for p in inputs.predictions]
     t_r = [_time_s(r.stamp, boot) - t0 for r in inputs.references]
-    phi_deg = [math.degrees(v.phi_rad) for v in inputs.vehicle]
+    three_d = is_3d_log(log)
+    d = inputs.drawing
+    if three_d:
+        phi_deg = [swing_deg(v, d.cable_m) for v in inputs.vehicle]
+    else:
+        phi_deg = [math.degrees(v.phi_rad) for v in inputs.vehicle]
     span = max(t_v[-1] - t_v[0], 0.0)
     n_frames = max(1, math.floor(span / speed * fps) + 1)
-    d = inputs.drawing
 
     with style.figure_style():
-        fig, (side, angle) = plt.subplots(
-            1, 2, figsize=FIGSIZE_IN, gridspec_kw={"width_ratios": [1.6, 1.0]}
-        )
+        if three_d:
+            fig, (side, top, angle) = plt.subplots(
+                1, 3, figsize=FIGSIZE_3D_IN, gridspec_kw={"width_ratios": [1.6, 1.0, 1.0]}
+            )
+            top_artists = _top_view(top, inputs)
+        else:
+            fig, (side, angle) = plt.subplots(
+                1, 2, figsize=FIGSIZE_IN, gridspec_kw={"width_ratios": [1.6, 1.0]}
+            )
+            top_artists = None
         x0, x1, z0, z1 = _bounds(inputs)
         side.set_xlim(x0, x1)
         side.set_ylim(z0, z1)
@@ -170,8 +225,8 @@ def animate(
         angle.plot(t_v, phi_deg, **style.STATE_LINE)
         style.mark_engagement(angle, 0.0, label=True)
         angle.set_xlabel("t since engagement [s]")
-        angle.set_ylabel("load angle phi [deg]")
-        angle.set_title("load angle")
+        angle.set_ylabel("swing magnitude [deg]" if three_d else "load angle phi [deg]")
+        angle.set_title("swing" if three_d else "load angle")
         cursor = angle.axvline(t_v[0], color=style.SETPOINT, linewidth=1.0)
         (cursor_dot,) = angle.plot([], [], "o", color=style.SETPOINT, markersize=4)
         angle.legend(loc="upper right")
@@ -213,7 +268,12 @@ def animate(
             clock.set_text(f"t = {t_v[i]:5.2f} s")
             cursor.set_xdata([t_v[i], t_v[i]])
             cursor_dot.set_data([t_v[i]], [phi_deg[i]])
-            return [body, rotors, cable, load, track, pred_vehicle, pred_load, ref_dot, clock]
+            drawn: list[Artist] = [body, rotors, cable, load, track, pred_vehicle, pred_load,
+                                   ref_dot, clock]  # fmt: skip
+            if top_artists is not None:
+                j = max(0, bisect.bisect_right(t_r, t) - 1) if t_r else None
+                drawn += top_artists.draw(inputs, i, lo, j)
+            return drawn
 
         anim = FuncAnimation(fig, draw, frames=n_frames, blit=False)
         writer = PillowWriter(fps=fps) if out.suffix.lower() == ".gif" else FFMpegWriter(fps=fps)
@@ -226,6 +286,48 @@ def animate(
         finally:
             plt.close(fig)
     return AnimationResult(n_frames, span, list(inputs.warnings))
+
+
+@dataclass(frozen=True)
+class _TopArtists:
+    """The top view's moving parts (east = -y right, north = x up)."""
+
+    vehicle: Line2D
+    cable: Line2D
+    load: Line2D
+    track: Line2D
+    ref_dot: Line2D
+
+    def draw(self, inputs: SceneInputs, i: int, lo: int, j: int | None) -> list[Artist]:
+        v = inputs.vehicle[i]
+        self.vehicle.set_data([-v.y_m], [v.x_m])
+        self.cable.set_data([-v.y_m, -v.load_y_m], [v.x_m, v.load_xz_m[0]])
+        self.load.set_data([-v.load_y_m], [v.load_xz_m[0]])
+        past = inputs.vehicle[lo : i + 1]
+        self.track.set_data([-w.load_y_m for w in past], [w.load_xz_m[0] for w in past])
+        if j is not None:
+            r = inputs.references[j]
+            self.ref_dot.set_data([-r.y_m], [r.x_m])
+        return [self.vehicle, self.cable, self.load, self.track, self.ref_dot]
+
+
+def _top_view(top: Axes, inputs: SceneInputs) -> _TopArtists:
+    e0, e1, n0, n1 = _top_bounds(inputs)
+    top.set_xlim(e0, e1)
+    top.set_ylim(n0, n1)
+    top.set_aspect("equal", adjustable="box")
+    top.set_xlabel("east [m]")
+    top.set_ylabel("north [m]")
+    top.set_title("top view")
+    if inputs.references:
+        top.plot([-r.y_m for r in inputs.references], [r.x_m for r in inputs.references],
+                 **style.REFERENCE_LINE)  # fmt: skip
+    (track,) = top.plot([], [], color=style.LOAD, linewidth=0.8, alpha=0.5)
+    (cable,) = top.plot([], [], color=style.CABLE, linewidth=1.2)
+    (vehicle,) = top.plot([], [], "s", color=style.VEHICLE, markersize=6)
+    (load,) = top.plot([], [], "o", color=style.LOAD, markersize=7)
+    (ref_dot,) = top.plot([], [], "x", color=style.REFERENCE, markersize=6)
+    return _TopArtists(vehicle, cable, load, track, ref_dot)
 
 
 def _xz(points: list[tuple[float, float]]) -> tuple[list[float], list[float]]:

@@ -107,3 +107,50 @@ def test_unknown_formats_and_mp4_without_ffmpeg_are_usage_errors(
     err = capsys.readouterr().err
     assert ".gif" in err and "install ffmpeg" in err
     assert not (tmp_path / "f.mp4").exists()
+
+
+def _conical_truth(t: float) -> dict[str, float | str]:
+    """A 3-D plant's truth record: the vehicle flying east, the load on a 20-deg cone."""
+    swing, az = math.radians(20.0), 2 * math.pi * t / 2.4
+    y = -0.3 * t  # y is West: east at 0.3 m/s
+    q = (math.sin(swing) * math.cos(az), math.sin(swing) * math.sin(az), -math.cos(swing))
+    return {"t_s": t, "boot_s": BOOT0_S + t, "x_m": 0.0, "y_m": y, "z_m": 5.0,
+            "theta_rad": 0.05, "roll_rad": 0.05, "yaw_rad": 0.0, "phi_rad": math.atan2(q[0], -q[2]),
+            "load_x_m": CABLE_M * q[0], "load_y_m": y + CABLE_M * q[1],
+            "load_z_m": 5.0 + CABLE_M * q[2], "contact": "taut"}  # fmt: skip
+
+
+def test_a_3d_plant_log_gains_the_top_view_and_the_swing_magnitude(tmp_path: Path) -> None:
+    from mavlink_bridge.flight_log import open_flight_log
+    from mavlink_bridge.foxglove.sources import scene_inputs
+    from mavlink_bridge.replay.animate import is_3d_log, swing_deg
+
+    plant = tmp_path / "plant3d.mcap"
+    attachments = {"params.toml": DEFAULT_PARAMS_FILE.read_bytes(),
+                   "scenario.toml": resolve_scenario_path("damping_3d").read_bytes()}  # fmt: skip
+    with FlightLogWriter(plant, process="plant_sim", link_name="x",
+                         attachments=attachments) as log:  # fmt: skip
+        log.register_channel("/sim/truth", "plant_sim.Truth", {"type": "object"})
+        log.register_channel("/sim/events", "plant_sim.Event", {"type": "object"})
+        log.write("/sim/events", {"t_s": 0.0, "boot_ms": round(BOOT0_S * 1000),
+                                  "kind": "engaged", "text": "OFFBOARD"}, WALL0_NS)  # fmt: skip
+        for t, _boot in _steps():
+            log.write("/sim/truth", _conical_truth(t), WALL0_NS + round(t * 4e8))
+    opened = open_flight_log(plant)
+    assert is_3d_log(opened)
+    inputs = scene_inputs(opened)
+    # the swing magnitude is the cone's angle at every sample, whatever the azimuth
+    for v in inputs.vehicle:
+        assert swing_deg(v, CABLE_M) == pytest.approx(20.0, abs=1e-9)
+    out = tmp_path / "flight3d.gif"
+    assert main(["animate", str(plant), "--out", str(out), "--fps", "10"]) == EXIT_OK
+    # three panels (side, top, swing): 1100 x 360 pixels; the planar logs stay 800 x 360
+    assert _frames(out) == (11, (1100, 360))
+
+
+def test_a_planar_log_is_not_3d(logs: tuple[Path, Path]) -> None:
+    from mavlink_bridge.flight_log import open_flight_log
+    from mavlink_bridge.replay.animate import is_3d_log
+
+    assert not is_3d_log(open_flight_log(logs[0]))
+    assert not is_3d_log(open_flight_log(logs[1]))
