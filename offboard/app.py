@@ -518,9 +518,6 @@ class _Flight:
 
     def _loop_config(self, setup: VehicleSetup) -> LoopConfig:
         opts = self.opts
-        three_d = is_3d_controller(opts.controller)
-        if three_d and not setup.lockstep and not opts.compensation.off:
-            self.say("note: no delay compensation in 3-D (its prediction model is planar)")
         return LoopConfig(
             rate_hz=opts.rate_hz,
             lockstep=setup.lockstep,
@@ -528,8 +525,8 @@ class _Flight:
             solve_period_s=self.params.mpc.step_s,
             duration_s=self._duration_s(),
             progress_every_s=5.0 if setup.lockstep else 2.0,
-            guard=None if three_d else self._guard(),  # planar prediction model: not in 3-D
-            compensation=CompensationMode() if three_d else opts.compensation,
+            guard=self._guard(),  # in 3-D with the 3-D prediction (loop3d.py)
+            compensation=opts.compensation,
         )
 
     def _duration_s(self) -> float | None:

@@ -19,6 +19,9 @@ autopilot time trips the guard, and the loop hands the vehicle back to hold (exi
   A slow link (the command arrives late), a vehicle that does not do what it is told, or a
   wrong model all show here. The measure is the load's angular rate error [rad/s], the
   quantity the damping depends on, smoothed over `error_smoothing_s` (exponential RMS).
+  In 3-D (a `StatePredictor3d`: the exact 3-D model in the heading frame, roll and pitch
+  lagged) the state is the heading-frame exact state and the measure the cable direction's
+  rate error |q_dot - q_dot_predicted| [rad/s], which in the plane is the planar one.
 
 `DelayEstimator` and `RunningMinimum` are small pieces of their own, tested alone.
 """
@@ -33,10 +36,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slung_load_model import FloatArray, S
+from slung_load_model import FloatArray
 
-from .controller_api import Command
-from .state_prediction import Segment, StatePredictor
+from .controller_api import Command, Command3d
+from .state_prediction import Attitude, Segment, StatePredictor, StatePredictor3d
 
 
 @dataclass(frozen=True)
@@ -150,7 +153,11 @@ class LinkGuard:
     """Feed it every fresh cycle (`on_cycle`); it returns why to stop, or ""."""
 
     def __init__(
-        self, config: GuardConfig, predictor: StatePredictor, *, compensated: bool = False
+        self,
+        config: GuardConfig,
+        predictor: StatePredictor | StatePredictor3d,
+        *,
+        compensated: bool = False,
     ) -> None:
         self.config = config
         self.max_round_trip_s = (
@@ -163,7 +170,7 @@ class LinkGuard:
         self._rtts: deque[float] = deque(maxlen=config.round_trip_samples)
         self.round_trip_s: float | None = None
         self.worst_round_trip_s: float | None = None
-        self._pending: tuple[float, FloatArray, float, tuple[Segment, ...]] | None = None
+        self._pending: tuple[float, FloatArray, float | Attitude, tuple[Segment, ...]] | None = None
         self._error_ms = 0.0  # exponentially smoothed squared error
         self.prediction_error_rad_s = 0.0
         self.max_prediction_error_rad_s = 0.0
@@ -183,12 +190,15 @@ class LinkGuard:
         t_s: float,
         received_wall_s: float,
         x: FloatArray,
-        theta_rad: float,
-        sent: Command,
+        theta_rad: float | Attitude,
+        sent: Command | Command3d,
         period_s: float,
         acting: Sequence[Segment] | None = None,
     ) -> str:
         """One fresh bundle (autopilot time `t_s`, state `x`) and the command sent for it.
+
+        In 3-D (a `StatePredictor3d`): `x` the heading-frame exact state, `theta_rad` the
+        measured (roll, theta), `sent` a `Command3d`.
 
         `acting`: the commands the controller expects to act from this bundle's stamp on
         (with delay compensation: those still on their way); default the one sent, at once.
@@ -228,8 +238,13 @@ class LinkGuard:
         dt = t_s - t_prev
         if not 0.0 < dt <= 3.0 * period_s or not np.all(np.isfinite(x)):
             return  # a gap: no judgement across it
-        x_pred, _ = self.predictor.predict(x_prev, theta_prev, segments, dt)
-        err = float(x[S.OMEGA] - x_pred[S.OMEGA])
+        if isinstance(self.predictor, StatePredictor3d):
+            attitude = theta_prev if isinstance(theta_prev, tuple) else (0.0, theta_prev)
+            x_pred, _ = self.predictor.predict(x_prev, attitude, segments, dt)
+        else:
+            pitch = theta_prev[1] if isinstance(theta_prev, tuple) else theta_prev
+            x_pred, _ = self.predictor.predict(x_prev, pitch, segments, dt)
+        err = self.predictor.load_rate_error(x, x_pred)
         if not math.isfinite(err):
             return
         a = min(1.0, dt / self.config.error_smoothing_s)

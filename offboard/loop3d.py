@@ -18,8 +18,10 @@ This is, step for step, what the in-process 3-D loop does (`tools/closed_loop3d.
 functions of `offboard/heading_frame.py` are shared with it), so a lockstep flight and the
 in-process simulation give the same metrics.
 
-Not in 3-D: the delay guard and the delay compensation (their prediction model is the planar
-one); the offboard process says so and flies without them.
+In real time the delay guard and the delay compensation run as in the plane
+(`loop.ControlLoop`), with the 3-D prediction (`state_prediction.StatePredictor3d`: the exact
+3-D model in the heading frame, roll and pitch lagged): the guard judges the cable direction's
+rate against the prediction, the compensation hands the controller the predicted state.
 """
 
 from __future__ import annotations
@@ -35,9 +37,11 @@ from slung_load_model.dynamics3d import hover_input3
 from slung_load_model.layout3d import S3
 
 from .controller_api import Command, Command3d, Controller3d, ControlOutput3d
+from .delay_compensation import DelayCompensator3d
 from .flight_record3d import FlightRecord3d
-from .heading_frame import prediction_state
+from .heading_frame import exact_in_heading_frame, prediction_state
 from .loop import ControlLoop
+from .state_prediction import StatePredictor3d
 
 # the bounded record of a 3-D flight (flight_record3d.py); the old name stays importable
 Record3d = FlightRecord3d
@@ -58,6 +62,15 @@ class ControlLoop3d(ControlLoop):
         self._offset3 = np.zeros(3)
         self._hover_input = hover_input3(self.params.physics)
         self.record3 = FlightRecord3d(self.mission.window, self.mission.reference3)
+        # the guard and the compensation (real time) predict with the 3-D model
+        self.compensator3: DelayCompensator3d | None = None
+        if self.guard is not None or self.compensator is not None:
+            predictor3 = StatePredictor3d(self.params)
+            if self.guard is not None:
+                self.guard.predictor = predictor3
+            if self.compensator is not None:
+                self.compensator3 = DelayCompensator3d(self.config.compensation, predictor3)
+                self.compensator = self.compensator3
 
     def _cycle(self, bundle: ReceivedBundle, *, fresh: bool) -> bool:
         cfg = self.config
@@ -88,21 +101,27 @@ class ControlLoop3d(ControlLoop):
         ):
             cmd = self._held3  # keep the stream alive / hold between paper-timing solves
         else:
+            x_ctrl, attitude = prediction_state(x3, self.yaw_rad), (est.roll_rad, est.theta_rad)
+            if (c3 := self.compensator3) is not None:
+                rtt = self.guard.round_trip_s if self.guard is not None else None
+                x_h, attitude = c3.compensate3(exact_in_heading_frame(x3, self.yaw_rad), attitude,
+                                               bundle.received_s, self._now(), rtt)  # fmt: skip
+                x_ctrl = prediction_state(x_h, 0.0)  # already in the heading frame
             out = self.controller3d.step(
-                t_s,
-                prediction_state(x3, self.yaw_rad),
-                self.mission.reference3d(t_s, self._hover_input),
-                attitude=(est.roll_rad, est.theta_rad),
+                t_s, x_ctrl, self.mission.reference3d(t_s, self._hover_input), attitude=attitude
             )
             cmd = out.command
             self._held3 = cmd
             self._count_solve(out)
+            if self.compensator3 is not None:
+                self.compensator3.note_solve(out.diagnostics.solve_time_s)
             if cfg.paper_timing:
                 self._next_solve_t_s = t_s + (cfg.resolve_every - 0.5) / cfg.rate_hz
         self._warn_transition(problem)
         self._last_sent = cmd
         self._send_counting_clamps(cmd, est.stamp_ms)
         sent_s = self._now()
+        self._guard3(bundle, t_s, x3, cmd, sent_s, fresh=fresh and not problem)
         latency_s = self.timer.record(bundle.received_s, sent_s, fresh=fresh)
         self._last_cycle_s = sent_s
         if fresh and not problem:
@@ -114,6 +133,24 @@ class ControlLoop3d(ControlLoop):
                                    x3=x3, cmd3=cmd)  # fmt: skip
         self._progress3(t_s, x3, cmd, out)
         return cfg.duration_s is not None and t_s >= cfg.duration_s - 1e-9
+
+    def _guard3(
+        self, bundle: ReceivedBundle, t_s: float, x3: FloatArray, cmd: Command3d, sent_s: float,
+        *, fresh: bool,
+    ) -> None:  # fmt: skip
+        """The delay guard's and the compensation's bookkeeping, as `ControlLoop._cycle`'s."""
+        if (c3 := self.compensator3) is not None:
+            c3.note_sent(sent_s, cmd)
+        if not fresh or self.guard is None:
+            return
+        acting = None
+        if c3 is not None and c3.last_horizon_s > 0.0:
+            acting = c3.segments(bundle.received_s, c3.last_link_s, 3.0 * self.config.period_s)
+        est = bundle.estimate
+        self._degraded = self.guard.on_cycle(
+            t_s, bundle.received_s, exact_in_heading_frame(x3, self.yaw_rad),
+            (est.roll_rad, est.theta_rad), cmd, self.config.period_s, acting,
+        )  # fmt: skip
 
     def _progress3(
         self, t_s: float, x3: FloatArray, cmd: Command3d, out: ControlOutput3d | None

@@ -3,13 +3,18 @@ memory growth per minute of flight.
 
     python tools/memory_soak.py                      # 10 min, LQR holding hover, with a log
     python tools/memory_soak.py --minutes 30 --controller nmpc
+    python tools/memory_soak.py --controller lqr3d   # a 3-D flight (the 3-D plant, lqr3d)
 
 The plant and the offboard run as two processes over loopback UDP in lockstep, so the flight
 goes as fast as the two can compute (a 10-minute LQR flight takes about 2-3 minutes of wall
-time here) and is the same flight every time. At each of the offboard's progress lines (every
-5 s of flight) the tool reads the offboard's resident memory (VmRSS, /proc/PID/status); the
-growth is the least-squares slope of RSS against flight time after the first minute (start-up,
-imports and the first log chunks are not growth). Linux only (/proc).
+time here) and is the same flight every time. A 3-D controller (lqr3d, mpc3d, nmpc3d) flies
+the hover on the 3-D plant (`--physics 3d`), so the 3-D flight record (bounded like the planar
+one, offboard/flight_record3d.py) and the 3-D diagnostics are what is soaked.
+
+At each of the offboard's progress lines (every 5 s of flight) the tool reads the offboard's
+resident memory (VmRSS, /proc/PID/status); the growth is the least-squares slope of RSS
+against flight time after the first minute (start-up, imports and the first log chunks are
+not growth). Linux only (/proc).
 
 Exit codes (docs/architecture.md): OK the flight ran to its end; FAILED it did not (the
 offboard's exit code and last lines are printed); USAGE a bad command line.
@@ -37,6 +42,8 @@ else:  # run as a script (python tools/<name>.py) or imported by the tests
 
 PROGRESS = re.compile(r"^t=\s*([0-9.]+) s ")
 WARM_UP_S = 60.0  # flight seconds before growth is measured
+CONTROLLERS_PLANAR = ("lqr", "mpc", "nmpc")
+CONTROLLERS_3D = ("lqr3d", "mpc3d", "nmpc3d")
 
 
 @dataclass(frozen=True)
@@ -115,6 +122,8 @@ def soak(minutes: float, controller: str, log_dir: Path | None, timeout_s: float
     port = free_udp_port()
     plant_args = ["-m", "plant_sim", "--link", f"udpout:127.0.0.1:{port}", "--start", "air",
                   "--scenario", "hover", "--lockstep"]  # fmt: skip
+    if controller in CONTROLLERS_3D:
+        plant_args += ["--physics", "3d"]
     offboard_args = ["-m", "offboard", "--connect", f"udpin:127.0.0.1:{port}",
                      "--controller", controller, "--scenario", "hover",
                      "--duration", f"{minutes * 60.0:g}"]  # fmt: skip
@@ -150,10 +159,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="minutes of flight (default 10)")  # fmt: skip
     p.add_argument(
         "--controller",
-        choices=("lqr", "mpc", "nmpc"),
+        choices=(*CONTROLLERS_PLANAR, *CONTROLLERS_3D),
         default="lqr",
         help="the controller flown (default lqr: the fastest, so the soak is quick; the "
-        "record and timing memory are the same for every controller)",
+        "record and timing memory are the same for every controller); a 3-D one (lqr3d, "
+        "mpc3d, nmpc3d) flies the 3-D plant",
     )
     p.add_argument("--fit-from", type=positive_float, default=WARM_UP_S / 60.0, metavar="MIN",
                    help="measure the growth from this minute of flight on (default 1: after "
@@ -175,7 +185,8 @@ def main(argv: list[str] | None = None) -> int:
         return ExitCode.FAILED
     timeout_s = 120.0 + 60.0 * args.minutes  # lockstep is faster than real time; a bound
     log_dir = None if args.no_log else args.out
-    print(f"flying {args.minutes:g} min of hover with {args.controller} in lockstep ...")
+    plant = "the 3-D plant" if args.controller in CONTROLLERS_3D else "the planar plant"
+    print(f"flying {args.minutes:g} min of hover with {args.controller} on {plant} in lockstep ...")
     result = soak(args.minutes, args.controller, log_dir, timeout_s)
     for s in result.samples:
         if s.t_flight_s % 60.0 < 1e-6:

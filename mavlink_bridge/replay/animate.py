@@ -271,8 +271,8 @@ def animate(
             drawn: list[Artist] = [body, rotors, cable, load, track, pred_vehicle, pred_load,
                                    ref_dot, clock]  # fmt: skip
             if top_artists is not None:
-                j = max(0, bisect.bisect_right(t_r, t) - 1) if t_r else None
-                drawn += top_artists.draw(inputs, i, lo, j)
+                jr = max(0, bisect.bisect_right(t_r, t) - 1) if t_r else None
+                drawn += top_artists.draw(inputs, i, lo, jr)
             return drawn
 
         anim = FuncAnimation(fig, draw, frames=n_frames, blit=False)
