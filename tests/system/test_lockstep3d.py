@@ -78,7 +78,10 @@ def test_plant_process_flies_3d_in_real_time_and_logs_3d_truth(tmp_path: Path) -
     rc, summary, plant, offboard = fly(
         tmp_path, "damping_3d", "lqr3d",
         plant_extra=("--log", str(plant_log)),
-        offboard_extra=("--duration", "3", "--log", str(offboard_log)),
+        # lqr3d saturates at 45 deg roll and pitch on this 60-deg swing (in process it
+        # diverges): the delay guard, in 3-D too, sees the vehicle leave the model within
+        # 1 s (load rate error ~0.14 rad/s) and hands back; this test is about the plant
+        offboard_extra=("--duration", "3", "--log", str(offboard_log), "--no-delay-guard"),
     )  # fmt: skip
     assert rc == 0, offboard.text
     ex = plant.exit_summary()
