@@ -18,6 +18,10 @@ The only module on the offboard side that spells MAVLink message and field names
   DEBUG_FLOAT_ARRAY ``LOAD3`` (a 3-D vehicle sends it just before LOAD, same stamp) give
   `StateEstimate.x3`, the exact 3-D state (`layout3d.S3`, model frame x North, y West, z up);
   a vehicle without LOAD3 (the planar plant) gets its cable from LOAD, in the x-z plane;
+- HIGHRES_IMU (or, where the autopilot streams only that, SCALED_IMU in milli-g) into the
+  accelerometer's specific force in body FRD [m/s^2] (`StateEstimate.specific_force_frd_m_s2`,
+  None before any or when the message marks the accelerations not updated): what a load
+  estimator needs beside attitude, position and velocity;
 - a command (theta [rad], T [N]) into SET_ATTITUDE_TARGET: the quaternion from the pitch
   (3-D: `encode_attitude_target3` from roll, pitch and the NED yaw), the thrust normalised
   so that the vehicle's hover thrust maps to the autopilot's hover
@@ -61,6 +65,8 @@ ATTITUDE_TARGET_IGNORE_RATES = (
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 UINT32_MAX = 2**32 - 1
 LOAD_MISSING_AFTER_S = 0.5  # autopilot time without a load vector: the position closes bundles
+STANDARD_GRAVITY_M_S2 = 9.80665  # SCALED_IMU's accelerations are in milli-g
+HIGHRES_IMU_ACCEL_BITS = 0b111  # HIGHRES_IMU fields_updated: xacc, yacc, zacc
 
 
 # --------------------------------------------------------------------------------------------
@@ -134,6 +140,11 @@ class StateEstimate:
     roll_rad: float = 0.0
     yaw_rad: float = 0.0
     load3_from_vehicle: bool = False  # the cable came from LOAD3 (else from LOAD, in-plane)
+    # The newest accelerometer reading (HIGHRES_IMU, else SCALED_IMU): specific force in body
+    # FRD [m/s^2], its age against t_boot_s, and which message gave it ("" before any).
+    specific_force_frd_m_s2: tuple[float, float, float] | None = None
+    imu_age_s: float = math.inf
+    imu_source: str = ""
 
 
 @dataclass(frozen=True)
@@ -293,6 +304,8 @@ class TelemetryDecoder:
     position: _Part = field(default_factory=_Part)
     load: _Part = field(default_factory=_Part)
     load3: _Part = field(default_factory=_Part)
+    imu: _Part = field(default_factory=_Part)
+    imu_source: str = ""  # "HIGHRES_IMU" or "SCALED_IMU": the newest accelerometer's message
     bundles: int = 0
     first_position_t_s: float | None = None
     quaternions_seen: bool = False  # the vehicle sends ATTITUDE_QUATERNION
@@ -358,6 +371,18 @@ class TelemetryDecoder:
             self.load3 = _Part(msg.time_usec / 1e6, int(msg.time_usec // 1000), data,
                                int(msg.time_usec))  # fmt: skip
             self.load3_seen = True
+        elif kind == "HIGHRES_IMU":
+            if int(msg.fields_updated) & HIGHRES_IMU_ACCEL_BITS != HIGHRES_IMU_ACCEL_BITS:
+                return None  # the gyro alone: no accelerometer reading in it
+            acc = (float(msg.xacc), float(msg.yacc), float(msg.zacc))
+            if all(math.isfinite(a) for a in acc):
+                self._take_imu(int(msg.time_usec), acc, kind)
+        elif kind == "SCALED_IMU":
+            if self.imu_source == "HIGHRES_IMU":
+                return None  # the fallback only: HIGHRES_IMU is the finer one
+            mg = STANDARD_GRAVITY_M_S2 / 1000.0
+            acc = (msg.xacc * mg, msg.yacc * mg, msg.zacc * mg)
+            self._take_imu(int(msg.time_boot_ms) * 1000, acc, kind)
         elif kind == "PARAM_VALUE":
             integer = int(msg.param_type) in _INTEGER_PARAM_TYPES
             return ParamValue(
@@ -372,6 +397,10 @@ class TelemetryDecoder:
         elif kind == "TIMESYNC" and int(msg.tc1) != 0:
             return TimesyncReply(vehicle_ns=int(msg.tc1), request_ns=int(msg.ts1))
         return _decode_status(kind, msg)
+
+    def _take_imu(self, t_us: int, accel_frd_m_s2: tuple[float, float, float], kind: str) -> None:
+        self.imu = _Part(t_us / 1e6, t_us // 1000, accel_frd_m_s2, t_us)
+        self.imu_source = kind
 
     @property
     def newest_stamp_ms(self) -> int:
@@ -425,6 +454,9 @@ class TelemetryDecoder:
         v3 = frames.ned_to_model3(vn_m_s, ve_m_s, vd_m_s)
         x3 = np.array([*p3, *v3, *q, *qd], dtype=float)
         roll_rad, pitch_rad, yaw_ned_rad = att.values
+        imu = self.imu
+        have_imu = imu.stamp_ms >= 0
+        force = (imu.values[0], imu.values[1], imu.values[2]) if have_imu else None
         return StateEstimate(
             t_boot_s=t_s,
             t_boot_us=t_us,
@@ -447,6 +479,9 @@ class TelemetryDecoder:
             roll_rad=float(roll_rad),
             yaw_rad=frames.yaw_ned_to_model(float(yaw_ned_rad)),
             load3_from_vehicle=load3_here,
+            specific_force_frd_m_s2=force,
+            imu_age_s=max(0.0, t_s - imu.t_s) if have_imu else math.inf,
+            imu_source=self.imu_source if have_imu else "",
         )
 
 

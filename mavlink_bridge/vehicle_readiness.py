@@ -74,12 +74,15 @@ def offboard_streams(
     payload: bool,
     load_3d: bool = False,
     terrain: bool = False,
+    estimate: bool = False,
 ) -> dict[str, float]:
     """The messages (name -> Hz) the offboard asks for: ArduCopter streams only on request
     (with the load messages of this project's plant: DEBUG_VECT, in 3-D DEBUG_FLOAT_ARRAY too,
     unless the load comes from the payload); a payload source needs the vehicle's global
     position at the loop rate (PX4 streams the rest by itself); answering terrain needs the
-    vehicle's TERRAIN_REQUEST, in ArduPilot's EXTRA3 group. Empty: nothing to ask."""
+    vehicle's TERRAIN_REQUEST, in ArduPilot's EXTRA3 group; a load estimator (`estimate`)
+    needs the accelerometer (HIGHRES_IMU) at the loop rate instead of the load messages.
+    Empty: nothing to ask."""
     wanted: dict[str, float] = {}
     if ardupilot:
         wanted = {
@@ -91,7 +94,9 @@ def offboard_streams(
             "ATTITUDE_TARGET": 10.0,
             "HOME_POSITION": 0.5,
         }
-        if not payload:
+        if estimate:
+            wanted["HIGHRES_IMU"] = rate_hz  # the estimator's acceleration
+        elif not payload:
             wanted["DEBUG_VECT"] = rate_hz  # the load angle: it closes the bundle
             if load_3d:
                 wanted["DEBUG_FLOAT_ARRAY"] = rate_hz  # the 3-D load direction before it

@@ -60,6 +60,7 @@ from .ground import PREARM_TIMEOUT_S, GroundPhases
 from .hover_calibration import HoverCalibration
 from .link_guard import GuardConfig
 from .load_sources import LoadSourceKind, check_load_source
+from .load_sources.estimate import EstimateLoadSource
 from .load_sources.payload import PayloadLoadSource
 from .loop import ControlLoop, LoopConfig, LoopResult, StopReason
 from .loop3d import ControlLoop3d
@@ -312,6 +313,7 @@ class _Flight:
         self.loop3d: ControlLoop3d | None = None
         self.engaged = False
         self.payload: PayloadLoadSource | None = None
+        self.estimator: EstimateLoadSource | None = None  # --load-source estimate
         self.swing: SwingAtTakeover | None = (
             controller.swing if isinstance(controller, ExcitedController) else None
         )
@@ -392,6 +394,7 @@ class _Flight:
             config,
             diagnostics=DiagnosticsLog(self.log) if self.log is not None else None,
             say=self.say,
+            load_estimator=self.estimator,
         )
         if isinstance(loop, ControlLoop3d):
             self.loop3d = loop
@@ -425,6 +428,7 @@ class _Flight:
             payload=opts.load_source is LoadSourceKind.PAYLOAD,
             load_3d=is_3d_controller(opts.controller),
             terrain=opts.answer_terrain,
+            estimate=opts.load_source is LoadSourceKind.ESTIMATE,
         )
         if wanted:
             rates = request_streams(client, wanted, payload_system=opts.payload_sysid)
@@ -433,6 +437,15 @@ class _Flight:
     def _attach_load_source(self, client: VehicleClient) -> None:
         opts = self.opts
         self.vehicle_facts["load_source"] = opts.load_source.value
+        if opts.load_source is LoadSourceKind.ESTIMATE:
+            three_d = is_3d_controller(opts.controller)
+            self.estimator = EstimateLoadSource(self.params, three_d=three_d, say=self.say)
+            client.decoder.position_closes_bundle = True  # no load message is waited for
+            self.say(
+                f"load source: estimate ({'3-D' if three_d else 'planar'} EKF on attitude, "
+                "position, velocity and the IMU; its wind and hover thrust feed the prediction)"
+            )
+            return
         if opts.load_source is not LoadSourceKind.PAYLOAD:
             return
         assert opts.payload_sysid is not None
@@ -608,6 +621,12 @@ class _Flight:
         if client.terrain_requests:
             facts["terrain"] = {"requests": client.terrain_requests,
                                 "blocks_sent": client.terrain_blocks_sent}  # fmt: skip
+        if self.estimator is not None:
+            estimate = self.estimator.stats()
+            self.say(estimate.describe())
+            if self.events is not None:
+                self.events.offboard(estimate.describe())
+            facts["estimate"] = estimate.to_dict()
         if self.payload is not None:
             stats = self.payload.stats()
             self.say(stats.describe())

@@ -6,6 +6,12 @@ safe hold was used, if it was. A 3-D flight's record adds `state3` (the exact 3-
 model frame x North, y West, z up), the measured roll and the roll and yaw commanded; its
 `state` is the x-z projection and its predictions are the 3-D controller's ((N+1) x 10 in the
 heading frame, N x 3: roll, theta, thrust).
+
+With `--load-source estimate` each fresh cycle's record adds `estimate`: what the estimator
+said (docs/estimation.md): its state (planar `S`, 3-D `P3`: position, velocity, swing angles
+and rates, model frame) and one-sigma, the hover thrust, the horizontal force on the vehicle,
+the accelerometer bias, the disturbance handed to the controller's prediction (model frame),
+whether it was valid and why not.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from mavlink_bridge.flight_log.channel_log import ChannelLog
 from slung_load_model import FloatArray
 
 from .controller_api import Command, Command3d, ControlOutput, ControlOutput3d
+from .estimation import Estimate
 
 TOPIC = "/offboard/diagnostics"
 SCHEMA_NAME = "slung_load.OffboardDiagnostics"
@@ -53,8 +60,44 @@ SCHEMA: dict[str, Any] = {
         "roll_meas_rad": _NUM,
         "roll_cmd_rad": _NUM,
         "yaw_cmd_rad": {**_NUM, "description": "3-D: held heading, model yaw (North to West)"},
+        "estimate": {
+            "type": ["object", "null"],
+            "description": "--load-source estimate: the estimator's output this cycle",
+            "properties": {
+                "valid": {"type": "boolean"},
+                "message": {"type": "string"},
+                "state": {**_VEC, "description": "planar S or 3-D P3, model frame"},
+                "state_sigma": _VEC,
+                "hover_thrust_n": _NUM,
+                "hover_thrust_sigma_n": _NUM,
+                "force_n": {**_VEC, "description": "horizontal force on the vehicle [N]"},
+                "force_sigma_n": _VEC,
+                "accel_bias_m_s2": _VEC,
+                "disturbance": {**_VEC, "description": "the prediction's, model frame"},
+            },
+        },
     },
 }
+
+
+def estimate_record(e: Estimate) -> dict[str, Any]:
+    """The `estimate` field of a diagnostics record."""
+
+    def vec(a: FloatArray) -> list[float]:
+        return [float(v) for v in a]
+
+    return {
+        "valid": bool(e.valid),
+        "message": e.message,
+        "state": vec(e.x),
+        "state_sigma": vec(e.x_sigma),
+        "hover_thrust_n": float(e.hover_thrust_n),
+        "hover_thrust_sigma_n": float(e.hover_thrust_sigma_n),
+        "force_n": vec(e.force_n),
+        "force_sigma_n": vec(e.force_sigma_n),
+        "accel_bias_m_s2": vec(e.accel_bias_m_s2),
+        "disturbance": vec(e.disturbance),
+    }
 
 
 class DiagnosticsLog:
@@ -76,6 +119,7 @@ class DiagnosticsLog:
         *,
         x3: FloatArray | None = None,
         cmd3: Command3d | None = None,
+        estimate: Estimate | None = None,
     ) -> None:
         d = out.diagnostics if out is not None else None
         record: dict[str, Any] = {
@@ -104,6 +148,8 @@ class DiagnosticsLog:
             record["roll_meas_rad"] = est.roll_rad
             record["roll_cmd_rad"] = cmd3.roll_rad
             record["yaw_cmd_rad"] = cmd3.yaw_rad
+        if estimate is not None:
+            record["estimate"] = estimate_record(estimate)
         self.log.write(TOPIC, record, self._clock_ns())
 
 

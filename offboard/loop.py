@@ -29,6 +29,11 @@ Real time only (lockstep has no delay to guard or compensate: the plant waits):
 - the known-delay compensation (`delay_compensation.DelayCompensator`, off by default)
   hands the controller the state predicted over the latency instead of the measured one.
 
+With `--load-source estimate` (`load_estimator`, `load_sources.estimate.EstimateLoadSource`)
+each fresh bundle goes through the estimator first: the controller flies on the estimate's
+state with its wind and hover-thrust shortfall as the prediction's disturbance (offset-free),
+and no load message is waited for (a missing one is no reason to hold).
+
 Control holds while the heartbeats received after the accepted switch show the vehicle
 armed in the offboard mode (`watch.OffboardWatch`); when it is lost, the stop message names
 the autopilot's own recent reasons.
@@ -64,8 +69,10 @@ from .controller_api import (
 from .delay_compensation import CompensationMode, DelayCompensator
 from .diagnostics import DiagnosticsLog
 from .errors import OffboardError
+from .estimation import Estimate
 from .flight_record import FlightRecord
 from .link_guard import GuardConfig, LinkGuard
+from .load_sources.estimate import EstimateLoadSource
 from .mission import Mission, shift_to_mission_frame
 from .state_prediction import StatePredictor
 from .timing import LoopTimer
@@ -141,8 +148,12 @@ class ControlLoop:
         diagnostics: DiagnosticsLog | None = None,
         say: Callable[[str], None] = print,
         wall_clock_s: Callable[[], float] = time.monotonic,
+        load_estimator: EstimateLoadSource | None = None,
     ) -> None:
         self.client = client
+        self.load_estimator = load_estimator
+        self.estimate: Estimate | None = None  # the newest bundle's (load_estimator only)
+        self._estimated: tuple[FloatArray, FloatArray | None] | None = None
         self.controller = controller
         self.params = params
         self.mission = mission
@@ -351,6 +362,9 @@ class ControlLoop:
         self._newest = bundle
         self.t_s = t_s
         x = shift_to_mission_frame(est.x, self._offset_xz_m)
+        disturbance: FloatArray | None = None
+        if self.load_estimator is not None:
+            x, disturbance = self._planar_estimate(t_s, est, x, fresh)
         problem = self._problem(est, x, bundle, fresh)
         out: ControlOutput | None = None
         if problem:
@@ -368,7 +382,13 @@ class ControlLoop:
                     x, est.theta_rad, bundle.received_s, self._now(), rtt
                 )
             planar = cast(Controller, self.controller)  # ControlLoop3d has its own _cycle
-            out = planar.step(t_s, x_ctrl, self.mission.reference(t_s), theta_rad=theta_ctrl)
+            out = planar.step(
+                t_s,
+                x_ctrl,
+                self.mission.reference(t_s),
+                theta_rad=theta_ctrl,
+                disturbance=disturbance,
+            )
             cmd = out.command
             self._held = cmd
             self._count_solve(out)
@@ -381,6 +401,8 @@ class ControlLoop:
         self._warn_transition(problem)
         self._last_sent = cmd
         self._send_counting_clamps(cmd, est.stamp_ms)
+        if self.load_estimator is not None:
+            self.load_estimator.flown(0.0, cmd.theta_rad, cmd.thrust_n)
         sent_s = self._now()
         if self.compensator is not None:
             self.compensator.note_sent(sent_s, cmd)
@@ -396,9 +418,29 @@ class ControlLoop:
         if fresh and not problem:
             self._record_sample(t_s, x, cmd)
         if self.diagnostics is not None:
-            self.diagnostics.write(t_s, est, x, cmd, out, problem, latency_s, fresh)
+            self.diagnostics.write(t_s, est, x, cmd, out, problem, latency_s, fresh,
+                                   estimate=self.estimate if fresh else None)  # fmt: skip
         self._progress(t_s, x, cmd, out)
         return cfg.duration_s is not None and t_s >= cfg.duration_s - 1e-9
+
+    def _planar_estimate(
+        self, t_s: float, est: StateEstimate, x: FloatArray, fresh: bool
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """(state, disturbance) for a planar controller from the estimator: a fresh bundle
+        is fused; a re-used one (real time, no new telemetry) keeps the last answer. Until
+        the estimate is valid: the measured position and velocity, the load hanging."""
+        assert self.load_estimator is not None
+        if not fresh and self._estimated is not None:
+            return self._estimated
+        p = np.array([x[0], 0.0, x[1]])
+        v = np.array([x[2], 0.0, x[3]])
+        e = self.load_estimator.update(t_s, est, p, v)
+        self.estimate = e
+        if e.valid:
+            self._estimated = (np.array(e.x, dtype=float), np.array(e.disturbance, dtype=float))
+        else:
+            self._estimated = (np.array([x[0], x[1], x[2], x[3], 0.0, 0.0]), None)
+        return self._estimated
 
     def _send(self, cmd: AnyCommand, stamp_ms: int) -> bool:
         """Send one setpoint; True if its thrust had to be clamped."""
@@ -423,7 +465,7 @@ class ControlLoop:
         stale = self.config.stale_after_s
         if not fresh and not self.config.lockstep and self._now() - b.received_s > stale:
             return f"no telemetry for {self._now() - b.received_s:.2f} s"
-        if not est.load_valid or est.load_age_s > stale:
+        if self.load_estimator is None and (not est.load_valid or est.load_age_s > stale):
             return "load sensor lost"
         if est.position_age_s > stale or est.attitude_age_s > stale:
             return (

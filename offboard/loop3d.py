@@ -18,6 +18,10 @@ This is, step for step, what the in-process 3-D loop does (`tools/closed_loop3d.
 functions of `offboard/heading_frame.py` are shared with it), so a lockstep flight and the
 in-process simulation give the same metrics.
 
+With `--load-source estimate` the 3-D estimator (`SpatialEkf`, through
+`load_sources.estimate.EstimateLoadSource`) gives the state (its swing angles turned back into
+the exact state) and the disturbance, turned into the heading frame like the state.
+
 Not in 3-D: the delay guard and the delay compensation (their prediction model is the planar
 one); the offboard process says so and flies without them.
 """
@@ -32,10 +36,11 @@ import numpy as np
 from mavlink_bridge.vehicle_client import ReceivedBundle
 from slung_load_model import FloatArray
 from slung_load_model.dynamics3d import hover_input3
-from slung_load_model.layout3d import S3
+from slung_load_model.layout3d import S3, angles_to_exact
 
 from .controller_api import Command, Command3d, Controller3d, ControlOutput3d
 from .heading_frame import prediction_state
+from .load_sources.estimate import heading_disturbance
 from .loop import ControlLoop
 
 _ROW3 = 1 + 12 + 3  # t, S3, the roll / theta / thrust commands
@@ -93,6 +98,10 @@ class ControlLoop3d(ControlLoop):
         x = np.array(est.x, dtype=float)  # the planar projection, for the checks and the log
         x[0] += self._offset_xz_m[0]
         x[1] += self._offset_xz_m[1]
+        disturbance: FloatArray | None = None
+        if self.load_estimator is not None:
+            x3, disturbance = self._spatial_estimate(t_s, est, x3, fresh)
+            x[4] = math.atan2(float(x3[S3.QX]), float(-x3[S3.QZ]))  # the plane's swing angle
         problem = self._problem(est, x, bundle, fresh)
         if not problem and not np.all(np.isfinite(x3)):
             problem = "non-finite state"
@@ -111,6 +120,7 @@ class ControlLoop3d(ControlLoop):
                 prediction_state(x3, self.yaw_rad),
                 self.mission.reference3d(t_s, self._hover_input),
                 attitude=(est.roll_rad, est.theta_rad),
+                disturbance=disturbance,
             )
             cmd = out.command
             self._held3 = cmd
@@ -120,6 +130,8 @@ class ControlLoop3d(ControlLoop):
         self._warn_transition(problem)
         self._last_sent = cmd
         self._send_counting_clamps(cmd, est.stamp_ms)
+        if self.load_estimator is not None:
+            self.load_estimator.flown(cmd.roll_rad, cmd.theta_rad, cmd.thrust_n)
         sent_s = self._now()
         latency_s = self.timer.record(bundle.received_s, sent_s, fresh=fresh)
         self._last_cycle_s = sent_s
@@ -129,9 +141,31 @@ class ControlLoop3d(ControlLoop):
         if self.diagnostics is not None:
             planar_cmd = Command(theta_rad=cmd.theta_rad, thrust_n=cmd.thrust_n)
             self.diagnostics.write(t_s, est, x, planar_cmd, out, problem, latency_s, fresh,
-                                   x3=x3, cmd3=cmd)  # fmt: skip
+                                   x3=x3, cmd3=cmd,
+                                   estimate=self.estimate if fresh else None)  # fmt: skip
         self._progress3(t_s, x3, cmd, out)
         return cfg.duration_s is not None and t_s >= cfg.duration_s - 1e-9
+
+    def _spatial_estimate(
+        self, t_s: float, est: Any, x3: FloatArray, fresh: bool
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """(exact 3-D state, heading-frame disturbance) from the 3-D estimator (see
+        `ControlLoop._planar_estimate`); until it is valid: the measured position and
+        velocity, the load hanging."""
+        assert self.load_estimator is not None
+        if not fresh and self._estimated is not None:
+            return self._estimated
+        e = self.load_estimator.update(t_s, est, x3[S3.X : S3.Z + 1], x3[S3.VX : S3.VZ + 1])
+        self.estimate = e
+        if e.valid:
+            exact = np.asarray(angles_to_exact(e.x), dtype=float)
+            self._estimated = (exact, heading_disturbance(e.disturbance, self.yaw_rad))
+        else:
+            hanging = np.array(x3, dtype=float)
+            hanging[S3.QX : S3.QZ + 1] = (0.0, 0.0, -1.0)
+            hanging[S3.QDX : S3.QDZ + 1] = 0.0
+            self._estimated = (hanging, None)
+        return self._estimated
 
     def _progress3(
         self, t_s: float, x3: FloatArray, cmd: Command3d, out: ControlOutput3d | None

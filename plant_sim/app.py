@@ -280,18 +280,20 @@ class PlantApp:
                 sitl, cfg.params, self.autopilot, self.encoder, self.home,
                 len(cfg.link_urls), self.link.send_to, self.link.route,
             )  # fmt: skip
-        if cfg.lockstep and not cfg.load_sensor:
-            raise PlantConfigError(
-                "--lockstep needs the load sensor: the lockstep bundle ends with the load angle "
-                "(drop --no-load-sensor, or run in real time)"
-            )
         # The state bundle; without the load sensor (as on a stock PX4 or ArduCopter) the
         # load angle's schedule still clocks the bundle, but the load angle is never sent.
-        bundle = BUNDLE3 if self.three_d else BUNDLE
+        # In lockstep the bundle then carries the IMU (HIGHRES_IMU) before the position,
+        # which closes it: a load estimator gets every step's accelerometer reading.
+        bundle: tuple[Stream, ...] = BUNDLE3 if self.three_d else BUNDLE
         load_streams = (Stream.LOAD_ANGLE, Stream.LOAD_DIRECTION)
-        self.bundle = (
-            bundle if cfg.load_sensor else tuple(b for b in bundle if b not in load_streams)
-        )
+        if cfg.load_sensor:
+            self.bundle = bundle
+        elif cfg.lockstep:
+            rest = tuple(b for b in bundle if b not in load_streams)
+            at = rest.index(Stream.LOCAL_NED)
+            self.bundle = (*rest[:at], Stream.IMU, *rest[at:])
+        else:
+            self.bundle = tuple(b for b in bundle if b not in load_streams)
         self.sensors = NoisyTelemetry(cfg.params, cfg.sensor_noise, seed=cfg.sensor_seed)
         self.defaults = default_intervals(cfg.telemetry_hz, cfg.flavour, self.three_d)
         self.intervals = dict(self.defaults)
@@ -723,6 +725,8 @@ class PlantApp:
             if stream in BUNDLE3:
                 if bundle and not in_lockstep:
                     due_bundle.append(stream)
+            elif in_lockstep and stream in self.bundle:
+                pass  # the IMU goes with the lockstep bundle (no load sensor)
             else:
                 self.send_stream(stream)
         if due_bundle:

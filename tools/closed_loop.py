@@ -19,10 +19,17 @@ as the wire carries it (load angle included: this project's plant has a load sen
 `load_source="estimate"` the truth goes through the plant's sensor model
 (`plant_sim.sensors`, `sensor_noise` level, `load_sensor` on or off) into an estimator
 (`offboard.estimation`, the planar EKF by default), and the controller flies on the estimate,
-with the estimated wind and hover thrust as its prediction's disturbance (offset-free). The
-recorded `states` are then the plant's truth (the metrics judge the flight, not the
-estimate); `est_states`, `est_hover_thrust_n`, `est_force_n` and `est_update_s` hold what the
-estimator said and how long it took.
+with the estimated wind and hover thrust as its prediction's disturbance (offset-free). With
+`wire` (the default) this is the offboard process's estimate path step for step: the plant
+process's sensor model and lockstep bundle without a load sensor (`wire_roundtrip.SensedWire`:
+ATTITUDE, ATTITUDE_QUATERNION, HIGHRES_IMU, LOCAL_NED as float32 bytes), the offboard's
+`offboard.load_sources.estimate.EstimateLoadSource`, and the mission's frame anchored where
+the first fix puts the vehicle (as `offboard.loop` anchors it), so a lockstep flight with
+`--no-load-sensor --sensor-noise LEVEL --sensor-seed SEED` and `--load-source estimate`
+flies the same numbers. Without `wire` the sensor readings reach the estimator in float64.
+The recorded `states` are then the plant's truth, in the mission's frame (the metrics judge
+the flight, not the estimate); `est_states`, `est_hover_thrust_n`, `est_force_n` and
+`est_update_s` hold what the estimator said and how long it took.
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ import numpy as np
 from offboard.controller_api import Command, Controller, ControlOutput, Reference, SolveStatus
 from offboard.controllers import make_controller
 from offboard.estimation import CommandInput, Estimate, Estimator, Measurement, PlanarEkf
+from offboard.load_sources.estimate import EstimateLoadSource
 from offboard.summary import LoopStats, RunSummary, build_summary
 from plant_sim.physics import PlantPhysics
 from plant_sim.sensors import SensorModel, SensorReading
@@ -45,9 +53,9 @@ from slung_load_model import FloatArray, Params, Scenario
 from slung_load_model.frames import specific_force_frd_to_accel
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
-    from .wire_roundtrip import WireRoundTrip
+    from .wire_roundtrip import SensedWire, WireRoundTrip
 else:  # run as a script (python tools/<name>.py) or imported by the tests
-    from wire_roundtrip import WireRoundTrip
+    from wire_roundtrip import SensedWire, WireRoundTrip
 
 PAPER_RESOLVE_PERIOD_S = 1.0 / 3.0
 LOAD_SOURCES = ("truth", "estimate")
@@ -166,10 +174,18 @@ def run_closed_loop(
     cmd = Command(0.0, params.physics.hover_thrust_n)
     estimating = load_source == "estimate"
     sensors: SensorModel | None = None
+    sensed: SensedWire | None = None
+    source: EstimateLoadSource | None = None
+    offset_xz_m: tuple[float, float] | None = None  # the mission frame's anchor (wire only)
     if estimating:
-        sensors = SensorModel(plant_p, sensor_noise, seed=seed, load_sensor=load_sensor)
         estimator = PlanarEkf(params) if estimator is None else estimator
         estimator.reset()
+        if wire and not load_sensor:
+            sensed = SensedWire(params, plant_p, sensor_noise, seed=seed,
+                                plant_hover_thrust_n=plant_hover_n)  # fmt: skip
+            source = EstimateLoadSource(params, three_d=False, estimator=estimator)
+        else:
+            sensors = SensorModel(plant_p, sensor_noise, seed=seed, load_sensor=load_sensor)
         result.load_source = load_source
         result.est_states = np.zeros((n + 1, 6))
         result.est_hover_thrust_n = np.zeros(n + 1)
@@ -186,7 +202,31 @@ def run_closed_loop(
         if link is not None:
             est = link.telemetry(truth, BOOT_AT_ENGAGEMENT_MS + k * period_ms)
             x, theta_meas = est.x, est.theta_rad
-        if sensors is not None and estimator is not None:
+        if sensed is not None and source is not None:
+            seen = sensed.telemetry(
+                truth, plant.params.physics, BOOT_AT_ENGAGEMENT_MS + k * period_ms
+            )
+            if offset_xz_m is None:
+                x0 = scenario.initial_state
+                offset_xz_m = (float(x0[0]) - float(seen.x[0]), float(x0[1]) - float(seen.x[1]))
+            xs = np.array(seen.x, dtype=float)
+            xs[0] += offset_xz_m[0]
+            xs[1] += offset_xz_m[1]
+            x_true = np.array(x_true, dtype=float)
+            x_true[0] += offset_xz_m[0]
+            x_true[1] += offset_xz_m[1]
+            t_est0 = time.perf_counter()
+            estimate = source.update(
+                tk, seen, np.array([xs[0], 0.0, xs[1]]), np.array([xs[2], 0.0, xs[3]])
+            )
+            result.est_update_s.append(time.perf_counter() - t_est0)
+            theta_meas = seen.theta_rad
+            if estimate.valid:
+                x, disturbance = estimate.x, estimate.disturbance
+            else:
+                x = np.array([xs[0], xs[1], xs[2], xs[3], 0.0, 0.0])
+            _record_estimate(result, k, estimate)
+        elif sensors is not None and estimator is not None:
             reading = sensors.read_planar(truth, plant.params.physics)
             t_est0 = time.perf_counter()
             estimate = estimator.update(tk, measurement_of(reading, params), flown)
@@ -222,6 +262,8 @@ def run_closed_loop(
                 theta_sp, thrust_sp = cmd.theta_rad, cmd.thrust_n * thrust_scale
             plant.advance(period, theta_sp, thrust_sp)
             flown = CommandInput(0.0, cmd.theta_rad, cmd.thrust_n)
+            if source is not None:
+                source.flown(0.0, cmd.theta_rad, cmd.thrust_n)
         if progress is not None and k % round(rate_hz) == 0:
             progress(tk, duration)
     result.wall_s = time.perf_counter() - wall0

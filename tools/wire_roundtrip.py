@@ -7,6 +7,12 @@ offboard telemetry decoder; offboard setpoint encoder -> packed bytes -> the pla
 so the in-process simulation and a lockstep flight compute the same thing. That matters where
 the closed loop is unstable (the LQR far from hover), which amplifies any rounding difference.
 
+`SensedWire` is the wire of a vehicle without a load sensor, as the plant process sends it
+with `--no-load-sensor --sensor-noise LEVEL` in lockstep: the truth through the plant's own
+sensor model (`plant_sim.sensors.NoisyTelemetry`, same level and seed, so the same draws),
+then ATTITUDE, ATTITUDE_QUATERNION, HIGHRES_IMU and LOCAL_NED (which closes the bundle) into
+the offboard's estimate: what `--load-source estimate` feeds its estimator.
+
 `WireRoundTrip3d` does the same for the 3-D plant and a 3-D controller (the `Wire3d` of
 `closed_loop3d`): the 3-D state bundle (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED,
 DEBUG_FLOAT_ARRAY LOAD3, DEBUG_VECT LOAD) into the offboard's 3-D estimate, and a `Command3d`
@@ -31,13 +37,14 @@ from mavlink_bridge.codec import (
 )
 from mavlink_bridge.dialect import mavlink
 from mavlink_bridge.modes import Flavour, FlightMode
-from mavlink_bridge.vehicle_events import BUNDLE, BUNDLE3
+from mavlink_bridge.vehicle_events import BUNDLE, BUNDLE3, Stream
 from mavlink_bridge.vehicle_state import VehicleStatus
 from offboard.controller_api import Command3d
 from plant_sim.contact import Contact
 from plant_sim.physics import Truth
 from plant_sim.physics3d import Truth3d
 from plant_sim.plant3d import view_of
+from plant_sim.sensors import NoisyTelemetry
 from slung_load_model import FloatArray, Params
 from slung_load_model.frames import (
     quaternion_to_attitude3,
@@ -45,6 +52,7 @@ from slung_load_model.frames import (
     yaw_model_to_ned,
     yaw_ned_to_model,
 )
+from slung_load_model.params import Physics
 
 PX4_DEFAULT_HOVER_THROTTLE = 0.5  # MPC_THR_HOVER
 
@@ -111,6 +119,55 @@ class WireRoundTrip:
         return quaternion_to_theta(
             list(sp.q)
         ), sp.thrust * self.plant_hover_thrust_n / self.hover_throttle
+
+
+# The plant's lockstep bundle without the load sensor (plant_sim.app: the IMU before the position)
+SENSED_BUNDLE = (Stream.EULER_ANGLES, Stream.QUATERNION, Stream.IMU, Stream.LOCAL_NED)
+SENSED_BUNDLE3 = SENSED_BUNDLE
+
+
+class SensedWire:
+    """The plant's sensors and the wire without a load sensor (see the module docstring):
+    `telemetry(truth, physics, boot_ms)` -> the `StateEstimate` the offboard decodes, its
+    accelerometer reading included. Planar and 3-D (`three_d`: a `Truth3d` is viewed as the
+    3-D plant sends it)."""
+
+    def __init__(
+        self,
+        params: Params,
+        plant_params: Params,
+        level: str,
+        *,
+        seed: int = 0,
+        plant_hover_thrust_n: float | None = None,
+        three_d: bool = False,
+    ) -> None:
+        self._wire = WireRoundTrip(params, plant_hover_thrust_n=plant_hover_thrust_n)
+        self._wire._decoder = TelemetryDecoder(position_closes_bundle=True)
+        self.sensors = NoisyTelemetry(plant_params, level, seed=seed)
+        self.level = level
+        self.three_d = three_d
+        self.cable_m = plant_params.physics.cable_length_m
+
+    def telemetry(self, truth: Truth | Truth3d, physics: Physics, boot_ms: int) -> StateEstimate:
+        w = self._wire
+        vehicle: Truth = (
+            view_of(truth, Contact.TAUT, truth.state[0:3], self.cable_m)  # type: ignore[arg-type]
+            if self.three_d
+            else truth  # type: ignore[assignment]
+        )
+        est = None
+        for stream in SENSED_BUNDLE3 if self.three_d else SENSED_BUNDLE:
+            if stream is Stream.IMU:
+                seen = self.sensors.with_imu(vehicle, physics)
+            elif self.level != "none":  # as the plant: the truth itself without noise
+                seen = self.sensors.telemetry(vehicle, physics)
+            else:
+                seen = vehicle
+            msg = w._encoder.stream(stream, seen, w._status, boot_ms)
+            est = w._decoder.decode(w._bytes(w._offboard, msg))
+        assert isinstance(est, StateEstimate), "the position closes the bundle"
+        return est
 
 
 class WireRoundTrip3d:

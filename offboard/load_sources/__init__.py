@@ -5,8 +5,10 @@
 - ``payload``: a payload that reports its own position, a second MAVLink system's
   GLOBAL_POSITION_INT (ArduCopter SITL's slung payload, or a payload with its own GPS and
   autopilot): `payload.PayloadLoadSource` turns it into the cable direction and rate.
-- ``estimate``: an estimator of the load from the vehicle's own motion (the estimation
-  issue's); not available yet: choosing it is a configuration error that says so.
+- ``estimate``: no load message and no payload position: an estimator of the load from the
+  vehicle's own motion (attitude, position, velocity, HIGHRES_IMU / SCALED_IMU, the command
+  flown): `estimate.EstimateLoadSource` (docs/estimation.md); the controller also takes its
+  wind and hover-thrust estimates into its prediction (offset-free).
 """
 
 from __future__ import annotations
@@ -25,19 +27,15 @@ class LoadSourceKind(StrEnum):
 LOAD_SOURCE_HELP = (
     "where the load angle comes from: 'message' (the vehicle's DEBUG_VECT LOAD, as the "
     "plant sends it; the default), 'payload' (a payload that reports its own position: a "
-    "second MAVLink system's GLOBAL_POSITION_INT, --payload-sysid), 'estimate' (an estimator "
-    "from the vehicle's motion; not available yet)"
+    "second MAVLink system's GLOBAL_POSITION_INT, --payload-sysid), 'estimate' (no load "
+    "sensor: an EKF estimates the swing, the hover thrust and the wind from attitude, "
+    "position, velocity and HIGHRES_IMU (or SCALED_IMU, else the differentiated velocity); "
+    "the controller flies on it, offset-free)"
 )
 
 
 def check_load_source(kind: LoadSourceKind, payload_sysid: int | None) -> None:
     """A clear configuration error for a choice that cannot fly (ConfigurationError)."""
-    if kind is LoadSourceKind.ESTIMATE:
-        raise ConfigurationError(
-            "--load-source estimate: the load estimator (the estimation issue) is not part of "
-            "this build yet; use --load-source message (a vehicle that sends DEBUG_VECT LOAD) "
-            "or --load-source payload --payload-sysid N (a payload that reports its position)"
-        )
     if kind is LoadSourceKind.PAYLOAD and payload_sysid is None:
         raise ConfigurationError(
             "--load-source payload needs --payload-sysid N: the MAVLink system id the payload "
