@@ -66,6 +66,13 @@ class Record3d:
         return np.array(self.rows, dtype=float).reshape(-1, _ROW3)
 
 
+def _planar_swing(x3: FloatArray) -> tuple[float, float]:
+    """(phi, omega) in the x-z plane of an exact 3-D state (the log's planar projection)."""
+    qx, qz = float(x3[S3.QX]), float(x3[S3.QZ])
+    qdx, qdz = float(x3[S3.QDX]), float(x3[S3.QDZ])
+    return math.atan2(qx, -qz), (qx * qdz - qz * qdx) / max(qx * qx + qz * qz, 1e-12)
+
+
 class ControlLoop3d(ControlLoop):
     """`ControlLoop` with a 3-D controller (see the module docstring)."""
 
@@ -101,7 +108,7 @@ class ControlLoop3d(ControlLoop):
         disturbance: FloatArray | None = None
         if self.load_estimator is not None:
             x3, disturbance = self._spatial_estimate(t_s, est, x3, fresh)
-            x[4] = math.atan2(float(x3[S3.QX]), float(-x3[S3.QZ]))  # the plane's swing angle
+            x[4], x[5] = _planar_swing(x3)
         problem = self._problem(est, x, bundle, fresh)
         if not problem and not np.all(np.isfinite(x3)):
             problem = "non-finite state"

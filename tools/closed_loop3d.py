@@ -25,7 +25,9 @@ estimator's state (`offboard.estimation.SpatialEkf` by default) from the plant's
 model (`plant_sim.sensors`: no load sensor unless `load_sensor`, `sensor_noise`), with its
 wind and hover-thrust estimates as the controller's disturbance (turned into the heading
 frame); the recorded `states3` are then the plant's truth and `est_states` (P3, model frame)
-what the estimator said.
+what the estimator said. With the real wire and no load sensor this is the offboard
+process's path step for step (`wire_roundtrip.SensedWire`, `EstimateLoadSource`, the mission
+frame anchored at the first fix; `closed_loop.py` says more), the truth in the mission's frame.
 
 Model mismatch and hover calibration as in the planar loop: `plant_params` (default the
 controller's `params`) is what the plant flies; with `hover_calibrated` the plant's autopilot
@@ -46,18 +48,21 @@ from offboard.controller_api import Command3d, Controller3d, ControlOutput3d, So
 from offboard.controllers import make_controller3d
 from offboard.estimation import CommandInput, Estimator, SpatialEkf
 from offboard.heading_frame import prediction_state, scenario_reference
+from offboard.load_sources import estimate as estimate_source
+from offboard.load_sources.estimate import EstimateLoadSource
 from offboard.summary import LoopStats, RunSummary, build_summary3
 from plant_sim.physics3d import PlantPhysics3d, Truth3d
 from plant_sim.sensors import SensorModel
 from slung_load_model import FloatArray, Params, Scenario
 from slung_load_model.dynamics3d import hover_input3
-from slung_load_model.frames import rotate_about_z
-from slung_load_model.layout3d import ND3, NP3, NX3, angles_to_exact
+from slung_load_model.layout3d import NP3, NX3, angles_to_exact
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .closed_loop import LOAD_SOURCES, measurement_of
+    from .wire_roundtrip import SensedWire
 else:  # run as a script (python tools/<name>.py) or imported by the tests
     from closed_loop import LOAD_SOURCES, measurement_of
+    from wire_roundtrip import SensedWire
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .wire_roundtrip import Observed3d, Setpoint3d, WireRoundTrip3d
@@ -213,10 +218,18 @@ def run_closed_loop3d(
     )
     cmd = Command3d(0.0, 0.0, params.physics.hover_thrust_n, yaw)
     sensors: SensorModel | None = None
+    sensed: SensedWire | None = None
+    source: EstimateLoadSource | None = None
+    offset3: FloatArray | None = None  # the mission frame's anchor (the real wire only)
     if load_source == "estimate":
-        sensors = SensorModel(plant_p, sensor_noise, seed=seed, load_sensor=load_sensor)
         estimator = SpatialEkf(params) if estimator is None else estimator
         estimator.reset()
+        if wire is True and not load_sensor:  # the offboard process's path (closed_loop.py)
+            sensed = SensedWire(params, plant_p, sensor_noise, seed=seed,
+                                plant_hover_thrust_n=plant_hover_n, three_d=True)  # fmt: skip
+            source = EstimateLoadSource(params, three_d=True, estimator=estimator)
+        else:
+            sensors = SensorModel(plant_p, sensor_noise, seed=seed, load_sensor=load_sensor)
         result.load_source = load_source
         result.est_states = np.zeros((n + 1, NP3))
         result.est_hover_thrust_n = np.zeros(n + 1)
@@ -230,7 +243,33 @@ def run_closed_loop3d(
         x_ctrl = prediction_state(seen.x_s3, yaw)
         attitude = (seen.roll_rad, seen.theta_rad)
         disturbance: FloatArray | None = None
-        if sensors is not None and estimator is not None:
+        if sensed is not None and source is not None:
+            sample = sensed.telemetry(
+                truth, plant.params.physics, BOOT_AT_ENGAGEMENT_MS + k * period_ms
+            )
+            if offset3 is None:
+                offset3 = np.asarray(scenario.initial_state3[0:3], dtype=float) - sample.x3[0:3]
+            x3m = np.array(sample.x3, dtype=float)
+            x3m[0:3] += offset3
+            t_est0 = time.perf_counter()
+            est = source.update(tk, sample, x3m[0:3], x3m[3:6])
+            result.est_update_s.append(time.perf_counter() - t_est0)
+            attitude = (sample.roll_rad, sample.theta_rad)
+            if est.valid:
+                x_ctrl = prediction_state(angles_to_exact(est.x), yaw)
+                disturbance = heading_disturbance(est.disturbance, yaw)
+            else:
+                x3m[6:9], x3m[9:12] = (0.0, 0.0, -1.0), 0.0
+                x_ctrl = prediction_state(x3m, yaw)
+            assert result.est_states is not None
+            assert result.est_hover_thrust_n is not None and result.est_force_n is not None
+            result.est_states[k] = est.x
+            result.est_hover_thrust_n[k] = est.hover_thrust_n
+            result.est_force_n[k] = est.force_n[:2]
+            true3 = np.array(truth.state, dtype=float)
+            true3[0:3] += offset3
+            seen = Observed3d(true3, seen.roll_rad, seen.theta_rad, seen.yaw_rad)
+        elif sensors is not None and estimator is not None:
             reading = sensors.read_3d(truth, plant.params.physics)
             t_est0 = time.perf_counter()
             est = estimator.update(tk, measurement_of(reading, params), flown)
@@ -268,16 +307,12 @@ def run_closed_loop3d(
             sp = link.command(cmd, BOOT_AT_ENGAGEMENT_MS + k * period_ms)
             plant.advance(period, sp.roll_rad, sp.theta_rad, sp.yaw_rad, sp.thrust_n)
             flown = CommandInput(cmd.roll_rad, cmd.theta_rad, cmd.thrust_n)
+            if source is not None:
+                source.flown(cmd.roll_rad, cmd.theta_rad, cmd.thrust_n)
         if progress is not None and k % round(rate_hz) == 0:
             progress(tk, duration)
     result.wall_s = time.perf_counter() - wall0
     return result
 
 
-def heading_disturbance(d_model: FloatArray, yaw_rad: float) -> FloatArray:
-    """A `D3` disturbance in the model frame as the heading frame sees it (both forces turned
-    by -yaw about z)."""
-    d = np.asarray(d_model, dtype=float).reshape(ND3)
-    return np.concatenate(
-        [rotate_about_z(d[0:3].tolist(), -yaw_rad), rotate_about_z(d[3:6].tolist(), -yaw_rad)]
-    )
+heading_disturbance = estimate_source.heading_disturbance  # one definition, the offboard's
