@@ -10,6 +10,13 @@ that differs from the controllers' `--params` (docs/campaigns.md). For a scenari
 unsettled (damping) the tables show the physical limit (`tools/min_time.py`, on the plant's
 parameters, x free and |x| <= `--limit-max-x-m`) and the settle time's ratio to it.
 
+`--load-source estimate` also flies every cell on the state estimate (no load sensor, the
+plant's `realistic` sensor noise, seed 0: `closed_loop.run_closed_loop(load_source=
+"estimate")`, the offboard process's `--load-source estimate` path), in process, and adds
+the table "On the estimate" to tables.md (and prints it): RMS x and settle time beside the
+truth-fed cell's, and the estimate's swing-angle and rate RMS errors; results.json holds
+those runs under "<scenario>/<controller>/estimate". The figures stay the truth-fed ones.
+
 `--3d` writes the 3-D figures of issue 11 instead (`report3d.py`: the 3-D scenarios flown by
 nmpc3d, mpc3d and lqr3d, the planar scenarios flown by nmpc and by nmpc3d in the x-z plane,
 the issue's figures checked against the numbers): `three_d.md`, `results3d.json` and one
@@ -37,6 +44,7 @@ from slung_load_model import ModelError, Params, load_params, load_scenario
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .closed_loop import run_closed_loop
+    from .estimation_report import swing_errors
     from .min_time import already_settled, minimum_time_s
     from .paper_values import FIGURES, PAPER_TABLES, TABLE_TITLES
     from .plant_params import add_plant_arguments, differences, plant_params, write_params
@@ -44,6 +52,7 @@ if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .two_process import fly
 else:  # run as a script (python tools/<name>.py) or imported by the tests
     from closed_loop import run_closed_loop
+    from estimation_report import swing_errors
     from min_time import already_settled, minimum_time_s
     from paper_values import FIGURES, PAPER_TABLES, TABLE_TITLES
     from plant_params import add_plant_arguments, differences, plant_params, write_params
@@ -67,6 +76,12 @@ class CellSpec:
     out_dir: str
     plant_params_file: str | None = None  # None: the plant flies the controller's params
     hover_calibrated: bool = True
+    load_source: str = "truth"  # "estimate": no load sensor, realistic noise (in process)
+
+    @property
+    def key(self) -> str:
+        base = f"{self.scenario}/{self.controller}"
+        return base if self.load_source == "truth" else f"{base}/{self.load_source}"
 
 
 @dataclass(frozen=True)
@@ -75,10 +90,16 @@ class CellResult:
     summary: RunSummary
     trace_file: str
     wall_s: float
+    # load_source "estimate": the estimate's RMS swing-angle and rate errors over the window
+    estimate_errors: tuple[float, float] | None = None
+
+
+ESTIMATE_NOISE = "realistic"
 
 
 def _save_trace(spec: CellSpec, t: Any, x: Any, x_ref: Any, phi: Any, theta_cmd: Any) -> str:
-    path = Path(spec.out_dir) / "traces" / f"{spec.scenario}_{spec.controller}.npz"
+    suffix = "" if spec.load_source == "truth" else f"_{spec.load_source}"
+    path = Path(spec.out_dir) / "traces" / f"{spec.scenario}_{spec.controller}{suffix}.npz"
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez(path, t_s=t, x_m=x, x_ref_m=x_ref, phi_rad=phi, theta_cmd_rad=theta_cmd)
     return str(path)
@@ -87,6 +108,7 @@ def _save_trace(spec: CellSpec, t: Any, x: Any, x_ref: Any, phi: Any, theta_cmd:
 def run_cell(spec: CellSpec) -> CellResult:
     """One cell of the grid (runs in a worker process with --jobs)."""
     wall0 = time.perf_counter()
+    errors: tuple[float, float] | None = None
     if spec.via == "mavlink":
         summary, trace = _fly_via_mavlink(spec)
         trace_file = _save_trace(spec, *trace)
@@ -102,8 +124,13 @@ def run_cell(spec: CellSpec) -> CellResult:
             paper_timing=spec.paper_timing,
             plant_params=plant,
             hover_calibrated=spec.hover_calibrated,
+            load_source=spec.load_source,
+            sensor_noise=ESTIMATE_NOISE,
+            seed=0,
         )
         summary = result.summary()
+        if spec.load_source == "estimate":
+            errors = swing_errors(result)
         trace_file = _save_trace(
             spec,
             result.t_s,
@@ -112,7 +139,7 @@ def run_cell(spec: CellSpec) -> CellResult:
             result.states[:, 4],
             result.theta_cmd_rad,
         )
-    return CellResult(spec, summary, trace_file, time.perf_counter() - wall0)
+    return CellResult(spec, summary, trace_file, time.perf_counter() - wall0, errors)
 
 
 def _fly_via_mavlink(spec: CellSpec) -> tuple[RunSummary, tuple[np.ndarray, ...]]:
@@ -204,6 +231,50 @@ def tables_markdown(
                 f"{_limit_cells(m, (limits or {}).get(s))} {sv['failures']} |"
             )
         lines.append("")
+    return "\n".join(lines)
+
+
+def estimate_table(
+    runs: dict[str, dict[str, Any]],
+    errors: dict[str, tuple[float, float]],
+    scenarios: Sequence[str],
+    controllers: Sequence[str],
+) -> str:
+    """The "On the estimate" table: each cell on the estimate beside the truth-fed one."""
+
+    def ratio(est: float | None, truth: float | None) -> str:
+        if est is None or truth is None or truth == 0.0:
+            return "-"
+        return f"{100.0 * (est - truth) / truth:+.1f} %"
+
+    lines = [
+        "## On the estimate (no load sensor)",
+        "",
+        f"Each cell flown twice in process: on the plant's truth (the tables above) and on "
+        f"the state estimate (offboard/estimation: no load sensor, the plant's "
+        f"`{ESTIMATE_NOISE}` sensor noise, seed 0, the estimate's wind and hover thrust in "
+        "the prediction). phi err / omega err: RMS of the estimate's swing angle and rate "
+        "errors over the table's window (targets 2 deg, 5 deg/s; settle and RMS x within "
+        "6 %: docs/estimation.md).",
+        "",
+        "| scenario | controller | RMS x truth / est [m] | change | settle truth / est [s] "
+        "| change | phi err [deg] | omega err [deg/s] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for s in scenarios:
+        for c in controllers:
+            truth, est = runs.get(f"{s}/{c}"), runs.get(f"{s}/{c}/estimate")
+            if truth is None or est is None:
+                continue
+            mt, me = truth["metrics"], est["metrics"]
+            phi_err, omega_err = errors.get(f"{s}/{c}/estimate", (None, None))
+            lines.append(
+                f"| {s} | {LABELS[c]} | {_fmt(mt['rms_x_m'], '.3f')} / "
+                f"{_fmt(me['rms_x_m'], '.3f')} | {ratio(me['rms_x_m'], mt['rms_x_m'])} | "
+                f"{_fmt(mt['settle_5deg_s'])} / {_fmt(me['settle_5deg_s'])} | "
+                f"{ratio(me['settle_5deg_s'], mt['settle_5deg_s'])} | {_fmt(phi_err)} | "
+                f"{_fmt(omega_err)} |"
+            )
     return "\n".join(lines)
 
 
@@ -304,6 +375,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_plant_arguments(p)
     p.add_argument(
+        "--load-source",
+        choices=("truth", "estimate"),
+        default="truth",
+        help="'estimate': also fly every cell on the state estimate (no load sensor, "
+        f"{ESTIMATE_NOISE} sensor noise; in process) and add its table beside the "
+        "truth-fed one (default 'truth': the paper's grid only)",
+    )
+    p.add_argument(
         "--limit-max-x-m",
         type=float,
         default=0.5,
@@ -348,6 +427,10 @@ def main(argv: list[str] | None = None) -> int:
         print("paper_report.py: --jobs, --duration, --rate and --limit-max-x-m must be "
               "positive", file=sys.stderr)  # fmt: skip
         return ExitCode.USAGE
+    if args.load_source == "estimate" and (args.via != "process" or args.three_d):
+        print("paper_report.py: --load-source estimate flies the planar grid in process "
+              "(no --via mavlink, no --3d)", file=sys.stderr)  # fmt: skip
+        return ExitCode.USAGE
     if args.uncalibrated_hover and args.via == "mavlink":
         print("paper_report.py: --uncalibrated-hover is in process only (over MAVLink the "
               "plant's autopilot reads its own MPC_THR_HOVER)", file=sys.stderr)  # fmt: skip
@@ -388,7 +471,9 @@ def main(argv: list[str] | None = None) -> int:
             str(out),
             plant_file,
             not args.uncalibrated_hover,
+            source,
         )
+        for source in (("truth", "estimate") if args.load_source == "estimate" else ("truth",))
         for s in scenarios
         for c in controllers
     ]
@@ -404,7 +489,7 @@ def main(argv: list[str] | None = None) -> int:
         results.append(r)
         m = r.summary.metrics
         print(
-            f"  [{len(results)}/{len(specs)}] {r.spec.scenario}/{r.spec.controller}: "
+            f"  [{len(results)}/{len(specs)}] {r.spec.key}: "
             f"RMS x {_fmt(m.rms_x_m)} m, settle {_fmt(m.settle_5deg_s)} s, "
             f"failures {r.summary.solver.failures} ({r.wall_s:.1f} s)",
             file=sys.stderr,
@@ -420,15 +505,19 @@ def main(argv: list[str] | None = None) -> int:
                 report(fut.result())
 
     runs = {
-        f"{r.spec.scenario}/{r.spec.controller}": r.summary.to_dict()
-        for r in sorted(results, key=lambda r: specs.index(r.spec))
+        r.spec.key: r.summary.to_dict() for r in sorted(results, key=lambda r: specs.index(r.spec))
     }
+    errors = {r.spec.key: r.estimate_errors for r in results if r.estimate_errors is not None}
     limits = scenario_limits(plant, scenarios, args.limit_max_x_m)
     for name, lim in limits.items():
         print(f"  limit: {name}: {lim['x_free_s']:.3f} s (x free), {lim['x_bounded_s']:.3f} s "
               f"(|x| <= {lim['max_x_m']:g} m)", file=sys.stderr)  # fmt: skip
     (out / "results.json").write_text(
-        json.dumps({"runs": runs, "limits": limits}, indent=2, allow_nan=False)
+        json.dumps(
+            {"runs": runs, "limits": limits, "estimate_errors_deg": errors},
+            indent=2,
+            allow_nan=False,
+        )
     )
     timing = (
         "paper timing (re-solve every 1/3 s)"
@@ -442,13 +531,16 @@ def main(argv: list[str] | None = None) -> int:
     if plant_file is not None:
         note += f" Plant parameters: {'; '.join(differences(params, plant))} (controllers: "
         note += f"{args.params or 'Table I'})."
-    (out / "tables.md").write_text(
-        tables_markdown(runs, scenarios, controllers, note, limits, args.limit_max_x_m) + "\n"
-    )
+    tables = tables_markdown(runs, scenarios, controllers, note, limits, args.limit_max_x_m)
+    if errors:
+        table = estimate_table(runs, errors, scenarios, controllers)
+        print(table)
+        tables += "\n" + table + "\n"
+    (out / "tables.md").write_text(tables + "\n")
     for s in scenarios:
         traces = {}
         for r in results:
-            if r.spec.scenario == s:
+            if r.spec.scenario == s and r.spec.load_source == "truth":
                 with np.load(r.trace_file) as z:
                     traces[r.spec.controller] = {k: z[k] for k in z.files}
         traces = {c: traces[c] for c in controllers if c in traces}
