@@ -280,6 +280,7 @@ class PlantApp:
                 sitl, cfg.params, self.autopilot, self.encoder, self.home,
                 len(cfg.link_urls), self.link.send_to, self.link.route,
             )  # fmt: skip
+            self.ardu.sense = self.sensed
         # The state bundle; without the load sensor (as on a stock PX4 or ArduCopter) the
         # load angle's schedule still clocks the bundle, but the load angle is never sent.
         # In lockstep the bundle then carries the IMU (HIGHRES_IMU) before the position,
@@ -693,13 +694,17 @@ class PlantApp:
             self.link.send_to(self.reply_link, msg)
 
     # -- telemetry ---------------------------------------------------------------------------
+    def sensed(self, stream: Stream, truth: Truth) -> Truth:
+        """What the vehicle's sensors make of `truth` for `stream` (both flavours)."""
+        if stream is Stream.IMU:  # the accelerometer (noisy with --sensor-noise)
+            return self.sensors.with_imu(truth, self.physics.params.physics)
+        if self.cfg.sensor_noise != "none":  # what the autopilot's sensors would say
+            return self.sensors.telemetry(truth, self.physics.params.physics)
+        return truth
+
     def send_stream(self, stream: Stream, boot_ms: int | None = None) -> None:
         stamp = self.boot_ms() if boot_ms is None else boot_ms
-        truth = self.physics.truth()
-        if stream is Stream.IMU:  # the accelerometer (noisy with --sensor-noise)
-            truth = self.sensors.with_imu(truth, self.physics.params.physics)
-        elif self.cfg.sensor_noise != "none":  # what the autopilot's sensors would say
-            truth = self.sensors.telemetry(truth, self.physics.params.physics)
+        truth = self.sensed(stream, self.physics.truth())
         msg = self.encoder.stream(stream, truth, self.autopilot.status, stamp)
         self.link.send(msg)
 

@@ -121,6 +121,9 @@ class ArduSitlVehicle:
         self.send_to = send_to
         self.route = route
         self.streams = ArduStreams(self.store, links)
+        # What the vehicle's sensors make of the truth, per stream (`--sensor-noise`, the
+        # accelerometer's reading in HIGHRES_IMU): the plant app's, else the truth itself.
+        self.sense: Callable[[Stream, Truth], Truth] = lambda stream, truth: truth
         self.prearm = PrearmWait(cfg.ekf_wait_s)
         self.throttle = ThrottleMap.from_hover(params.physics.hover_thrust_n, cfg.hover_throttle)
         self.learner = HoverLearner(self.store)
@@ -232,7 +235,8 @@ class ArduSitlVehicle:
         elif stream is Stream.TERRAIN:
             self._terrain(link, now_s, truth, force_terrain)
         else:
-            self.send_to(link, self.encoder.stream(stream, truth, self.autopilot.status, boot_ms))
+            seen = self.sense(stream, truth)
+            self.send_to(link, self.encoder.stream(stream, seen, self.autopilot.status, boot_ms))
 
     def _attitude_target(self, truth: Truth, boot_ms: int) -> Any:
         if isinstance(truth, Truth3dView):  # roll, pitch and heading commanded

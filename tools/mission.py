@@ -271,6 +271,8 @@ def _start_plant(
             "--params", a.params, "--log", str(out / f"{stem}plant.mcap")]  # fmt: skip
     if a.scenario in SCENARIOS_3D:
         args += ["--physics", "3d"]
+    if a.load_source == "estimate":  # no load sensor, real sensors' noise (docs/estimation.md)
+        args += ["--no-load-sensor", "--sensor-noise", "realistic"]
     if a.autopilot == "ardupilot":
         port = _free_tcp_port()
         args += ["--link", f"tcpin:127.0.0.1:{port}", "--payload-sysid", str(PAYLOAD_SYSID)]
