@@ -517,15 +517,19 @@ class _Flight:
         )
 
     def _guard(self) -> GuardConfig:
-        """The payload source's load rate is re-anchored by each 10 Hz sample: the guard's
-        one-cycle prediction error sees those steps, so its default limit is widened."""
+        """The payload source's load rate is re-anchored by each 10 Hz sample, the
+        estimate's by each innovation: the guard's one-cycle prediction error sees those
+        steps, so its default limit is widened."""
         guard = self.opts.guard
         default = GuardConfig().max_prediction_error_rad_s
-        if self.payload is None or guard.max_prediction_error_rad_s != default:
+        source = "payload" if self.payload is not None else "estimate"
+        if (self.payload is None and self.estimator is None) or (
+            guard.max_prediction_error_rad_s != default
+        ):
             return guard
         self.say(
             f"delay guard: load rate prediction error limit {PAYLOAD_PREDICTION_ERROR_RAD_S:g} "
-            f"rad/s with the payload source (default {default:g}; --max-prediction-error)"
+            f"rad/s with the {source} source (default {default:g}; --max-prediction-error)"
         )
         return dataclasses.replace(guard, max_prediction_error_rad_s=PAYLOAD_PREDICTION_ERROR_RAD_S)
 

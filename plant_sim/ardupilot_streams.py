@@ -14,7 +14,7 @@ Groups (which of this vehicle's streams are in which of ArduCopter's groups):
 EXTENDED_STATUS: SYS_STATUS; POSITION: GLOBAL_POSITION_INT, LOCAL_POSITION_NED; EXTRA1:
 ATTITUDE; EXTRA2: VFR_HUD; EXTRA3: the terrain report and requests (ArduCopter's lists in its
 GCS_MAVLink_Copter.cpp). The others (ATTITUDE_QUATERNION, ATTITUDE_TARGET, EXTENDED_SYS_STATE,
-HOME_POSITION, the load sensor's message) come only by
+HOME_POSITION, HIGHRES_IMU, the load sensor's message) come only by
 SET_MESSAGE_INTERVAL (or once by REQUEST_MESSAGE). The heartbeat goes at 1 Hz on every link
 whatever is asked. Rates are capped at 50 Hz (ArduPilot's SRn_* range); times are the boot
 clock (simulated time).
@@ -47,6 +47,7 @@ REQUESTABLE: tuple[Stream, ...] = (
     Stream.LOCAL_NED,
     Stream.LOAD_ANGLE,
     Stream.LOAD_DIRECTION,
+    Stream.IMU,  # HIGHRES_IMU (ArduPilot sends it on request)
     Stream.GLOBAL_FIX,
     Stream.HOME,
     Stream.HEALTH,

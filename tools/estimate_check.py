@@ -74,22 +74,45 @@ def estimates_of(path: Path) -> list[dict[str, Any]]:
     return [r for r in rows if isinstance(r.get("estimate"), dict) and r["estimate"]["valid"]]
 
 
-def truth_by_ms(path: Path) -> dict[int, dict[str, Any]]:
-    """The plant log's truth records by their autopilot millisecond."""
+class Truth:
+    """The plant log's truth records, looked up at any autopilot time inside them."""
+
+    FIELDS = ("phi_rad", "omega_rad_s", "fx_n", "fy_n", "qx", "qy", "qz",
+              "qdx_1_s", "qdy_1_s", "qdz_1_s")  # fmt: skip
+
+    def __init__(self, records: list[dict[str, Any]]) -> None:
+        records = sorted(records, key=lambda r: float(r["boot_s"]))
+        self.boot_s = np.array([float(r["boot_s"]) for r in records])
+        self.values = {f: np.array([_number(r.get(f)) for r in records]) for f in self.FIELDS}
+        self.max_gap_s = 0.05  # no truth within this of a time: not paired
+
+    def at(self, boot_s: float) -> dict[str, float] | None:
+        """The truth at `boot_s` (exact sample or linear interpolation), None outside."""
+        b = self.boot_s
+        i = int(np.searchsorted(b, boot_s - 1e-7))
+        if i < b.size and abs(b[i] - boot_s) < 1e-6:
+            return {f: float(v[i]) for f, v in self.values.items()}
+        if i == 0 or i >= b.size or b[i] - b[i - 1] > self.max_gap_s:
+            return None
+        w = (boot_s - b[i - 1]) / (b[i] - b[i - 1])
+        return {f: float((1.0 - w) * v[i - 1] + w * v[i]) for f, v in self.values.items()}
+
+
+def _number(v: object) -> float:
+    return float(v) if isinstance(v, int | float) else math.nan
+
+
+def truth_of(path: Path) -> Truth:
+    """The plant log's truth."""
     log = open_flight_log(path)
-    return {
-        round(float(r["boot_s"]) * 1000.0): r
-        for r in (m.json() for m in log.messages([TRUTH_TOPIC]))
-    }
+    return Truth([m.json() for m in log.messages([TRUTH_TOPIC])])
 
 
 def _rms(a: FloatArray) -> float:
     return float(np.sqrt(np.mean(np.square(a)))) if a.size else math.nan
 
 
-def compare(
-    estimates: list[dict[str, Any]], truth: dict[int, dict[str, Any]], from_s: float = 0.0
-) -> EstimateErrors:
+def compare(estimates: list[dict[str, Any]], truth: Truth, from_s: float = 0.0) -> EstimateErrors:
     """Pair and compare (see the module docstring); CheckError if nothing pairs."""
     if not estimates:
         raise CheckError(
@@ -101,7 +124,7 @@ def compare(
     for row in estimates:
         if float(row["t_s"]) < from_s - 1e-9:
             continue
-        tr = truth.get(int(row["stamp_ms"]))
+        tr = truth.at(int(row["stamp_ms"]) / 1000.0)
         if tr is None:
             unpaired += 1
             continue
@@ -118,6 +141,7 @@ def compare(
             rate.append(float(np.linalg.norm(qd_e - qd_t)))
             force.append(float(np.hypot(f[0] - tr["fx_n"], f[1] - tr["fy_n"])))
         else:
+            # (the interpolated angle: hanging is 0, so no wrap inside a 10 ms step)
             swing.append(math.remainder(float(x[4]) - float(tr["phi_rad"]), 2.0 * math.pi))
             rate.append(float(x[5]) - float(tr["omega_rad_s"]))
             force.append(float(f[0]) - float(tr["fx_n"]))
@@ -140,7 +164,7 @@ def compare(
 
 
 def check_logs(offboard_log: Path, plant_log: Path, from_s: float = 0.0) -> EstimateErrors:
-    return compare(estimates_of(offboard_log), truth_by_ms(plant_log), from_s)
+    return compare(estimates_of(offboard_log), truth_of(plant_log), from_s)
 
 
 def build_parser() -> argparse.ArgumentParser:
