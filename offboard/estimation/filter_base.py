@@ -30,7 +30,6 @@ class EkfEstimator(ABC):
     velocity_states: tuple[int, ...] = ()
     accel_measurements: tuple[int, ...] = ()
     angle_states: tuple[int, ...] = ()  # wrapped to (-pi, pi] after each update
-    swing_rate_states: tuple[int, ...] = ()  # their process noise grows to re-acquire a swing
     measurement_names: tuple[str, ...] = ()
 
     def __init__(self, params: Params, tuning: EkfTuning | None = None) -> None:
@@ -93,7 +92,6 @@ class EkfEstimator(ABC):
         self._attitude = (0.0, 0.0, 0.0)
         self._updates = 0
         self._last: Estimate | None = None
-        self._accel_nis = 0.0  # the accelerometer's innovations, normalised, time-averaged
 
     def update(
         self, t_s: float, measurement: Measurement, command: CommandInput | None
@@ -161,7 +159,6 @@ class EkfEstimator(ABC):
             return self._invalid(t, "the filter diverged: restarting on the next sample")
         for i in self.angle_states:
             x_new[i] = math.remainder(x_new[i], 2.0 * math.pi)
-        self._track_accel_innovations(innov, mask, r, dt)
         self._x, self._p, self._t_s, self._attitude = x_new, p_new, t, attitude
         self._updates += 1
         return self._publish(t, innov, mask)
@@ -187,23 +184,7 @@ class EkfEstimator(ABC):
         q, r = self._q.copy(), self._r.copy()
         q[list(self.velocity_states)] += sigma_a**2 * direction * dt
         r[list(self.accel_measurements)] += sigma_a**2 * direction
-        if tu.reacquire_boost > 1.0 and self._accel_nis > tu.reacquire_nis:
-            q[list(self.swing_rate_states)] *= tu.reacquire_boost
         return q, r
-
-    def _track_accel_innovations(
-        self, innov: FloatArray, mask: FloatArray, r: FloatArray, dt: float
-    ) -> None:
-        """The accelerometer's innovations squared over their variance (mean over the axes
-        fused), averaged over `reacquire_window_s`: far above 1 for a while, the filter's
-        swing has lost the real one (a slack line, a hard manoeuvre) and the next cycles
-        let the swing rate move more (`_noise`) instead of the wind force absorbing it."""
-        idx = [i for i in self.accel_measurements if mask[i] > 0.5 and np.isfinite(innov[i])]
-        if not idx:
-            return
-        nis = float(np.mean([innov[i] ** 2 / r[i] for i in idx]))
-        w = min(1.0, dt / max(self.tuning.reacquire_window_s, 1e-9))
-        self._accel_nis += w * (nis - self._accel_nis)
 
     def _initialise(
         self,

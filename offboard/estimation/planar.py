@@ -117,7 +117,6 @@ class PlanarEkf(EkfEstimator):
     velocity_states = (E.VX, E.VZ)
     accel_measurements = (Z.AX, Z.AZ)
     angle_states = (E.PHI,)
-    swing_rate_states = (E.OMEGA,)
     measurement_names = tuple(n.name.lower() for n in Z)
 
     def _functions(self) -> EkfFunctions:

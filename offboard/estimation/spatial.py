@@ -117,7 +117,6 @@ class SpatialEkf(EkfEstimator):
     velocity_states = (E3.VX, E3.VY, E3.VZ)
     accel_measurements = (Z3.AX, Z3.AY, Z3.AZ)
     angle_states = (E3.PHI_X, E3.PHI_Y)
-    swing_rate_states = (E3.OMEGA_X, E3.OMEGA_Y)
     measurement_names = tuple(n.name.lower() for n in Z3)
 
     def _functions(self) -> EkfFunctions:

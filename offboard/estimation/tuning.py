@@ -38,11 +38,5 @@ class EkfTuning:
     initial_force_n: float = 3.0
     initial_hover_fraction: float = 0.1  # of the nominal hover thrust
     initial_bias_m_s2: float = 0.1
-    # Re-acquiring a lost swing: while the accelerometer's normalised innovation squared,
-    # averaged over reacquire_window_s, exceeds reacquire_nis, the swing rate's process
-    # noise is multiplied by reacquire_boost (1: off; docs/estimation.md)
-    reacquire_nis: float = 9.0
-    reacquire_window_s: float = 0.1
-    reacquire_boost: float = 1.0
     # a gap longer than this (or time going backwards) restarts the filter
     restart_after_s: float = 1.0
