@@ -36,6 +36,7 @@ from mavlink_bridge.flight_log import open_flight_log
 from slung_load_model import FloatArray
 from slung_load_model.layout3d import angles_to_exact
 
+SETTLED_DEG = 5.0  # the project's settle threshold (docs/metrics.md)
 DIAGNOSTICS_TOPIC = "/offboard/diagnostics"
 TRUTH_TOPIC = "/sim/truth"
 
@@ -52,14 +53,24 @@ class EstimateErrors:
     swing_max_deg: float
     rate_rms_deg_s: float
     force_rms_n: float  # horizontal force on the vehicle (planar: Fx; 3-D: |(Fx, Fy)|)
+    # the flight judged on the truth, from `from_s` on: the true swing (from hanging)
+    true_swing_start_deg: float  # largest in the first second
+    true_swing_settle_s: float | None  # after from_s, |swing| under 5 deg for good
+    true_swing_last_s_deg: float  # largest over the last 2 s
 
     def describe(self) -> str:
         kind = "3-D cable direction" if self.three_d else "planar swing angle"
+        settle = (
+            "never" if self.true_swing_settle_s is None else f"{self.true_swing_settle_s:.2f} s"
+        )
         return (
             f"estimate against the truth ({kind}), {self.samples} samples from "
             f"t = {self.from_s:g} s ({self.unpaired} without truth): swing angle RMS "
             f"{self.swing_rms_deg:.2f} deg (max {self.swing_max_deg:.2f}), rate RMS "
-            f"{self.rate_rms_deg_s:.2f} deg/s, horizontal force RMS {self.force_rms_n:.2f} N"
+            f"{self.rate_rms_deg_s:.2f} deg/s, horizontal force RMS {self.force_rms_n:.2f} N\n"
+            f"the true swing from t = {self.from_s:g} s: {self.true_swing_start_deg:.1f} deg "
+            f"in the first second, under {SETTLED_DEG:g} deg for good after {settle}, at most "
+            f"{self.true_swing_last_s_deg:.1f} deg over the last 2 s"
         )
 
 
@@ -118,7 +129,7 @@ def compare(estimates: list[dict[str, Any]], truth: Truth, from_s: float = 0.0) 
         raise CheckError(
             "the offboard log has no valid estimates (fly with --load-source estimate)"
         )
-    swing, rate, force = [], [], []
+    swing, rate, force, t_rows, true_swing = [], [], [], [], []
     unpaired = 0
     three_d = len(estimates[0]["estimate"]["state"]) == 10
     for row in estimates:
@@ -129,6 +140,7 @@ def compare(estimates: list[dict[str, Any]], truth: Truth, from_s: float = 0.0) 
             unpaired += 1
             continue
         e = row["estimate"]
+        t_rows.append(float(row["t_s"]))
         x = np.asarray(e["state"], dtype=float)
         f = np.asarray(e["force_n"], dtype=float)
         if three_d:
@@ -138,11 +150,14 @@ def compare(estimates: list[dict[str, Any]], truth: Truth, from_s: float = 0.0) 
             qd_t = np.array([tr["qdx_1_s"], tr["qdy_1_s"], tr["qdz_1_s"]], dtype=float)
             cos = float(np.dot(q_e, q_t) / (np.linalg.norm(q_e) * np.linalg.norm(q_t)))
             swing.append(math.acos(max(-1.0, min(1.0, cos))))
+            qn = q_t / np.linalg.norm(q_t)
+            true_swing.append(math.acos(max(-1.0, min(1.0, -float(qn[2])))))
             rate.append(float(np.linalg.norm(qd_e - qd_t)))
             force.append(float(np.hypot(f[0] - tr["fx_n"], f[1] - tr["fy_n"])))
         else:
             # (the interpolated angle: hanging is 0, so no wrap inside a 10 ms step)
             swing.append(math.remainder(float(x[4]) - float(tr["phi_rad"]), 2.0 * math.pi))
+            true_swing.append(abs(math.remainder(float(tr["phi_rad"]), 2.0 * math.pi)))
             rate.append(float(x[5]) - float(tr["omega_rad_s"]))
             force.append(float(f[0]) - float(tr["fx_n"]))
     if not swing:
@@ -151,6 +166,12 @@ def compare(estimates: list[dict[str, Any]], truth: Truth, from_s: float = 0.0) 
             "(the plant logged with --log, its truth rate a multiple of the loop rate)?"
         )
     s, r = np.degrees(np.abs(swing)), np.degrees(np.asarray(rate))
+    t, true_deg = np.asarray(t_rows), np.degrees(np.asarray(true_swing))
+    above = np.nonzero(true_deg >= SETTLED_DEG)[0]
+    settle: float | None = float(t[above[-1]] - from_s) if above.size else 0.0
+    last_2s_deg = float(np.max(true_deg[t >= t[-1] - 2.0]))
+    if last_2s_deg >= SETTLED_DEG:
+        settle = None  # still swinging over the last 2 s: not settled for good
     return EstimateErrors(
         samples=len(swing),
         unpaired=unpaired,
@@ -160,6 +181,9 @@ def compare(estimates: list[dict[str, Any]], truth: Truth, from_s: float = 0.0) 
         swing_max_deg=float(np.max(s)),
         rate_rms_deg_s=_rms(r),
         force_rms_n=_rms(np.asarray(force)),
+        true_swing_start_deg=float(np.max(true_deg[t <= t[0] + 1.0])),
+        true_swing_settle_s=settle,
+        true_swing_last_s_deg=last_2s_deg,
     )
 
 
