@@ -61,7 +61,9 @@ class EstimateErrors:
     def describe(self) -> str:
         kind = "3-D cable direction" if self.three_d else "planar swing angle"
         settle = (
-            "never" if self.true_swing_settle_s is None else f"{self.true_swing_settle_s:.2f} s"
+            f"not under {SETTLED_DEG:g} deg for good"
+            if self.true_swing_settle_s is None
+            else f"under {SETTLED_DEG:g} deg for good after {self.true_swing_settle_s:.2f} s"
         )
         return (
             f"estimate against the truth ({kind}), {self.samples} samples from "
@@ -69,7 +71,7 @@ class EstimateErrors:
             f"{self.swing_rms_deg:.2f} deg (max {self.swing_max_deg:.2f}), rate RMS "
             f"{self.rate_rms_deg_s:.2f} deg/s, horizontal force RMS {self.force_rms_n:.2f} N\n"
             f"the true swing from t = {self.from_s:g} s: {self.true_swing_start_deg:.1f} deg "
-            f"in the first second, under {SETTLED_DEG:g} deg for good after {settle}, at most "
+            f"in the first second, {settle}, at most "
             f"{self.true_swing_last_s_deg:.1f} deg over the last 2 s"
         )
 
