@@ -36,7 +36,7 @@ from mavlink_bridge.flight_log import open_flight_log
 from slung_load_model import FloatArray
 from slung_load_model.layout3d import angles_to_exact
 
-SETTLED_DEG = 5.0  # the project's settle threshold (docs/metrics.md)
+SETTLED_DEG = 5.0  # the summary's settle threshold (offboard/summary.py)
 DIAGNOSTICS_TOPIC = "/offboard/diagnostics"
 TRUTH_TOPIC = "/sim/truth"
 

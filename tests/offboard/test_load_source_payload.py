@@ -233,8 +233,9 @@ def test_other_systems_and_positions_before_the_vehicle_are_ignored() -> None:
 def test_load_source_choices() -> None:
     check_load_source(LoadSourceKind.MESSAGE, None)
     check_load_source(LoadSourceKind.PAYLOAD, 2)
-    with pytest.raises(ConfigurationError, match="estimat"):
-        check_load_source(LoadSourceKind.ESTIMATE, None)
+    check_load_source(LoadSourceKind.ESTIMATE, None)  # the estimator flies (issue 12)
+    with pytest.raises(ConfigurationError, match="only used"):
+        check_load_source(LoadSourceKind.ESTIMATE, 2)
     with pytest.raises(ConfigurationError, match="--payload-sysid"):
         check_load_source(LoadSourceKind.PAYLOAD, None)
     with pytest.raises(ConfigurationError, match="only used"):
