@@ -419,9 +419,15 @@ class ControlLoop:
             self._record_sample(t_s, x, cmd)
         if self.diagnostics is not None:
             self.diagnostics.write(t_s, est, x, cmd, out, problem, latency_s, fresh,
-                                   estimate=self.estimate if fresh else None)  # fmt: skip
+                                   **self._estimate_field(fresh))  # fmt: skip
         self._progress(t_s, x, cmd, out)
         return cfg.duration_s is not None and t_s >= cfg.duration_s - 1e-9
+
+    def _estimate_field(self, fresh: bool) -> dict[str, Any]:
+        """The diagnostics record's `estimate` (only with the estimate source, fresh cycles)."""
+        if self.load_estimator is None or not fresh or self.estimate is None:
+            return {}
+        return {"estimate": self.estimate}
 
     def _planar_estimate(
         self, t_s: float, est: StateEstimate, x: FloatArray, fresh: bool

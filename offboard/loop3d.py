@@ -148,8 +148,7 @@ class ControlLoop3d(ControlLoop):
         if self.diagnostics is not None:
             planar_cmd = Command(theta_rad=cmd.theta_rad, thrust_n=cmd.thrust_n)
             self.diagnostics.write(t_s, est, x, planar_cmd, out, problem, latency_s, fresh,
-                                   x3=x3, cmd3=cmd,
-                                   estimate=self.estimate if fresh else None)  # fmt: skip
+                                   x3=x3, cmd3=cmd, **self._estimate_field(fresh))  # fmt: skip
         self._progress3(t_s, x3, cmd, out)
         return cfg.duration_s is not None and t_s >= cfg.duration_s - 1e-9
 
