@@ -180,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-load-sensor",
         action="store_true",
         help="do not send the load angle (DEBUG_VECT LOAD), as a stock PX4 or ArduCopter "
-        "(real time only)",
+        "(in lockstep the bundle then carries HIGHRES_IMU and LOCAL_POSITION_NED closes it)",
     )
     p.add_argument(
         "--sensor-noise",
