@@ -199,8 +199,11 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Compare what the offboard's estimator said (its flight log, --load-source "
             "estimate) with the plant's truth (the plant's flight log) at the same autopilot "
-            "times: RMS errors of the swing angle, its rate and the wind force."
+            "times: RMS errors of the swing angle, its rate and the wind force, and the true "
+            "swing's settle."
         ),
+        epilog="exit codes: 0 printed; 2 bad command line; 4 a log cannot be read or has "
+        "nothing to pair (no estimates, no truth at their times)",
     )
     ap.add_argument("--offboard", required=True, help="the offboard process's flight log (MCAP)")
     ap.add_argument("--plant", required=True, help="the plant process's flight log (MCAP)")
