@@ -22,6 +22,10 @@ In real time the delay guard and the delay compensation run as in the plane
 (`loop.ControlLoop`), with the 3-D prediction (`state_prediction.StatePredictor3d`: the exact
 3-D model in the heading frame, roll and pitch lagged): the guard judges the cable direction's
 rate against the prediction, the compensation hands the controller the predicted state.
+
+With `--load-source estimate` the 3-D estimator (`SpatialEkf`, through
+`load_sources.estimate.EstimateLoadSource`) gives the state (its swing angles turned back into
+the exact state) and the disturbance, turned into the heading frame like the state.
 """
 
 from __future__ import annotations
@@ -34,17 +38,25 @@ import numpy as np
 from mavlink_bridge.vehicle_client import ReceivedBundle
 from slung_load_model import FloatArray
 from slung_load_model.dynamics3d import hover_input3
-from slung_load_model.layout3d import S3
+from slung_load_model.layout3d import S3, angles_to_exact
 
 from .controller_api import Command, Command3d, Controller3d, ControlOutput3d
 from .delay_compensation import DelayCompensator3d
 from .flight_record3d import FlightRecord3d
 from .heading_frame import exact_in_heading_frame, prediction_state
+from .load_sources.estimate import heading_disturbance
 from .loop import ControlLoop
 from .state_prediction import StatePredictor3d
 
 # the bounded record of a 3-D flight (flight_record3d.py); the old name stays importable
 Record3d = FlightRecord3d
+
+
+def _planar_swing(x3: FloatArray) -> tuple[float, float]:
+    """(phi, omega) in the x-z plane of an exact 3-D state (the log's planar projection)."""
+    qx, qz = float(x3[S3.QX]), float(x3[S3.QZ])
+    qdx, qdz = float(x3[S3.QDX]), float(x3[S3.QDZ])
+    return math.atan2(qx, -qz), (qx * qdz - qz * qdx) / max(qx * qx + qz * qz, 1e-12)
 
 
 class ControlLoop3d(ControlLoop):
@@ -88,6 +100,10 @@ class ControlLoop3d(ControlLoop):
         x = np.array(est.x, dtype=float)  # the planar projection, for the checks and the log
         x[0] += self._offset_xz_m[0]
         x[1] += self._offset_xz_m[1]
+        disturbance: FloatArray | None = None
+        if self.load_estimator is not None:
+            x3, disturbance = self._spatial_estimate(t_s, est, x3, fresh)
+            x[4], x[5] = _planar_swing(x3)
         problem = self._problem(est, x, bundle, fresh)
         if not problem and not np.all(np.isfinite(x3)):
             problem = "non-finite state"
@@ -108,7 +124,11 @@ class ControlLoop3d(ControlLoop):
                                                bundle.received_s, self._now(), rtt)  # fmt: skip
                 x_ctrl = prediction_state(x_h, 0.0)  # already in the heading frame
             out = self.controller3d.step(
-                t_s, x_ctrl, self.mission.reference3d(t_s, self._hover_input), attitude=attitude
+                t_s,
+                x_ctrl,
+                self.mission.reference3d(t_s, self._hover_input),
+                attitude=attitude,
+                disturbance=disturbance,
             )
             cmd = out.command
             self._held3 = cmd
@@ -120,6 +140,8 @@ class ControlLoop3d(ControlLoop):
         self._warn_transition(problem)
         self._last_sent = cmd
         self._send_counting_clamps(cmd, est.stamp_ms)
+        if self.load_estimator is not None:
+            self.load_estimator.flown(cmd.roll_rad, cmd.theta_rad, cmd.thrust_n)
         sent_s = self._now()
         self._guard3(bundle, t_s, x3, cmd, sent_s, fresh=fresh and not problem)
         latency_s = self.timer.record(bundle.received_s, sent_s, fresh=fresh)
@@ -130,7 +152,7 @@ class ControlLoop3d(ControlLoop):
         if self.diagnostics is not None:
             planar_cmd = Command(theta_rad=cmd.theta_rad, thrust_n=cmd.thrust_n)
             self.diagnostics.write(t_s, est, x, planar_cmd, out, problem, latency_s, fresh,
-                                   x3=x3, cmd3=cmd)  # fmt: skip
+                                   x3=x3, cmd3=cmd, **self._estimate_field(fresh))  # fmt: skip
         self._progress3(t_s, x3, cmd, out)
         return cfg.duration_s is not None and t_s >= cfg.duration_s - 1e-9
 
@@ -151,6 +173,27 @@ class ControlLoop3d(ControlLoop):
             t_s, bundle.received_s, exact_in_heading_frame(x3, self.yaw_rad),
             (est.roll_rad, est.theta_rad), cmd, self.config.period_s, acting,
         )  # fmt: skip
+
+    def _spatial_estimate(
+        self, t_s: float, est: Any, x3: FloatArray, fresh: bool
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """(exact 3-D state, heading-frame disturbance) from the 3-D estimator (see
+        `ControlLoop._planar_estimate`); until it is valid: the measured position and
+        velocity, the load hanging."""
+        assert self.load_estimator is not None
+        if not fresh and self._estimated is not None:
+            return self._estimated
+        e = self.load_estimator.update(t_s, est, x3[S3.X : S3.Z + 1], x3[S3.VX : S3.VZ + 1])
+        self.estimate = e
+        if e.valid:
+            exact = np.asarray(angles_to_exact(e.x), dtype=float)
+            self._estimated = (exact, heading_disturbance(e.disturbance, self.yaw_rad))
+        else:
+            hanging = np.array(x3, dtype=float)
+            hanging[S3.QX : S3.QZ + 1] = (0.0, 0.0, -1.0)
+            hanging[S3.QDX : S3.QDZ + 1] = 0.0
+            self._estimated = (hanging, None)
+        return self._estimated
 
     def _progress3(
         self, t_s: float, x3: FloatArray, cmd: Command3d, out: ControlOutput3d | None

@@ -280,18 +280,21 @@ class PlantApp:
                 sitl, cfg.params, self.autopilot, self.encoder, self.home,
                 len(cfg.link_urls), self.link.send_to, self.link.route,
             )  # fmt: skip
-        if cfg.lockstep and not cfg.load_sensor:
-            raise PlantConfigError(
-                "--lockstep needs the load sensor: the lockstep bundle ends with the load angle "
-                "(drop --no-load-sensor, or run in real time)"
-            )
+            self.ardu.sense = self.sensed
         # The state bundle; without the load sensor (as on a stock PX4 or ArduCopter) the
         # load angle's schedule still clocks the bundle, but the load angle is never sent.
-        bundle = BUNDLE3 if self.three_d else BUNDLE
+        # In lockstep the bundle then carries the IMU (HIGHRES_IMU) before the position,
+        # which closes it: a load estimator gets every step's accelerometer reading.
+        bundle: tuple[Stream, ...] = BUNDLE3 if self.three_d else BUNDLE
         load_streams = (Stream.LOAD_ANGLE, Stream.LOAD_DIRECTION)
-        self.bundle = (
-            bundle if cfg.load_sensor else tuple(b for b in bundle if b not in load_streams)
-        )
+        if cfg.load_sensor:
+            self.bundle = bundle
+        elif cfg.lockstep:
+            rest = tuple(b for b in bundle if b not in load_streams)
+            at = rest.index(Stream.LOCAL_NED)
+            self.bundle = (*rest[:at], Stream.IMU, *rest[at:])
+        else:
+            self.bundle = tuple(b for b in bundle if b not in load_streams)
         self.sensors = NoisyTelemetry(cfg.params, cfg.sensor_noise, seed=cfg.sensor_seed)
         self.defaults = default_intervals(cfg.telemetry_hz, cfg.flavour, self.three_d)
         self.intervals = dict(self.defaults)
@@ -691,13 +694,17 @@ class PlantApp:
             self.link.send_to(self.reply_link, msg)
 
     # -- telemetry ---------------------------------------------------------------------------
+    def sensed(self, stream: Stream, truth: Truth) -> Truth:
+        """What the vehicle's sensors make of `truth` for `stream` (both flavours)."""
+        if stream is Stream.IMU:  # the accelerometer (noisy with --sensor-noise)
+            return self.sensors.with_imu(truth, self.physics.params.physics)
+        if self.cfg.sensor_noise != "none":  # what the autopilot's sensors would say
+            return self.sensors.telemetry(truth, self.physics.params.physics)
+        return truth
+
     def send_stream(self, stream: Stream, boot_ms: int | None = None) -> None:
         stamp = self.boot_ms() if boot_ms is None else boot_ms
-        truth = self.physics.truth()
-        if stream is Stream.IMU:  # the accelerometer (noisy with --sensor-noise)
-            truth = self.sensors.with_imu(truth, self.physics.params.physics)
-        elif self.cfg.sensor_noise != "none":  # what the autopilot's sensors would say
-            truth = self.sensors.telemetry(truth, self.physics.params.physics)
+        truth = self.sensed(stream, self.physics.truth())
         msg = self.encoder.stream(stream, truth, self.autopilot.status, stamp)
         self.link.send(msg)
 
@@ -723,6 +730,8 @@ class PlantApp:
             if stream in BUNDLE3:
                 if bundle and not in_lockstep:
                     due_bundle.append(stream)
+            elif in_lockstep and stream in self.bundle:
+                pass  # the IMU goes with the lockstep bundle (no load sensor)
             else:
                 self.send_stream(stream)
         if due_bundle:
