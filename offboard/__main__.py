@@ -11,7 +11,7 @@ from slung_load_model.params import resolve_params_path
 
 from .app import BASELINE_CONTROLLER, Options, main_run
 from .delay_compensation import CompensationMode
-from .excitation import DEFAULT_AMPLITUDE_DEG, DEFAULT_CYCLES
+from .excitation import DEFAULT_AMPLITUDE_DEG, DEFAULT_BEARING_DEG, DEFAULT_CYCLES, EXCITATIONS
 from .ground import PREARM_TIMEOUT_S
 from .link_guard import ROUND_TRIP_LIMIT_S, GuardConfig
 from .load_sources import LOAD_SOURCE_HELP, LoadSourceKind
@@ -155,11 +155,13 @@ def _add_vehicle_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--excite",
-        choices=("pitch-doublets",),
+        choices=EXCITATIONS,
         help="before the controller takes over, fly pitch doublets at the load's pendulum "
         f"period ({DEFAULT_AMPLITUDE_DEG:g} deg, {DEFAULT_CYCLES} cycles) to leave it swinging; "
         "the controller takes over at their end (mission time). The `swing` mission of "
-        "tools/mission.py",
+        "tools/mission.py. 'tilt-doublets' (3-D controllers, or the baseline on a 3-D "
+        f"mission): the same as a roll + pitch tilt toward {DEFAULT_BEARING_DEG:g} deg "
+        "(North-East)",
     )
     g.add_argument(
         "--prearm-timeout",

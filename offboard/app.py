@@ -55,16 +55,27 @@ from .delay_compensation import CompensationMode
 from .diagnostics import DiagnosticsLog
 from .errors import ConfigurationError, OffboardError
 from .events_log import EventsLog
-from .excitation import ExcitedController, PitchDoublets
+from .excitation import (
+    DEFAULT_BEARING_DEG,
+    ExcitedController,
+    ExcitedController3d,
+    PitchDoublets,
+    TiltDoublets3d,
+)
 from .ground import PREARM_TIMEOUT_S, GroundPhases
 from .hover_calibration import HoverCalibration
 from .link_guard import GuardConfig
 from .load_sources import LoadSourceKind, check_load_source
 from .load_sources.payload import PayloadLoadSource
 from .loop import ControlLoop, LoopConfig, LoopResult, StopReason
-from .loop3d import ControlLoop3d
+from .loop3d import ControlLoop3d, Record3d
 from .mission import Mission
-from .mission_figures import SwingAtTakeover, step_overshoot_m, swing_before_takeover_deg
+from .mission_figures import (
+    SwingAtTakeover,
+    step_overshoot3_m,
+    step_overshoot_m,
+    swing_before_takeover_deg,
+)
 from .position_baseline import PositionBaselineLoop
 from .summary import RunSummary, build_summary, build_summary3, format_summary
 
@@ -95,8 +106,9 @@ class Options:
     answer_terrain: bool = False
     set_guid_options: bool = False
     prearm_timeout_s: float = PREARM_TIMEOUT_S
-    excite: str | None = None  # "pitch-doublets": the scripted excitation before control
-    excitation: PitchDoublets | None = None  # built from `excite` and the parameters
+    excite: str | None = None  # EXCITATIONS: the scripted excitation before control
+    # built from `excite` and the parameters: planar, or 3-D for a 3-D flight
+    excitation: PitchDoublets | TiltDoublets3d | None = None
     takeover_s: float = 0.0  # mission time at which the controller takes over
 
 
@@ -145,7 +157,7 @@ def is_3d_controller(name: str) -> bool:
 
 def check_controller_fits(name: str, mission: Mission) -> None:
     """A planar controller cannot fly a 3-D scenario: ConfigurationError naming the 3-D ones."""
-    if mission.is_3d and not is_3d_controller(name):
+    if mission.is_3d and not is_3d_controller(name) and name != BASELINE_CONTROLLER:
         raise ConfigurationError(
             f"scenario {mission.name!r} is 3-D: controller {name!r} flies the x-z plane only; "
             f"choose a 3-D controller ({', '.join(CONTROLLER3D_NAMES)})"
@@ -153,17 +165,29 @@ def check_controller_fits(name: str, mission: Mission) -> None:
 
 
 def check_planar_only_options(opts: Options) -> None:
-    """What this build flies with planar controllers only: the payload load source, the
-    excitation (ConfigurationError naming it)."""
-    if not is_3d_controller(opts.controller):
-        return
-    if opts.load_source is LoadSourceKind.PAYLOAD:
+    """Nothing is planar-only any more: the payload source fills the 3-D cable, the
+    excitation has a 3-D form (`excitation.TiltDoublets3d`), the baseline flies 3-D
+    references. Kept as the one place such a restriction would be said."""
+
+
+def build_excitation(
+    opts: Options, mission: Mission, params: Params
+) -> PitchDoublets | TiltDoublets3d:
+    """`--excite`'s schedule: 3-D (tilt doublets; pitch doublets as a tilt toward North)
+    for a 3-D controller or the baseline on a 3-D mission, else planar (pitch doublets only:
+    a planar flight cannot roll)."""
+    three_d = is_3d_controller(opts.controller) or (
+        opts.controller == BASELINE_CONTROLLER and mission.is_3d
+    )
+    if three_d:
+        bearing = 0.0 if opts.excite == "pitch-doublets" else DEFAULT_BEARING_DEG
+        return TiltDoublets3d.for_params(params, bearing)
+    if opts.excite != "pitch-doublets":
         raise ConfigurationError(
-            f"--load-source payload feeds the planar controllers in this build, not "
-            f"{opts.controller}: use nmpc, mpc or lqr, or the vehicle's 3-D load message"
+            f"--excite {opts.excite} tilts in 3-D: fly it with a 3-D controller "
+            f"({', '.join(CONTROLLER3D_NAMES)}), or use --excite pitch-doublets"
         )
-    if opts.excite is not None:
-        raise ConfigurationError(f"--excite is planar: use nmpc, mpc or lqr, not {opts.controller}")
+    return PitchDoublets.for_params(params)
 
 
 def make_named_controller(name: str, params: Params) -> Controller | Controller3d:
@@ -248,7 +272,7 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
         check_load_source(opts.load_source, opts.payload_sysid)
         check_planar_only_options(opts)
         if opts.excite is not None:
-            excitation = PitchDoublets.for_params(params)
+            excitation = build_excitation(opts, mission, params)
             opts = dataclasses.replace(
                 opts, excitation=excitation, takeover_s=excitation.duration_s
             )
@@ -275,8 +299,22 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
             say(f"error: {exc}")
             return ExitCode.CONFIG
         say(f"controller ready in {time.monotonic() - t_start:.1f} s")
-        if opts.excitation is not None and isinstance(controller, Controller):
-            controller = ExcitedController(controller, opts.excitation, params, opts.takeover_s)
+        if isinstance(opts.excitation, TiltDoublets3d):
+            assert is_3d_controller(opts.controller)
+            controller = ExcitedController3d(
+                controller,  # type: ignore[arg-type]
+                opts.excitation,
+                params,
+                opts.takeover_s,
+                mission.yaw_rad,
+            )
+        elif opts.excitation is not None:
+            controller = ExcitedController(
+                controller,  # type: ignore[arg-type]
+                opts.excitation,
+                params,
+                opts.takeover_s,
+            )
     try:
         log = _open_log(opts, mission)
     except (FlightLogError, OSError) as exc:
@@ -310,10 +348,13 @@ class _Flight:
         self.ground: GroundPhases | None = None
         self.result: LoopResult | None = None
         self.loop3d: ControlLoop3d | None = None
+        self.record3: Record3d | None = None  # a 3-D flight's rows (the loop's or baseline's)
         self.engaged = False
         self.payload: PayloadLoadSource | None = None
         self.swing: SwingAtTakeover | None = (
-            controller.swing if isinstance(controller, ExcitedController) else None
+            controller.swing
+            if isinstance(controller, ExcitedController | ExcitedController3d)
+            else None
         )
         self.vehicle_facts: dict[str, Any] = {"autopilot": opts.autopilot.value}
 
@@ -395,6 +436,7 @@ class _Flight:
         )
         if isinstance(loop, ControlLoop3d):
             self.loop3d = loop
+            self.record3 = loop.record3
         client.engage(hold_thrust_n=hold_n, lockstep=setup.lockstep)
         self.engaged = True
         self._announce(config)
@@ -476,6 +518,7 @@ class _Flight:
         )  # fmt: skip
         if self.opts.excitation is not None:
             self.swing = loop.swing
+        self.record3 = loop.record3
         loop.engage()
         self.engaged = True
         duration = self._duration_s()
@@ -571,7 +614,7 @@ class _Flight:
         self._report_link()
         self._report_vehicle()
         summary = _summary(
-            opts, self.mission, self.result, self.loop3d, self.vehicle_facts, self.swing
+            opts, self.mission, self.result, self.record3, self.vehicle_facts, self.swing
         )
         if summary is not None:
             if log is not None:
@@ -645,15 +688,15 @@ def _summary(
     opts: Options,
     mission: Mission,
     result: LoopResult | None,
-    loop3d: ControlLoop3d | None,
+    record3: Record3d | None,
     vehicle: dict[str, Any] | None = None,
     swing: SwingAtTakeover | None = None,
 ) -> RunSummary | None:
     if result is None:
         return None
     r = result.record
-    if loop3d is not None:
-        rows = loop3d.record3.array()
+    if record3 is not None:
+        rows = record3.array()
         p_ref_m, _ = mission.reference3(rows[:, 0])
         summary3 = build_summary3(
             mission.name,
@@ -668,8 +711,14 @@ def _summary(
             result.timer.stats(),
             window=mission.window,
         )
+        figures3: dict[str, Any] = {
+            "overshoot_m": step_overshoot3_m(rows[:, 0], rows[:, 1:4], p_ref_m)
+        }
+        if opts.excitation is not None:
+            figures3["takeover_s"] = opts.takeover_s
+            figures3["swing_at_takeover_deg"] = None if swing is None else swing.deg
         return dataclasses.replace(
-            summary3, load_source=opts.load_source.value, vehicle=vehicle or {}
+            summary3, load_source=opts.load_source.value, vehicle=vehicle or {}, mission=figures3
         )
     trajectory = r.trajectory()  # bounded: the samples the metrics need (flight_record.py)
     summary = build_summary(

@@ -8,6 +8,12 @@ displacement are zero), so the controller takes over a swing, not a position err
 `ExcitedController` hands over to the controller: from `takeover_s` on (mission time) every
 step is the controller's own.
 
+In 3-D, `TiltDoublets3d` tilts the thrust by the same pattern toward a compass bearing (the
+default 45 deg, North-East: a roll and a pitch doublet together, theta = A cos b,
+roll = A sin b), so the payload swings diagonally, out of any one axis, and
+`ExcitedController3d` hands over to a 3-D controller (the swing then measured as its
+magnitude, the angle of the cable from hanging).
+
 Pure: a schedule of commands by mission time.
 """
 
@@ -17,12 +23,17 @@ import math
 from dataclasses import dataclass
 
 from slung_load_model import FloatArray, Params
+from slung_load_model.layout3d import P3, cable_direction, swing_magnitude_rad
 
 from .controller_api import (
     Command,
+    Command3d,
     Controller,
+    Controller3d,
     ControlOutput,
+    ControlOutput3d,
     Reference,
+    Reference3d,
     SolveStatus,
     direct_diagnostics,
 )
@@ -30,6 +41,8 @@ from .mission_figures import SwingAtTakeover
 
 DEFAULT_AMPLITUDE_DEG = 6.0
 DEFAULT_CYCLES = 2
+DEFAULT_BEARING_DEG = 45.0  # the 3-D excitation's tilt: toward North-East
+EXCITATIONS = ("pitch-doublets", "tilt-doublets")  # `--excite`: planar, 3-D
 
 
 @dataclass(frozen=True)
@@ -93,6 +106,78 @@ class ExcitedController:
             cmd = self.excitation.command_at(t_s, self.hover_thrust_n)
             return ControlOutput(cmd, direct_diagnostics(SolveStatus.OK, 0, "excitation"))
         return self.inner.step(t_s, x, ref, theta_rad, disturbance)
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+
+@dataclass(frozen=True)
+class TiltDoublets3d:
+    """`PitchDoublets`' pattern as a tilt of the thrust toward `bearing_deg` (compass, from
+    the held heading toward its right; see the module docstring)."""
+
+    pattern: PitchDoublets
+    bearing_deg: float = DEFAULT_BEARING_DEG
+
+    @staticmethod
+    def for_params(params: Params, bearing_deg: float = DEFAULT_BEARING_DEG) -> TiltDoublets3d:
+        return TiltDoublets3d(PitchDoublets.for_params(params), bearing_deg)
+
+    @property
+    def period_s(self) -> float:
+        return self.pattern.period_s
+
+    @property
+    def duration_s(self) -> float:
+        return self.pattern.duration_s
+
+    def command3_at(self, t_s: float, hover_thrust_n: float, yaw_rad: float = 0.0) -> Command3d:
+        """Roll + pitch at mission time `t_s` (heading frame), the thrust that holds the
+        height at that tilt, the held heading `yaw_rad` (model yaw)."""
+        tilt = self.pattern.theta_at(t_s)
+        b = math.radians(self.bearing_deg)
+        theta, roll = tilt * math.cos(b), tilt * math.sin(b)  # roll + tilts toward the right
+        thrust = hover_thrust_n / (math.cos(roll) * math.cos(theta))
+        return Command3d(roll_rad=roll, theta_rad=theta, thrust_n=thrust, yaw_rad=yaw_rad)
+
+
+def swing_of_prediction_state_rad(x: FloatArray) -> float:
+    """The swing magnitude (cable from hanging) of a 3-D prediction state (`layout3d.P3`)."""
+    return swing_magnitude_rad(cable_direction(float(x[P3.PHI_X]), float(x[P3.PHI_Y])))
+
+
+class ExcitedController3d:
+    """`ExcitedController` for a 3-D controller: `TiltDoublets3d` until `takeover_s`."""
+
+    def __init__(
+        self,
+        inner: Controller3d,
+        excitation: TiltDoublets3d,
+        params: Params,
+        takeover_s: float,
+        yaw_rad: float = 0.0,
+    ) -> None:
+        self.inner = inner
+        self.excitation = excitation
+        self.hover_thrust_n = params.physics.hover_thrust_n
+        self.takeover_s = takeover_s
+        self.yaw_rad = yaw_rad
+        self.name = inner.name
+        self.swing = SwingAtTakeover(takeover_s, excitation.period_s)
+
+    def step(
+        self,
+        t_s: float,
+        x: FloatArray,
+        ref: Reference3d,
+        attitude: tuple[float, float] | None = None,
+        disturbance: FloatArray | None = None,
+    ) -> ControlOutput3d:
+        self.swing.observe(t_s, swing_of_prediction_state_rad(x))
+        if t_s < self.takeover_s:
+            cmd = self.excitation.command3_at(t_s, self.hover_thrust_n, self.yaw_rad)
+            return ControlOutput3d(cmd, direct_diagnostics(SolveStatus.OK, 0, "excitation"))
+        return self.inner.step(t_s, x, ref, attitude, disturbance)
 
     def reset(self) -> None:
         self.inner.reset()

@@ -2,6 +2,8 @@
 
 - `step_overshoot_m`: how far the vehicle went past the final reference, in the direction of
   the step (0 if it never did); the metrics' max |x error| is the step itself.
+  `step_overshoot3_m` is the same in 3-D: past the final waypoint along the step's direction
+  (a 2 m North + 2 m East step: along North-East).
 - `swing_before_takeover_deg`: the largest swing over the last half pendulum period before
   the controller took over (its amplitude then; the `swing` mission's excitation must leave
   >= 30 deg).
@@ -28,6 +30,25 @@ def step_overshoot_m(t_s: ArrayLike, x_m: ArrayLike, x_ref_m: ArrayLike) -> floa
     direction = math.copysign(1.0, final - first)
     after = ref == final
     return max(0.0, float(np.max(direction * (x[after] - final))))
+
+
+def step_overshoot3_m(t_s: ArrayLike, p_m: ArrayLike, p_ref_m: ArrayLike) -> float | None:
+    """`step_overshoot_m` of 3-D positions (n, 3) against 3-D references (n, 3): the
+    largest distance past the final reference along the step's direction, once the final
+    reference is in force (None: no step, no samples)."""
+    t = np.asarray(t_s, dtype=float)
+    p = np.asarray(p_m, dtype=float).reshape(-1, 3)
+    ref = np.asarray(p_ref_m, dtype=float).reshape(-1, 3)
+    if t.size == 0:
+        return None
+    final, first = ref[-1], ref[0]
+    step = final - first
+    length = float(np.linalg.norm(step))
+    if length == 0.0:
+        return None
+    after = np.all(ref == final, axis=1)
+    along = (p[after] - final) @ (step / length)
+    return max(0.0, float(np.max(along)))
 
 
 def swing_before_takeover_deg(

@@ -18,12 +18,16 @@ source and the vehicle's facts) is written to `--summary`.
 Scenarios (all from a hover): `step` (2 m North at t = 1 s, the paper's step), `swing` (pitch
 doublets at the load's pendulum period leave it swinging >= 30 deg, then the controller takes
 over: figures from the takeover), `step_3d` and `figure8` (3-D: flown by nmpc3d, mpc3d or
-lqr3d on the plant's 3-D physics, the load from the vehicle's 3-D load message; the payload
-source and the position baseline are planar in this build). `--controller autopilot` is
-the load-blind baseline: the autopilot's own position controller flies the same reference
-(SET_POSITION_TARGET_LOCAL_NED). `--compare-with autopilot` flies the baseline as a second
-mission and prints the comparison: the time to bring the swing under 5 deg for good, the
-overshoot, failsafes, solver failures and the telemetry-to-setpoint latency p99.
+lqr3d). A mission with a 3-D controller (or a 3-D scenario) runs the plant's 3-D physics;
+the load comes from the payload as its own system on ArduPilot (its cable direction in 3-D)
+and from the vehicle's 3-D load message (LOAD3) on PX4; `swing` with a 3-D controller tilts
+toward North-East (roll and pitch doublets together, `--excite tilt-doublets`), so the load
+swings out of both axes. `--controller autopilot` is the load-blind baseline: the
+autopilot's own position controller flies the same reference (SET_POSITION_TARGET_LOCAL_NED,
+North, East and Down in 3-D). `--compare-with autopilot` flies the baseline as a second
+mission and prints the comparison: the time to bring the swing under 5 deg for good (its
+magnitude, in 3-D), the overshoot (along the step), failsafes, solver failures and the
+telemetry-to-setpoint latency p99.
 
 Exit codes (mavlink_bridge.exit_codes): 0 every mission flew; 2 usage; 3 configuration (a
 controller that does not fit the scenario, bad parameters); 4 an output file cannot be
@@ -167,16 +171,22 @@ def build_parser() -> argparse.ArgumentParser:
 def _misfit(a: argparse.Namespace, controller: str) -> str:
     """Why a controller cannot fly the mission ("" if it can)."""
     three_d = a.scenario in SCENARIOS_3D
-    if three_d and controller not in CONTROLLERS_3D:
+    if three_d and controller not in (*CONTROLLERS_3D, "autopilot"):
         return (
             f"--scenario {a.scenario} is 3-D: fly it with {', '.join(CONTROLLERS_3D)} "
-            f"(not {controller}; the position baseline is planar in this build)"
+            f"or autopilot (not {controller}, a planar controller)"
         )
-    if three_d and a.load_source == "payload":
-        return "--load-source payload feeds the planar controllers in this build"
-    if a.scenario == "swing" and controller in CONTROLLERS_3D:
-        return "the swing mission's excitation is planar: fly it with nmpc, mpc or lqr"
+    flown = {a.controller, a.compare_with} - {None, "autopilot"}
+    if flown & set(CONTROLLERS_3D) and flown - set(CONTROLLERS_3D):
+        return "compare a planar controller with a planar one and a 3-D one with a 3-D one"
     return ""
+
+
+def is_3d_mission(a: argparse.Namespace) -> bool:
+    """The plant flies its 3-D physics: a 3-D scenario or a 3-D controller (the baseline
+    beside it flies on the same physics)."""
+    controllers = {a.controller, a.compare_with}
+    return a.scenario in SCENARIOS_3D or bool(controllers & set(CONTROLLERS_3D))
 
 
 def _free_tcp_port() -> int:
@@ -196,18 +206,22 @@ def _wait_for_server(port: int, timeout_s: float) -> bool:
     return False
 
 
-def swing_scenario_file(out_dir: Path, params_choice: str) -> tuple[Path, float]:
-    """The `swing` mission's scenario: hover, metrics from the takeover (the excitation's end)."""
+def swing_scenario_file(
+    out_dir: Path, params_choice: str, *, three_d: bool = False
+) -> tuple[Path, float]:
+    """The `swing` mission's scenario: hover, metrics from the takeover (the excitation's
+    end). In 3-D the reference names y_m (a 3-D file: the baseline flies it in 3-D too)."""
     params = load_params(resolve_params_path(params_choice))
     takeover = PitchDoublets.for_params(params).duration_s
-    path = out_dir / "swing.toml"
+    path = out_dir / ("swing_3d.toml" if three_d else "swing.toml")
+    y_key = "y_m = 0.0\n" if three_d else ""
     path.write_text(
-        'name = "swing"\n'
-        'description = "Hover; pitch doublets leave the load swinging, then the controller '
+        f'name = "{"swing_3d" if three_d else "swing"}"\n'
+        'description = "Hover; doublets leave the load swinging, then the controller '
         'takes over (tools/mission.py)."\n'
         f"duration_s = {takeover + SWING_AFTER_TAKEOVER_S:.6f}\n\n"
         "[initial_state]\nphi_deg = 0.0\n\n"
-        "[[reference]]\nt_s = 0.0\nx_m = 0.0\nz_m = 0.0\n\n"
+        f"[[reference]]\nt_s = 0.0\nx_m = 0.0\n{y_key}z_m = 0.0\n\n"
         f"[metrics]\nstart_s = {takeover:.6f}\nend_s = {takeover + 6.0:.6f}\n"
     )
     return path, takeover
@@ -223,11 +237,10 @@ def _offboard_args(a: argparse.Namespace, controller: str, connect: str, own_pla
     if a.scenario == "step":
         args += ["--duration", str(STEP_DURATION_S)]
     if a.scenario == "swing":
-        args += ["--excite", "pitch-doublets"]
+        args += ["--excite", "tilt-doublets" if is_3d_mission(a) else "pitch-doublets"]
     if a.land:
         args.append("--land")
-    planar_payload = a.autopilot == "ardupilot" and a.scenario not in SCENARIOS_3D
-    source = a.load_source or ("payload" if planar_payload else "message")
+    source = a.load_source or ("payload" if a.autopilot == "ardupilot" else "message")
     args += ["--load-source", source]
     if source == "payload":
         args += ["--payload-sysid", str(a.payload_sysid or PAYLOAD_SYSID)]
@@ -244,7 +257,7 @@ def fly_mission(
     """One mission: the plant (unless --connect) and the offboard process, both stopped."""
     scenario = "step" if a.scenario == "step" else a.scenario
     if a.scenario == "swing":
-        scenario = str(swing_scenario_file(out, a.params)[0])
+        scenario = str(swing_scenario_file(out, a.params, three_d=is_3d_mission(a))[0])
     plant: _Process | None = None
     connect = a.connect
     try:
@@ -269,7 +282,7 @@ def _start_plant(
 ) -> tuple[str, _Process]:
     args = ["-m", "plant_sim", "--autopilot", a.autopilot, "--scenario", "hover",
             "--params", a.params, "--log", str(out / f"{stem}plant.mcap")]  # fmt: skip
-    if a.scenario in SCENARIOS_3D:
+    if is_3d_mission(a):
         args += ["--physics", "3d"]
     if a.autopilot == "ardupilot":
         port = _free_tcp_port()
@@ -295,9 +308,11 @@ def figures(run: MissionRun) -> dict[str, float | None]:
     s = run.summary
     if s is None:
         return {}
-    return {
-        "settle_s": s.metrics.settle_5deg_s,
-        "max_swing_deg": s.metrics.max_abs_phi_deg,
+    m = s.metrics
+    three_d = m.swing_settle_s is not None or m.max_swing_deg is not None
+    return {  # in 3-D the swing's magnitude (a planar run gives the same as its phi figures)
+        "settle_s": m.swing_settle_s if three_d else m.settle_5deg_s,
+        "max_swing_deg": m.max_swing_deg if three_d else m.max_abs_phi_deg,
         "overshoot_m": s.mission.get("overshoot_m"),
         "swing_at_takeover_deg": s.mission.get("swing_at_takeover_deg"),
         "failsafes": float(s.vehicle.get("failsafe_notices", 0)),

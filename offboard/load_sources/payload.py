@@ -3,8 +3,9 @@
 ArduCopter SITL's slung payload (and a real payload with its own GPS and autopilot) sends
 GLOBAL_POSITION_INT at about 10 Hz as its own system. The vehicle sends its own, requested
 at the loop rate. This source turns the two into the cable direction q (unit vector from the
-vehicle to the load, model frame x North, y West, z up) and its rate, and the planar
-(phi, omega) the planar controllers fly on:
+vehicle to the load, model frame x North, y West, z up) and its rate: the 3-D controllers
+fly on them (`StateEstimate.x3`, the cable part of `layout3d.S3`), the planar ones on their
+projection into the x-z plane (phi, omega):
 
 1. **Time alignment.** Each payload sample is put on the vehicle's clock. A payload simulated
    inside the autopilot stamps with the same boot clock (detected: its stamps stay within
@@ -43,6 +44,7 @@ import numpy as np
 from mavlink_bridge.codec import GlobalPosition, StateEstimate
 from slung_load_model import FloatArray
 from slung_load_model.frames import ned_to_model3
+from slung_load_model.layout3d import S3
 
 from .geodesy import GeoOrigin
 
@@ -379,9 +381,13 @@ class PayloadLoadSource:
         if cable is None or not cable.valid:
             self._fills_invalid += 1
             x[4:6] = math.nan
+            x3_lost = np.array(est.x3, dtype=float)
+            x3_lost[S3.QX :] = math.nan
             return dataclasses.replace(
                 est,
                 x=x,
+                x3=x3_lost,
+                load3_from_vehicle=False,
                 load_valid=False,
                 load_age_s=math.inf,
                 cable_tension_n=math.nan,
@@ -389,9 +395,14 @@ class PayloadLoadSource:
             )
         self._horizon_max_s = max(self._horizon_max_s, cable.horizon_s)
         x[4], x[5] = cable.phi_rad, cable.omega_rad_s
+        x3 = np.array(est.x3, dtype=float)
+        x3[S3.QX : S3.QZ + 1] = cable.q
+        x3[S3.QDX : S3.QDZ + 1] = cable.q_dot_1_s
         return dataclasses.replace(
             est,
             x=x,
+            x3=x3,
+            load3_from_vehicle=False,
             load_valid=True,
             load_age_s=max(0.0, cable.horizon_s),
             cable_tension_n=math.nan,
