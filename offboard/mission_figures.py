@@ -2,8 +2,8 @@
 
 - `step_overshoot_m`: how far the vehicle went past the final reference, in the direction of
   the step (0 if it never did); the metrics' max |x error| is the step itself.
-  `step_overshoot3_m` is the same in 3-D: past the final waypoint along the step's direction
-  (a 2 m North + 2 m East step: along North-East).
+  `step_overshoot3_m` is the same in 3-D, axis by axis: the largest overshoot in any axis
+  the step moved along (a 2 m North + 2 m East step: past North or past East).
 - `swing_before_takeover_deg`: the largest swing over the last half pendulum period before
   the controller took over (its amplitude then; the `swing` mission's excitation must leave
   >= 30 deg).
@@ -33,22 +33,23 @@ def step_overshoot_m(t_s: ArrayLike, x_m: ArrayLike, x_ref_m: ArrayLike) -> floa
 
 
 def step_overshoot3_m(t_s: ArrayLike, p_m: ArrayLike, p_ref_m: ArrayLike) -> float | None:
-    """`step_overshoot_m` of 3-D positions (n, 3) against 3-D references (n, 3): the
-    largest distance past the final reference along the step's direction, once the final
-    reference is in force (None: no step, no samples)."""
+    """`step_overshoot_m` of 3-D positions (n, 3) against 3-D references (n, 3): in each axis
+    the step moved along (North, West, up), how far the vehicle went past the final
+    reference once it was in force; the largest of them (None: no step, no samples). Per
+    axis, not along the step's diagonal: a vehicle that runs past North while it lags in
+    East has overshot, even if its projection on the diagonal has not."""
     t = np.asarray(t_s, dtype=float)
     p = np.asarray(p_m, dtype=float).reshape(-1, 3)
     ref = np.asarray(p_ref_m, dtype=float).reshape(-1, 3)
     if t.size == 0:
         return None
-    final, first = ref[-1], ref[0]
-    step = final - first
-    length = float(np.linalg.norm(step))
-    if length == 0.0:
-        return None
-    after = np.all(ref == final, axis=1)
-    along = (p[after] - final) @ (step / length)
-    return max(0.0, float(np.max(along)))
+    per_axis = [
+        step_overshoot_m(t, p[:, axis], ref[:, axis])
+        for axis in range(3)
+        if ref[-1, axis] != ref[0, axis]
+    ]
+    values = [v for v in per_axis if v is not None]
+    return max(values) if values else None
 
 
 def swing_before_takeover_deg(

@@ -57,6 +57,7 @@ TRACK_LENGTH = 200  # vehicle samples kept (4 s at 50 Hz)
 OFFSET_WINDOW = 50  # payload samples over which the smallest clock offset is taken
 ACCEL_BASELINE_S = 0.1  # the pivot acceleration: velocity difference over this long
 BUNDLE_STAMP_TOLERANCE_S = 1e-3 + 1e-9
+NO_DIRECTION_M = 0.01  # a payload closer than this to the vehicle gives no cable direction
 
 
 @dataclass(frozen=True)
@@ -346,7 +347,9 @@ class PayloadLoadSource:
         p_rel = ned_to_model3(*(sample.p_ned_m - vehicle[0]))
         v_rel = ned_to_model3(*(sample.v_ned_m_s - vehicle[1]))
         r = np.array(p_rel)
-        q = r / max(float(np.linalg.norm(r)), 1e-9)
+        if float(np.linalg.norm(r)) < NO_DIRECTION_M:  # the payload at the vehicle (not yet
+            return None  # placed on its line): no direction at all
+        q = r / float(np.linalg.norm(r))
         q_dot = (np.array(v_rel) - float(np.array(v_rel) @ q) * q) / max(distance, 1e-9)
         horizon = t_s - sample.t_s
         a_pivot = np.array(ned_to_model3(*self.track.acceleration_ned()))

@@ -1,4 +1,5 @@
-"""The payload load source: time alignment, the 10 Hz predictor, slack-line detection.
+"""The payload load source: time alignment, the 10 Hz predictor, slack-line detection; in
+3-D the cable direction and rate (model frame NWU) from a known load position and motion.
 
 Records are built as the codec decodes GLOBAL_POSITION_INT (lat/lon in degrees, altitude AMSL,
 NED velocities); truths come from the pendulum integrated independently (scipy, tight
@@ -7,6 +8,7 @@ tolerances), so the tolerances below are the prediction's, not the test's.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -24,6 +26,8 @@ from offboard.load_sources.payload import (
     pendulum_rates,
     predict_cable,
 )
+from slung_load_model.frames import compass_to_model_rad, model3_to_ned, ned_to_model3
+from slung_load_model.layout3d import S3, cable_from_swing
 
 LAT0, LON0, ALT0 = 47.397742, 8.545594, 488.0
 G = 9.81
@@ -239,3 +243,125 @@ def test_load_source_choices() -> None:
         check_load_source(LoadSourceKind.PAYLOAD, None)
     with pytest.raises(ConfigurationError, match="only used"):
         check_load_source(LoadSourceKind.MESSAGE, 2)
+
+
+# -- 3-D: the cable direction and rate in the model frame (x North, y West, z up) ------------
+def bundle3(t_s: float, p_ned: np.ndarray) -> StateEstimate:
+    """A vehicle bundle whose 3-D state has the vehicle's position and no cable yet."""
+    x3 = np.full(12, math.nan)
+    x3[0:3] = ned_to_model3(*p_ned)
+    x3[3:6] = 0.0
+    return dataclasses.replace(bundle(t_s), x3=x3)
+
+
+def conical(t_s: float, swing_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """The conical pendulum on a fixed pivot (an exact solution of the taut line: the load
+    circles at w^2 = g / (l cos swing)): q and q' in the model frame at `t_s`."""
+    w = math.sqrt(G / (CABLE_M * math.cos(swing_rad)))
+    s, c = math.sin(swing_rad), math.cos(swing_rad)
+    q = np.array([s * math.cos(w * t_s), s * math.sin(w * t_s), -c])
+    qd = w * s * np.array([-math.sin(w * t_s), math.cos(w * t_s), 0.0])
+    return q, qd
+
+
+def ned_array(v_model: np.ndarray) -> np.ndarray:
+    ned = model3_to_ned(*(float(c) for c in v_model))
+    return np.array([ned.north_m, ned.east_m, ned.down_m])
+
+
+def payload_record(t_s: float, p_vehicle_ned: np.ndarray, v_vehicle_ned: np.ndarray,
+                   q: np.ndarray, qd: np.ndarray) -> GlobalPosition:  # fmt: skip
+    """The payload's GLOBAL_POSITION_INT for a model-frame cable (q, q') below a vehicle."""
+    p = p_vehicle_ned + CABLE_M * ned_array(q)
+    v = v_vehicle_ned + CABLE_M * ned_array(qd)
+    return record(PAYLOAD_SYSID, t_s, p, v)
+
+
+def test_a_known_load_position_gives_the_known_3d_cable_direction() -> None:
+    """The load 1.5 m from the vehicle at 30 deg from hanging toward North-East (bearing 45
+    deg): in the model frame (y West) q = (sin 30 cos 45, -sin 30 sin 45, -cos 30); the
+    planar phi is its projection on x-z. Only the flat-earth rounding is left (1e-6)."""
+    src = source()
+    p_vehicle = np.array([10.0, -4.0, -5.0])
+    for k in range(11):
+        src.on_position(record(1, k * 0.02, p_vehicle, np.zeros(3)), k * 0.02)
+    swing, bearing = math.radians(30.0), math.radians(45.0)
+    offset_ned = CABLE_M * np.array([math.sin(swing) * math.cos(bearing),
+                                     math.sin(swing) * math.sin(bearing), math.cos(swing)])  # fmt: skip
+    src.on_position(record(PAYLOAD_SYSID, 0.2, p_vehicle + offset_ned, np.zeros(3)), 0.2)
+    out = src.fill(bundle3(0.2, p_vehicle))
+    q_expected = cable_from_swing(swing, compass_to_model_rad(45.0))
+    assert q_expected[1] < 0.0  # East is -y
+    assert out.load_valid and not out.load3_from_vehicle
+    np.testing.assert_allclose(out.x3[S3.QX : S3.QZ + 1], q_expected, atol=1e-6)
+    np.testing.assert_allclose(out.x3[S3.QDX : S3.QDZ + 1], 0.0, atol=1e-9)
+    np.testing.assert_allclose(out.x3[0:3], ned_to_model3(*p_vehicle))  # untouched
+    assert out.x[4] == pytest.approx(math.atan2(q_expected[0], -q_expected[2]), abs=1e-6)
+
+
+def test_3d_cable_rate_matches_the_finite_difference_of_the_direction() -> None:
+    """A load circling (conical pendulum) below a vehicle that flies East at 2 m/s: the
+    source's q' (from the relative velocity) against the central difference of its own q
+    at samples 2 ms apart. The difference's error is |q'''| h^2 / 6 ~ w^3 h^2 / 6 < 1e-5."""
+    src = source()
+    v_vehicle = np.array([0.0, 2.0, 0.0])
+    swing = math.radians(25.0)
+    h = 0.002
+    for k in range(31):
+        t = k * 0.01
+        src.on_position(record(1, t, v_vehicle * t + [0, 0, -5.0], v_vehicle), t)
+    qs = {}
+    for t in (0.2 - h, 0.2, 0.2 + h):
+        q, qd = conical(t, swing)
+        src.on_position(payload_record(t, v_vehicle * t + [0, 0, -5.0], v_vehicle, q, qd), t)
+        out = src.fill(bundle3(t, v_vehicle * t + [0, 0, -5.0]))  # horizon 0: no prediction
+        assert out.load_valid
+        qs[t] = (out.x3[S3.QX : S3.QZ + 1], out.x3[S3.QDX : S3.QDZ + 1])
+    q_minus, q_plus = qs[0.2 - h][0], qs[0.2 + h][0]
+    finite_difference = (q_plus - q_minus) / (2 * h)
+    np.testing.assert_allclose(qs[0.2][1], finite_difference, atol=1e-5)
+    # and both are the conical pendulum's own rate
+    np.testing.assert_allclose(qs[0.2][1], conical(0.2, swing)[1], atol=1e-6)
+
+
+def test_3d_prediction_carries_a_circling_load_forward() -> None:
+    """A conical pendulum sampled once, the bundle 100 ms later: the 3-D pendulum predictor
+    lands on the circle (RK4 at 10 ms: 1e-5); the sample held would be off by w s 100 ms."""
+    src = source()
+    swing = math.radians(35.0)
+    for k in range(31):
+        src.on_position(record(1, k * 0.01, np.array([0.0, 0.0, -5.0]), np.zeros(3)), k * 0.01)
+    q, qd = conical(0.2, swing)
+    src.on_position(payload_record(0.2, np.array([0.0, 0.0, -5.0]), np.zeros(3), q, qd), 0.2)
+    out = src.fill(bundle3(0.3, np.array([0.0, 0.0, -5.0])))
+    q_true, qd_true = conical(0.3, swing)
+    np.testing.assert_allclose(out.x3[S3.QX : S3.QZ + 1], q_true, atol=1e-5)
+    np.testing.assert_allclose(out.x3[S3.QDX : S3.QDZ + 1], qd_true, atol=1e-4)
+    assert float(np.linalg.norm(q - q_true)) > 0.1  # the prediction matters
+
+
+def test_3d_slack_line_brief_keeps_the_direction_long_is_no_cable() -> None:
+    """The payload 1.0 m from the vehicle toward South-West on a 1.5 m line: slack. Briefly,
+    the measured 3-D direction is kept; for longer than SLACK_TOLERATED_S the 3-D cable is
+    NaN (the loop holds) and the load counts as lost."""
+    src = source()
+    p_vehicle = np.array([0.0, 0.0, -1.2])
+    offset_ned = np.array([-0.5, -0.5, math.sqrt(1.0 - 0.5)])  # 1.0 m toward SW and down
+    q_expected = np.array(ned_to_model3(*offset_ned))
+    t = 0.0
+    for k in range(60):
+        t = k * 0.02
+        src.on_position(record(1, t, p_vehicle, np.zeros(3)), t)
+        if k % 5 == 0 and k >= 15:
+            src.on_position(record(PAYLOAD_SYSID, t, p_vehicle + offset_ned, np.zeros(3)), t)
+        if k == 30:
+            brief = src.fill(bundle3(t + 0.01, p_vehicle))
+            assert brief.load_valid
+            assert src.latest is not None and src.latest.slack
+            np.testing.assert_allclose(brief.x3[S3.QX : S3.QZ + 1], q_expected, atol=1e-6)
+            assert src.latest.swing_deg == pytest.approx(
+                math.degrees(math.acos(offset_ned[2])), abs=1e-4
+            )
+    lost = src.fill(bundle3(t + 0.01, p_vehicle))
+    assert not lost.load_valid
+    assert np.all(np.isnan(lost.x3[S3.QX :])) and np.all(np.isfinite(lost.x3[: S3.QX]))
