@@ -286,8 +286,8 @@ def test_a_known_load_position_gives_the_known_3d_cable_direction() -> None:
     for k in range(11):
         src.on_position(record(1, k * 0.02, p_vehicle, np.zeros(3)), k * 0.02)
     swing, bearing = math.radians(30.0), math.radians(45.0)
-    offset_ned = CABLE_M * np.array([math.sin(swing) * math.cos(bearing),
-                                     math.sin(swing) * math.sin(bearing), math.cos(swing)])  # fmt: skip
+    s, c = math.sin(swing), math.cos(swing)
+    offset_ned = CABLE_M * np.array([s * math.cos(bearing), s * math.sin(bearing), c])
     src.on_position(record(PAYLOAD_SYSID, 0.2, p_vehicle + offset_ned, np.zeros(3)), 0.2)
     out = src.fill(bundle3(0.2, p_vehicle))
     q_expected = cable_from_swing(swing, compass_to_model_rad(45.0))

@@ -109,6 +109,61 @@ def test_ardupilot_swing_with_the_payload_as_its_own_system_then_land(tmp_path: 
     assert float(np.percentile(errors, 95)) < 3.0
 
 
+def payload_cable_against_truth3(out_dir: Path, stem: str) -> tuple[np.ndarray, int]:
+    """The angle between the payload source's 3-D cable direction and the plant's true one at
+    each bundle the 3-D controller flew on (taut line only), and how many were compared."""
+    diag = [m.json() for m in open_flight_log(out_dir / f"{stem}offboard.mcap").messages(
+        ["/offboard/diagnostics"])]  # fmt: skip
+    truth = [m.json() for m in open_flight_log(out_dir / f"{stem}plant.mcap").messages(
+        ["/sim/truth"])]  # fmt: skip
+    t_truth = np.array([r["boot_s"] for r in truth])
+    q_truth = np.array([[r["qx"], r["qy"], r["qz"]] for r in truth])
+    taut = np.array([r["contact"] == "taut" for r in truth])
+    errors = []
+    for r in diag:
+        if r["hold_reason"] or not r["fresh"] or "state3" not in r:
+            continue
+        t = r["stamp_ms"] / 1e3
+        i = int(np.searchsorted(t_truth, t))
+        if not 0 < i < len(t_truth) or not (taut[i - 1] and taut[i]):
+            continue
+        q_true = np.array([np.interp(t, t_truth, q_truth[:, k]) for k in range(3)])
+        q = np.array(r["state3"][6:9])
+        cos = float(q @ q_true) / float(np.linalg.norm(q) * np.linalg.norm(q_true))
+        errors.append(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return np.degrees(np.array(errors)), len(errors)
+
+
+def test_ardupilot_3d_step_with_the_payload_as_its_own_system(tmp_path: Path) -> None:
+    """step_3d (2 m North and 2 m East) flown by mpc3d (a light solve) on the plant's 3-D
+    physics, the load from the payload's own GLOBAL_POSITION_INT turned into the 3-D cable;
+    then that cable against the plant's truth."""
+    rc, out, s = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "step_3d",
+                         "--controller", "mpc3d", "--params", "paper")  # fmt: skip
+    assert rc == ExitCode.OK, out
+    assert s is not None and s["load_source"] == "payload" and s["controller"] == "mpc3d"
+    vehicle = s["vehicle"]
+    assert isinstance(vehicle, dict)
+    payload = vehicle["payload"]
+    assert payload["system_id"] == 2 and payload["payload_samples"] > 50
+    assert abs(payload["line_length_mean_m"] - 1.5) < 0.1
+    metrics = s["metrics"]
+    assert isinstance(metrics, dict) and metrics["max_swing_deg"] is not None
+    assert s["solver"]["calls"] > 100  # type: ignore[index]
+    # the vehicle went both North and East: the 3-D reference was flown, not its plane
+    diag = [m.json() for m in open_flight_log(tmp_path / "mpc3d_offboard.mcap").messages(
+        ["/offboard/diagnostics"])]  # fmt: skip
+    final = [r["state3"] for r in diag if "state3" in r and not r["hold_reason"]][-1]
+    assert abs(final[0] - 2.0) < 0.3 and abs(final[1] + 2.0) < 0.3  # model y is West
+    assert "overshoot" in out and "swing under 5 deg for good" in out
+    # the payload's 3-D direction is the plant's: 1.1 cm GPS steps on 1.5 m are 0.4 deg per
+    # axis; the 10 cm spring and the 10 Hz prediction add a little while the load swings
+    errors, n = payload_cable_against_truth3(tmp_path, "mpc3d_")
+    assert n > 100
+    assert float(np.median(errors)) < 1.0
+    assert float(np.percentile(errors, 95)) < 3.0
+
+
 def test_ardupilot_autopilot_baseline_flies_the_step_by_position_targets(tmp_path: Path) -> None:
     rc, out, s = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "step",
                          "--controller", "autopilot")  # fmt: skip
@@ -134,8 +189,8 @@ def test_misfits_and_bad_input_are_refused_before_anything_starts(tmp_path: Path
     rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "figure8",
                          "--controller", "nmpc")  # fmt: skip
     assert rc == ExitCode.CONFIG and "3-D" in out and "nmpc3d" in out
-    rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "swing",
-                         "--controller", "nmpc3d")  # fmt: skip
+    rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "step",
+                         "--controller", "nmpc", "--compare-with", "nmpc3d")  # fmt: skip
     assert rc == ExitCode.CONFIG and "planar" in out
     rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "step",
                          "--controller", "nmpc", "--connect", "tcp:127.0.0.1:99999")  # fmt: skip
