@@ -218,19 +218,33 @@ def predict_cable(
         return q, q_dot
     n = max(1, math.ceil(dt_s / PREDICT_STEP_S))
     h = dt_s / n
+    # Plain floats: for six numbers numpy's per-call overhead is most of the cost (this runs
+    # for every bundle, between the receipt and the controller).
+    fx, fy, fz = -float(a_pivot[0]), -float(a_pivot[1]), -gravity_m_s2 - float(a_pivot[2])
+    inv_l = 1.0 / cable_m
 
-    def f(y: FloatArray) -> FloatArray:
-        return np.concatenate([y[3:], pendulum_rates(y[:3], y[3:], a_pivot, gravity_m_s2, cable_m)])
+    def f(y: list[float]) -> list[float]:
+        qx, qy, qz, dx, dy, dz = y
+        fq = fx * qx + fy * qy + fz * qz
+        dd = dx * dx + dy * dy + dz * dz
+        return [dx, dy, dz,
+                (fx - fq * qx) * inv_l - dd * qx,
+                (fy - fq * qy) * inv_l - dd * qy,
+                (fz - fq * qz) * inv_l - dd * qz]  # fmt: skip
 
-    y = np.concatenate([q, q_dot])
+    y = [float(v) for v in q] + [float(v) for v in q_dot]
     for _ in range(n):
         k1 = f(y)
-        k2 = f(y + 0.5 * h * k1)
-        k3 = f(y + 0.5 * h * k2)
-        k4 = f(y + h * k3)
-        y = y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    q_new = y[:3] / np.linalg.norm(y[:3])
-    qd = y[3:] - float(y[3:] @ q_new) * q_new
+        k2 = f([a + 0.5 * h * b for a, b in zip(y, k1, strict=True)])
+        k3 = f([a + 0.5 * h * b for a, b in zip(y, k2, strict=True)])
+        k4 = f([a + h * b for a, b in zip(y, k3, strict=True)])
+        y = [
+            a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+            for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4, strict=True)
+        ]
+    q_new = np.array(y[:3]) / math.sqrt(y[0] ** 2 + y[1] ** 2 + y[2] ** 2)
+    qd = np.array(y[3:])
+    qd = qd - float(qd @ q_new) * q_new
     return q_new, qd
 
 
