@@ -38,6 +38,7 @@ link, 6 engage, 7 lost, 8 degraded).
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 import sys
 import time
@@ -79,6 +80,8 @@ class MissionRun:
     summary: RunSummary | None
     output: str
     plant_output: str
+    load_before: str = "n/a"  # the 1-minute load average when the mission started / ended
+    load_after: str = "n/a"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -260,6 +263,7 @@ def fly_mission(
         scenario = str(swing_scenario_file(out, a.params, three_d=is_3d_mission(a))[0])
     plant: _Process | None = None
     connect = a.connect
+    load_before = load_average()
     try:
         if connect is None:
             connect, plant = _start_plant(a, out, stem, echo)
@@ -274,7 +278,17 @@ def fly_mission(
             plant_output = plant.output
     summary_path = out / f"{stem}summary.json"
     summary = RunSummary.read(summary_path) if summary_path.exists() else None
-    return MissionRun(controller, rc, summary, offboard.output, plant_output)
+    return MissionRun(
+        controller, rc, summary, offboard.output, plant_output, load_before, load_average()
+    )
+
+
+def load_average() -> str:
+    """The machine's 1-minute load average (the latency figures depend on it)."""
+    try:
+        return f"{os.getloadavg()[0]:.2f}"
+    except OSError:
+        return "n/a"
 
 
 def _start_plant(
@@ -318,6 +332,9 @@ def figures(run: MissionRun) -> dict[str, float | None]:
         "failsafes": float(s.vehicle.get("failsafe_notices", 0)),
         "solver_failures": float(s.solver.failures),
         "latency_p99_ms": s.loop.latency_p99_ms,
+        "solve_median_ms": s.solver.median_ms,
+        "solve_p99_ms": s.solver.p99_ms,
+        "overruns": float(s.loop.overruns),
         "hover_throttle": (s.vehicle.get("hover") or {}).get("hover_throttle"),
     }
 
@@ -340,6 +357,12 @@ def describe(run: MissionRun, scenario: str) -> list[str]:
         f"{_f(f['solver_failures'], '.0f')}, latency p99 {_f(f['latency_p99_ms'], '.1f')} ms, "
         f"hover throttle {_f(f['hover_throttle'], '.3f')}"
     )
+    lines.append(
+        f"  solve median {_f(f['solve_median_ms'], '.1f')} ms, p99 "
+        f"{_f(f['solve_p99_ms'], '.1f')} ms; {_f(f['overruns'], '.0f')} loop overruns; "
+        f"load average {run.load_before} before, {run.load_after} after (this machine's "
+        f"{os.cpu_count()} cores)"
+    )
     return lines
 
 
@@ -354,6 +377,8 @@ def comparison_table(first: MissionRun, second: MissionRun, scenario: str) -> st
         ("failsafes", "failsafes", ".0f"),
         ("solver failures", "solver_failures", ".0f"),
         ("latency p99 [ms]", "latency_p99_ms", ".1f"),
+        ("solve median [ms]", "solve_median_ms", ".1f"),
+        ("solve p99 [ms]", "solve_p99_ms", ".1f"),
     ]
     if scenario == "swing":
         rows.insert(1, ("swing at takeover [deg]", "swing_at_takeover_deg", ".1f"))
