@@ -7,13 +7,16 @@ import math
 import numpy as np
 import pytest
 
+from offboard.app import Options, build_excitation
 from offboard.controller_api import Command3d, ControlOutput3d, Reference3d
+from offboard.errors import ConfigurationError
 from offboard.excitation import (
     ExcitedController3d,
     PitchDoublets,
     TiltDoublets3d,
     swing_of_prediction_state_rad,
 )
+from offboard.mission import Mission
 from offboard.mission_figures import SwingAtTakeover, step_overshoot3_m, step_overshoot_m
 from slung_load_model import FloatArray, Params
 from slung_load_model.frames import frd_to_model3
@@ -148,3 +151,21 @@ def test_3d_overshoot_is_per_axis() -> None:
     p_no = p.copy()
     p_no[bump, 0] = 2.0
     assert step_overshoot3_m(t, p_no, ref) == 0.0
+
+
+def test_the_excitation_fits_the_flight(params: Params) -> None:
+    """`--excite`: planar pitch doublets for a planar controller; for a 3-D controller, or
+    the baseline on a 3-D mission, the 3-D form (pitch doublets as a tilt toward North,
+    tilt doublets toward North-East)."""
+    planar = Mission.from_scenario("hover", params)
+    three_d = Mission.from_scenario("step_3d", params)
+    ex = build_excitation(Options(controller="nmpc", excite="pitch-doublets"), planar, params)
+    assert isinstance(ex, PitchDoublets)
+    ex3 = build_excitation(Options(controller="nmpc3d", excite="tilt-doublets"), planar, params)
+    assert isinstance(ex3, TiltDoublets3d) and ex3.bearing_deg == 45.0
+    north = build_excitation(Options(controller="mpc3d", excite="pitch-doublets"), planar, params)
+    assert isinstance(north, TiltDoublets3d) and north.bearing_deg == 0.0
+    base = Options(controller="autopilot", excite="tilt-doublets")
+    assert isinstance(build_excitation(base, three_d, params), TiltDoublets3d)
+    with pytest.raises(ConfigurationError, match="3-D controller"):
+        build_excitation(base, planar, params)

@@ -45,3 +45,14 @@ def test_3d_mission_of_a_scenario_and_of_a_fixed_point() -> None:
     planar = Mission.from_scenario("damping", params)
     assert not planar.is_3d
     np.testing.assert_array_equal(planar.start_xyz_m, load_scenario("damping").initial_state3[:3])
+
+
+def test_the_3d_excitation_needs_a_3d_flight(capsys: pytest.CaptureFixture[str]) -> None:
+    """Tilt doublets roll the vehicle: a planar controller cannot fly them (CONFIG, naming
+    the 3-D controllers); the planar pitch doublets are the planar controller's."""
+    rc = offboard_main(["--controller", "nmpc", "--scenario", "hover", "--excite",
+                        "tilt-doublets"])  # fmt: skip
+    out = capsys.readouterr().out
+    assert rc == ExitCode.CONFIG
+    assert "tilt-doublets" in out and "nmpc3d" in out and "pitch-doublets" in out
+    assert "Traceback" not in out
