@@ -41,6 +41,7 @@ from .loop3d import Record3d
 from .mission import Mission, shift_to_mission_frame
 from .mission_figures import SwingAtTakeover
 from .timing import LoopTimer
+from .watch import OffboardWatch
 
 TELEMETRY_LOST_AFTER_S = 5.0
 PROGRESS_EVERY_S = 2.0
@@ -79,6 +80,7 @@ class PositionBaselineLoop:
         self._t0_us: int | None = None
         self._offset_xz_m = (0.0, 0.0)
         self._position_phase = False
+        self._watch: OffboardWatch | None = None
         self._next_progress_t_s = 0.0
         period = excitation.period_s if excitation is not None else 1.0
         self.swing = SwingAtTakeover(self.takeover_s, period)
@@ -101,6 +103,10 @@ class PositionBaselineLoop:
             if client.flight_mode(client.heartbeat) is not FlightMode.GUIDED:
                 self._switch(FlightMode.GUIDED)
             client.engagement = None
+        if client.autopilot is Flavour.PX4 and client.engagement is not None:
+            # PX4 stays in OFFBOARD throughout: judged as the control loop judges it (only
+            # heartbeats after the acknowledged switch; PX4 may publish the old mode once)
+            self._watch = OffboardWatch(client, client.engagement, wall_clock_s=self._now)
         if self.excitation is None:
             self._start_position_phase()
 
@@ -154,6 +160,11 @@ class PositionBaselineLoop:
                 return StopReason.VEHICLE_LEFT
 
     def _left(self, bundle: ReceivedBundle) -> bool:
+        if self._watch is not None:
+            if lost := self._watch.check():
+                self.say(lost)
+                return True
+            return False
         hb = self.client.heartbeat
         if hb is None or not self._position_phase:
             return False

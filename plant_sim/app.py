@@ -569,6 +569,8 @@ class PlantApp:
                 and ev.stamp_ms >= self.awaiting_stamp_ms
             ):
                 self.released = True
+        elif isinstance(ev, PositionTarget):  # PX4 OFFBOARD position control
+            self.autopilot.on_position_target(ev, now, truth)
         elif isinstance(ev, ArmRequest):
             result = self.autopilot.on_arm(ev, now, truth, not truth.landed)
             self.ack(ev.command, result, ev.peer)

@@ -168,6 +168,7 @@ class Autopilot:
         self._climb_rate_sp_m_s: float | None = None  # ArduCopter climb-rate mode
         self._guided_timed_out = False
         self._hold_point: HoldPoint | None = None
+        self._px4_position_target = False  # PX4 OFFBOARD flying position targets
         self._was_engaged = False
         self._engagement_pending = False
         # ArduCopter SITL's ways (plant_sim/ardupilot_sitl.py sets these; off: the ideal
@@ -413,6 +414,7 @@ class Autopilot:
             self._take_attitude(sp.q_wxyz)
         if sp.thrust is not None:
             self._thrust_sp_n = sp.thrust * self.params.physics.hover_thrust_n / self.hover_norm
+        self._px4_position_target = False
         self._note_stream(now_s)
         self.counters.setpoints_accepted += 1
         if self.failsafe and self._offboard_intended and self.armed:
@@ -454,6 +456,8 @@ class Autopilot:
         height -down; East by the 3-D physics' hold); an invalid one (frame, NaN, no
         position) holds where the vehicle is, as ArduCopter's `init(true)`. Ignored outside
         GUIDED (False)."""
+        if self.flavour is Flavour.PX4 and self.mode is FlightMode.OFFBOARD:
+            return self._take_px4_position_target(target, now_s, truth)
         if self.flavour is not Flavour.ARDUPILOT or self.mode is not FlightMode.GUIDED:
             self.counters.setpoints_ignored += 1
             return False
@@ -469,6 +473,24 @@ class Autopilot:
         north, east, down = target.p_ned_m
         self._hold_point = HoldPoint(north, -down)
         self._hold_y_m = -east  # the 3-D physics holds it (model y: West)
+        self.counters.position_targets += 1
+        return True
+
+    def _take_px4_position_target(self, target: PositionTarget, now_s: float, truth: Truth) -> bool:
+        """PX4 OFFBOARD position control: a valid target is flown by the position hold and
+        keeps the offboard stream alive, as an attitude setpoint does; an invalid one is
+        rejected (the stream is not fed by it)."""
+        if target.to_system != self.system_id or target.to_component not in (0, self.component_id):
+            self.counters.setpoints_ignored += 1
+            return False
+        if not target.valid or target.p_ned_m is None:
+            self.counters.setpoints_rejected += 1
+            return False
+        north, east, down = target.p_ned_m
+        self._hold_point = HoldPoint(north, -down)
+        self._hold_y_m = -east
+        self._px4_position_target = True
+        self._note_stream(now_s)
         self.counters.position_targets += 1
         return True
 
@@ -621,6 +643,8 @@ class Autopilot:
             )
         if truth.landed and self.mode is not FlightMode.OFFBOARD:
             return 0.0, 0.0  # armed on the ground in a hold mode: rotors at idle, stays put
+        if self.mode is FlightMode.OFFBOARD and self._px4_position_target:
+            return hold_command(self.params, truth, self._hold_point or HoldPoint(0.0, truth.z_m))
         if self.mode is FlightMode.OFFBOARD:
             if self._climb_rate_sp_m_s is not None and self.flavour is Flavour.ARDUPILOT:
                 return self._theta_sp_rad, climb_rate_thrust(
@@ -649,7 +673,8 @@ class Autopilot:
         physics now: `command`'s pitch and thrust, the setpoint's roll and yaw in OFFBOARD,
         else an East-West hold by roll and the heading held."""
         theta, thrust = self.command(truth)
-        if self.mode is FlightMode.OFFBOARD and self.armed and not self.motors_stopped:
+        offboard_attitude = self.mode is FlightMode.OFFBOARD and not self._px4_position_target
+        if offboard_attitude and self.armed and not self.motors_stopped:
             self._hold_y_m = self._hold_yaw_rad = None
             return self._roll_sp_rad, theta, self._yaw_sp_rad, thrust
         if self._hold_yaw_rad is None:

@@ -226,8 +226,7 @@ class VehicleDecoder:
         return DataStreamRequest(group, rate, peer)
 
     def _position_target(self, msg: Any, peer: Peer) -> Event:
-        if self.flavour is not Flavour.ARDUPILOT:
-            return Ignored(msg.get_type())
+        # both flavours: ArduCopter GUIDED and PX4 OFFBOARD fly position targets
         mask = int(msg.type_mask)
         pos = None if mask & _POS_IGNORE else (float(msg.x), float(msg.y), float(msg.z))
         vel = None if mask & _VEL_IGNORE else (float(msg.vx), float(msg.vy), float(msg.vz))
