@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 
 from mavlink_bridge.modes import Flavour, FlightMode
-from mavlink_bridge.vehicle_events import ArmRequest, AttitudeSetpoint, ModeRequest, Peer
+from mavlink_bridge.vehicle_events import (
+    ArmRequest,
+    AttitudeSetpoint,
+    ModeRequest,
+    Peer,
+    PositionTarget,
+)
 from plant_sim.autopilot import Autopilot
 from plant_sim.params import ParamStore
 from plant_sim.plant3d import Plant3d, Truth3dView
@@ -62,3 +68,31 @@ def test_the_hold_brings_it_back_east_at_any_heading(yaw_deg: float) -> None:
     assert tilt[1] < 0.0  # toward East
     assert abs(tilt[0]) < 1e-3 * abs(tilt[1]) + 1e-12  # not North or South
     np.testing.assert_allclose(abs(tilt[1]), 0.08, rtol=1e-2)  # HOLD_KP_RAD_PER_M x 1 m
+
+
+def test_px4_offboard_flies_position_targets_and_they_keep_the_stream() -> None:
+    """PX4 OFFBOARD with SET_POSITION_TARGET_LOCAL_NED (the position baseline): the target
+    2 m East is flown by the position hold (the thrust tilts East), the targets feed the
+    offboard stream (no failsafe), an attitude setpoint takes attitude control back."""
+    ap = Autopilot(Flavour.PX4, PARAMS, ParamStore(Flavour.PX4))
+    truth = _truth()
+    for k in range(7):
+        assert ap.on_setpoint(_setpoint(0.0, 0.0, 0.0, 200 * k), 0.2 * k)
+    ap.on_arm(ArmRequest(True, False, GCS, 400), 1.2, truth, True)
+    ap.on_mode(ModeRequest(FlightMode.OFFBOARD, "offboard", GCS, 176), 1.2, truth)
+    assert ap.engaged
+    target = PositionTarget((0.0, 2.0, -truth.z_m), (0.0, 0.0, 0.0), True, 1, 1, GCS)
+    t_s = 1.2
+    for _ in range(30):  # 3 s of targets at 10 Hz, no attitude setpoint
+        t_s += 0.1
+        assert ap.on_position_target(target, t_s, truth)
+        ap.tick(t_s, truth)
+    assert ap.mode is FlightMode.OFFBOARD and ap.counters.failsafes == 0
+    roll, theta, _, _ = ap.command3(truth)
+    assert roll > 0.0  # roll right: toward East
+    assert theta == pytest.approx(0.0, abs=1e-12)
+    assert ap.counters.position_targets == 30
+    assert ap.on_setpoint(_setpoint(math.radians(3.0), 0.0, 0.0, 9000), t_s + 0.05)
+    assert ap.command3(truth)[0] == pytest.approx(math.radians(3.0), abs=1e-12)
+    bad = PositionTarget(None, (1.0, 0.0, 0.0), False, 1, 1, GCS)
+    assert not ap.on_position_target(bad, t_s + 0.1, truth)
