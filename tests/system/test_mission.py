@@ -185,6 +185,26 @@ def test_px4_step_mission_with_the_load_message(tmp_path: Path) -> None:
     assert "handed back: AUTO.LOITER" in out
 
 
+def test_px4_3d_step_with_load3_and_the_position_baseline_beside_it(tmp_path: Path) -> None:
+    """PX4: step_3d by mpc3d on the vehicle's 3-D load message (LOAD3), then the baseline:
+    PX4's OFFBOARD position control flying the 3-D reference (North and East) by
+    SET_POSITION_TARGET_LOCAL_NED, judged by the heartbeats after the switch."""
+    rc, out, s = mission(tmp_path, "--autopilot", "px4", "--scenario", "step_3d",
+                         "--controller", "mpc3d", "--params", "paper",
+                         "--compare-with", "autopilot")  # fmt: skip
+    assert rc == ExitCode.OK, out
+    assert s is not None and s["load_source"] == "message" and s["controller"] == "mpc3d"
+    assert "position baseline: the autopilot's position controller (OFFBOARD)" in out
+    baseline = json.loads((tmp_path / "autopilot_summary.json").read_text())
+    assert baseline["controller"] == "autopilot" and baseline["solver"]["calls"] == 0
+    truth = [m.json() for m in open_flight_log(tmp_path / "autopilot_plant.mcap").messages(
+        ["/sim/truth"])]  # fmt: skip
+    start, end = truth[0], truth[-1]
+    # the plant's gentle position hold: well on its way toward 2 m North, 2 m East (y West)
+    assert end["x_m"] - start["x_m"] > 1.0 and end["y_m"] - start["y_m"] < -1.0
+    assert "| swing < 5 deg for good [s]" in out
+
+
 def test_misfits_and_bad_input_are_refused_before_anything_starts(tmp_path: Path) -> None:
     rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "figure8",
                          "--controller", "nmpc")  # fmt: skip
