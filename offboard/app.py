@@ -711,8 +711,9 @@ def _summary(
             result.timer.stats(),
             window=mission.window,
         )
-        figures3: dict[str, Any] = {
-            "overshoot_m": step_overshoot3_m(rows[:, 0], rows[:, 1:4], p_ref_m)
+        stepped = mission.scenario is None or mission.scenario.trajectory is None
+        figures3: dict[str, Any] = {  # a path (figure8) has no final waypoint to overshoot
+            "overshoot_m": step_overshoot3_m(rows[:, 0], rows[:, 1:4], p_ref_m) if stepped else None
         }
         if opts.excitation is not None:
             figures3["takeover_s"] = opts.takeover_s
