@@ -164,12 +164,6 @@ def check_controller_fits(name: str, mission: Mission) -> None:
         )
 
 
-def check_planar_only_options(opts: Options) -> None:
-    """Nothing is planar-only any more: the payload source fills the 3-D cable, the
-    excitation has a 3-D form (`excitation.TiltDoublets3d`), the baseline flies 3-D
-    references. Kept as the one place such a restriction would be said."""
-
-
 def build_excitation(
     opts: Options, mission: Mission, params: Params
 ) -> PitchDoublets | TiltDoublets3d:
@@ -270,7 +264,6 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
         check_controller_fits(opts.controller, mission)
         check_takeoff_height(opts, params)
         check_load_source(opts.load_source, opts.payload_sysid)
-        check_planar_only_options(opts)
         if opts.excite is not None:
             excitation = build_excitation(opts, mission, params)
             opts = dataclasses.replace(

@@ -240,7 +240,7 @@ class PositionBaselineLoop:
         else:
             if not isinstance(self.excitation, TiltDoublets3d):
                 raise TypeError("a 3-D baseline's excitation is TiltDoublets3d")
-            cmd = self.excitation.command3_at(t, hover_n)  # heading frame = NED at yaw 0
+            cmd = self.excitation.command3_at(t, hover_n)  # body angles at the held heading
             self.client.send_setpoint3(
                 cmd.roll_rad, cmd.theta_rad, self.client.hold_yaw_ned_rad, cmd.thrust_n,
                 est.stamp_ms,
