@@ -15,12 +15,13 @@ than real time.
   plant's re-send after a lost answer, or a duplicate) gets the same setpoint again without a
   new solve, and an older one nothing, so a lossy link gives the clean link's flight.
 - Real time: cycles run at `rate_hz` phase-locked to telemetry: a new bundle starts a cycle
-  once 0.75 period has passed since the previous one; without a new bundle a cycle runs at
-  1.5 periods and re-sends the held command (or hold once the telemetry is 0.5 s old), so the
-  autopilot's setpoint stream never stops. Bundles superseded by a newer one are counted.
-  The client's keep-alive stays on and fills any gap (before the first bundle, say). A
-  bundle no newer than one already taken (a duplicate, or one overtaken on the link) is
-  dropped and counted.
+  once 0.75 period has passed since the previous one began (from its start: measured from its
+  send, a solve longer than a quarter period would leave every later bundle waiting as long);
+  without a new bundle a cycle runs at 1.5 periods and re-sends the held command (or hold once
+  the telemetry is 0.5 s old), so the autopilot's setpoint stream never stops. Bundles
+  superseded by a newer one are counted. The client's keep-alive stays on and fills any gap
+  (before the first bundle, say). A bundle no newer than one already taken (a duplicate, or
+  one overtaken on the link) is dropped and counted.
 
 Real time only (lockstep has no delay to guard or compensate: the plant waits):
 - the delay guard (`link_guard.LinkGuard`: excess telemetry delay, TIMESYNC round trip,
@@ -160,6 +161,7 @@ class ControlLoop:
         self._next_solve_t_s = 0.0
         self._hold_reason = ""
         self._last_cycle_s = -math.inf
+        self._last_start_s = -math.inf  # when the newest cycle began (real time)
         self._last_rx_s = self._now()
         self._newest: ReceivedBundle | None = None
         self._last_progress_t_s = -math.inf
@@ -245,7 +247,7 @@ class ControlLoop:
             if cfg.lockstep:
                 self.client.pump(0.01)
             else:
-                wait = self._last_cycle_s + 0.75 * cfg.period_s - self._now()
+                wait = self._last_start_s + 0.75 * cfg.period_s - self._now()
                 self.client.pump(min(max(wait, 0.0), 0.005) if pending else 0.002)
                 self._timesync()
             new = self.client.take_bundles()
@@ -266,8 +268,9 @@ class ControlLoop:
                         self.timer.skipped_bundles += 1
                     self.timer.skipped_bundles += len(new) - 1
                     pending = new[-1]
-                if pending is not None and now >= self._last_cycle_s + 0.75 * cfg.period_s:
+                if pending is not None and now >= self._last_start_s + 0.75 * cfg.period_s:
                     b, pending = pending, None
+                    self._last_start_s = now  # from the start: a solve does not push it on
                     if self._cycle(b, fresh=True):
                         return StopReason.DURATION
                     if self._degraded:
@@ -275,12 +278,10 @@ class ControlLoop:
                             StopReason.LINK_DEGRADED,
                             f"{self._degraded}: stopping, handing the vehicle back to hold",
                         )
-                elif (
-                    self._newest is not None
-                    and now >= self._last_cycle_s + 1.5 * cfg.period_s
-                    and self._cycle(self._newest, fresh=False)
-                ):
-                    return StopReason.DURATION
+                elif self._newest is not None and now >= self._last_cycle_s + 1.5 * cfg.period_s:
+                    self._last_start_s = now
+                    if self._cycle(self._newest, fresh=False):
+                        return StopReason.DURATION
             if now - self._last_rx_s > cfg.telemetry_lost_after_s:
                 return self._stop(
                     StopReason.TELEMETRY_LOST,

@@ -852,3 +852,39 @@ def test_telemetry_is_lost_only_after_more_than_the_limit(params: Params) -> Non
     loop, _, _ = make_loop(params, v, LoopConfig(lockstep=True, telemetry_lost_after_s=4.0))
     assert loop.run().reason is StopReason.TELEMETRY_LOST
     assert v.clock.t == WALL0_S + 4.0 + 0.01  # still flying at exactly 4 s; lost one pump later
+
+
+class SlowController(RecordingController):
+    """The LQR, taking `solve_s` of the scripted wall clock per step (a solver's time)."""
+
+    def __init__(self, params: Params, clock: Clock, solve_s: float) -> None:
+        super().__init__(params)
+        self.clock = clock
+        self.solve_s = solve_s
+
+    def step(
+        self,
+        t_s: float,
+        x: FloatArray,
+        ref: Reference,
+        theta_rad: float | None = None,
+        disturbance: FloatArray | None = None,
+    ) -> ControlOutput:
+        self.clock.t += self.solve_s
+        return super().step(t_s, x, ref, theta_rad, disturbance)
+
+
+def test_a_solve_longer_than_a_quarter_period_leaves_no_lag_behind(params: Params) -> None:
+    """Bundles every 20 ms, each solve 8 ms (more than the quarter period the 0.75-period
+    rule leaves): every bundle is answered 8 ms after it arrived. Were the rule measured from
+    the previous send, each cycle would start 3 ms later than the one before (8 + 15 > 20)."""
+    clock = Clock()
+    v = ScriptedVehicle(clock)
+    for k in range(10):
+        v.bundle_at(0.02 * k, estimate(0.02 * k))
+    ctrl = SlowController(params, clock, 0.008)
+    loop, _, _ = make_loop(params, v, LoopConfig(rate_hz=50.0, duration_s=0.18), controller=ctrl)
+    assert loop.run().reason is StopReason.DURATION
+    assert len(loop.timer.latencies_s) == 10
+    assert loop.timer.latencies_s == pytest.approx([0.008] * 10)
+    assert loop.timer.skipped_bundles == 0
