@@ -3,8 +3,9 @@
 ArduCopter SITL's slung payload (and a real payload with its own GPS and autopilot) sends
 GLOBAL_POSITION_INT at about 10 Hz as its own system. The vehicle sends its own, requested
 at the loop rate. This source turns the two into the cable direction q (unit vector from the
-vehicle to the load, model frame x North, y West, z up) and its rate, and the planar
-(phi, omega) the planar controllers fly on:
+vehicle to the load, model frame x North, y West, z up) and its rate: the 3-D controllers
+fly on them (`StateEstimate.x3`, the cable part of `layout3d.S3`), the planar ones on their
+projection into the x-z plane (phi, omega):
 
 1. **Time alignment.** Each payload sample is put on the vehicle's clock. A payload simulated
    inside the autopilot stamps with the same boot clock (detected: its stamps stay within
@@ -43,6 +44,7 @@ import numpy as np
 from mavlink_bridge.codec import GlobalPosition, StateEstimate
 from slung_load_model import FloatArray
 from slung_load_model.frames import ned_to_model3
+from slung_load_model.layout3d import S3
 
 from .geodesy import GeoOrigin
 
@@ -55,6 +57,7 @@ TRACK_LENGTH = 200  # vehicle samples kept (4 s at 50 Hz)
 OFFSET_WINDOW = 50  # payload samples over which the smallest clock offset is taken
 ACCEL_BASELINE_S = 0.1  # the pivot acceleration: velocity difference over this long
 BUNDLE_STAMP_TOLERANCE_S = 1e-3 + 1e-9
+NO_DIRECTION_M = 0.01  # a payload closer than this to the vehicle gives no cable direction
 
 
 @dataclass(frozen=True)
@@ -215,19 +218,33 @@ def predict_cable(
         return q, q_dot
     n = max(1, math.ceil(dt_s / PREDICT_STEP_S))
     h = dt_s / n
+    # Plain floats: for six numbers numpy's per-call overhead is most of the cost (this runs
+    # for every bundle, between the receipt and the controller).
+    fx, fy, fz = -float(a_pivot[0]), -float(a_pivot[1]), -gravity_m_s2 - float(a_pivot[2])
+    inv_l = 1.0 / cable_m
 
-    def f(y: FloatArray) -> FloatArray:
-        return np.concatenate([y[3:], pendulum_rates(y[:3], y[3:], a_pivot, gravity_m_s2, cable_m)])
+    def f(y: list[float]) -> list[float]:
+        qx, qy, qz, dx, dy, dz = y
+        fq = fx * qx + fy * qy + fz * qz
+        dd = dx * dx + dy * dy + dz * dz
+        return [dx, dy, dz,
+                (fx - fq * qx) * inv_l - dd * qx,
+                (fy - fq * qy) * inv_l - dd * qy,
+                (fz - fq * qz) * inv_l - dd * qz]  # fmt: skip
 
-    y = np.concatenate([q, q_dot])
+    y = [float(v) for v in q] + [float(v) for v in q_dot]
     for _ in range(n):
         k1 = f(y)
-        k2 = f(y + 0.5 * h * k1)
-        k3 = f(y + 0.5 * h * k2)
-        k4 = f(y + h * k3)
-        y = y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    q_new = y[:3] / np.linalg.norm(y[:3])
-    qd = y[3:] - float(y[3:] @ q_new) * q_new
+        k2 = f([a + 0.5 * h * b for a, b in zip(y, k1, strict=True)])
+        k3 = f([a + 0.5 * h * b for a, b in zip(y, k2, strict=True)])
+        k4 = f([a + h * b for a, b in zip(y, k3, strict=True)])
+        y = [
+            a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+            for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4, strict=True)
+        ]
+    q_new = np.array(y[:3]) / math.sqrt(y[0] ** 2 + y[1] ** 2 + y[2] ** 2)
+    qd = np.array(y[3:])
+    qd = qd - float(qd @ q_new) * q_new
     return q_new, qd
 
 
@@ -344,7 +361,9 @@ class PayloadLoadSource:
         p_rel = ned_to_model3(*(sample.p_ned_m - vehicle[0]))
         v_rel = ned_to_model3(*(sample.v_ned_m_s - vehicle[1]))
         r = np.array(p_rel)
-        q = r / max(float(np.linalg.norm(r)), 1e-9)
+        if float(np.linalg.norm(r)) < NO_DIRECTION_M:  # the payload at the vehicle (not yet
+            return None  # placed on its line): no direction at all
+        q = r / float(np.linalg.norm(r))
         q_dot = (np.array(v_rel) - float(np.array(v_rel) @ q) * q) / max(distance, 1e-9)
         horizon = t_s - sample.t_s
         a_pivot = np.array(ned_to_model3(*self.track.acceleration_ned()))
@@ -379,9 +398,13 @@ class PayloadLoadSource:
         if cable is None or not cable.valid:
             self._fills_invalid += 1
             x[4:6] = math.nan
+            x3_lost = np.array(est.x3, dtype=float)
+            x3_lost[S3.QX :] = math.nan
             return dataclasses.replace(
                 est,
                 x=x,
+                x3=x3_lost,
+                load3_from_vehicle=False,
                 load_valid=False,
                 load_age_s=math.inf,
                 cable_tension_n=math.nan,
@@ -389,9 +412,14 @@ class PayloadLoadSource:
             )
         self._horizon_max_s = max(self._horizon_max_s, cable.horizon_s)
         x[4], x[5] = cable.phi_rad, cable.omega_rad_s
+        x3 = np.array(est.x3, dtype=float)
+        x3[S3.QX : S3.QZ + 1] = cable.q
+        x3[S3.QDX : S3.QDZ + 1] = cable.q_dot_1_s
         return dataclasses.replace(
             est,
             x=x,
+            x3=x3,
+            load3_from_vehicle=False,
             load_valid=True,
             load_age_s=max(0.0, cable.horizon_s),
             cable_tension_n=math.nan,
