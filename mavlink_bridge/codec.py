@@ -576,17 +576,7 @@ def encode_attitude_target(
         q = [float(c) for c in frames.theta_to_quaternion(theta_rad)]
     else:
         q = [float(c) for c in frames.planar_tilt_to_quaternion(theta_rad, yaw_ned_rad)]
-    msg = mavlink.MAVLink_set_attitude_target_message(
-        time_boot_ms=int(min(max(stamp_ms, 0), UINT32_MAX)),
-        target_system=target_system,
-        target_component=target_component,
-        type_mask=ATTITUDE_TARGET_IGNORE_RATES,
-        q=q,
-        body_roll_rate=0.0,
-        body_pitch_rate=0.0,
-        body_yaw_rate=0.0,
-        thrust=float(normalised),
-    )
+    msg = _attitude_target(q, normalised, stamp_ms, target_system, target_component)
     return msg, clamped
 
 
@@ -610,7 +600,15 @@ def encode_attitude_target3(
             raise CodecError(f"{name} command is not finite ({value}); refusing to send it")
     normalised, clamped = scale.to_normalised(thrust_n)
     q = [float(c) for c in frames.attitude3_to_quaternion(roll_rad, theta_rad, yaw_ned_rad)]
-    msg = mavlink.MAVLink_set_attitude_target_message(
+    msg = _attitude_target(q, normalised, stamp_ms, target_system, target_component)
+    return msg, clamped
+
+
+def _attitude_target(
+    q: list[float], normalised: float, stamp_ms: int, target_system: int, target_component: int
+) -> Any:
+    """SET_ATTITUDE_TARGET with an attitude quaternion and a normalised thrust, rates ignored."""
+    return mavlink.MAVLink_set_attitude_target_message(
         time_boot_ms=int(min(max(stamp_ms, 0), UINT32_MAX)),
         target_system=target_system,
         target_component=target_component,
@@ -621,7 +619,6 @@ def encode_attitude_target3(
         body_yaw_rate=0.0,
         thrust=float(normalised),
     )
-    return msg, clamped
 
 
 def decode_attitude_target3(msg: Any, scale: ThrustScale) -> tuple[float, float, float, float, int]:
