@@ -392,13 +392,7 @@ class ControlLoop:
             )
             cmd = out.command
             self._held = cmd
-            self._count_solve(out)
-            if self.compensator is not None:
-                self.compensator.note_solve(out.diagnostics.solve_time_s)
-            if cfg.paper_timing:
-                # Every round(period * rate) cycles, as the in-process simulator does (17 at
-                # 50 Hz), with half a cycle of tolerance for real-time stamps.
-                self._next_solve_t_s = t_s + (cfg.resolve_every - 0.5) / cfg.rate_hz
+            self._after_solve(out, t_s, self.compensator)
         self._warn_transition(problem)
         self._last_sent = cmd
         self._send_counting_clamps(cmd, est.stamp_ms)
@@ -495,6 +489,20 @@ class ControlLoop:
         elif not kind and self._hold_reason:
             self._say_limited(f"telemetry usable again at t={self.t_s:.2f} s: resuming control")
         self._hold_reason = kind
+
+    def _after_solve(
+        self, out: ControlOutput | ControlOutput3d, t_s: float, compensator: Any
+    ) -> None:
+        """A solve's bookkeeping, planar and 3-D: counted, its time told to the delay
+        compensation (if on), the next paper-timing solve scheduled."""
+        self._count_solve(out)
+        if compensator is not None:
+            compensator.note_solve(out.diagnostics.solve_time_s)
+        cfg = self.config
+        if cfg.paper_timing:
+            # Every round(period * rate) cycles, as the in-process simulator does (17 at
+            # 50 Hz), with half a cycle of tolerance for real-time stamps.
+            self._next_solve_t_s = t_s + (cfg.resolve_every - 0.5) / cfg.rate_hz
 
     def _count_solve(self, out: ControlOutput | ControlOutput3d) -> None:
         d = out.diagnostics

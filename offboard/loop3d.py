@@ -132,11 +132,7 @@ class ControlLoop3d(ControlLoop):
             )
             cmd = out.command
             self._held3 = cmd
-            self._count_solve(out)
-            if self.compensator3 is not None:
-                self.compensator3.note_solve(out.diagnostics.solve_time_s)
-            if cfg.paper_timing:
-                self._next_solve_t_s = t_s + (cfg.resolve_every - 0.5) / cfg.rate_hz
+            self._after_solve(out, t_s, self.compensator3)
         self._warn_transition(problem)
         self._last_sent = cmd
         self._send_counting_clamps(cmd, est.stamp_ms)
