@@ -202,23 +202,30 @@ def main(argv: list[str] | None = None) -> int:
 Flight = tuple[RunSummary, float, float, Callable[[Path], Path]]
 
 
+def _loop_options(
+    args: argparse.Namespace, plant: Params, options: dict[str, Any],
+    progress: Callable[[float, float], None],
+) -> dict[str, Any]:  # fmt: skip
+    """The keyword arguments the planar and the 3-D closed loops share."""
+    return {
+        "duration_s": args.duration,
+        "rate_hz": args.rate,
+        "paper_timing": args.paper_timing,
+        "controller_options": options,
+        "progress": progress,
+        "wire": not args.float64,
+        "plant_params": plant,
+        "hover_calibrated": not args.uncalibrated_hover,
+    }
+
+
 def _fly(
     args: argparse.Namespace, params: Params, plant: Params, scenario: Scenario,
     options: dict[str, Any], progress: Callable[[float, float], None],
 ) -> Flight:  # fmt: skip
     """A planar controller on the planar plant."""
     result = run_closed_loop(
-        params,
-        scenario,
-        args.controller,
-        duration_s=args.duration,
-        rate_hz=args.rate,
-        paper_timing=args.paper_timing,
-        controller_options=options,
-        progress=progress,
-        wire=not args.float64,
-        plant_params=plant,
-        hover_calibrated=not args.uncalibrated_hover,
+        params, scenario, args.controller, **_loop_options(args, plant, options, progress)
     )
 
     def write_plot(path: Path) -> Path:
@@ -233,17 +240,7 @@ def _fly3d(
 ) -> Flight:  # fmt: skip
     """A 3-D controller on the 3-D plant (a planar scenario in the x-z plane)."""
     result = run_closed_loop3d(
-        params,
-        scenario,
-        args.controller,
-        duration_s=args.duration,
-        rate_hz=args.rate,
-        paper_timing=args.paper_timing,
-        controller_options=options,
-        progress=progress,
-        wire=not args.float64,
-        plant_params=plant,
-        hover_calibrated=not args.uncalibrated_hover,
+        params, scenario, args.controller, **_loop_options(args, plant, options, progress)
     )
 
     def write_plot(path: Path) -> Path:
