@@ -5,17 +5,17 @@ from __future__ import annotations
 
 import math
 import socket
-import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from mavlink_bridge.dialect import mavlink, mavutil
+from gcs_peer import GcsPeer, LoggedPlant
 
-ROOT = Path(__file__).resolve().parents[2]
+from mavlink_bridge.dialect import mavlink
+
 GUIDED, LAND, GUIDED_NOGPS = 4, 9, 20
 
 
@@ -25,8 +25,11 @@ def free_tcp_port() -> int:
         return int(s.getsockname()[1])
 
 
-class SitlClient:
+class SitlClient(GcsPeer):
     """`tcp:127.0.0.1:PORT` as system 245/190; `seen` keeps every message received."""
+
+    unused_param = 0.0  # ArduPilot's GCSs send zeros
+    integer_params = True
 
     def __init__(self, port: int, timeout_s: float = 60.0) -> None:
         deadline = time.monotonic() + timeout_s
@@ -39,17 +42,10 @@ class SitlClient:
                     raise TimeoutError(f"nothing listens on TCP port {port}") from None
                 time.sleep(0.2)
         # the probe connection has gone; the server accepts the next client
-        self.conn = mavutil.mavlink_connection(
-            f"tcp:127.0.0.1:{port}", source_system=245, source_component=190, dialect="common"
-        )
-        self.conn.mav.robust_parsing = True
-        self.mav: Any = self.conn.mav
-        self.seen: list[Any] = []
-
-    def close(self) -> None:
-        self.conn.close()
+        super().__init__(f"tcp:127.0.0.1:{port}")
 
     def recv(self, duration_s: float) -> list[Any]:
+        """Everything that arrives within `duration_s`."""
         out = []
         deadline = time.monotonic() + duration_s
         while time.monotonic() < deadline:
@@ -58,45 +54,6 @@ class SitlClient:
                 out.append(msg)
                 self.seen.append(msg)
         return out
-
-    def wait_for(
-        self,
-        kind: str,
-        cond: Callable[[Any], bool] = lambda m: True,
-        timeout_s: float = 5.0,
-        on_idle: Callable[[], None] | None = None,
-    ) -> Any:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if on_idle is not None:
-                on_idle()
-            msg = self.conn.recv_match(blocking=True, timeout=0.02)
-            if msg is None or msg.get_type() == "BAD_DATA":
-                continue
-            self.seen.append(msg)
-            if msg.get_type() == kind and cond(msg):
-                return msg
-        raise TimeoutError(f"no {kind} within {timeout_s} s")
-
-    def text(self, part: str, timeout_s: float = 5.0) -> Any:
-        for m in self.seen:
-            if m.get_type() == "STATUSTEXT" and part in m.text:
-                return m
-        return self.wait_for("STATUSTEXT", lambda m: part in m.text, timeout_s)
-
-    def texts(self) -> list[str]:
-        return [m.text for m in self.seen if m.get_type() == "STATUSTEXT"]
-
-    def of(self, kind: str, system: int = 1) -> list[Any]:
-        return [m for m in self.seen if m.get_type() == kind and m.get_srcSystem() == system]
-
-    def command(self, command: int, *params: float, timeout_s: float = 3.0) -> Any:
-        p = list(params) + [0.0] * (7 - len(params))
-        self.mav.command_long_send(1, 1, command, 0, *p)
-        return self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s)
-
-    def arm(self) -> Any:
-        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
 
     def set_mode(self, number: int) -> Any:
         return self.command(mavlink.MAV_CMD_DO_SET_MODE, 1.0, float(number))
@@ -109,15 +66,6 @@ class SitlClient:
 
     def data_stream(self, stream_id: int, rate_hz: int, start: bool = True) -> None:
         self.mav.request_data_stream_send(1, 1, stream_id, rate_hz, 1 if start else 0)
-
-    def param_get(self, name: str, timeout_s: float = 3.0) -> Any:
-        self.mav.param_request_read_send(1, 1, name.encode(), -1)
-        return self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)
-
-    def param_set(self, name: str, value: float, integer: bool = True) -> Any:
-        kind = mavlink.MAV_PARAM_TYPE_INT32 if integer else mavlink.MAV_PARAM_TYPE_REAL32
-        self.mav.param_set_send(1, 1, name.encode(), value, kind)
-        return self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, 3.0)
 
     def attitude_target(self, pitch_frd_rad: float, thrust: float) -> None:
         half = pitch_frd_rad / 2.0
@@ -142,31 +90,12 @@ class SitlClient:
         return sent
 
 
-class SitlPlant:
+class SitlPlant(LoggedPlant):
     """`python -m plant_sim --autopilot ardupilot` on a TCP server link."""
 
     def __init__(self, args: list[str], port: int, log_dir: Path) -> None:
-        self.stderr_path = log_dir / f"plant_{port}.stderr"
-        self._stderr = self.stderr_path.open("wb")
         cmd = [sys.executable, "-m", "plant_sim", "--autopilot", "ardupilot"]
-        cmd += ["--link", f"tcpin:127.0.0.1:{port}", *args]
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stderr=self._stderr, stdout=subprocess.DEVNULL)
-
-    def stderr(self) -> str:
-        if not self._stderr.closed:
-            self._stderr.flush()
-        return self.stderr_path.read_text(errors="replace")
-
-    def stop(self, timeout_s: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        self._stderr.close()
-        return int(self.proc.returncode)
+        super().__init__([*cmd, "--link", f"tcpin:127.0.0.1:{port}", *args], port, log_dir)
 
 
 @contextmanager
