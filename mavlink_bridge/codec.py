@@ -325,15 +325,7 @@ class TelemetryDecoder:
     def decode(self, msg: Any) -> Decoded | None:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
-            return Heartbeat(
-                system_id=msg.get_srcSystem(),
-                component_id=msg.get_srcComponent(),
-                vehicle_type=msg.type,
-                autopilot=msg.autopilot,
-                base_flags=msg.base_mode,
-                custom_mode_value=msg.custom_mode,
-                state=msg.system_status,
-            )
+            return decode_heartbeat(msg)
         if not self._from_vehicle(msg):
             return None
         if kind == "ATTITUDE":
@@ -530,16 +522,21 @@ def decode_other_system(msg: Any) -> Heartbeat | GlobalPosition | None:
     if kind == "GLOBAL_POSITION_INT":
         return decode_global_position(msg)
     if kind == "HEARTBEAT":
-        return Heartbeat(
-            system_id=msg.get_srcSystem(),
-            component_id=msg.get_srcComponent(),
-            vehicle_type=msg.type,
-            autopilot=msg.autopilot,
-            base_flags=msg.base_mode,
-            custom_mode_value=msg.custom_mode,
-            state=msg.system_status,
-        )
+        return decode_heartbeat(msg)
     return None
+
+
+def decode_heartbeat(msg: Any) -> Heartbeat:
+    """A HEARTBEAT, with the ids of the system and component that sent it."""
+    return Heartbeat(
+        system_id=msg.get_srcSystem(),
+        component_id=msg.get_srcComponent(),
+        vehicle_type=msg.type,
+        autopilot=msg.autopilot,
+        base_flags=msg.base_mode,
+        custom_mode_value=msg.custom_mode,
+        state=msg.system_status,
+    )
 
 
 _INTEGER_PARAM_TYPES = {

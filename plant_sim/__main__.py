@@ -87,31 +87,29 @@ def _param_override(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
 
 
-def _system_id(text: str) -> int:
+def _number(text: str, kind: type[int] | type[float], what: str) -> float:
     try:
-        v = int(text)
+        return kind(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a system id (1..255)") from None
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+
+
+def _system_id(text: str) -> int:
+    v = int(_number(text, int, "a system id (1..255)"))
     if not 1 <= v <= 255:
         raise argparse.ArgumentTypeError(f"system id must be in 1..255, got {v}")
     return v
 
 
 def _throttle(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    v = _number(text, float, "a number")
     if not 0.05 <= v <= 0.95:
         raise argparse.ArgumentTypeError(f"a hover throttle must be in 0.05..0.95, got {v:g}")
     return v
 
 
 def non_negative_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    v = _number(text, float, "a number")
     if not (v >= 0 and v < float("inf")):
         raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
     return v
