@@ -1,16 +1,19 @@
 """Benchmark the NMPC solver configurations in the same closed-loop episodes.
 
-    python tools/bench_solver.py [--json FILE] [--rate-hz 50] [--calls 100] [--configs a,b]
-                                 [--params FILE|paper|tuned]
+    python tools/bench_solver.py [--json FILE] [--rate-hz 50] [--calls 200] [--configs a,b]
+                                 [--configs3d a,b] [--params FILE|paper|tuned]
 
 Plant: the EXACT model (no inner loop, no disturbance), integrated with RK4 between calls
 (4 sub-steps per call), the command held over the call period. Closed loop at --rate-hz
 (default 50 Hz: an offboard rate; at the paper's 1/3 s, most calls find the plan already
 optimal and the figures say little). Three episodes (75 deg swing, -60 deg swing, 45 deg swing
 with a position offset), each started by one cold solve that is not counted, then --calls
-warm-started calls. Solve time is the solver's own t_wall_total; beside it, for the 3-D
-configurations, the CPU time of the whole step() call (this thread only: on a machine shared
-with other work the wall time's tail is other processes' time slices, the CPU time is not).
+warm-started calls. The configurations are interleaved: each episode's call i is made by every
+configuration in turn, so they share the machine's load call by call (the load average is
+printed at the start, after each episode and at the end). Solve time is the solver's own
+t_wall_total; beside it the CPU time of the whole step() call (this thread only: on a machine
+shared with other work the wall time's tail is other processes' time slices, the CPU time is
+not).
 
 Each configuration's median is printed beside the fastest one's (ratio to the best) and its
 closed-loop cost beside IPOPT's on the same episodes. Where the time goes: the median per
@@ -37,6 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -60,7 +64,9 @@ from slung_load_model.dynamics3d import build_model3d, project_exact_state
 from slung_load_model.layout3d import cable_from_swing, exact_to_angles, state3
 
 CONFIGS: dict[str, dict[str, Any]] = {
-    "fatrop": {"solver": "fatrop"},
+    "fatrop": {"solver": "fatrop"},  # the package default (its barrier: solvers.default_mu_init)
+    "fatrop_mu1e-3": {"solver": "fatrop", "mu_init": 1e-3},  # the default before issue 13
+    "fatrop_mu1e-7": {"solver": "fatrop", "mu_init": 1e-7},
     "fatrop_no_itref": {"solver": "fatrop", "iterative_refinement": False},
     "fatrop_mu1e-4": {"solver": "fatrop", "mu_init": 1e-4},
     "fatrop_mu1e-2": {"solver": "fatrop", "mu_init": 1e-2},
@@ -80,6 +86,7 @@ EPISODES: dict[str, FloatArray] = {
 CONFIGS3D: dict[str, tuple[str, dict[str, Any]]] = {
     "nmpc3d": ("nmpc3d", {}),
     "mpc3d": ("mpc3d", {}),
+    "nmpc3d_mu1e-3": ("nmpc3d", {"mu_init": 1e-3}),  # the default before issue 13
     "nmpc3d_ipopt": ("nmpc3d", {"solver": "ipopt", "compiled": False}),  # the cost reference
 }
 EPISODES3D: dict[str, FloatArray] = {
@@ -181,63 +188,98 @@ def stage_cost(params: Params, x: FloatArray, u: FloatArray, ref: Reference) -> 
     return 0.5 * float(ex @ (q * ex) + eu @ (r * eu))
 
 
-def run_config(
-    name: str, options: dict[str, Any], params: Params, rate_hz: float, calls: int, log: Any
-) -> ConfigResult:
-    t0 = time.perf_counter()
-    ctrl = make_controller("nmpc", params, **options)
-    build_s = time.perf_counter() - t0
+@dataclass
+class _Loop:
+    """One configuration's closed loop in an interleaved run."""
+
+    name: str
+    ctrl: Any
+    build_s: float
+    tally: _Tally = field(default_factory=_Tally)
+    cost: float = 0.0
+    x: FloatArray = field(default_factory=lambda: np.zeros(0))
+
+
+@dataclass(frozen=True)
+class Plant:
+    """How a run flies: the plant's step over one call period, what the controller is told of
+    the plant's state, and the running cost of one period."""
+
+    step: Callable[[FloatArray, FloatArray], FloatArray]
+    observe: Callable[[FloatArray], FloatArray]
+    stage_cost: Callable[[FloatArray, FloatArray], float]
+
+
+def run_interleaved(
+    builders: dict[str, Callable[[], Any]],
+    episodes: dict[str, FloatArray],
+    plant: Plant,
+    ref: Any,
+    rate_hz: float,
+    calls: int,
+    log: Any,
+) -> dict[str, ConfigResult]:
+    """Fly every configuration through the same episodes, one call of each in turn: the
+    configurations share the machine's load call by call (on a shared machine, runs one after
+    the other would compare different moments' load, not solvers)."""
     dt = 1.0 / rate_hz
-    plant = rk4_step(build_model(ModelKind.EXACT, params.physics).f, dt, 4)
-    no_disturbance = np.zeros(3)
+    loops = []
+    for name, build in builders.items():
+        t0 = time.perf_counter()
+        ctrl = build()
+        loops.append(_Loop(name, ctrl, time.perf_counter() - t0))
+    for episode, x0 in episodes.items():
+        for loop in loops:
+            loop.ctrl.reset()
+            loop.x = x0.copy()
+            loop.ctrl.step(-dt, plant.observe(loop.x), ref)  # cold start, not counted
+        for i in range(calls):
+            for loop in loops:
+                xo = plant.observe(loop.x)
+                cpu0 = time.thread_time()
+                out = loop.ctrl.step(i * dt, xo, ref)
+                loop.tally.record(loop.ctrl, out.diagnostics, time.thread_time() - cpu0)
+                u = out.command.as_array()
+                loop.cost += plant.stage_cost(xo, u) * dt
+                loop.x = plant.step(loop.x, u)
+        print(f"  {episode} done (load average {_load():.1f})", file=log, flush=True)
+    return {loop.name: loop.tally.result(loop.cost, loop.build_s) for loop in loops}
+
+
+def planar_plant(params: Params, rate_hz: float) -> Plant:
+    """The EXACT planar model, RK4 with 4 sub-steps per call; the state is observed as is."""
+    f = rk4_step(build_model(ModelKind.EXACT, params.physics).f, 1.0 / rate_hz, 4)
     ref = Reference.hover_at(params)
-    tally, cost = _Tally(), 0.0
-    for episode, x0 in EPISODES.items():
-        ctrl.reset()
-        x = x0.copy()
-        ctrl.step(-dt, x, ref)  # cold start, not counted
-        for i in range(calls):
-            cpu0 = time.thread_time()
-            out = ctrl.step(i * dt, x, ref)
-            tally.record(ctrl, out.diagnostics, time.thread_time() - cpu0)
-            u = out.command.as_array()
-            cost += stage_cost(params, x, u, ref) * dt
-            x = np.asarray(plant(x, u, no_disturbance), dtype=float).ravel()
-        print(
-            f"  {name}: {episode} done, final |phi| {math.degrees(abs(x[4])):.2f} deg",
-            file=log,
-            flush=True,
-        )
-    return tally.result(cost, build_s)
+
+    def step(x: FloatArray, u: FloatArray) -> FloatArray:
+        return np.asarray(f(x, u, np.zeros(3)), dtype=float).ravel()
+
+    return Plant(step, lambda x: x, lambda x, u: stage_cost(params, x, u, ref))
 
 
-def run_config3d(name: str, params: Params, rate_hz: float, calls: int, log: Any) -> ConfigResult:
-    """As `run_config`, for a 3-D controller on the 3-D EXACT model (reference: hover at the
-    origin; cost: the 3-D OCP's stage cost, `ocp3d.weights3`)."""
-    kind, options = CONFIGS3D[name]
-    t0 = time.perf_counter()
-    ctrl = make_controller3d(kind, params, **options)
-    build_s = time.perf_counter() - t0
-    dt = 1.0 / rate_hz
-    plant = rk4_step(build_model3d(ModelKind.EXACT, params.physics).f, dt, 20)
+def plant3d(params: Params, rate_hz: float) -> Plant:
+    """The 3-D EXACT model, RK4 with 20 sub-steps per call, observed as the prediction state;
+    cost: the 3-D OCP's stage cost (`ocp3d.weights3`) about hover at the origin."""
+    f = rk4_step(build_model3d(ModelKind.EXACT, params.physics).f, 1.0 / rate_hz, 20)
     q, r = weights3(params.mpc.q_diag), input_weights3(params.mpc.r_diag)
-    ref = Reference3d.hover_at(params)
-    tally, cost = _Tally(), 0.0
-    for episode, x0 in EPISODES3D.items():
-        ctrl.reset()
-        x = x0.copy()
-        ctrl.step(-dt, exact_to_angles(x), ref)  # cold start, not counted
-        for i in range(calls):
-            xp = exact_to_angles(x)
-            cpu0 = time.thread_time()
-            out = ctrl.step(i * dt, xp, ref)
-            tally.record(ctrl, out.diagnostics, time.thread_time() - cpu0)
-            u = out.command.as_array()
-            eu = u - ref.input
-            cost += 0.5 * float(xp @ (q * xp) + eu @ (r * eu)) * dt
-            x = project_exact_state(np.asarray(plant(x, u, np.zeros(6)), dtype=float).ravel())
-        print(f"  {name}: {episode} done", file=log, flush=True)
-    return tally.result(cost, build_s)
+    u_ref = Reference3d.hover_at(params).input
+
+    def step(x: FloatArray, u: FloatArray) -> FloatArray:
+        return project_exact_state(np.asarray(f(x, u, np.zeros(6)), dtype=float).ravel())
+
+    def cost(xp: FloatArray, u: FloatArray) -> float:
+        eu = u - u_ref
+        return 0.5 * float(xp @ (q * xp) + eu @ (r * eu))
+
+    return Plant(step, exact_to_angles, cost)
+
+
+def _load() -> float:
+    """The 1-minute load average (nan where the system does not say)."""
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return math.nan
 
 
 def _record_profile(ctrl: Any, total_s: float, parts: dict[str, list[float]]) -> None:
@@ -314,6 +356,27 @@ def _fmt_profile(name: str, r: ConfigResult) -> str:
     return f"{name:14s} " + ", ".join(f"{k} {v:.3f}" for k, v in parts if v >= 0.0005)
 
 
+def _ratios(results: dict[str, ConfigResult], reference: ConfigResult) -> None:
+    """Each configuration's median against the fastest converged one's and IPOPT's, and its
+    closed-loop cost against IPOPT's."""
+    converged = [r for r in results.values() if r.failures == 0] or list(results.values())
+    best = min(r.median_ms for r in converged)
+    for r in results.values():
+        r.median_ratio_to_ipopt = r.median_ms / reference.median_ms
+        r.cost_ratio_to_ipopt = r.cost / reference.cost
+        r.median_ratio_to_best = r.median_ms / best
+
+
+def _print_cpu(results: dict[str, ConfigResult]) -> None:
+    print(
+        "\nCPU time of a whole step (this thread: solver + controller; other processes'"
+        " load does not stretch it):"
+    )
+    for name, r in results.items():
+        cpu = f"median {r.step_cpu_median_ms:.3f} ms, p99 {r.step_cpu_p99_ms:.3f} ms"
+        print(f"{name:14s} {cpu}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
@@ -325,8 +388,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--calls",
         type=int,
-        default=100,
-        help="warm-started calls per episode (default 100; 3 episodes)",
+        default=200,
+        help="warm-started calls per episode (default 200; 3 episodes)",
     )
     ap.add_argument(
         "--configs",
@@ -378,18 +441,18 @@ def main(argv: list[str] | None = None) -> int:
         f"per config; plant = EXACT model, RK4",
         flush=True,
     )
-    results: dict[str, ConfigResult] = {}
+    load_start = _load()
+    print(f"load average at the start: {load_start:.2f}", flush=True)
+    builders = {
+        name: (lambda options=CONFIGS[name]: make_controller("nmpc", params, **options))
+        for name in names
+    }
     for name in names:
         print(f"[{name}] options {CONFIGS[name]}", file=log, flush=True)
-        results[name] = run_config(name, CONFIGS[name], params, args.rate_hz, args.calls, log)
-    ref = results["ipopt"]
-    converged = [r for r in results.values() if r.failures == 0] or list(results.values())
-    best = min(r.median_ms for r in converged)
-    for r in results.values():
-        r.median_ratio_to_ipopt = r.median_ms / ref.median_ms
-        r.cost_ratio_to_ipopt = r.cost / ref.cost
-        r.median_ratio_to_best = r.median_ms / best
-
+    ref_planar = Reference.hover_at(params)
+    plant = planar_plant(params, args.rate_hz)
+    results = run_interleaved(builders, EPISODES, plant, ref_planar, args.rate_hz, args.calls, log)
+    _ratios(results, results["ipopt"])
     print(
         "\nconfig        median_ms   p99_ms   max_ms it_med it_mx fails       cost "
         "t/best t/ipopt cost/ipopt"
@@ -399,18 +462,27 @@ def main(argv: list[str] | None = None) -> int:
     print("\nwhere the time goes (median ms per call; solver_rest = the solver's own work):")
     for name, r in results.items():
         print(_fmt_profile(name, r))
+    _print_cpu(results)
 
     results3d: dict[str, ConfigResult] = {}
-    for name in names3d:
-        print(f"[{name}] 3-D, options {CONFIGS3D[name]}", file=log, flush=True)
-        results3d[name] = run_config3d(name, params, args.rate_hz, args.calls, log)
-    if results3d:
-        ref3 = results3d["nmpc3d_ipopt"]
-        best3 = min(r.median_ms for r in results3d.values())
-        for r in results3d.values():
-            r.median_ratio_to_ipopt = r.median_ms / ref3.median_ms
-            r.cost_ratio_to_ipopt = r.cost / ref3.cost
-            r.median_ratio_to_best = r.median_ms / best3
+    if names3d:
+        builders3d = {
+            name: (lambda kind=CONFIGS3D[name][0], options=CONFIGS3D[name][1]:
+                   make_controller3d(kind, params, **options))
+            for name in names3d
+        }  # fmt: skip
+        for name in names3d:
+            print(f"[{name}] 3-D, options {CONFIGS3D[name]}", file=log, flush=True)
+        results3d = run_interleaved(
+            builders3d,
+            EPISODES3D,
+            plant3d(params, args.rate_hz),
+            Reference3d.hover_at(params),
+            args.rate_hz,
+            args.calls,
+            log,
+        )
+        _ratios(results3d, results3d["nmpc3d_ipopt"])
         print("\n3-D config    median_ms   p99_ms   max_ms it_med it_mx fails       cost "
               "t/best t/ipopt cost/ipopt")  # fmt: skip
         for name, r in results3d.items():
@@ -418,13 +490,9 @@ def main(argv: list[str] | None = None) -> int:
         print("\nwhere the time goes, 3-D (median ms per call; solver_rest as above):")
         for name, r in results3d.items():
             print(_fmt_profile(name, r))
-        print(
-            "\nCPU time of a whole step (this thread: solver + controller; other processes'"
-            " load does not stretch it):"
-        )
-        for name, r in results3d.items():
-            cpu = f"median {r.step_cpu_median_ms:.3f} ms, p99 {r.step_cpu_p99_ms:.3f} ms"
-            print(f"{name:14s} {cpu}")
+        _print_cpu(results3d)
+    load_end = _load()
+    print(f"\nload average: {load_start:.2f} at the start, {load_end:.2f} at the end")
 
     compile_info: dict[str, float | bool] = {}
     if not args.no_compile_check and args.params is None:
@@ -471,6 +539,7 @@ def main(argv: list[str] | None = None) -> int:
                 for n, r in results3d.items()
             },
             "episodes3d": list(EPISODES3D),
+            "load_average": {"start": load_start, "end": load_end},
             "compile": compile_info,
             "targets_met": checks,
         }

@@ -9,7 +9,7 @@ from typing import Any
 from ..errors import ConfigurationError
 
 # Measured by tools/bench_solver.py (see docs/controllers.md): the fastest configuration that
-# meets the targets (median <= 0.5 ms, p99 <= 2 ms, no failures, cost within 1 % of IPOPT).
+# converges every solve at IPOPT's cost (issue 13's targets: median <= 0.30 ms, p99 <= 1 ms).
 DEFAULT_SOLVER = "fatrop"
 SOLVER_NAMES = ("sqp_qrqp", "fatrop", "ipopt", "sqp_qpoases")
 RTI_SOLVERS = ("sqp_qrqp", "sqp_qpoases")
@@ -28,7 +28,8 @@ class PredictiveOptions:
     max_iter / tol: override the solver's iteration limit / convergence tolerance.
     cache_dir: override the compiled-code cache directory (else $SLUNG_SOLVER_CACHE, else
     ~/.cache/slung-load-nmpc/solvers).
-    mu_init: fatrop's initial barrier parameter (default 1e-3, see docs/controllers.md).
+    mu_init: fatrop's initial barrier parameter (default: 1e-7 when the OCP's only inequalities
+    are variable bounds, as in Table I's; 1e-3 with soft state bounds; `solvers.default_mu_init`).
     iterative_refinement: fatrop's iterative refinement of each linear solve (default on).
     """
 

@@ -43,6 +43,22 @@ class SolverProblem(Protocol):
     def equality(self) -> list[bool]: ...
 
 
+# fatrop's initial barrier parameter (docs/controllers.md, "Solver speed"). With the input bounds
+# the only inequalities (Table I, the 3-D OCP) a barrier below the tolerance makes each solve a
+# Newton method from the shifted plan: 3 iterations instead of 4 at the same closed-loop cost.
+# With soft state bounds (the tuned preset) the slack rows are active along the plan and a
+# barrier that small costs iterations (up to 421 on one call of the bench against 179), so
+# those OCPs keep the earlier 1e-3.
+MU_INIT_INPUT_BOUNDS_ONLY = 1e-7
+MU_INIT_WITH_PATH_BOUNDS = 1e-3
+
+
+def default_mu_init(ocp: SolverProblem) -> float:
+    """fatrop's initial barrier for `ocp`: small when its only inequalities are variable bounds
+    (every constraint row an equality), the earlier 1e-3 when it has inequality rows."""
+    return MU_INIT_INPUT_BOUNDS_ONLY if all(ocp.equality) else MU_INIT_WITH_PATH_BOUNDS
+
+
 @dataclass(frozen=True)
 class SolverSpec:
     name: str
@@ -72,12 +88,11 @@ def solver_spec(opts: PredictiveOptions, ocp: SolverProblem) -> SolverSpec:
         }
         return SolverSpec(opts.solver, "sqpmethod", o, opts.rti)
     if opts.solver == "fatrop":
-        # Start from the shifted plan and its multipliers, not from a re-centred point.
-        # A small initial barrier suits a start that is already close (measured: 4 instead of 5
-        # iterations at the same closed-loop cost).
+        # Start from the shifted plan, not from a re-centred point (fatrop uses the primal
+        # warm start only).
         fatrop: dict[str, Any] = {
             "print_level": 0,
-            "mu_init": 1e-3 if opts.mu_init is None else opts.mu_init,
+            "mu_init": default_mu_init(ocp) if opts.mu_init is None else opts.mu_init,
             "tol": 1e-6 if opts.tol is None else opts.tol,
         }
         if not opts.iterative_refinement:
