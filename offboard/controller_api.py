@@ -57,7 +57,7 @@ class FallbackKind(StrEnum):
 @dataclass(frozen=True)
 class Diagnostics:
     status: SolveStatus
-    solve_time_s: float  # as reported by the solver (no clock is read by the controller)
+    solve_time_s: float  # the solver call's wall time (a diagnostic: no command depends on it)
     iterations: int
     fallback: FallbackKind = FallbackKind.NONE
     failures_total: int = 0  # failures counted since construction / reset

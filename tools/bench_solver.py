@@ -9,9 +9,11 @@ Plant: the EXACT model (no inner loop, no disturbance), integrated with RK4 betw
 optimal and the figures say little). Three episodes (75 deg swing, -60 deg swing, 45 deg swing
 with a position offset), each started by one cold solve that is not counted, then --calls
 warm-started calls. The configurations are interleaved: each episode's call i is made by every
-configuration in turn, so they share the machine's load call by call (the load average is
-printed at the start, after each episode and at the end). Solve time is the solver's own
-t_wall_total; beside it the CPU time of the whole step() call (this thread only: on a machine
+configuration in turn (starting with a different one each call), so they share the machine's
+load call by call (the load average is
+printed at the start, after each episode and at the end). Solve time is the wall time of the
+solver call (`solvers.BufferedSolver`: the nlpsol through its buffers, timed around it);
+beside it the CPU time of the whole step() call (this thread only: on a machine
 shared with other work the wall time's tail is other processes' time slices, the CPU time is
 not).
 
@@ -42,6 +44,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -234,7 +237,10 @@ def run_interleaved(
             loop.x = x0.copy()
             loop.ctrl.step(-dt, plant.observe(loop.x), ref)  # cold start, not counted
         for i in range(calls):
-            for loop in loops:
+            # each call starts with another configuration: the one after a slow solver (IPOPT
+            # evicts the caches) pays for it, so no configuration is always that one
+            shift = i % len(loops)
+            for loop in loops[shift:] + loops[:shift]:
                 xo = plant.observe(loop.x)
                 cpu0 = time.thread_time()
                 out = loop.ctrl.step(i * dt, xo, ref)
@@ -443,9 +449,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     load_start = _load()
     print(f"load average at the start: {load_start:.2f}", flush=True)
-    builders = {
-        name: (lambda options=CONFIGS[name]: make_controller("nmpc", params, **options))
-        for name in names
+    builders: dict[str, Callable[[], Any]] = {
+        name: partial(make_controller, "nmpc", params, **CONFIGS[name]) for name in names
     }
     for name in names:
         print(f"[{name}] options {CONFIGS[name]}", file=log, flush=True)
@@ -466,11 +471,10 @@ def main(argv: list[str] | None = None) -> int:
 
     results3d: dict[str, ConfigResult] = {}
     if names3d:
-        builders3d = {
-            name: (lambda kind=CONFIGS3D[name][0], options=CONFIGS3D[name][1]:
-                   make_controller3d(kind, params, **options))
+        builders3d: dict[str, Callable[[], Any]] = {
+            name: partial(make_controller3d, CONFIGS3D[name][0], params, **CONFIGS3D[name][1])
             for name in names3d
-        }  # fmt: skip
+        }
         for name in names3d:
             print(f"[{name}] 3-D, options {CONFIGS3D[name]}", file=log, flush=True)
         results3d = run_interleaved(

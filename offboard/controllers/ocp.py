@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -64,10 +65,13 @@ class Ocp:
     def horizon_steps(self) -> int:
         return len(self.steps_s)
 
-    @property
+    @cached_property
     def node_times_s(self) -> FloatArray:
-        """Time of each node from the start of the plan, N + 1 values."""
-        return np.concatenate([[0.0], np.cumsum(self.steps_s)])
+        """Time of each node from the start of the plan, N + 1 values (computed once: the warm
+        start asks for it every step)."""
+        times = np.concatenate([[0.0], np.cumsum(self.steps_s)])
+        times.setflags(write=False)
+        return times
 
     @property
     def horizon_s(self) -> float:

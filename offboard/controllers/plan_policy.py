@@ -11,10 +11,10 @@ counts the failure.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-import casadi as ca
 import numpy as np
 
 from slung_load_model import FloatArray
@@ -67,7 +67,16 @@ class Failed:
     message: str
 
 
-def solve_nlp(solver: ca.Function, rti: bool, **args: Any) -> Solved | Failed:
+class NlpCall(Protocol):
+    """What `solve_nlp` calls: an nlpsol, or `solvers.BufferedSolver` (keyword arguments in,
+    a dict of results out, the last call's statistics)."""
+
+    def __call__(self, **args: Any) -> Mapping[str, Any]: ...
+
+    def stats(self) -> Mapping[str, Any]: ...
+
+
+def solve_nlp(solver: NlpCall, rti: bool, **args: Any) -> Solved | Failed:
     """Call the nlpsol with `args` (x0, p, lbx, ..., lam_g0) and judge the outcome: an
     exception is SOLVER_ERROR, a non-finite solution or cost NAN, a solver that neither
     succeeded nor (RTI) took its one step NOT_CONVERGED."""
@@ -80,7 +89,7 @@ def solve_nlp(solver: ca.Function, rti: bool, **args: Any) -> Solved | Failed:
     iterations = int(stats.get("iter_count", 0))
     status_text = str(stats.get("return_status", ""))
     w = np.asarray(sol["x"], dtype=float).ravel()
-    cost = float(sol["f"])
+    cost = float(np.asarray(sol["f"], dtype=float).reshape(-1)[0])
     if not (np.all(np.isfinite(w)) and math.isfinite(cost)):
         return Failed(
             SolveStatus.NAN, solve_time, iterations, f"non-finite solution ({status_text})"

@@ -187,7 +187,7 @@ class PredictiveController:
             return ocp.pack(states, inputs), np.zeros(ocp.n_w), np.zeros(ocp.n_g)
         old_states, old_inputs = ocp.unpack(self._plan.w)
         old_slacks = ocp.unpack_slacks(self._plan.w)
-        shift = shift_plan(old_states, ocp.node_times_s, elapsed, ocp.interval_at, x)
+        shift = shift_plan(old_states, ocp.node_times_s, elapsed, x)
         states, keep_s, keep_u = shift.states, shift.keep_node, shift.keep_interval
         inputs, slacks = old_inputs[shift.interval], old_slacks[shift.interval]  # as applied
         lam_states, lam_inputs = ocp.unpack(self._plan.lam_w)

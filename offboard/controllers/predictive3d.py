@@ -189,7 +189,7 @@ class Predictive3dController:
             inputs = np.tile(np.clip(u_ref, ocp.u_min, ocp.u_max), (n, 1))
             return ocp.pack(states, inputs), np.zeros(ocp.n_w), np.zeros(ocp.n_g)
         old_states, old_inputs = ocp.unpack(self._plan.w)
-        shift = shift_plan(old_states, ocp.node_times_s, elapsed, ocp.interval_at, x)
+        shift = shift_plan(old_states, ocp.node_times_s, elapsed, x)
         states, keep_s, keep_u = shift.states, shift.keep_node, shift.keep_interval
         inputs = old_inputs[shift.interval]
         lam_states, lam_inputs = ocp.unpack(self._plan.lam_w)

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import time
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -17,6 +18,9 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import casadi as ca
+import numpy as np
+
+from slung_load_model import FloatArray
 
 from .compile_cache import CompileError, cache_dir, cached_library, find_c_compiler
 from .options import PredictiveOptions
@@ -117,9 +121,63 @@ def solver_spec(opts: PredictiveOptions, ocp: SolverProblem) -> SolverSpec:
     return SolverSpec("ipopt", "ipopt", {**common, "ipopt": ipopt}, False)
 
 
+class BufferedSolver:
+    """An nlpsol called through preallocated numpy buffers (CasADi's `FunctionBuffer`), as a
+    function of keyword arguments with `stats()`, like the nlpsol itself.
+
+    Converting the eight arguments and six results between numpy and CasADi's matrices cost
+    ~0.2 ms per call of the planar NMPC (a solve is ~0.4 ms); through the buffers the arrays
+    are copied in and out as they are. The buffer's statistics add up over its calls and do
+    not time the whole call, so `stats()` gives each call's own: the per-function times and
+    counts as differences, and `t_wall_total` the wall time of the solver call measured around
+    it (a diagnostic: no command depends on it).
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self._buffer, self._trigger = function.buffer()
+        names_in = function.name_in()
+        self._defaults = {n: float(function.default_in(i)) for i, n in enumerate(names_in)}
+        self._ins = {
+            n: np.full(function.nnz_in(i), self._defaults[n]) for i, n in enumerate(names_in)
+        }
+        self._outs = {n: np.zeros(function.nnz_out(i)) for i, n in enumerate(function.name_out())}
+        for i, a in enumerate(self._ins.values()):
+            self._buffer.set_arg(i, a.data)  # type: ignore[call-arg]  # the size is optional
+        for i, a in enumerate(self._outs.values()):
+            self._buffer.set_res(i, a.data)  # type: ignore[call-arg]
+        self._totals: dict[str, float] = {}
+        self._stats: dict[str, Any] = {}
+
+    def __call__(self, **args: Any) -> dict[str, FloatArray]:
+        unknown = set(args) - set(self._ins)
+        if unknown:
+            raise KeyError(f"not an input of {self.function.name()}: {', '.join(sorted(unknown))}")
+        for name, buf in self._ins.items():
+            if name in args:
+                buf[:] = np.asarray(args[name], dtype=float).reshape(-1)
+            else:
+                buf[:] = self._defaults[name]
+        t0 = time.perf_counter()
+        self._trigger()
+        wall_s = time.perf_counter() - t0
+        stats = dict(self._buffer.stats())
+        for key, value in stats.items():
+            if key.startswith(("t_wall_", "t_proc_", "n_call_")) and isinstance(value, float | int):
+                stats[key] = value - self._totals.get(key, 0)
+                self._totals[key] = value
+        stats["t_wall_total"] = wall_s
+        self._stats = stats
+        return {name: buf.copy() for name, buf in self._outs.items()}
+
+    def stats(self) -> dict[str, Any]:
+        """The statistics of the last call (see the class docstring)."""
+        return dict(self._stats)
+
+
 @dataclass(frozen=True)
 class BuiltSolver:
-    function: ca.Function
+    function: BufferedSolver
     library: Path | None  # the compiled NLP functions, None on the uncompiled path
     compiled_now: bool
 
@@ -134,6 +192,12 @@ def _warn_uncompiled(reason: str) -> None:
             RuntimeWarning,
             stacklevel=4,
         )
+
+
+def _uncompiled_solver(
+    ocp: SolverProblem, spec: SolverSpec, options: dict[str, Any]
+) -> BuiltSolver:
+    return BuiltSolver(BufferedSolver(ca.nlpsol("mpc", spec.plugin, ocp.nlp, options)), None, False)
 
 
 def build_solver(
@@ -151,11 +215,11 @@ def build_solver(
     extra = dict(derivatives or {})
     uncompiled = {**spec.options, "expand": True, **({"cache": extra} if extra else {})}
     if not opts.compiled:
-        return BuiltSolver(ca.nlpsol("mpc", spec.plugin, ocp.nlp, uncompiled), None, False)
+        return _uncompiled_solver(ocp, spec, uncompiled)
     compiler = find_c_compiler()
     if compiler is None:
         _warn_uncompiled("no C compiler found")
-        return BuiltSolver(ca.nlpsol("mpc", spec.plugin, ocp.nlp, uncompiled), None, False)
+        return _uncompiled_solver(ocp, spec, uncompiled)
 
     # Only the NLP and the plugin shape the generated functions (not e.g. the QP solver), so
     # sqp_qrqp, sqp_qpoases and RTI share one library.
@@ -185,7 +249,6 @@ def build_solver(
         )
     except (CompileError, OSError) as exc:
         _warn_uncompiled(f"compiling the solver failed ({exc})")
-        return BuiltSolver(ca.nlpsol("mpc", spec.plugin, ocp.nlp, uncompiled), None, False)
-    return BuiltSolver(
-        ca.nlpsol("mpc", spec.plugin, str(library), spec.options), library, compiled_now
-    )
+        return _uncompiled_solver(ocp, spec, uncompiled)
+    solver = ca.nlpsol("mpc", spec.plugin, str(library), spec.options)
+    return BuiltSolver(BufferedSolver(solver), library, compiled_now)
