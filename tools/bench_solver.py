@@ -30,6 +30,10 @@ beside nmpc3d's with IPOPT (uncompiled) on the same episodes; JSON key "configs3
 
 Also measured for the default configuration: the first compile (empty cache) and a cached
 start in a fresh process (controller construction + first step, interpreter start excluded).
+
+Exit codes: 0 done (whether or not the targets are met: they are printed), 2 a bad command
+line (an unknown configuration, --calls below 1, --rate-hz not positive), 3 a parameter file
+that cannot be read or is invalid.
 """
 
 from __future__ import annotations
@@ -75,6 +79,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "fatrop_mu1e-2": {"solver": "fatrop", "mu_init": 1e-2},
     "fatrop_tol1e-5": {"solver": "fatrop", "tol": 1e-5},
     "fatrop_tol1e-4": {"solver": "fatrop", "tol": 1e-4},
+    "fatrop_no_itref_tol1e-5": {"solver": "fatrop", "iterative_refinement": False, "tol": 1e-5},
     "sqp_qrqp": {"solver": "sqp_qrqp"},
     "sqp_qrqp_rti": {"solver": "sqp_qrqp", "rti": True},
     "sqp_qpoases": {"solver": "sqp_qpoases"},
@@ -90,6 +95,7 @@ CONFIGS3D: dict[str, tuple[str, dict[str, Any]]] = {
     "nmpc3d": ("nmpc3d", {}),
     "mpc3d": ("mpc3d", {}),
     "nmpc3d_mu1e-3": ("nmpc3d", {"mu_init": 1e-3}),  # the default before issue 13
+    "nmpc3d_no_itref": ("nmpc3d", {"iterative_refinement": False}),
     "nmpc3d_ipopt": ("nmpc3d", {"solver": "ipopt", "compiled": False}),  # the cost reference
 }
 EPISODES3D: dict[str, FloatArray] = {
@@ -419,6 +425,10 @@ def main(argv: list[str] | None = None) -> int:
         help="skip the first-compile / cached-start measurement",
     )
     args = ap.parse_args(argv)
+    if args.calls < 1:
+        ap.error(f"--calls must be at least 1, got {args.calls}")
+    if not (math.isfinite(args.rate_hz) and args.rate_hz > 0):
+        ap.error(f"--rate-hz must be a positive number, got {args.rate_hz:g}")
     names = [n.strip() for n in args.configs.split(",") if n.strip()]
     unknown = [n for n in names if n not in CONFIGS]
     if unknown:
