@@ -9,8 +9,8 @@ Plant: the EXACT model (no inner loop, no disturbance), integrated with RK4 betw
 optimal and the figures say little). Three episodes (75 deg swing, -60 deg swing, 45 deg swing
 with a position offset), each started by one cold solve that is not counted, then --calls
 warm-started calls. The configurations are interleaved: each episode's call i is made by every
-configuration in turn (starting with a different one each call), so they share the machine's
-load call by call (the load average is
+configuration in turn, in a new (seeded random) order each call, so they share the machine's
+load call by call and each follows every other as often (the load average is
 printed at the start, after each episode and at the end). Solve time is the wall time of the
 solver call (`solvers.BufferedSolver`: the nlpsol through its buffers, timed around it);
 beside it the CPU time of the whole step() call (this thread only: on a machine
@@ -237,16 +237,17 @@ def run_interleaved(
         t0 = time.perf_counter()
         ctrl = build()
         loops.append(_Loop(name, ctrl, time.perf_counter() - t0))
+    order = np.random.default_rng(0)
     for episode, x0 in episodes.items():
         for loop in loops:
             loop.ctrl.reset()
             loop.x = x0.copy()
             loop.ctrl.step(-dt, plant.observe(loop.x), ref)  # cold start, not counted
         for i in range(calls):
-            # each call starts with another configuration: the one after a slow solver (IPOPT
-            # evicts the caches) pays for it, so no configuration is always that one
-            shift = i % len(loops)
-            for loop in loops[shift:] + loops[:shift]:
+            # in a new order each call (seeded): the configuration after a slow one (IPOPT
+            # evicts the caches) pays for it, so each follows every other as often
+            for j in order.permutation(len(loops)):
+                loop = loops[j]
                 xo = plant.observe(loop.x)
                 cpu0 = time.thread_time()
                 out = loop.ctrl.step(i * dt, xo, ref)
