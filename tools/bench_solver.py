@@ -17,8 +17,9 @@ beside it the CPU time of the whole step() call (this thread only: on a machine
 shared with other work the wall time's tail is other processes' time slices, the CPU time is
 not).
 
-Each configuration's median is printed beside the fastest one's (ratio to the best) and its
-closed-loop cost beside IPOPT's on the same episodes. Where the time goes: the median per
+Each configuration's median is printed beside the fastest converged one's (ratio to the best:
+no failures, and not RTI, which stops after one step whatever its residual) and IPOPT's, and
+its closed-loop cost beside IPOPT's on the same episodes. Where the time goes: the median per
 call of CasADi's own timing statistics of each NLP function (t_wall_nlp_hess_l: the
 Lagrangian Hessian, nlp_jac_g: the constraint Jacobian, ...) and the rest of the solve, the
 solver's own linear algebra.
@@ -369,10 +370,13 @@ def _fmt_profile(name: str, r: ConfigResult) -> str:
     return f"{name:14s} " + ", ".join(f"{k} {v:.3f}" for k, v in parts if v >= 0.0005)
 
 
-def _ratios(results: dict[str, ConfigResult], reference: ConfigResult) -> None:
-    """Each configuration's median against the fastest converged one's and IPOPT's, and its
-    closed-loop cost against IPOPT's."""
-    converged = [r for r in results.values() if r.failures == 0] or list(results.values())
+def _ratios(results: dict[str, ConfigResult], reference: ConfigResult, one_step: set[str]) -> None:
+    """Each configuration's median against the fastest converged one's (no failures, and not a
+    real-time iteration: `one_step`, which stops after one SQP step whatever its KKT residual)
+    and IPOPT's, and its closed-loop cost against IPOPT's."""
+    converged = [r for n, r in results.items() if r.failures == 0 and n not in one_step] or list(
+        results.values()
+    )
     best = min(r.median_ms for r in converged)
     for r in results.values():
         r.median_ratio_to_ipopt = r.median_ms / reference.median_ms
@@ -468,7 +472,7 @@ def main(argv: list[str] | None = None) -> int:
     ref_planar = Reference.hover_at(params)
     plant = planar_plant(params, args.rate_hz)
     results = run_interleaved(builders, EPISODES, plant, ref_planar, args.rate_hz, args.calls, log)
-    _ratios(results, results["ipopt"])
+    _ratios(results, results["ipopt"], {n for n in names if CONFIGS[n].get("rti")})
     print(
         "\nconfig        median_ms   p99_ms   max_ms it_med it_mx fails       cost "
         "t/best t/ipopt cost/ipopt"
@@ -497,7 +501,7 @@ def main(argv: list[str] | None = None) -> int:
             args.calls,
             log,
         )
-        _ratios(results3d, results3d["nmpc3d_ipopt"])
+        _ratios(results3d, results3d["nmpc3d_ipopt"], set())
         print("\n3-D config    median_ms   p99_ms   max_ms it_med it_mx fails       cost "
               "t/best t/ipopt cost/ipopt")  # fmt: skip
         for name, r in results3d.items():

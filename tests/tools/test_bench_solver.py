@@ -26,14 +26,18 @@ def test_bench_prints_ratios_and_cost_against_ipopt(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out_json = tmp_path / "bench.json"
-    argv = ["--configs", "fatrop,fatrop_mu1e-3", "--configs3d", "", "--calls", "3",
+    argv = ["--configs", "fatrop,fatrop_mu1e-3,sqp_qrqp_rti", "--configs3d", "", "--calls", "3",
             "--no-compile-check", "--json", str(out_json)]  # fmt: skip
     assert bench_solver.main(argv) == ExitCode.OK
     out = capsys.readouterr().out
     data = json.loads(out_json.read_text())
     assert "t/best t/ipopt cost/ipopt" in out
-    assert list(data["configs"]) == ["fatrop", "fatrop_mu1e-3", "ipopt"]  # IPOPT added
-    converged = [c for c in data["configs"].values() if c["failures"] == 0]
+    assert list(data["configs"]) == ["fatrop", "fatrop_mu1e-3", "sqp_qrqp_rti", "ipopt"]
+    # the best is the fastest converged configuration: RTI (one step, whatever its residual)
+    # is not one, however fast
+    converged = [
+        c for n, c in data["configs"].items() if c["failures"] == 0 and n != "sqp_qrqp_rti"
+    ]
     best = min(c["median_ms"] for c in converged)
     ipopt = data["configs"]["ipopt"]
     for name, cfg in data["configs"].items():
@@ -51,6 +55,7 @@ def test_bench_prints_ratios_and_cost_against_ipopt(
     # solvers' tolerance (fatrop's KKT tolerance 1e-6 against the cost's size ~1-40)
     for cfg in converged:
         assert cfg["cost_ratio_to_ipopt"] == pytest.approx(1.0, abs=1e-4)
+    assert data["configs"]["sqp_qrqp_rti"]["iterations_max"] == 1
     load = data["load_average"]
     assert all(math.isfinite(v) and v >= 0.0 for v in (load["start"], load["end"]))
     assert f"load average: {load['start']:.2f} at the start" in out
