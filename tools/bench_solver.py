@@ -298,7 +298,7 @@ def _load() -> float:
 
 def _record_profile(ctrl: Any, total_s: float, parts: dict[str, list[float]]) -> None:
     """CasADi's per-function wall times of the last solve (t_wall_nlp_*), and the rest."""
-    solver = getattr(getattr(ctrl, "_built", None), "function", None)
+    solver = getattr(ctrl, "_last_solver", None)  # the warm- or the cold-start solver
     if solver is None:
         return
     stats = solver.stats()

@@ -36,7 +36,7 @@ from .plan_policy import (
     solve_nlp,
 )
 from .plan_policy import Plan as _Plan  # the name the failure-policy tests use
-from .solvers import BuiltSolver, SolverSpec, build_solver, solver_spec
+from .solvers import BufferedSolver, BuiltSolver, SolverSpec, build_solver, solver_spec
 from .warm_start import shift_plan
 
 
@@ -62,6 +62,7 @@ class PredictiveController:
         self.ocp: Ocp = build_ocp(model, params)
         self.spec: SolverSpec = solver_spec(options, self.ocp)
         self._built: BuiltSolver = build_solver(self.ocp, self.spec, options)
+        self._last_solver: BufferedSolver | None = None  # the solver of the last solve
         self._lqr = LqrController(params)
         self._hover = np.clip(hover_input(params.physics), self.ocp.u_min, self.ocp.u_max)
         self._plan: _Plan | None = None
@@ -139,8 +140,10 @@ class PredictiveController:
             )
         xo = np.append(x, theta_now) if self.ocp.attitude_lag else x
         w0, lam_w0, lam_g0 = self._initial_guess(t_s, xo, u_ref)
+        # from a plan (warm) or from hover (cold): fatrop starts its barrier differently
+        self._last_solver = self._built.for_start(self._elapsed_s(t_s) is not None)
         result = solve_nlp(
-            self._built.function,
+            self._last_solver,
             self.spec.rti,
             x0=w0,
             p=Ocp.parameters(xo, x_ref, u_ref, disturbance),

@@ -43,7 +43,7 @@ from .plan_policy import (
     shifted_plan_input,
     solve_nlp,
 )
-from .solvers import BuiltSolver, SolverSpec, build_solver, solver_spec
+from .solvers import BufferedSolver, BuiltSolver, SolverSpec, build_solver, solver_spec
 from .warm_start import shift_plan
 
 
@@ -60,6 +60,7 @@ class Predictive3dController:
         # fatrop gets the stage-wise derivatives (the same numbers, several times faster)
         derivatives = self.ocp.derivatives() if self.spec.plugin == "fatrop" else None
         self._built: BuiltSolver = build_solver(self.ocp, self.spec, options, derivatives)
+        self._last_solver: BufferedSolver | None = None  # the solver of the last solve
         self._lqr = Lqr3dController(params)
         self._hover = np.clip(hover_input3(params.physics), self.ocp.u_min, self.ocp.u_max)
         self._plan: Plan | None = None
@@ -142,8 +143,10 @@ class Predictive3dController:
             u_ref = compensating_input3(u_ref, d)  # hold still against the known force
         xo = np.concatenate([x, att_now]) if ocp.attitude_lag else x
         w0, lam_w0, lam_g0 = self._initial_guess(t_s, xo, u_ref)
+        # from a plan (warm) or from hover (cold): fatrop starts its barrier differently
+        self._last_solver = self._built.for_start(self._elapsed_s(t_s) is not None)
         result = solve_nlp(
-            self._built.function,
+            self._last_solver,
             self.spec.rti,
             x0=w0,
             p=ocp.parameters(xo, refs, u_ref, d),

@@ -47,12 +47,13 @@ class SolverProblem(Protocol):
     def equality(self) -> list[bool]: ...
 
 
-# fatrop's initial barrier parameter (docs/controllers.md, "Solver speed"). With the input bounds
-# the only inequalities (Table I, the 3-D OCP) a barrier below the tolerance makes each solve a
-# Newton method from the shifted plan: 3 iterations instead of 4 at the same closed-loop cost.
-# With soft state bounds (the tuned preset) the slack rows are active along the plan and a
-# barrier that small costs iterations (up to 421 on one call of the bench against 179), so
-# those OCPs keep the earlier 1e-3.
+# fatrop's initial barrier parameter (docs/controllers.md, "Issue 13: the barrier start and the
+# buffered call"). With the input bounds the only inequalities (Table I, the 3-D OCP) a barrier
+# below the tolerance makes each warm-started solve a Newton method from the shifted plan: 3
+# iterations instead of 4 at the same closed-loop cost. A cold start (no plan) keeps 1e-3
+# (`SolverSpec.cold_options`). With soft state bounds (the tuned preset) the slack rows are
+# active along the plan and a barrier that small costs iterations (up to 421 on one call of the
+# bench against 179), so those OCPs keep the earlier 1e-3 throughout.
 MU_INIT_INPUT_BOUNDS_ONLY = 1e-7
 MU_INIT_WITH_PATH_BOUNDS = 1e-3
 
@@ -69,6 +70,8 @@ class SolverSpec:
     plugin: str
     options: dict[str, Any]
     rti: bool
+    # the options of the solver for a cold start (no plan to start from), None: `options`
+    cold_options: dict[str, Any] | None = None
 
 
 def solver_spec(opts: PredictiveOptions, ocp: SolverProblem) -> SolverSpec:
@@ -110,7 +113,12 @@ def solver_spec(opts: PredictiveOptions, ocp: SolverProblem) -> SolverSpec:
             "fatrop": fatrop,
             "debug": False,
         }
-        return SolverSpec("fatrop", "fatrop", o, False)
+        cold = None
+        if opts.mu_init is None and fatrop["mu_init"] < MU_INIT_WITH_PATH_BOUNDS:
+            # far from the solution (a cold start from hover) so small a barrier fails (the
+            # 3-D damping start: 15 iterations and a failure, against 1e-3's converged solve)
+            cold = {**o, "fatrop": {**fatrop, "mu_init": MU_INIT_WITH_PATH_BOUNDS}}
+        return SolverSpec("fatrop", "fatrop", o, False, cold)
     ipopt: dict[str, Any] = {
         "print_level": 0,
         "sb": "yes",
@@ -177,9 +185,14 @@ class BufferedSolver:
 
 @dataclass(frozen=True)
 class BuiltSolver:
-    function: BufferedSolver
+    function: BufferedSolver  # the solver of a warm start (a plan to start from)
     library: Path | None  # the compiled NLP functions, None on the uncompiled path
     compiled_now: bool
+    cold: BufferedSolver | None = None  # the solver of a cold start, None: `function`
+
+    def for_start(self, warm: bool) -> BufferedSolver:
+        """The solver for a warm start (from a plan) or a cold one."""
+        return self.function if warm or self.cold is None else self.cold
 
 
 def _warn_uncompiled(reason: str) -> None:
@@ -194,10 +207,14 @@ def _warn_uncompiled(reason: str) -> None:
         )
 
 
-def _uncompiled_solver(
-    ocp: SolverProblem, spec: SolverSpec, options: dict[str, Any]
-) -> BuiltSolver:
-    return BuiltSolver(BufferedSolver(ca.nlpsol("mpc", spec.plugin, ocp.nlp, options)), None, False)
+def _uncompiled_solver(ocp: SolverProblem, spec: SolverSpec, extra: dict[str, Any]) -> BuiltSolver:
+    """The solvers on CasADi's SX virtual machine; `extra`: options beside the spec's."""
+
+    def one(options: dict[str, Any]) -> BufferedSolver:
+        return BufferedSolver(ca.nlpsol("mpc", spec.plugin, ocp.nlp, {**options, **extra}))
+
+    cold = None if spec.cold_options is None else one(spec.cold_options)
+    return BuiltSolver(one(spec.options), None, False, cold)
 
 
 def build_solver(
@@ -213,13 +230,14 @@ def build_solver(
     have fatrop's signatures); they are compiled into the library like the others.
     """
     extra = dict(derivatives or {})
-    uncompiled = {**spec.options, "expand": True, **({"cache": extra} if extra else {})}
+    vm_options = {"expand": True, **({"cache": extra} if extra else {})}
+    uncompiled = {**spec.options, **vm_options}
     if not opts.compiled:
-        return _uncompiled_solver(ocp, spec, uncompiled)
+        return _uncompiled_solver(ocp, spec, vm_options)
     compiler = find_c_compiler()
     if compiler is None:
         _warn_uncompiled("no C compiler found")
-        return _uncompiled_solver(ocp, spec, uncompiled)
+        return _uncompiled_solver(ocp, spec, vm_options)
 
     # Only the NLP and the plugin shape the generated functions (not e.g. the QP solver), so
     # sqp_qrqp, sqp_qpoases and RTI share one library.
@@ -249,6 +267,10 @@ def build_solver(
         )
     except (CompileError, OSError) as exc:
         _warn_uncompiled(f"compiling the solver failed ({exc})")
-        return _uncompiled_solver(ocp, spec, uncompiled)
-    solver = ca.nlpsol("mpc", spec.plugin, str(library), spec.options)
-    return BuiltSolver(BufferedSolver(solver), library, compiled_now)
+        return _uncompiled_solver(ocp, spec, vm_options)
+
+    def one(options: dict[str, Any]) -> BufferedSolver:
+        return BufferedSolver(ca.nlpsol("mpc", spec.plugin, str(library), options))
+
+    cold = None if spec.cold_options is None else one(spec.cold_options)
+    return BuiltSolver(one(spec.options), library, compiled_now, cold)

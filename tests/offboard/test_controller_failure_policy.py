@@ -357,7 +357,8 @@ def test_a_good_step_reports_the_solver_statistics_and_the_failures_so_far(
     d = out.diagnostics
     assert d.status is SolveStatus.OK and d.fallback is FallbackKind.NONE
     assert d.failures_total == 1
-    stats = ctrl._built.function.stats()
+    stats = ctrl._last_solver.stats()  # a cold start (no plan after the failure)
+    assert ctrl._last_solver is ctrl._built.for_start(warm=False)
     assert d.message == stats["return_status"] == "Solve_Succeeded"
     assert d.solve_time_s == stats["t_wall_total"] > 0.0
     assert d.iterations == stats["iter_count"] > 0

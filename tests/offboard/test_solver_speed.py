@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from controller_support import compiled_controller, uncompiled_controller
 
-from offboard.controller_api import Reference, SolveStatus
-from offboard.controllers import make_controller
+from offboard.controller_api import Reference, Reference3d, SolveStatus
+from offboard.controllers import Predictive3dController, make_controller, make_controller3d
 from offboard.controllers.ocp import Ocp, build_ocp
 from offboard.controllers.ocp3d import build_ocp3d
 from offboard.controllers.options import PredictiveOptions
@@ -30,6 +30,7 @@ from offboard.controllers.solvers import (
     solver_spec,
 )
 from slung_load_model import ModelKind, Params, build_model, load_params, rk4_step, state
+from slung_load_model.layout3d import exact_to_angles, planar_to_exact
 
 
 def test_the_barrier_start_follows_the_ocps_inequalities(params: Params) -> None:
@@ -44,6 +45,29 @@ def test_the_barrier_start_follows_the_ocps_inequalities(params: Params) -> None
     explicit = solver_spec(PredictiveOptions(mu_init=1e-3), paper).options["fatrop"]
     assert default["mu_init"] == 1e-7 and explicit["mu_init"] == 1e-3
     assert solver_spec(PredictiveOptions(), tuned).options["fatrop"]["mu_init"] == 1e-3
+    # a cold start (no plan) starts at 1e-3 whatever the OCP; an explicit mu_init is used for
+    # both, and OCPs that start at 1e-3 anyway need no second solver
+    cold = solver_spec(PredictiveOptions(), paper).cold_options
+    assert cold is not None and cold["fatrop"]["mu_init"] == 1e-3
+    assert solver_spec(PredictiveOptions(mu_init=1e-7), paper).cold_options is None
+    assert solver_spec(PredictiveOptions(), tuned).cold_options is None
+
+
+def test_a_cold_start_far_from_hover_converges(params: Params) -> None:
+    """The 3-D damping start (75 deg, from the hover guess) fails with the small barrier (15
+    iterations, then 155 on the next call); the cold-start solver solves it, and the calls
+    after it, from the plan, take the warm-start solver."""
+    ctrl = make_controller3d("nmpc3d", params)
+    assert isinstance(ctrl, Predictive3dController)
+    ref = Reference3d.hover_at(params)
+    x = exact_to_angles(planar_to_exact(state(phi_rad=math.radians(75.0))))
+    first = ctrl.step(0.0, x, ref)
+    assert first.diagnostics.status is SolveStatus.OK, first.diagnostics.message
+    assert ctrl._last_solver is ctrl._built.for_start(warm=False) is not ctrl._built.function
+    second = ctrl.step(0.02, x, ref)
+    assert second.diagnostics.status is SolveStatus.OK
+    assert ctrl._last_solver is ctrl._built.function
+    assert second.diagnostics.iterations < first.diagnostics.iterations
 
 
 @pytest.mark.slow
