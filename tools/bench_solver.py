@@ -7,15 +7,15 @@ Plant: the EXACT model (no inner loop, no disturbance), integrated with RK4 betw
 (4 sub-steps per call), the command held over the call period. Closed loop at --rate-hz
 (default 50 Hz: an offboard rate; at the paper's 1/3 s, most calls find the plan already
 optimal and the figures say little). Three episodes (75 deg swing, -60 deg swing, 45 deg swing
-with a position offset), each started by one cold solve that is not counted, then --calls
-warm-started calls. The configurations are interleaved: each episode's call i is made by every
-configuration in turn, in a new (seeded random) order each call, so they share the machine's
-load call by call and each follows every other as often (the load average is
-printed at the start, after each episode and at the end). Solve time is the wall time of the
-solver call (`solvers.BufferedSolver`: the nlpsol through its buffers, timed around it);
-beside it the CPU time of the whole step() call (this thread only: on a machine
-shared with other work the wall time's tail is other processes' time slices, the CPU time is
-not).
+with a position offset), each started by one cold solve that is not in the figures (whether it
+converged is: cold_failures), then --calls warm-started calls. The configurations are
+interleaved: each episode's call i is made by every configuration in turn, in a new (seeded
+random) order each call, so they share the machine's load call by call and each follows every
+other as often (the load average is printed at the start, after each episode and at the
+end). Solve time is the wall time of the solver call (`solvers.BufferedSolver`: the nlpsol
+through its buffers, timed around it); beside it the CPU time of the whole step() call (this
+thread only: on a machine shared with other work the wall time's tail is other processes'
+time slices, the CPU time is not).
 
 Each configuration's median is printed beside the fastest converged one's (ratio to the best:
 no failures, and not RTI, which stops after one step whatever its residual) and IPOPT's, and
@@ -139,6 +139,8 @@ class ConfigResult:
     # unlike the solver's wall time, not stretched by other processes on a shared machine
     step_cpu_median_ms: float = math.nan
     step_cpu_p99_ms: float = math.nan
+    # the episodes' cold starts (not in the figures above): how many did not converge
+    cold_failures: int = 0
 
     @staticmethod
     def of(
@@ -175,6 +177,7 @@ class _Tally:
     parts: dict[str, list[float]] = field(default_factory=dict)
 
     step_cpu_ms: list[float] = field(default_factory=list)
+    cold_failures: int = 0
 
     def record(self, ctrl: Any, d: Diagnostics, step_cpu_s: float) -> None:
         self.step_cpu_ms.append(step_cpu_s * 1e3)
@@ -189,6 +192,7 @@ class _Tally:
         )
         r.step_cpu_median_ms = float(np.median(self.step_cpu_ms))
         r.step_cpu_p99_ms = float(np.percentile(self.step_cpu_ms, 99))
+        r.cold_failures = self.cold_failures
         return r
 
 
@@ -243,7 +247,8 @@ def run_interleaved(
         for loop in loops:
             loop.ctrl.reset()
             loop.x = x0.copy()
-            loop.ctrl.step(-dt, plant.observe(loop.x), ref)  # cold start, not counted
+            cold = loop.ctrl.step(-dt, plant.observe(loop.x), ref)  # not in the figures
+            loop.tally.cold_failures += cold.diagnostics.status is not SolveStatus.OK
         for i in range(calls):
             # in a new order each call (seeded): the configuration after a slow one (IPOPT
             # evicts the caches) pays for it, so each follows every other as often
@@ -527,7 +532,7 @@ def main(argv: list[str] | None = None) -> int:
         d = results[DEFAULT_CONFIG]
         checks[f"median <= {TARGETS['median_ms']} ms"] = d.median_ms <= TARGETS["median_ms"]
         checks[f"p99 <= {TARGETS['p99_ms']} ms"] = d.p99_ms <= TARGETS["p99_ms"]
-        checks["zero failures"] = d.failures == 0
+        checks["zero failures (cold starts too)"] = d.failures == d.cold_failures == 0
         checks["cost within 1 % of IPOPT"] = abs(d.cost_ratio_to_ipopt - 1) <= TARGETS["cost_rel"]
     if compile_info:
         checks["first compile <= 20 s"] = compile_info["first_compile_s"] <= 20.0
@@ -538,7 +543,7 @@ def main(argv: list[str] | None = None) -> int:
             d3.median_ms <= TARGETS3D["median_ms"]
         )
         checks[f"nmpc3d p99 <= {TARGETS3D['p99_ms']} ms"] = d3.p99_ms <= TARGETS3D["p99_ms"]
-        checks["nmpc3d zero failures"] = d3.failures == 0
+        checks["nmpc3d zero failures (cold starts too)"] = d3.failures == d3.cold_failures == 0
         checks["nmpc3d cost within 1 % of IPOPT"] = (
             abs(d3.cost_ratio_to_ipopt - 1) <= TARGETS["cost_rel"]
         )
