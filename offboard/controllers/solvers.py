@@ -155,6 +155,7 @@ class BufferedSolver:
         for i, a in enumerate(self._outs.values()):
             self._buffer.set_res(i, a.data)  # type: ignore[call-arg]
         self._totals: dict[str, float] = {}
+        self._cumulative: tuple[str, ...] | None = None
         self._stats: dict[str, Any] = {}
 
     def __call__(self, **args: Any) -> dict[str, FloatArray]:
@@ -170,8 +171,15 @@ class BufferedSolver:
         self._trigger()
         wall_s = time.perf_counter() - t0
         stats = dict(self._buffer.stats())
-        for key, value in stats.items():
-            if key.startswith(("t_wall_", "t_proc_", "n_call_")) and isinstance(value, float | int):
+        if self._cumulative is None:  # the timers and counters, known after the first call
+            self._cumulative = tuple(
+                k
+                for k, v in stats.items()
+                if k.startswith(("t_wall_", "t_proc_", "n_call_")) and isinstance(v, float | int)
+            )
+        for key in self._cumulative:
+            value = stats.get(key)
+            if isinstance(value, float | int):
                 stats[key] = value - self._totals.get(key, 0)
                 self._totals[key] = value
         stats["t_wall_total"] = wall_s
