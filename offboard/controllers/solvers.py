@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import time
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -17,6 +18,9 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import casadi as ca
+import numpy as np
+
+from slung_load_model import FloatArray
 
 from .compile_cache import CompileError, cache_dir, cached_library, find_c_compiler
 from .options import PredictiveOptions
@@ -43,12 +47,31 @@ class SolverProblem(Protocol):
     def equality(self) -> list[bool]: ...
 
 
+# fatrop's initial barrier parameter (docs/controllers.md, "Issue 13: the barrier start and the
+# buffered call"). With the input bounds the only inequalities (Table I, the 3-D OCP) a barrier
+# below the tolerance makes each warm-started solve a Newton method from the shifted plan: 3
+# iterations instead of 4 at the same closed-loop cost. A cold start (no plan) keeps 1e-3
+# (`SolverSpec.cold_options`). With soft state bounds (the tuned preset) the slack rows are
+# active along the plan and a barrier that small costs iterations (up to 421 on one call of the
+# bench against 179), so those OCPs keep the earlier 1e-3 throughout.
+MU_INIT_INPUT_BOUNDS_ONLY = 1e-7
+MU_INIT_WITH_PATH_BOUNDS = 1e-3
+
+
+def default_mu_init(ocp: SolverProblem) -> float:
+    """fatrop's initial barrier for `ocp`: small when its only inequalities are variable bounds
+    (every constraint row an equality), the earlier 1e-3 when it has inequality rows."""
+    return MU_INIT_INPUT_BOUNDS_ONLY if all(ocp.equality) else MU_INIT_WITH_PATH_BOUNDS
+
+
 @dataclass(frozen=True)
 class SolverSpec:
     name: str
     plugin: str
     options: dict[str, Any]
     rti: bool
+    # the options of the solver for a cold start (no plan to start from), None: `options`
+    cold_options: dict[str, Any] | None = None
 
 
 def solver_spec(opts: PredictiveOptions, ocp: SolverProblem) -> SolverSpec:
@@ -72,12 +95,11 @@ def solver_spec(opts: PredictiveOptions, ocp: SolverProblem) -> SolverSpec:
         }
         return SolverSpec(opts.solver, "sqpmethod", o, opts.rti)
     if opts.solver == "fatrop":
-        # Start from the shifted plan and its multipliers, not from a re-centred point.
-        # A small initial barrier suits a start that is already close (measured: 4 instead of 5
-        # iterations at the same closed-loop cost).
+        # Start from the shifted plan, not from a re-centred point (fatrop uses the primal
+        # warm start only).
         fatrop: dict[str, Any] = {
             "print_level": 0,
-            "mu_init": 1e-3 if opts.mu_init is None else opts.mu_init,
+            "mu_init": default_mu_init(ocp) if opts.mu_init is None else opts.mu_init,
             "tol": 1e-6 if opts.tol is None else opts.tol,
         }
         if not opts.iterative_refinement:
@@ -91,7 +113,12 @@ def solver_spec(opts: PredictiveOptions, ocp: SolverProblem) -> SolverSpec:
             "fatrop": fatrop,
             "debug": False,
         }
-        return SolverSpec("fatrop", "fatrop", o, False)
+        cold = None
+        if opts.mu_init is None and fatrop["mu_init"] < MU_INIT_WITH_PATH_BOUNDS:
+            # far from the solution (a cold start from hover) so small a barrier fails (the
+            # 3-D damping start: 15 iterations and a failure, against 1e-3's converged solve)
+            cold = {**o, "fatrop": {**fatrop, "mu_init": MU_INIT_WITH_PATH_BOUNDS}}
+        return SolverSpec("fatrop", "fatrop", o, False, cold)
     ipopt: dict[str, Any] = {
         "print_level": 0,
         "sb": "yes",
@@ -102,11 +129,78 @@ def solver_spec(opts: PredictiveOptions, ocp: SolverProblem) -> SolverSpec:
     return SolverSpec("ipopt", "ipopt", {**common, "ipopt": ipopt}, False)
 
 
+class BufferedSolver:
+    """An nlpsol called through preallocated numpy buffers (CasADi's `FunctionBuffer`), as a
+    function of keyword arguments with `stats()`, like the nlpsol itself.
+
+    Converting the eight arguments and six results between numpy and CasADi's matrices cost
+    ~0.2 ms per call of the planar NMPC (a solve is ~0.4 ms); through the buffers the arrays
+    are copied in and out as they are. The buffer's statistics add up over its calls and do
+    not time the whole call, so `stats()` gives each call's own: the per-function times and
+    counts as differences, and `t_wall_total` the wall time of the solver call measured around
+    it (a diagnostic: no command depends on it).
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self._buffer, self._trigger = function.buffer()
+        names_in = function.name_in()
+        self._defaults = {n: float(function.default_in(i)) for i, n in enumerate(names_in)}
+        self._ins = {
+            n: np.full(function.nnz_in(i), self._defaults[n]) for i, n in enumerate(names_in)
+        }
+        self._outs = {n: np.zeros(function.nnz_out(i)) for i, n in enumerate(function.name_out())}
+        for i, a in enumerate(self._ins.values()):
+            self._buffer.set_arg(i, a.data)  # type: ignore[call-arg]  # the size is optional
+        for i, a in enumerate(self._outs.values()):
+            self._buffer.set_res(i, a.data)  # type: ignore[call-arg]
+        self._totals: dict[str, float] = {}
+        self._cumulative: tuple[str, ...] | None = None
+        self._stats: dict[str, Any] = {}
+
+    def __call__(self, **args: Any) -> dict[str, FloatArray]:
+        unknown = set(args) - set(self._ins)
+        if unknown:
+            raise KeyError(f"not an input of {self.function.name()}: {', '.join(sorted(unknown))}")
+        for name, buf in self._ins.items():
+            if name in args:
+                buf[:] = np.asarray(args[name], dtype=float).reshape(-1)
+            else:
+                buf[:] = self._defaults[name]
+        t0 = time.perf_counter()
+        self._trigger()
+        wall_s = time.perf_counter() - t0
+        stats = dict(self._buffer.stats())
+        if self._cumulative is None:  # the timers and counters, known after the first call
+            self._cumulative = tuple(
+                k
+                for k, v in stats.items()
+                if k.startswith(("t_wall_", "t_proc_", "n_call_")) and isinstance(v, float | int)
+            )
+        for key in self._cumulative:
+            value = stats.get(key)
+            if isinstance(value, float | int):
+                stats[key] = value - self._totals.get(key, 0)
+                self._totals[key] = value
+        stats["t_wall_total"] = wall_s
+        self._stats = stats
+        return {name: buf.copy() for name, buf in self._outs.items()}
+
+    def stats(self) -> dict[str, Any]:
+        """The statistics of the last call (see the class docstring)."""
+        return dict(self._stats)
+
+
 @dataclass(frozen=True)
 class BuiltSolver:
-    function: ca.Function
+    function: BufferedSolver  # the solver of a warm start (a plan to start from)
     library: Path | None  # the compiled NLP functions, None on the uncompiled path
     compiled_now: bool
+    cold: BufferedSolver | None = None  # the solver of a cold start, None: `function`
+
+    def for_start(self, warm: bool) -> BufferedSolver:
+        """The solver for a warm start (from a plan) or a cold one."""
+        return self.function if warm or self.cold is None else self.cold
 
 
 def _warn_uncompiled(reason: str) -> None:
@@ -119,6 +213,16 @@ def _warn_uncompiled(reason: str) -> None:
             RuntimeWarning,
             stacklevel=4,
         )
+
+
+def _uncompiled_solver(ocp: SolverProblem, spec: SolverSpec, extra: dict[str, Any]) -> BuiltSolver:
+    """The solvers on CasADi's SX virtual machine; `extra`: options beside the spec's."""
+
+    def one(options: dict[str, Any]) -> BufferedSolver:
+        return BufferedSolver(ca.nlpsol("mpc", spec.plugin, ocp.nlp, {**options, **extra}))
+
+    cold = None if spec.cold_options is None else one(spec.cold_options)
+    return BuiltSolver(one(spec.options), None, False, cold)
 
 
 def build_solver(
@@ -134,13 +238,14 @@ def build_solver(
     have fatrop's signatures); they are compiled into the library like the others.
     """
     extra = dict(derivatives or {})
-    uncompiled = {**spec.options, "expand": True, **({"cache": extra} if extra else {})}
+    vm_options = {"expand": True, **({"cache": extra} if extra else {})}
+    uncompiled = {**spec.options, **vm_options}
     if not opts.compiled:
-        return BuiltSolver(ca.nlpsol("mpc", spec.plugin, ocp.nlp, uncompiled), None, False)
+        return _uncompiled_solver(ocp, spec, vm_options)
     compiler = find_c_compiler()
     if compiler is None:
         _warn_uncompiled("no C compiler found")
-        return BuiltSolver(ca.nlpsol("mpc", spec.plugin, ocp.nlp, uncompiled), None, False)
+        return _uncompiled_solver(ocp, spec, vm_options)
 
     # Only the NLP and the plugin shape the generated functions (not e.g. the QP solver), so
     # sqp_qrqp, sqp_qpoases and RTI share one library.
@@ -170,7 +275,10 @@ def build_solver(
         )
     except (CompileError, OSError) as exc:
         _warn_uncompiled(f"compiling the solver failed ({exc})")
-        return BuiltSolver(ca.nlpsol("mpc", spec.plugin, ocp.nlp, uncompiled), None, False)
-    return BuiltSolver(
-        ca.nlpsol("mpc", spec.plugin, str(library), spec.options), library, compiled_now
-    )
+        return _uncompiled_solver(ocp, spec, vm_options)
+
+    def one(options: dict[str, Any]) -> BufferedSolver:
+        return BufferedSolver(ca.nlpsol("mpc", spec.plugin, str(library), options))
+
+    cold = None if spec.cold_options is None else one(spec.cold_options)
+    return BuiltSolver(one(spec.options), library, compiled_now, cold)
