@@ -198,13 +198,34 @@ def bearing_to_model3(bearing_deg: float) -> Vec3:
 
 def _body_flu_to_model3(roll_rad: float, theta_rad: float, yaw_rad: float) -> list[list[float]]:
     """Rotation matrix body FLU -> 3-D model frame (NWU): R_z(yaw) R_y(theta) R_x(roll), with
-    the model yaw from North toward West (= -NED yaw) and theta + = nose down."""
+    the model yaw from North toward West (= -NED yaw) and theta + = nose down. Written out
+    term by term in the product's order (the estimator calls it every cycle: the generator
+    sums cost more than the arithmetic)."""
     cr, sr = math.cos(roll_rad), math.sin(roll_rad)
     ct, st = math.cos(theta_rad), math.sin(theta_rad)
     cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
-    ry_rx = [[ct, st * sr, st * cr], [0.0, cr, -sr], [-st, ct * sr, ct * cr]]
-    rz = [[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]]
-    return [[sum(rz[i][k] * ry_rx[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+    # R_y(theta) R_x(roll) = [[ct, st sr, st cr], [0, cr, -sr], [-st, ct sr, ct cr]]
+    a00, a01, a02 = ct, st * sr, st * cr
+    a10, a11, a12 = 0.0, cr, -sr
+    a20, a21, a22 = -st, ct * sr, ct * cr
+    # R_z(yaw) = [[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]]
+    return [
+        [
+            0.0 + cy * a00 + -sy * a10 + 0.0 * a20,
+            0.0 + cy * a01 + -sy * a11 + 0.0 * a21,
+            0.0 + cy * a02 + -sy * a12 + 0.0 * a22,
+        ],
+        [
+            0.0 + sy * a00 + cy * a10 + 0.0 * a20,
+            0.0 + sy * a01 + cy * a11 + 0.0 * a21,
+            0.0 + sy * a02 + cy * a12 + 0.0 * a22,
+        ],
+        [
+            0.0 + 0.0 * a00 + 0.0 * a10 + 1.0 * a20,
+            0.0 + 0.0 * a01 + 0.0 * a11 + 1.0 * a21,
+            0.0 + 0.0 * a02 + 0.0 * a12 + 1.0 * a22,
+        ],
+    ]
 
 
 def frd_to_model3(
@@ -212,10 +233,13 @@ def frd_to_model3(
 ) -> Vec3:
     """A body-FRD vector (an IMU's specific force, HIGHRES_IMU xacc/yacc/zacc) in the 3-D model
     frame, for the attitude (roll, model theta, model yaw from North toward West)."""
-    flu = (float(v_frd[0]), -float(v_frd[1]), -float(v_frd[2]))
-    r = _body_flu_to_model3(roll_rad, theta_rad, yaw_rad)
-    x, y, z = (sum(r[i][j] * flu[j] for j in range(3)) for i in range(3))
-    return (x, y, z)
+    f0, f1, f2 = float(v_frd[0]), -float(v_frd[1]), -float(v_frd[2])  # FLU
+    r0, r1, r2 = _body_flu_to_model3(roll_rad, theta_rad, yaw_rad)
+    return (
+        0.0 + r0[0] * f0 + r0[1] * f1 + r0[2] * f2,
+        0.0 + r1[0] * f0 + r1[1] * f1 + r1[2] * f2,
+        0.0 + r2[0] * f0 + r2[1] * f1 + r2[2] * f2,
+    )
 
 
 def model3_to_frd(

@@ -87,6 +87,7 @@ class ClosedLoopResult:
     est_hover_thrust_n: FloatArray | None = None  # (n + 1,)
     est_force_n: FloatArray | None = None  # (n + 1,) horizontal wind Fx
     est_update_s: list[float] = field(default_factory=list)
+    est_update_cpu_s: list[float] = field(default_factory=list)  # the same calls' CPU time
 
     def summary(self) -> RunSummary:
         return build_summary(
@@ -215,11 +216,12 @@ def run_closed_loop(
             x_true = np.array(x_true, dtype=float)
             x_true[0] += offset_xz_m[0]
             x_true[1] += offset_xz_m[1]
-            t_est0 = time.perf_counter()
+            t_est0, cpu_est0 = time.perf_counter(), time.thread_time()
             estimate = source.update(
                 tk, seen, np.array([xs[0], 0.0, xs[1]]), np.array([xs[2], 0.0, xs[3]])
             )
             result.est_update_s.append(time.perf_counter() - t_est0)
+            result.est_update_cpu_s.append(time.thread_time() - cpu_est0)
             theta_meas = seen.theta_rad
             if estimate.valid:
                 x, disturbance = estimate.x, estimate.disturbance
@@ -228,9 +230,10 @@ def run_closed_loop(
             _record_estimate(result, k, estimate)
         elif sensors is not None and estimator is not None:
             reading = sensors.read_planar(truth, plant.params.physics)
-            t_est0 = time.perf_counter()
+            t_est0, cpu_est0 = time.perf_counter(), time.thread_time()
             estimate = estimator.update(tk, measurement_of(reading, params), flown)
             result.est_update_s.append(time.perf_counter() - t_est0)
+            result.est_update_cpu_s.append(time.thread_time() - cpu_est0)
             x, theta_meas, disturbance = _control_inputs(estimate, reading)
             _record_estimate(result, k, estimate)
         if k % resolve_every == 0:

@@ -126,6 +126,7 @@ class ClosedLoop3dResult:
     est_hover_thrust_n: FloatArray | None = None
     est_force_n: FloatArray | None = None  # (n + 1, 2) horizontal wind, model frame
     est_update_s: list[float] = field(default_factory=list)
+    est_update_cpu_s: list[float] = field(default_factory=list)  # the same calls' CPU time
 
     def summary(self) -> RunSummary:
         return build_summary3(
@@ -251,9 +252,10 @@ def run_closed_loop3d(
                 offset3 = np.asarray(scenario.initial_state3[0:3], dtype=float) - sample.x3[0:3]
             x3m = np.array(sample.x3, dtype=float)
             x3m[0:3] += offset3
-            t_est0 = time.perf_counter()
+            t_est0, cpu_est0 = time.perf_counter(), time.thread_time()
             est = source.update(tk, sample, x3m[0:3], x3m[3:6])
             result.est_update_s.append(time.perf_counter() - t_est0)
+            result.est_update_cpu_s.append(time.thread_time() - cpu_est0)
             attitude = (sample.roll_rad, sample.theta_rad)
             if est.valid:
                 x_ctrl = prediction_state(angles_to_exact(est.x), yaw)
@@ -271,9 +273,10 @@ def run_closed_loop3d(
             seen = Observed3d(true3, seen.roll_rad, seen.theta_rad, seen.yaw_rad)
         elif sensors is not None and estimator is not None:
             reading = sensors.read_3d(truth, plant.params.physics)
-            t_est0 = time.perf_counter()
+            t_est0, cpu_est0 = time.perf_counter(), time.thread_time()
             est = estimator.update(tk, measurement_of(reading, params), flown)
             result.est_update_s.append(time.perf_counter() - t_est0)
+            result.est_update_cpu_s.append(time.thread_time() - cpu_est0)
             attitude = (reading.roll_rad, reading.theta_rad)
             if est.valid:
                 x_ctrl = prediction_state(angles_to_exact(est.x), yaw)

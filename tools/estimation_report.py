@@ -19,7 +19,14 @@ Prints, in process (`tools/closed_loop.py`, `load_source="estimate"`):
    run): a steady 3.5 N wind from an unknown direction (`wind_steady_3d`, compass 200 deg,
    heading 30 deg) flown by nmpc3d on the 3-D estimate, the horizontal offset against the
    truth-fed nmpc3d's;
-5. the estimator's time per update (median and p99; target median 0.2 ms).
+5. in 3-D (`--only comparison3d`, not in the default set either): damping_3d and step_3d,
+   nmpc3d on the 3-D estimate (`SpatialEkf`) against the truth-fed nmpc3d, as in 1: settle
+   time and RMS position error (the 3-D metrics, `offboard.summary.build_summary3`), and
+   the estimate's swing errors over the metric window: the angle between the estimated and
+   the true cable direction, and the cable direction's rate error |dq_est - dq_true|;
+6. the estimator's time per update (median and p99; target median 0.2 ms), the wall time
+   around the load source's update as the loop measures it, with the CPU time of the same
+   calls beside it and the load average the machine had during the run.
 
 With `--seeds N` every estimate-fed flight is flown with N noise seeds and the figures are
 the median over them (with the worst beside it). Exit codes: 0 when every figure was
@@ -32,9 +39,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -46,6 +54,7 @@ from offboard.controller_api import Controller
 from offboard.controllers import CONTROLLER_NAMES, make_controller, make_controller3d
 from plant_sim.sensors import NOISE_LEVELS
 from slung_load_model import ModelError, Params, load_params, load_scenario
+from slung_load_model.layout3d import S3, angles_to_exact
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .closed_loop import ClosedLoopResult, run_closed_loop
@@ -55,6 +64,7 @@ else:  # run as a script (python tools/<name>.py) or imported by the tests
     from closed_loop3d import ClosedLoop3dResult, run_closed_loop3d
 
 COMPARED_SCENARIOS = ("damping", "step", "disturbance")
+COMPARED_SCENARIOS_3D = ("damping_3d", "step_3d")
 WIND_SCENARIOS = (("wind_steady", 3.5), ("wind_steady_7n", 7.0))
 MASS_SCENARIO = "mass_step"
 WIND3D_SCENARIO = "wind_steady_3d"
@@ -110,6 +120,19 @@ class Wind3dRow:
 
 
 @dataclass(frozen=True)
+class Comparison3dRow:
+    scenario: str
+    truth_settle_s: float | None
+    estimate_settle_s: float | None  # median over seeds
+    truth_rms_m: float
+    estimate_rms_m: float
+    angle_rms_error_deg: float  # between the estimated and the true cable direction
+    rate_rms_error_deg_s: float  # |dq_est - dq_true|, the cable direction's rate
+    angle_rms_error_worst_deg: float
+    rate_rms_error_worst_deg_s: float
+
+
+@dataclass(frozen=True)
 class Report:
     controller: str
     noise: str
@@ -120,6 +143,9 @@ class Report:
     wind3d: Wind3dRow | None
     median_update_ms: float
     p99_update_ms: float
+    comparison3d: list[Comparison3dRow] = field(default_factory=list)
+    median_update_cpu_ms: float = math.nan
+    load_average: tuple[float, float] = (math.nan, math.nan)  # 1-min at the start and the end
 
 
 def _window(r: ClosedLoopResult) -> Any:
@@ -136,6 +162,27 @@ def swing_errors(r: ClosedLoopResult) -> tuple[float, float]:
     return (
         math.degrees(float(np.sqrt(np.mean(dphi**2)))),
         math.degrees(float(np.sqrt(np.mean(dom**2)))),
+    )
+
+
+def swing_errors3(r: ClosedLoop3dResult) -> tuple[float, float]:
+    """RMS over the metric window of the angle between the estimated and the true cable
+    direction [deg] and of the cable direction's rate error |dq_est - dq_true| [deg/s]."""
+    assert r.est_states is not None
+    w = r.scenario.metric_window
+    inside = np.nonzero((r.t_s >= w.start_s) & (r.t_s <= w.end_s))[0]
+    est = np.array([angles_to_exact(r.est_states[k]) for k in inside])
+    q_true = r.states3[inside][:, S3.QX : S3.QZ + 1]
+    q_true = q_true / np.linalg.norm(q_true, axis=1)[:, None]
+    q_est = est[:, S3.QX : S3.QZ + 1]
+    cos = np.clip(np.sum(q_est * q_true, axis=1), -1.0, 1.0)
+    angle = np.arccos(cos)
+    rate = np.linalg.norm(
+        est[:, S3.QDX : S3.QDZ + 1] - r.states3[inside][:, S3.QDX : S3.QDZ + 1], axis=1
+    )
+    return (
+        math.degrees(float(np.sqrt(np.mean(angle**2)))),
+        math.degrees(float(np.sqrt(np.mean(rate**2)))),
     )
 
 
@@ -179,12 +226,15 @@ def build_report(
     wind: bool = True,
     mass: bool = True,
     wind3d: bool = False,
+    scenarios3d: Sequence[str] = (),
     progress: Callable[[str], None] | None = None,
 ) -> Report:
     """Fly every figure's flights (see the module docstring)."""
+    load_start = os.getloadavg()[0]
     controller: Controller = make_controller(controller_name, params)
     say = progress or (lambda _text: None)
     update_s: list[float] = []
+    update_cpu_s: list[float] = []
 
     def fly(scenario: str, source: str, seed: int = 0, **kw: Any) -> ClosedLoopResult:
         say(f"{scenario}: {source}" + (f" (seed {seed})" if source == "estimate" else ""))
@@ -200,6 +250,7 @@ def build_report(
             **kw,
         )
         update_s.extend(r.est_update_s)
+        update_cpu_s.extend(r.est_update_cpu_s)
         return r
 
     rows = []
@@ -258,14 +309,18 @@ def build_report(
             truth_height_error_m=height_error(truth),
         )
     wind3d_row = None
-    if wind3d:
+    rows3: list[Comparison3dRow] = []
+    if wind3d or scenarios3d:
         controller3d = make_controller3d("nmpc3d", params)
 
-        def fly3d(source: str, seed: int = 0) -> ClosedLoop3dResult:
-            say(f"{WIND3D_SCENARIO}: nmpc3d on the {source}")
+        def fly3d(scenario: str, source: str, seed: int = 0) -> ClosedLoop3dResult:
+            say(
+                f"{scenario}: nmpc3d on the {source}"
+                + (f" (seed {seed})" if source == "estimate" else "")
+            )
             r = run_closed_loop3d(
                 params,
-                load_scenario(WIND3D_SCENARIO),
+                load_scenario(scenario),
                 "nmpc3d",
                 duration_s=duration_s,
                 controller=controller3d,
@@ -274,21 +329,44 @@ def build_report(
                 seed=seed,
             )
             update_s.extend(r.est_update_s)
+            update_cpu_s.extend(r.est_update_cpu_s)
             return r
+
+        for name in scenarios3d:
+            truth3 = fly3d(name, "truth")
+            estimates3 = [fly3d(name, "estimate", seed) for seed in range(seeds)]
+            errors3 = [swing_errors3(r) for r in estimates3]
+            summaries3 = [r.summary().metrics for r in estimates3]
+            tm3 = truth3.summary().metrics
+            rows3.append(
+                Comparison3dRow(
+                    scenario=name,
+                    truth_settle_s=tm3.settle_5deg_s,
+                    estimate_settle_s=_median([m.settle_5deg_s for m in summaries3]),
+                    truth_rms_m=float(tm3.rms_x_m or math.nan),
+                    estimate_rms_m=float(np.median([m.rms_x_m or math.nan for m in summaries3])),
+                    angle_rms_error_deg=float(np.median([e[0] for e in errors3])),
+                    rate_rms_error_deg_s=float(np.median([e[1] for e in errors3])),
+                    angle_rms_error_worst_deg=max(e[0] for e in errors3),
+                    rate_rms_error_worst_deg_s=max(e[1] for e in errors3),
+                )
+            )
 
         def offset3(r: ClosedLoop3dResult) -> tuple[float, float]:
             tail = r.t_s >= r.t_s[-1] - STEADY_TAIL_S
             mean = np.mean(r.states3[tail, :3] - r.p_ref_m[tail], axis=0)
             return float(np.hypot(mean[0], mean[1])), abs(float(mean[2]))
 
-        noisy3 = [offset3(fly3d("estimate", seed)) for seed in range(seeds)]
-        wind3d_row = Wind3dRow(
-            scenario=WIND3D_SCENARIO,
-            truth_offset_m=offset3(fly3d("truth"))[0],
-            estimate_offset_m=float(np.median([o[0] for o in noisy3])),
-            estimate_vertical_m=float(np.median([o[1] for o in noisy3])),
-        )
+        if wind3d:
+            noisy3 = [offset3(fly3d(WIND3D_SCENARIO, "estimate", seed)) for seed in range(seeds)]
+            wind3d_row = Wind3dRow(
+                scenario=WIND3D_SCENARIO,
+                truth_offset_m=offset3(fly3d(WIND3D_SCENARIO, "truth"))[0],
+                estimate_offset_m=float(np.median([o[0] for o in noisy3])),
+                estimate_vertical_m=float(np.median([o[1] for o in noisy3])),
+            )
     times_ms = 1000.0 * np.asarray(update_s) if update_s else np.array([math.nan])
+    cpu_ms = 1000.0 * np.asarray(update_cpu_s) if update_cpu_s else np.array([math.nan])
     return Report(
         controller=controller_name,
         noise=noise,
@@ -299,6 +377,9 @@ def build_report(
         wind3d=wind3d_row,
         median_update_ms=float(np.median(times_ms)),
         p99_update_ms=float(np.percentile(times_ms, 99)),
+        comparison3d=rows3,
+        median_update_cpu_ms=float(np.median(cpu_ms)),
+        load_average=(load_start, os.getloadavg()[0]),
     )
 
 
@@ -389,10 +470,36 @@ def format_report(rep: Report) -> str:
             f"{_mark(w3.estimate_offset_m <= t['offset_m'])} (vertical "
             f"{w3.estimate_vertical_m:.3f} m), truth-fed today {w3.truth_offset_m:.3f} m",
         ]
+    if rep.comparison3d:
+        lines += [
+            "",
+            "| 3-D scenario (nmpc3d) | settle truth / est [s] | worse by | RMS pos truth / est "
+            "[m] | worse by | cable angle err RMS [deg] | cable rate err RMS [deg/s] |",
+            "|---|---|---|---|---|---|---|",
+        ]
+    for r3 in rep.comparison3d:
+        ds3 = _ratio_pct(r3.estimate_settle_s, r3.truth_settle_s)
+        dx3 = _ratio_pct(r3.estimate_rms_m, r3.truth_rms_m)
+        lines.append(
+            f"| {r3.scenario} | {_fmt(r3.truth_settle_s, '.2f')} / "
+            f"{_fmt(r3.estimate_settle_s, '.2f')} | {_fmt(ds3, '+.1f')} % "
+            f"{_mark(within_target(r3.estimate_settle_s, r3.truth_settle_s))} | "
+            f"{_fmt(r3.truth_rms_m)} / {_fmt(r3.estimate_rms_m)} | {_fmt(dx3, '+.1f')} % "
+            f"{_mark(within_target(r3.estimate_rms_m, r3.truth_rms_m))} | "
+            f"{_fmt(r3.angle_rms_error_deg, '.2f')} (worst "
+            f"{_fmt(r3.angle_rms_error_worst_deg, '.2f')}) "
+            f"{_mark(r3.angle_rms_error_deg <= t['phi_rms_deg'])} | "
+            f"{_fmt(r3.rate_rms_error_deg_s, '.2f')} (worst "
+            f"{_fmt(r3.rate_rms_error_worst_deg_s, '.2f')}) "
+            f"{_mark(r3.rate_rms_error_deg_s <= t['omega_rms_deg_s'])} |"
+        )
     lines += [
         "",
         f"estimator time per update: median {rep.median_update_ms:.3f} ms "
-        f"{_mark(rep.median_update_ms <= t['median_ms'])}, p99 {rep.p99_update_ms:.3f} ms",
+        f"{_mark(rep.median_update_ms <= t['median_ms'])}, p99 {rep.p99_update_ms:.3f} ms "
+        f"(wall time around the load source's update in the loop; CPU time median "
+        f"{rep.median_update_cpu_ms:.3f} ms; load average {rep.load_average[0]:.1f} at the "
+        f"start, {rep.load_average[1]:.1f} at the end, {os.cpu_count()} CPUs)",
     ]
     return "\n".join(lines)
 
@@ -421,10 +528,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--only",
-        choices=("comparison", "wind", "mass", "wind3d"),
+        choices=("comparison", "wind", "mass", "wind3d", "comparison3d"),
         action="append",
         help="only these figures (repeatable; default comparison, wind and mass; wind3d "
-        "flies nmpc3d, whose first compile takes minutes)",
+        "and comparison3d (damping_3d, step_3d) fly nmpc3d, whose first compile takes "
+        "minutes)",
     )
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -464,6 +572,7 @@ def main(argv: list[str] | None = None) -> int:
             wind="wind" in only,
             mass="mass" in only,
             wind3d="wind3d" in only,
+            scenarios3d=COMPARED_SCENARIOS_3D if "comparison3d" in only else (),
             progress=progress,
         )
     except (FloatingPointError, ArithmeticError) as exc:

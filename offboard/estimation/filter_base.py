@@ -39,6 +39,8 @@ class EkfEstimator(ABC):
         self.fn = self._functions()
         self._step = BufferedStep(self.fn.step)
         self._q, self._r = self._base_noise()
+        self._velocity_index = np.array(self.velocity_states, dtype=np.intp)
+        self._accel_index = np.array(self.accel_measurements, dtype=np.intp)
         self.reset()
 
     # --- what a subclass gives -----------------------------------------------------------
@@ -180,10 +182,10 @@ class EkfEstimator(ABC):
         sigma_a = (tu.thrust_sigma_n + tu.thrust_sigma_per_rad_n * error) / (
             self.params.physics.vehicle_mass_kg
         )
-        direction = self._thrust_direction(attitude) ** 2
+        along = sigma_a**2 * self._thrust_direction(attitude) ** 2
         q, r = self._q.copy(), self._r.copy()
-        q[list(self.velocity_states)] += sigma_a**2 * direction * dt
-        r[list(self.accel_measurements)] += sigma_a**2 * direction
+        q[self._velocity_index] += along * dt
+        r[self._accel_index] += along
         return q, r
 
     def _initialise(

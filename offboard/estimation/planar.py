@@ -21,6 +21,7 @@ import numpy as np
 from slung_load_model import FloatArray, ModelKind, Params, build_model
 
 from .contract import Estimate, Measurement, finite_vector
+from .disturbance_gate import gated_scalar
 from .ekf_core import EkfFunctions, build_ekf
 from .filter_base import EkfEstimator
 
@@ -219,6 +220,9 @@ class PlanarEkf(EkfEstimator):
         innovations: dict[str, float],
     ) -> Estimate:
         hover = float(x[E.HOVER])
+        k = self.tuning.disturbance_gate_sigmas
+        fx = gated_scalar(float(x[E.FX]), float(sigma[E.FX]), k)
+        fz = gated_scalar(self.hover0_n - hover, float(sigma[E.HOVER]), k)
         return Estimate(
             t_s=t,
             x=x[:6].copy(),
@@ -228,7 +232,7 @@ class PlanarEkf(EkfEstimator):
             force_n=x[[E.FX]].copy(),
             force_sigma_n=sigma[[E.FX]].copy(),
             accel_bias_m_s2=np.array([x[E.BX], 0.0, x[E.BZ]]),
-            disturbance=np.array([x[E.FX], self.hover0_n - hover, 0.0]),
+            disturbance=np.array([fx, fz, 0.0]),
             valid=True,
             updates=updates,
             innovations=innovations,

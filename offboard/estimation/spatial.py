@@ -25,6 +25,7 @@ from slung_load_model.dynamics3d import build_model3d, cable_direction_sx, thrus
 from slung_load_model.layout3d import ND3, NP3, NX3, cable_from_swing
 
 from .contract import Estimate, Measurement, finite_vector
+from .disturbance_gate import gated_scalar, gated_vector
 from .ekf_core import EkfFunctions, build_ekf
 from .filter_base import EkfEstimator
 from .planar import swing_from_pull
@@ -220,9 +221,10 @@ class SpatialEkf(EkfEstimator):
         innovations: dict[str, float],
     ) -> Estimate:
         hover = float(x[E3.HOVER])
+        k = self.tuning.disturbance_gate_sigmas
         disturbance = np.zeros(ND3)
-        disturbance[0:2] = x[[E3.FX, E3.FY]]
-        disturbance[2] = self.hover0_n - hover
+        disturbance[0:2] = gated_vector(x[[E3.FX, E3.FY]], sigma[[E3.FX, E3.FY]], k)
+        disturbance[2] = gated_scalar(self.hover0_n - hover, float(sigma[E3.HOVER]), k)
         return Estimate(
             t_s=t,
             x=x[:NP3].copy(),

@@ -36,7 +36,12 @@ class EkfTuning:
     initial_swing_rad: float = 0.3
     initial_swing_rate_rad_s: float = 0.3
     initial_force_n: float = 3.0
-    initial_hover_fraction: float = 0.1  # of the nominal hover thrust
+    # of the nominal hover thrust (the autopilot's hover throttle is calibrated: 2 % = 1 N;
+    # 10 % let the hover thrust jump 2.4 N in the damping scenario's first violent second)
+    initial_hover_fraction: float = 0.02
     initial_bias_m_s2: float = 0.1
+    # the disturbance fed to the controller: each part d shrunk by d^2 / (d^2 + (k sigma)^2),
+    # k this many sigmas (0: fed as estimated; `disturbance_gate`, docs/estimation.md)
+    disturbance_gate_sigmas: float = 1.0
     # a gap longer than this (or time going backwards) restarts the filter
     restart_after_s: float = 1.0
