@@ -534,6 +534,12 @@ def build_parser() -> argparse.ArgumentParser:
         "and comparison3d (damping_3d, step_3d) fly nmpc3d, whose first compile takes "
         "minutes)",
     )
+    ap.add_argument(
+        "--scenario3d",
+        choices=COMPARED_SCENARIOS_3D,
+        action="append",
+        help="with --only comparison3d: only these 3-D scenarios (repeatable; default both)",
+    )
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     return ap
@@ -572,7 +578,9 @@ def main(argv: list[str] | None = None) -> int:
             wind="wind" in only,
             mass="mass" in only,
             wind3d="wind3d" in only,
-            scenarios3d=COMPARED_SCENARIOS_3D if "comparison3d" in only else (),
+            scenarios3d=(args.scenario3d or COMPARED_SCENARIOS_3D)
+            if "comparison3d" in only
+            else (),
             progress=progress,
         )
     except (FloatingPointError, ArithmeticError) as exc:

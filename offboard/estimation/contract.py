@@ -112,6 +112,8 @@ def finite_vector(v: object, n: int) -> FloatArray | None:
     """`v` as a float vector of length n, or None if absent, malformed or not finite."""
     if v is None:
         return None
+    if type(v) is np.ndarray and v.shape == (n,) and v.dtype == np.float64:
+        return v if np.isfinite(v).all() else None  # the usual case, without the conversions
     try:
         a = np.asarray(v, dtype=float).reshape(-1)
     except (TypeError, ValueError):

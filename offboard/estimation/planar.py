@@ -150,15 +150,16 @@ class PlanarEkf(EkfEstimator):
         p = finite_vector(meas.p_m, 3)
         v = finite_vector(meas.v_m_s, 3)
         a = finite_vector(meas.accel_m_s2, 3)
+        # plain int indices: a list of IntEnum members is the slow way to index numpy
         if p is not None:
-            z[Z.X], z[Z.Z] = p[0], p[2]
-            mask[[Z.X, Z.Z]] = 1.0
+            z[0], z[1] = p[0], p[2]  # Z.X, Z.Z
+            mask[0:2] = 1.0
         if v is not None:
-            z[Z.VX], z[Z.VZ] = v[0], v[2]
-            mask[[Z.VX, Z.VZ]] = 1.0
+            z[2], z[3] = v[0], v[2]  # Z.VX, Z.VZ
+            mask[2:4] = 1.0
         if a is not None:
-            z[Z.AX], z[Z.AZ] = a[0], a[2]
-            mask[[Z.AX, Z.AZ]] = 1.0
+            z[4], z[5] = a[0], a[2]  # Z.AX, Z.AZ
+            mask[4:6] = 1.0
         q = finite_vector(meas.load_q, 3)
         load_p = finite_vector(meas.load_p_m, 3)
         if q is None and load_p is not None and p is not None:
@@ -229,8 +230,8 @@ class PlanarEkf(EkfEstimator):
             x_sigma=sigma[:6].copy(),
             hover_thrust_n=hover,
             hover_thrust_sigma_n=float(sigma[E.HOVER]),
-            force_n=x[[E.FX]].copy(),
-            force_sigma_n=sigma[[E.FX]].copy(),
+            force_n=x[E.FX : E.FX + 1].copy(),
+            force_sigma_n=sigma[E.FX : E.FX + 1].copy(),
             accel_bias_m_s2=np.array([x[E.BX], 0.0, x[E.BZ]]),
             disturbance=np.array([fx, fz, 0.0]),
             valid=True,

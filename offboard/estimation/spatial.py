@@ -159,9 +159,8 @@ class SpatialEkf(EkfEstimator):
                 mask[first : first + 3] = 1.0
         q = finite_vector(meas.load_q, 3)
         load_p = finite_vector(meas.load_p_m, 3)
-        p = finite_vector(meas.p_m, 3)
-        if q is None and load_p is not None and p is not None:
-            q = load_p - p
+        if q is None and load_p is not None and mask[Z3.X]:
+            q = load_p - z[Z3.X : Z3.Z + 1]
         if q is not None and float(np.linalg.norm(q)) > 1e-6:
             z[Z3.PHI_X], z[Z3.PHI_Y] = angles_of(q)
             mask[[Z3.PHI_X, Z3.PHI_Y]] = 1.0
@@ -223,7 +222,7 @@ class SpatialEkf(EkfEstimator):
         hover = float(x[E3.HOVER])
         k = self.tuning.disturbance_gate_sigmas
         disturbance = np.zeros(ND3)
-        disturbance[0:2] = gated_vector(x[[E3.FX, E3.FY]], sigma[[E3.FX, E3.FY]], k)
+        disturbance[0:2] = gated_vector(x[E3.FX : E3.FY + 1], sigma[E3.FX : E3.FY + 1], k)
         disturbance[2] = gated_scalar(self.hover0_n - hover, float(sigma[E3.HOVER]), k)
         return Estimate(
             t_s=t,
@@ -231,8 +230,8 @@ class SpatialEkf(EkfEstimator):
             x_sigma=sigma[:NP3].copy(),
             hover_thrust_n=hover,
             hover_thrust_sigma_n=float(sigma[E3.HOVER]),
-            force_n=x[[E3.FX, E3.FY]].copy(),
-            force_sigma_n=sigma[[E3.FX, E3.FY]].copy(),
+            force_n=x[E3.FX : E3.FY + 1].copy(),
+            force_sigma_n=sigma[E3.FX : E3.FY + 1].copy(),
             accel_bias_m_s2=x[E3.BX : E3.BZ + 1].copy(),
             disturbance=disturbance,
             valid=True,

@@ -31,6 +31,7 @@ from offboard.estimation import (
     PlanarEkf,
     SpatialEkf,
 )
+from offboard.estimation.disturbance_gate import gated_scalar, gated_vector
 from plant_sim.physics import PlantPhysics
 from plant_sim.physics3d import PlantPhysics3d
 from plant_sim.sensors import NOISE_LEVELS, SensorModel, noise_level
@@ -202,7 +203,12 @@ def test_estimates_a_steady_wind_force(params: Params) -> None:
     # makes a little different from the command (its rotor differential), leaves +/- 0.15 N
     assert abs(fx.mean() - (-3.5)) < 0.02, fx.mean()
     assert np.abs(fx - (-3.5)).max() < 0.15
-    assert estimates[-1].disturbance[0] == estimates[-1].force_n[0]
+    # the controller is fed the force shrunk by its significance (disturbance_gate)
+    last = estimates[-1]
+    k = PlanarEkf(params).tuning.disturbance_gate_sigmas
+    fed = gated_scalar(float(last.force_n[0]), float(last.force_sigma_n[0]), k)
+    assert last.disturbance[0] == fed
+    assert abs(fed - last.force_n[0]) <= 0.5 * k * last.force_sigma_n[0]
 
 
 def test_hover_thrust_follows_a_payload_mass_step_within_3_s(params: Params) -> None:
@@ -216,9 +222,11 @@ def test_hover_thrust_follows_a_payload_mass_step_within_3_s(params: Params) -> 
     settled = t >= change.t_s + 3.0
     assert np.abs(hover[settled] - true_hover).max() <= 0.02 * true_hover
     # the controllers' disturbance carries the missing thrust as a downward force
-    d = estimates[-1].disturbance
-    assert d[1] == pytest.approx(params.physics.hover_thrust_n - hover[-1])
-    assert d[1] < -2.0
+    last = estimates[-1]
+    shortfall = params.physics.hover_thrust_n - hover[-1]
+    k = PlanarEkf(params).tuning.disturbance_gate_sigmas
+    assert last.disturbance[1] == gated_scalar(shortfall, last.hover_thrust_sigma_n, k)
+    assert last.disturbance[1] < -2.0
 
 
 def test_fuses_a_load_sensor_or_the_payload_position(params: Params) -> None:
@@ -232,6 +240,28 @@ def test_fuses_a_load_sensor_or_the_payload_position(params: Params) -> None:
         e = est.update(0.0, Measurement(p_m=p, v_m_s=np.zeros(3), **load), None)
         assert e.x[4] == pytest.approx(phi, abs=1e-9)
         assert e.x_sigma[4] == pytest.approx(est.tuning.load_angle_sigma_rad)
+
+
+def test_the_disturbance_gate_withholds_little_from_a_significant_force() -> None:
+    sigma = 0.8
+    for k in (0.5, 1.0, 2.0):
+        for d in np.linspace(-10.0, 10.0, 201):
+            fed = gated_scalar(float(d), sigma, k)
+            # shrunk toward zero, never past it, by at most k sigma / 2 (at |d| = k sigma)
+            assert 0.0 <= fed / d <= 1.0 if d else fed == 0.0
+            assert abs(d - fed) <= 0.5 * k * sigma + 1e-12
+        many = 10.0 * k * sigma  # ten gate widths out: within 1 % of the whole force
+        assert gated_scalar(many, sigma, k) == pytest.approx(many, rel=0.01)
+    assert gated_scalar(0.3, sigma, 0.0) == 0.3  # k = 0: fed as estimated
+    assert gated_scalar(0.3, math.nan, 1.0) == 0.3  # no sigma: nothing to judge it by
+    # a horizontal force is gated by its length: the same at every heading
+    f, s = np.array([1.2, -0.4]), np.array([0.8, 0.8])
+    for yaw in np.linspace(0.0, 2.0 * math.pi, 7):
+        c, sn = math.cos(yaw), math.sin(yaw)
+        turned = np.array([c * f[0] - sn * f[1], sn * f[0] + c * f[1]])
+        fed = gated_vector(turned, s, 1.0)
+        assert np.linalg.norm(fed) == pytest.approx(np.linalg.norm(gated_vector(f, s, 1.0)))
+        assert np.allclose(fed / np.linalg.norm(fed), turned / np.linalg.norm(turned))
 
 
 # --- offset-free NMPC --------------------------------------------------------------------
