@@ -207,7 +207,7 @@ class EkfEstimator(ABC):
 
     def _publish(self, t: float, innov: FloatArray, mask: FloatArray) -> Estimate:
         assert self._x is not None and self._p is not None
-        sigma = np.sqrt(np.maximum(np.diag(self._p), 0.0))
+        sigma = np.sqrt(np.maximum(self._p.diagonal(), 0.0))
         est = self._record(t, self._x, sigma, self._updates, self._innovations(innov, mask))
         self._last = est
         return est

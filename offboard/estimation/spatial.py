@@ -143,11 +143,10 @@ class SpatialEkf(EkfEstimator):
 
     def _thrust_direction(self, attitude: tuple[float, float, float]) -> FloatArray:
         roll, theta, yaw = attitude
-        d = np.array(
-            [math.cos(roll) * math.sin(theta), -math.sin(roll), math.cos(roll) * math.cos(theta)]
-        )
+        cr = math.cos(roll)
+        d0, d1, d2 = cr * math.sin(theta), -math.sin(roll), cr * math.cos(theta)
         c, s = math.cos(yaw), math.sin(yaw)
-        return np.array([c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]])
+        return np.array([c * d0 - s * d1, s * d0 + c * d1, d2])
 
     def _measurement_vector(self, meas: Measurement) -> tuple[FloatArray, FloatArray]:
         z = np.zeros(NZ3)

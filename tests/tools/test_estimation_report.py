@@ -68,3 +68,26 @@ def test_an_unknown_noise_level_is_a_usage_error(capsys: pytest.CaptureFixture[s
         estimation_report.main(["--noise", "loud"])
     assert exc.value.code == 2
     assert "realistic" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_3d_comparison_on_the_3d_estimate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """step_3d, shortened to 3 s (the metric window from 1 s): nmpc3d on the 3-D estimate
+    against the truth-fed nmpc3d, with the 3-D swing errors and the update's CPU time."""
+    out = tmp_path / "est3d.json"
+    argv = ["--only", "comparison3d", "--scenario3d", "step_3d", "--duration", "3"]
+    assert estimation_report.main([*argv, "--quiet", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "| step_3d |" in text and "load average" in text
+    data = json.loads(out.read_text())
+    (row,) = data["comparison3d"]
+    assert row["scenario"] == "step_3d"
+    # the swing errors' targets (issue 12: 2 deg, 5 deg/s) hold on the step's first seconds
+    assert 0.0 < row["angle_rms_error_deg"] < 2.0
+    assert 0.0 < row["rate_rms_error_deg_s"] < 5.0
+    # the step's 2.8 m diagonal: both controllers' RMS position error is most of it early on
+    assert 0.5 < row["truth_rms_m"] < 2.8 and 0.5 < row["estimate_rms_m"] < 2.8
+    assert data["median_update_cpu_ms"] > 0.0
+    assert all(np.isfinite(data["load_average"]))
