@@ -8,6 +8,15 @@ displacement are zero), so the controller takes over a swing, not a position err
 `ExcitedController` hands over to the controller: from `takeover_s` on (mission time) every
 step is the controller's own.
 
+The doublets' thrust holds the height only if the hover thrust is exactly right, and nothing
+about the excitation is: on the plant's ArduCopter flavour a hover throttle 0.7 % low (the
+take-off's settling in the calibration window) and the attitude loop's thrust loss sank the
+open-loop doublets by 1.3 m in 4.4 s, so low that the swinging load touched the ground at the
+takeover. The excited controllers therefore add a height hold to the doublets' thrust
+(`height_hold_n`: a PD on the height at the excitation's start and the vertical speed of the
+state they are given, natural frequency 1.5 rad/s, critically damped, at most 10 % of the
+hover thrust); the pattern itself (`command_at`) stays the open-loop one.
+
 In 3-D, `TiltDoublets3d` tilts the thrust by the same pattern toward a compass bearing (the
 default 45 deg, North-East: a roll and a pitch doublet together, theta = A cos b,
 roll = A sin b), so the payload swings diagonally, out of any one axis, and
@@ -43,6 +52,21 @@ DEFAULT_AMPLITUDE_DEG = 6.0
 DEFAULT_CYCLES = 2
 DEFAULT_BEARING_DEG = 45.0  # the 3-D excitation's tilt: toward North-East
 EXCITATIONS = ("pitch-doublets", "tilt-doublets")  # `--excite`: planar, 3-D
+HEIGHT_HOLD_OMEGA_RAD_S = 1.5  # the excitation's height hold: natural frequency, damping 1
+HEIGHT_HOLD_LIMIT = 0.1  # its correction at most this fraction of the hover thrust
+
+
+def height_hold_n(params: Params, hover_thrust_n: float, z_error_m: float, vz_m_s: float) -> float:
+    """The vertical thrust correction [N] that holds the height during the excitation:
+    (M + m)(w^2 (z_hold - z) - 2 w vz), limited to +-10 % of the hover thrust (see the module
+    docstring); 0 for a non-finite state."""
+    if not (math.isfinite(z_error_m) and math.isfinite(vz_m_s)):
+        return 0.0
+    p = params.physics
+    w = HEIGHT_HOLD_OMEGA_RAD_S
+    accel = w * w * z_error_m - 2.0 * w * vz_m_s
+    limit = HEIGHT_HOLD_LIMIT * hover_thrust_n
+    return min(limit, max(-limit, (p.vehicle_mass_kg + p.load_mass_kg) * accel))
 
 
 @dataclass(frozen=True)
@@ -88,10 +112,12 @@ class ExcitedController:
     ) -> None:
         self.inner = inner
         self.excitation = excitation
+        self.params = params
         self.hover_thrust_n = params.physics.hover_thrust_n
         self.takeover_s = takeover_s
         self.name = inner.name
         self.swing = SwingAtTakeover(takeover_s, excitation.period_s)
+        self.hold_z_m: float | None = None  # the height at the excitation's first step
 
     def step(
         self,
@@ -103,12 +129,19 @@ class ExcitedController:
     ) -> ControlOutput:
         self.swing.observe(t_s, float(x[4]))
         if t_s < self.takeover_s:
-            cmd = self.excitation.command_at(t_s, self.hover_thrust_n)
+            z, vz = float(x[1]), float(x[3])
+            if self.hold_z_m is None and math.isfinite(z):
+                self.hold_z_m = z
+            hold = height_hold_n(
+                self.params, self.hover_thrust_n, (self.hold_z_m or 0.0) - z, vz
+            )
+            cmd = self.excitation.command_at(t_s, self.hover_thrust_n + hold)
             return ControlOutput(cmd, direct_diagnostics(SolveStatus.OK, 0, "excitation"))
         return self.inner.step(t_s, x, ref, theta_rad, disturbance)
 
     def reset(self) -> None:
         self.inner.reset()
+        self.hold_z_m = None
 
 
 @dataclass(frozen=True)
@@ -159,11 +192,13 @@ class ExcitedController3d:
     ) -> None:
         self.inner = inner
         self.excitation = excitation
+        self.params = params
         self.hover_thrust_n = params.physics.hover_thrust_n
         self.takeover_s = takeover_s
         self.yaw_rad = yaw_rad
         self.name = inner.name
         self.swing = SwingAtTakeover(takeover_s, excitation.period_s)
+        self.hold_z_m: float | None = None  # the height at the excitation's first step
 
     def step(
         self,
@@ -175,9 +210,16 @@ class ExcitedController3d:
     ) -> ControlOutput3d:
         self.swing.observe(t_s, swing_of_prediction_state_rad(x))
         if t_s < self.takeover_s:
-            cmd = self.excitation.command3_at(t_s, self.hover_thrust_n, self.yaw_rad)
+            z, vz = float(x[P3.Z]), float(x[P3.VZ])
+            if self.hold_z_m is None and math.isfinite(z):
+                self.hold_z_m = z
+            hold = height_hold_n(
+                self.params, self.hover_thrust_n, (self.hold_z_m or 0.0) - z, vz
+            )
+            cmd = self.excitation.command3_at(t_s, self.hover_thrust_n + hold, self.yaw_rad)
             return ControlOutput3d(cmd, direct_diagnostics(SolveStatus.OK, 0, "excitation"))
         return self.inner.step(t_s, x, ref, attitude, disturbance)
 
     def reset(self) -> None:
         self.inner.reset()
+        self.hold_z_m = None

@@ -132,9 +132,9 @@ class GroundPhases:
             client.pump(0.02)
             est = client.decoder.latest()
             while client.applied_throttle:
-                _, rec = client.applied_throttle.popleft()
+                received_s, rec = client.applied_throttle.popleft()
                 if est is not None:
-                    meter.add(rec.throttle, float(est.x[3]), est.theta_rad, rec.source)
+                    meter.add(rec.throttle, float(est.x[3]), est.theta_rad, rec.source, received_s)
         return meter.result(parameter_name, parameter_value, override=override)
 
     def _take_off(self, height_m: float) -> None:

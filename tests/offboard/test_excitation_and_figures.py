@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from offboard.app import Options, build_excitation
-from offboard.controller_api import Command3d, ControlOutput3d, Reference3d
+from offboard.controller_api import Command3d, ControlOutput3d, Reference, Reference3d
 from offboard.errors import ConfigurationError
 from offboard.excitation import (
     ExcitedController3d,
@@ -169,3 +169,26 @@ def test_the_excitation_fits_the_flight(params: Params) -> None:
     assert isinstance(build_excitation(base, three_d, params), TiltDoublets3d)
     with pytest.raises(ConfigurationError, match="3-D controller"):
         build_excitation(base, planar, params)
+
+
+def test_the_excitation_holds_its_height(params: Params) -> None:
+    """The doublets' thrust gains a height hold: below the height of the excitation's first
+    step (or sinking) it adds thrust, above it takes some away, at most 10 % of the hover."""
+    from offboard.controllers import make_controller
+    from offboard.excitation import ExcitedController
+
+    ex = PitchDoublets.for_params(params)
+    hover_n = params.physics.hover_thrust_n
+    mass_kg = params.physics.vehicle_mass_kg + params.physics.load_mass_kg
+    ctl = ExcitedController(make_controller("lqr", params), ex, params, ex.duration_s)
+    ref = Reference.hover_at(params)
+    x = np.zeros(6)
+    level = ctl.step(0.1, x, ref).command
+    assert level.thrust_n * math.cos(level.theta_rad) == pytest.approx(hover_n)
+    x[1], x[3] = -0.2, -0.1  # 0.2 m low and sinking at 0.1 m/s
+    low = ctl.step(0.2, x, ref).command
+    expected = mass_kg * (1.5**2 * 0.2 + 2 * 1.5 * 0.1)
+    assert low.thrust_n * math.cos(low.theta_rad) == pytest.approx(hover_n + expected)
+    x[1], x[3] = 5.0, 0.0  # far above: the correction is limited
+    high = ctl.step(0.3, x, ref).command
+    assert high.thrust_n * math.cos(high.theta_rad) == pytest.approx(0.9 * hover_n)

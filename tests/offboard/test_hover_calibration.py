@@ -47,3 +47,30 @@ def test_an_override_wins() -> None:
         meter.add(0.42, 0.0, 0.0, "ATTITUDE_TARGET")
     cal = meter.result("MPC_THR_HOVER", 0.5, override=0.45)
     assert cal is not None and cal.hover_throttle == 0.45 and cal.source == "--hover-thrust"
+
+
+def test_a_settling_climb_does_not_bias_the_hover_throttle() -> None:
+    """The take-off's settling: a vehicle slowing its climb (decelerating at 0.054 m/s^2, as
+    ArduCopter's flavour did over its 2.3 s calibration window) flies below its hover throttle;
+    the mean vertical acceleration is taken out of the mean (thrust ~ g + a)."""
+    true_hover, g, accel = 0.424, 9.81, -0.054
+    meter = HoverThrottleMeter(g)
+    for k in range(115):
+        t = 0.02 * k
+        vz = 0.08 + accel * t
+        meter.add(true_hover * (g + accel) / g, vz, 0.0, "ATTITUDE_TARGET", t_s=t)
+    cal = meter.result("MOT_THST_HOVER", 0.39)
+    assert cal is not None and cal.measured
+    uncorrected = true_hover * (g + accel) / g  # what the plain mean read: 0.4217
+    assert abs(uncorrected - true_hover) > 0.002
+    assert cal.hover_throttle == pytest.approx(true_hover, rel=1e-6)
+    assert cal.accel_m_s2 == pytest.approx(accel, rel=1e-6)
+    assert "corrected for a mean vertical acceleration of -0.054" in cal.describe()
+
+
+def test_untimed_samples_are_not_corrected() -> None:
+    meter = HoverThrottleMeter()
+    for k in range(20):
+        meter.add(0.42, 0.1 - 0.01 * k, 0.0, "ATTITUDE_TARGET")
+    cal = meter.result("MOT_THST_HOVER", 0.39)
+    assert cal is not None and cal.hover_throttle == pytest.approx(0.42) and cal.accel_m_s2 == 0.0
