@@ -12,6 +12,12 @@ position, a calibrated MEMS IMU in a vibrating airframe), "high" (plain GNSS, a 
 isolated IMU). Each channel has white noise per sample, a constant bias drawn once per
 flight (turn-on bias) and, for position and accelerometer, a bias random walk; everything is
 drawn from one seeded generator, so a (level, seed) pair gives the same flight every time.
+
+The accelerometer follows the plant's contact (`plant_sim.contact`): on a taut line the exact
+model's acceleration (the cable pulls the vehicle), with the line slack the vehicle's alone
+(thrust, gravity and the external force; the resting load pulls nothing), landed none. (It
+read the taut model in every contact state before: a load resting on the ground still pulled
+the accelerometer, which no real IMU shows.)
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from slung_load_model.dynamics3d import Model3d, build_model3d
 from slung_load_model.frames import attitude3_to_quaternion, frd_to_model3, model3_to_frd
 from slung_load_model.params import Physics
 
+from .contact import Contact
 from .physics import Truth
 from .physics3d import Truth3d
 from .plant3d import Truth3dView
@@ -169,6 +176,11 @@ class SensorModel:
         physics the plant flies now (`physics`, default the constructor's: pass the plant's
         after a `PlantChange`)."""
         phys = self.params.physics if physics is None else physics
+        if truth.contact is not Contact.TAUT:
+            up = np.array([math.sin(truth.theta_rad), 0.0, math.cos(truth.theta_rad)])
+            d = truth.disturbance
+            force = np.array([float(d[0]), 0.0, float(d[1])])
+            return _untethered_accel(truth.contact, truth.thrust_n, up, force, phys)
         model = self._models.get(phys)
         if model is None:
             model = self._models[phys] = build_model(ModelKind.EXACT, phys)
@@ -231,6 +243,20 @@ class SensorModel:
         )
 
 
+def _untethered_accel(
+    contact: Contact, thrust_n: float, up: FloatArray, force_n: FloatArray, physics: Physics
+) -> FloatArray:
+    """The vehicle's acceleration (model frame, 3-vector) with the line slack (the vehicle
+    alone: thrust along `up`, gravity, the external force on it) or landed (at rest)."""
+    if contact is Contact.LANDED:
+        return np.zeros(3)
+    a = (thrust_n * np.asarray(up, dtype=float) + np.asarray(force_n, dtype=float)) / (
+        physics.vehicle_mass_kg
+    )
+    a[2] -= physics.gravity_m_s2
+    return a
+
+
 @dataclass(frozen=True)
 class SensedTruth(Truth):
     """A planar truth with the accelerometer's reading (what HIGHRES_IMU carries)."""
@@ -264,9 +290,15 @@ class NoisyTelemetry:
         if isinstance(truth, Truth3dView):
             x3 = truth.exact_state
             attitude = (truth.roll_rad, truth.theta_rad, truth.yaw_rad)
-            accel = self.sensors._accel_3d(
-                x3, attitude, truth.thrust_n, truth.disturbance3, physics
-            )
+            if truth.contact is Contact.TAUT:
+                accel = self.sensors._accel_3d(
+                    x3, attitude, truth.thrust_n, truth.disturbance3, physics
+                )
+            else:
+                phys = self.sensors.params.physics if physics is None else physics
+                up = np.array(frd_to_model3((0.0, 0.0, -1.0), *attitude))
+                force = np.asarray(truth.disturbance3, dtype=float)[0:3]
+                accel = _untethered_accel(truth.contact, truth.thrust_n, up, force, phys)
             r = self.sensors.read(
                 truth.t_s, x3[0:3], x3[3:6], attitude, accel, np.asarray(truth.load_direction)
             )

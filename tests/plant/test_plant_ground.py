@@ -242,3 +242,29 @@ def test_the_failsafe_event_goes_on_the_wire_as_px4_sends_it(params: Params) -> 
     assert ev.id == 0x01DEDBD0 and ev.arguments == bytes([0, 0, 6, 0, 2])
     assert ev.log_levels == 0x22
     assert ev.text() == "Failsafe activated: switching to Position mode"
+
+
+def test_the_accelerometer_reads_the_vehicle_alone_while_the_line_is_slack(
+    params: Params,
+) -> None:
+    """Lifted off, the load still resting: the IMU shows the vehicle's own acceleration (its
+    velocity's change over one 1 ms physics step once the pitch has settled: the acceleration
+    changes by well under 1e-3 m/s^2 in a step), not the taut model's pull of a load on the
+    line (m g / M = 2.5 m/s^2 more downward); landed it shows none."""
+    from plant_sim.sensors import SensorModel
+
+    sensors = SensorModel(params, "none", load_sensor=False)
+    plant = PlantPhysics(params, load_scenario("hover"), ground_start=True)
+    landed = sensors.true_accel_planar(plant.truth())
+    assert np.array_equal(landed, np.zeros(3))
+    theta, thrust = 0.05, 1.2 * _weight_n(params)
+    plant.advance(0.8, theta, thrust)
+    before = plant.truth()
+    assert before.contact is Contact.SLACK
+    read = sensors.true_accel_planar(before)
+    plant.advance_steps(1, theta, thrust)
+    after = plant.truth()
+    measured = (after.state[2:4] - before.state[2:4]) / plant.dt_s
+    assert read[[0, 2]] == pytest.approx(measured, abs=1e-3)
+    m_v, g = params.physics.vehicle_mass_kg, params.physics.gravity_m_s2
+    assert read[2] == pytest.approx(before.thrust_n * math.cos(theta) / m_v - g, abs=1e-3)
