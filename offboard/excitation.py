@@ -132,9 +132,7 @@ class ExcitedController:
             z, vz = float(x[1]), float(x[3])
             if self.hold_z_m is None and math.isfinite(z):
                 self.hold_z_m = z
-            hold = height_hold_n(
-                self.params, self.hover_thrust_n, (self.hold_z_m or 0.0) - z, vz
-            )
+            hold = height_hold_n(self.params, self.hover_thrust_n, (self.hold_z_m or 0.0) - z, vz)
             cmd = self.excitation.command_at(t_s, self.hover_thrust_n + hold)
             return ControlOutput(cmd, direct_diagnostics(SolveStatus.OK, 0, "excitation"))
         return self.inner.step(t_s, x, ref, theta_rad, disturbance)
@@ -213,9 +211,7 @@ class ExcitedController3d:
             z, vz = float(x[P3.Z]), float(x[P3.VZ])
             if self.hold_z_m is None and math.isfinite(z):
                 self.hold_z_m = z
-            hold = height_hold_n(
-                self.params, self.hover_thrust_n, (self.hold_z_m or 0.0) - z, vz
-            )
+            hold = height_hold_n(self.params, self.hover_thrust_n, (self.hold_z_m or 0.0) - z, vz)
             cmd = self.excitation.command3_at(t_s, self.hover_thrust_n + hold, self.yaw_rad)
             return ControlOutput3d(cmd, direct_diagnostics(SolveStatus.OK, 0, "excitation"))
         return self.inner.step(t_s, x, ref, attitude, disturbance)

@@ -71,7 +71,9 @@ class Estimate:
     vehicle (planar: (Fx,), 3-D: (Fx, Fy)) [N]. A vertical external force cannot be told
     from a weight change and is part of the hover thrust. `accel_bias_m_s2`: the estimated
     accelerometer bias (model frame). `disturbance` is what the controllers' prediction
-    takes (`slung_load_model.layout.D` or `layout3d.D3`).
+    takes (`slung_load_model.layout.D` or `layout3d.D3`). `line`: "taut", or "slack" while
+    the filter sees the cable pull nothing (`offboard.estimation.slack`). `innovations`
+    names the measurements this update fused.
     """
 
     t_s: float
@@ -87,6 +89,7 @@ class Estimate:
     updates: int = 0
     message: str = ""
     innovations: dict[str, float] = field(default_factory=dict)
+    line: str = "taut"
 
 
 @runtime_checkable

@@ -3,8 +3,9 @@
 A subclass gives the model (`_functions`), how telemetry becomes the measurement vector and
 the inputs, how the filter starts, and how its state reads as an `Estimate`. This class
 handles time (a gap or a backward step restarts the filter), missing or non-finite parts
-(masked out), the thrust's uncertainty while the attitude loop works hard, divergence (a
-restart) and the promise never to raise.
+(masked out), the thrust's uncertainty while the attitude loop works hard, a slack line
+(`slack.LineWatch`: the model's `taut` input, the swing re-acquired from the cable's pull),
+divergence (a restart) and the promise never to raise.
 """
 
 from __future__ import annotations
@@ -19,7 +20,10 @@ from slung_load_model import FloatArray, Params
 
 from .contract import CommandInput, Estimate, Measurement, finite_float
 from .ekf_core import BufferedStep, EkfFunctions
+from .slack import LineWatch, SlackTuning, cable_pull_n, pull_sigma_n, taut_tension_n
 from .tuning import EkfTuning
+
+MAX_PULL_N = 1e6  # a cable pull beyond this (diverging inputs) is not judged by the slack watch
 
 
 class EkfEstimator(ABC):
@@ -30,15 +34,21 @@ class EkfEstimator(ABC):
     velocity_states: tuple[int, ...] = ()
     accel_measurements: tuple[int, ...] = ()
     angle_states: tuple[int, ...] = ()  # wrapped to (-pi, pi] after each update
+    swing_rate_states: tuple[int, ...] = ()  # their process noise grows while the line is slack
+    hover_state: int = 0  # the hover thrust's index
     measurement_names: tuple[str, ...] = ()
 
-    def __init__(self, params: Params, tuning: EkfTuning | None = None) -> None:
+    def __init__(
+        self, params: Params, tuning: EkfTuning | None = None, slack: SlackTuning | None = None
+    ) -> None:
         self.params = params
         self.tuning = tuning or EkfTuning()
+        self.slack_tuning = slack or SlackTuning()
         self.hover0_n = params.physics.hover_thrust_n
         self.fn = self._functions()
         self._step = BufferedStep(self.fn.step)
         self._q, self._r = self._base_noise()
+        self.line = LineWatch(params.physics, self.slack_tuning)
         self.reset()
 
     # --- what a subclass gives -----------------------------------------------------------
@@ -54,7 +64,29 @@ class EkfEstimator(ABC):
         """(z, mask): z zero where the mask is 0 (missing or non-finite)."""
 
     @abstractmethod
-    def _inputs(self, attitude: tuple[float, float, float], thrust_n: float) -> FloatArray: ...
+    def _inputs(
+        self, attitude: tuple[float, float, float], thrust_n: float, taut: bool = True
+    ) -> FloatArray:
+        """The model's input: attitude, commanded thrust and the line's state (1 taut)."""
+
+    @abstractmethod
+    def _thrust_direction3(self, attitude: tuple[float, float, float]) -> FloatArray:
+        """The thrust's unit direction, model frame (3-vector)."""
+
+    @abstractmethod
+    def _line_parts(
+        self, x: FloatArray, z: FloatArray, mask: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float] | None:
+        """For the slack test (3-vectors, model frame): (measured acceleration, the bias, the
+        wind force, the cable direction q, |q_dot|^2) of the state `x` and this sample, or
+        None without an accelerometer reading."""
+
+    @abstractmethod
+    def _reacquire(
+        self, x: FloatArray, p: FloatArray, q: FloatArray, angle_sigma_rad: float
+    ) -> None:
+        """The line is taut again along `q` (unit, known to `angle_sigma_rad`): restart the
+        swing from it, at rest with a wide rate (in place)."""
 
     @abstractmethod
     def _thrust_direction(self, attitude: tuple[float, float, float]) -> FloatArray:
@@ -92,6 +124,7 @@ class EkfEstimator(ABC):
         self._attitude = (0.0, 0.0, 0.0)
         self._updates = 0
         self._last: Estimate | None = None
+        self.line.reset()
 
     def update(
         self, t_s: float, measurement: Measurement, command: CommandInput | None
@@ -142,13 +175,16 @@ class EkfEstimator(ABC):
             return self._initialise(t, z, mask, attitude, thrust)
         self._unwrap_measurement(z, mask, self._x)
         flown = tuple(0.5 * (a + b) for a, b in zip(self._attitude, attitude, strict=True))
-        q, r = self._noise(attitude, command, dt)
+        error = self._attitude_error(attitude, command)
+        self._watch_line(z, mask, attitude, thrust, error)
+        taut = self.line.taut
+        q, r = self._noise(attitude, error, dt)
         x_new, p_new, innov = self._step(
             self._x,
             self._p,
             dt,
-            self._inputs((flown[0], flown[1], flown[2]), thrust),
-            self._inputs(attitude, thrust),
+            self._inputs((flown[0], flown[1], flown[2]), thrust, taut),
+            self._inputs(attitude, thrust, taut),
             z,
             mask,
             q,
@@ -163,20 +199,61 @@ class EkfEstimator(ABC):
         self._updates += 1
         return self._publish(t, innov, mask)
 
-    def _noise(
-        self,
-        attitude: tuple[float, float, float],
-        command: CommandInput | None,
-        dt: float,
-    ) -> tuple[FloatArray, FloatArray]:
-        """This cycle's noise: the thrust's uncertainty (larger while the attitude loop
-        chases a far setpoint) added along the thrust to velocities and accelerations."""
-        tu = self.tuning
-        error = 0.0
+    @staticmethod
+    def _attitude_error(
+        attitude: tuple[float, float, float], command: CommandInput | None
+    ) -> float:
+        """|attitude setpoint - attitude| [rad] (0 without a command)."""
         if command is not None:
             cr, ct = finite_float(command.roll_rad), finite_float(command.theta_rad)
             if cr is not None and ct is not None:
-                error = math.hypot(cr - attitude[0], ct - attitude[1])
+                return math.hypot(cr - attitude[0], ct - attitude[1])
+        return 0.0
+
+    def _watch_line(
+        self,
+        z: FloatArray,
+        mask: FloatArray,
+        attitude: tuple[float, float, float],
+        thrust_n: float,
+        attitude_error_rad: float,
+    ) -> None:
+        """Taut or slack this sample (`slack.LineWatch`, from the prior estimate and this
+        sample's acceleration); the swing restarts from the pull when the line is taut again,
+        and an undecided sample's acceleration is masked out (in place)."""
+        assert self._x is not None and self._p is not None
+        parts = self._line_parts(self._x, z, mask)
+        if parts is None:
+            return
+        accel, bias, force, q_est, qdot_sq = parts
+        physics = self.params.physics
+        hover = max(float(self._x[self.hover_state]), 0.2 * self.hover0_n)
+        thrust_force = thrust_n * self.hover0_n / hover * self._thrust_direction3(attitude)
+        with np.errstate(all="ignore"):
+            pull = cable_pull_n(physics, accel, bias, thrust_force, force)
+        if not float(np.max(np.abs(pull))) < MAX_PULL_N:  # not a flight: no judgement
+            return
+        size = float(np.linalg.norm(pull))
+        predicted = taut_tension_n(physics, q_est, qdot_sq, thrust_force, force)
+        sigma = pull_sigma_n(
+            physics, self.tuning.accel_sigma_m_s2, attitude_error_rad, self.slack_tuning
+        )
+        if self.line.observe(size, predicted, sigma) == "taut":
+            angle_sigma = max(self.slack_tuning.reacquired_angle_sigma_rad, sigma / size)
+            self._reacquire(self._x, self._p, pull / size, angle_sigma)
+        if self.line.pending:  # neither model explains this sample: not fused (`slack`)
+            mask[list(self.accel_measurements)] = 0.0
+
+    def _noise(
+        self,
+        attitude: tuple[float, float, float],
+        error: float,
+        dt: float,
+    ) -> tuple[FloatArray, FloatArray]:
+        """This cycle's noise: the thrust's uncertainty (larger while the attitude loop
+        chases a far setpoint, `error` [rad]) added along the thrust to velocities and
+        accelerations; while the line is slack, the swing rate's large process noise."""
+        tu = self.tuning
         sigma_a = (tu.thrust_sigma_n + tu.thrust_sigma_per_rad_n * error) / (
             self.params.physics.vehicle_mass_kg
         )
@@ -184,6 +261,8 @@ class EkfEstimator(ABC):
         q, r = self._q.copy(), self._r.copy()
         q[list(self.velocity_states)] += sigma_a**2 * direction * dt
         r[list(self.accel_measurements)] += sigma_a**2 * direction
+        if not self.line.taut:
+            q[list(self.swing_rate_states)] = self.slack_tuning.swing_process_rad_s2**2
         return q, r
 
     def _initialise(
@@ -207,6 +286,8 @@ class EkfEstimator(ABC):
         assert self._x is not None and self._p is not None
         sigma = np.sqrt(np.maximum(np.diag(self._p), 0.0))
         est = self._record(t, self._x, sigma, self._updates, self._innovations(innov, mask))
+        if not self.line.taut:
+            est = _with(est, line="slack")
         self._last = est
         return est
 

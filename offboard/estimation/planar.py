@@ -7,7 +7,9 @@ pitch and the commanded thrust, the thrust the vehicle really makes taken as
 T_cmd (M + m) g / T_h: a hover thrust above nominal means a heavier vehicle or a weaker
 throttle, the same thing to a controller. Measurements: position, velocity, the vehicle's
 acceleration (the cable's pull shows the swing in it: docs/estimation.md), and the load angle
-when a sensor or the payload's position gives it.
+when a sensor or the payload's position gives it. The model's third input says whether the
+line is taut (1: the exact model) or slack (0: the vehicle alone, the swing coasting;
+`offboard.estimation.slack` decides).
 """
 
 from __future__ import annotations
@@ -61,10 +63,20 @@ def build_planar_functions(params: Params) -> EkfFunctions:
     model = build_model(ModelKind.EXACT, physics)
     hover0 = physics.hover_thrust_n
     xe = ca.SX.sym("xe", NE)
-    u = ca.SX.sym("u", 2)  # [theta (measured), thrust commanded]
+    u = ca.SX.sym("u", 3)  # [theta (measured), thrust commanded, line taut (1) or slack (0)]
     hover = ca.fmax(xe[E.HOVER], 0.2 * hover0)
     thrust = u[1] * hover0 / hover
-    xdot6 = model.f(xe[:6], ca.vertcat(u[0], thrust), ca.vertcat(xe[E.FX], 0.0, 0.0))
+    taut6 = model.f(xe[:6], ca.vertcat(u[0], thrust), ca.vertcat(xe[E.FX], 0.0, 0.0))
+    m_v, g = physics.vehicle_mass_kg, physics.gravity_m_s2
+    alone6 = ca.vertcat(  # the line slack: the vehicle alone, the swing coasting
+        xe[E.VX],
+        xe[E.VZ],
+        (thrust * ca.sin(u[0]) + xe[E.FX]) / m_v,
+        thrust * ca.cos(u[0]) / m_v - g,
+        xe[E.OMEGA],
+        0.0,
+    )
+    xdot6 = ca.if_else(u[2] > 0.5, taut6, alone6)
     f = ca.Function("planar_est_f", [xe, u], [ca.vertcat(xdot6, ca.DM.zeros(4))])
     z = ca.vertcat(
         xe[E.X],
@@ -117,6 +129,8 @@ class PlanarEkf(EkfEstimator):
     velocity_states = (E.VX, E.VZ)
     accel_measurements = (Z.AX, Z.AZ)
     angle_states = (E.PHI,)
+    swing_rate_states = (E.OMEGA,)
+    hover_state = E.HOVER
     measurement_names = tuple(n.name.lower() for n in Z)
 
     def _functions(self) -> EkfFunctions:
@@ -137,11 +151,44 @@ class PlanarEkf(EkfEstimator):
         r[Z.PHI] = t.load_angle_sigma_rad**2
         return q, r
 
-    def _inputs(self, attitude: tuple[float, float, float], thrust_n: float) -> FloatArray:
-        return np.array([attitude[1], thrust_n])
+    def _inputs(
+        self, attitude: tuple[float, float, float], thrust_n: float, taut: bool = True
+    ) -> FloatArray:
+        return np.array([attitude[1], thrust_n, 1.0 if taut else 0.0])
 
     def _thrust_direction(self, attitude: tuple[float, float, float]) -> FloatArray:
         return np.array([math.sin(attitude[1]), math.cos(attitude[1])])
+
+    def _thrust_direction3(self, attitude: tuple[float, float, float]) -> FloatArray:
+        return np.array([math.sin(attitude[1]), 0.0, math.cos(attitude[1])])
+
+    def _line_parts(
+        self, x: FloatArray, z: FloatArray, mask: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float] | None:
+        if not (mask[Z.AX] and mask[Z.AZ]):
+            return None
+        phi, omega = float(x[E.PHI]), float(x[E.OMEGA])
+        return (
+            np.array([z[Z.AX], 0.0, z[Z.AZ]]),
+            np.array([x[E.BX], 0.0, x[E.BZ]]),
+            np.array([x[E.FX], 0.0, 0.0]),
+            np.array([math.sin(phi), 0.0, -math.cos(phi)]),
+            omega * omega,
+        )
+
+    def _reacquire(
+        self, x: FloatArray, p: FloatArray, q: FloatArray, angle_sigma_rad: float
+    ) -> None:
+        x[E.PHI] = math.atan2(float(q[0]), float(-q[2]))
+        x[E.OMEGA] = 0.0
+        tu = self.slack_tuning
+        for i, sigma in (
+            (E.PHI, angle_sigma_rad),
+            (E.OMEGA, tu.reacquired_rate_sigma_rad_s),
+        ):
+            p[i, :] = 0.0
+            p[:, i] = 0.0
+            p[i, i] = sigma**2
 
     def _measurement_vector(self, meas: Measurement) -> tuple[FloatArray, FloatArray]:
         z = np.zeros(NZ)

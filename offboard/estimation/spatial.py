@@ -10,6 +10,8 @@ The thrust is T_cmd (M + m) g / T_h along the measured attitude at the measured 
 (model frame: x North, y West, z up). Measurements: position, velocity, acceleration (3
 each) and the swing angles from a load sensor or the payload's position when there is one.
 The angles are singular where the cable lies along y (|phi_y| = 90 deg; docs/model.md §5.4).
+The model's fifth input says whether the line is taut (1: the exact model) or slack (0: the
+vehicle alone, the swing coasting; `offboard.estimation.slack` decides).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import numpy as np
 
 from slung_load_model import FloatArray, ModelKind, Params
 from slung_load_model.dynamics3d import build_model3d, cable_direction_sx, thrust_direction_sx
-from slung_load_model.layout3d import ND3, NP3, NX3, cable_from_swing
+from slung_load_model.layout3d import ND3, NP3, NX3, cable_direction, cable_from_swing
 
 from .contract import Estimate, Measurement, finite_vector
 from .ekf_core import EkfFunctions, build_ekf
@@ -80,7 +82,7 @@ def build_spatial_functions(params: Params) -> EkfFunctions:
     assert exact.f_force is not None
     hover0 = physics.hover_thrust_n
     xe = ca.SX.sym("xe", NE3)
-    u = ca.SX.sym("u", 4)  # [roll, theta, yaw (model), thrust commanded]
+    u = ca.SX.sym("u", 5)  # [roll, theta, yaw (model), thrust commanded, line taut (1)]
     phis, om = xe[6:8], xe[8:10]
     q = cable_direction_sx(phis[0], phis[1])
     jac = ca.jacobian(q, phis)
@@ -95,6 +97,11 @@ def build_spatial_functions(params: Params) -> EkfFunctions:
     jdot_om = ca.jtimes(qd, phis, om)
     rhs = jac.T @ (qdd - jdot_om)
     om_dot = ca.vertcat(rhs[0] / ca.cos(phis[1]) ** 2, rhs[1])
+    # the line slack: the vehicle alone (thrust, wind, gravity), the swing coasting
+    alone = (f_thrust + d[0:3]) / physics.vehicle_mass_kg - ca.vertcat(0, 0, physics.gravity_m_s2)
+    taut = u[4] > 0.5
+    acc = ca.if_else(taut, acc, alone)
+    om_dot = ca.if_else(taut, om_dot, ca.DM.zeros(2))
     xdot = ca.vertcat(xe[3:6], acc, om, om_dot, ca.DM.zeros(NE3 - NP3))
     f = ca.Function("spatial_est_f", [xe, u], [xdot])
     z = ca.vertcat(xe[0:6], acc + xe[E3.BX : E3.BZ + 1], phis)
@@ -117,6 +124,8 @@ class SpatialEkf(EkfEstimator):
     velocity_states = (E3.VX, E3.VY, E3.VZ)
     accel_measurements = (Z3.AX, Z3.AY, Z3.AZ)
     angle_states = (E3.PHI_X, E3.PHI_Y)
+    swing_rate_states = (E3.OMEGA_X, E3.OMEGA_Y)
+    hover_state = E3.HOVER
     measurement_names = tuple(n.name.lower() for n in Z3)
 
     def _functions(self) -> EkfFunctions:
@@ -137,8 +146,47 @@ class SpatialEkf(EkfEstimator):
         r[[Z3.PHI_X, Z3.PHI_Y]] = t.load_angle_sigma_rad**2
         return q, r
 
-    def _inputs(self, attitude: tuple[float, float, float], thrust_n: float) -> FloatArray:
-        return np.array([attitude[0], attitude[1], attitude[2], thrust_n])
+    def _inputs(
+        self, attitude: tuple[float, float, float], thrust_n: float, taut: bool = True
+    ) -> FloatArray:
+        return np.array([attitude[0], attitude[1], attitude[2], thrust_n, 1.0 if taut else 0.0])
+
+    def _thrust_direction3(self, attitude: tuple[float, float, float]) -> FloatArray:
+        return self._thrust_direction(attitude)
+
+    def _line_parts(
+        self, x: FloatArray, z: FloatArray, mask: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float] | None:
+        if not np.all(mask[Z3.AX : Z3.AZ + 1]):
+            return None
+        phi_x, phi_y = float(x[E3.PHI_X]), float(x[E3.PHI_Y])
+        omega_x, omega_y = float(x[E3.OMEGA_X]), float(x[E3.OMEGA_Y])
+        # |q_dot|^2: the two columns of dq/d(phi_x, phi_y) are orthogonal, of lengths
+        # cos(phi_y) and 1
+        qdot_sq = (math.cos(phi_y) * omega_x) ** 2 + omega_y**2
+        return (
+            z[Z3.AX : Z3.AZ + 1].copy(),
+            x[E3.BX : E3.BZ + 1].copy(),
+            np.array([x[E3.FX], x[E3.FY], 0.0]),
+            cable_direction(phi_x, phi_y),
+            qdot_sq,
+        )
+
+    def _reacquire(
+        self, x: FloatArray, p: FloatArray, q: FloatArray, angle_sigma_rad: float
+    ) -> None:
+        x[E3.PHI_X], x[E3.PHI_Y] = angles_of(q)
+        x[E3.OMEGA_X] = x[E3.OMEGA_Y] = 0.0
+        tu = self.slack_tuning
+        for i, sigma in (
+            (E3.PHI_X, angle_sigma_rad),
+            (E3.PHI_Y, angle_sigma_rad),
+            (E3.OMEGA_X, tu.reacquired_rate_sigma_rad_s),
+            (E3.OMEGA_Y, tu.reacquired_rate_sigma_rad_s),
+        ):
+            p[i, :] = 0.0
+            p[:, i] = 0.0
+            p[i, i] = sigma**2
 
     def _thrust_direction(self, attitude: tuple[float, float, float]) -> FloatArray:
         roll, theta, yaw = attitude
