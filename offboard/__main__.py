@@ -139,7 +139,16 @@ def _add_vehicle_options(p: argparse.ArgumentParser) -> None:
         type=_sysid,
         metavar="N",
         help="the payload's MAVLink system id for --load-source payload (ArduCopter SITL: "
-        "SIM_SLUP_SYSID, default 2)",
+        "SIM_SLUP_SYSID, default 2); with --load-source estimate its position is fused as a "
+        "measurement of the cable's direction (--fuse-payload)",
+    )
+    g.add_argument(
+        "--fuse-payload",
+        choices=("yes", "no"),
+        default="yes",
+        help="--load-source estimate with --payload-sysid: fuse the payload's position into "
+        "the estimate when it arrives (yes, the default) or fly on the vehicle's own telemetry "
+        "alone (no); the estimate never waits for it",
     )
     g.add_argument(
         "--answer-terrain",
@@ -276,6 +285,7 @@ def parse_options(argv: list[str] | None) -> Options:
         compensation=a.delay_compensation,
         load_source=LoadSourceKind(a.load_source),
         payload_sysid=a.payload_sysid,
+        fuse_payload=a.fuse_payload == "yes",
         answer_terrain=a.answer_terrain,
         set_guid_options=a.set_guid_options,
         prearm_timeout_s=a.prearm_timeout,

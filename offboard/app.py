@@ -104,6 +104,7 @@ class Options:
     # issue 16: ArduPilot as it is, a payload that reports itself, missions
     load_source: LoadSourceKind = LoadSourceKind.MESSAGE
     payload_sysid: int | None = None
+    fuse_payload: bool = True  # --load-source estimate: fuse the payload's position if any
     answer_terrain: bool = False
     set_guid_options: bool = False
     prearm_timeout_s: float = PREARM_TIMEOUT_S
@@ -264,7 +265,7 @@ def run(opts: Options, say: Callable[[str], None] = print) -> int:
         mission = build_mission(opts, params)
         check_controller_fits(opts.controller, mission)
         check_takeoff_height(opts, params)
-        check_load_source(opts.load_source, opts.payload_sysid)
+        check_load_source(opts.load_source, opts.payload_sysid, opts.fuse_payload)
         if opts.excite is not None:
             excitation = build_excitation(opts, mission, params)
             opts = dataclasses.replace(
@@ -460,7 +461,7 @@ class _Flight:
         wanted = offboard_streams(
             opts.rate_hz,
             ardupilot=opts.autopilot is Flavour.ARDUPILOT,
-            payload=opts.load_source is LoadSourceKind.PAYLOAD,
+            payload=opts.load_source is LoadSourceKind.PAYLOAD or self._fusing_payload(),
             load_3d=is_3d_controller(opts.controller),
             terrain=opts.answer_terrain,
             estimate=opts.load_source is LoadSourceKind.ESTIMATE,
@@ -469,31 +470,57 @@ class _Flight:
             rates = request_streams(client, wanted, payload_system=opts.payload_sysid)
             self.vehicle_facts["streams"] = [r.to_dict() for r in rates]
 
-    def _attach_load_source(self, client: VehicleClient) -> None:
+    def _fusing_payload(self) -> bool:
+        """--load-source estimate with a payload to fuse (--payload-sysid, --fuse-payload)."""
         opts = self.opts
-        self.vehicle_facts["load_source"] = opts.load_source.value
-        if opts.load_source is LoadSourceKind.ESTIMATE:
-            three_d = is_3d_controller(opts.controller)
-            self.estimator = EstimateLoadSource(self.params, three_d=three_d, say=self.say)
-            client.decoder.position_closes_bundle = True  # no load message is waited for
-            self.say(
-                f"load source: estimate ({'3-D' if three_d else 'planar'} EKF on attitude, "
-                "position, velocity and the IMU; its wind and hover thrust feed the prediction)"
-            )
-            return
-        if opts.load_source is not LoadSourceKind.PAYLOAD:
-            return
-        assert opts.payload_sysid is not None
+        return (
+            opts.load_source is LoadSourceKind.ESTIMATE
+            and opts.payload_sysid is not None
+            and opts.fuse_payload
+        )
+
+    def _payload_source(self, client: VehicleClient) -> PayloadLoadSource:
+        assert self.opts.payload_sysid is not None
         physics = self.params.physics
-        self.payload = PayloadLoadSource(
-            opts.payload_sysid,
+        payload = PayloadLoadSource(
+            self.opts.payload_sysid,
             cable_length_m=physics.cable_length_m,
             gravity_m_s2=physics.gravity_m_s2,
             vehicle_system=client.vehicle_system,
             say=self.say,
         )
-        client.position_listeners.append(self.payload.on_position)
-        client.bundle_filter = self.payload.fill
+        client.position_listeners.append(payload.on_position)
+        self.payload = payload
+        return payload
+
+    def _attach_load_source(self, client: VehicleClient) -> None:
+        opts = self.opts
+        self.vehicle_facts["load_source"] = opts.load_source.value
+        if opts.load_source is LoadSourceKind.ESTIMATE:
+            three_d = is_3d_controller(opts.controller)
+            fused = self._payload_source(client) if self._fusing_payload() else None
+            self.estimator = EstimateLoadSource(
+                self.params, three_d=three_d, say=self.say, payload=fused
+            )
+            client.decoder.position_closes_bundle = True  # no load message is waited for
+            fusion = (
+                f"; the position of payload system {opts.payload_sysid} fused when it arrives"
+                if fused is not None
+                else (
+                    f"; payload system {opts.payload_sysid} NOT fused (--fuse-payload no)"
+                    if opts.payload_sysid is not None
+                    else ""
+                )
+            )
+            self.say(
+                f"load source: estimate ({'3-D' if three_d else 'planar'} EKF on attitude, "
+                "position, velocity and the IMU; its wind and hover thrust feed the prediction"
+                f"{fusion})"
+            )
+            return
+        if opts.load_source is not LoadSourceKind.PAYLOAD:
+            return
+        client.bundle_filter = self._payload_source(client).fill
         client.decoder.position_closes_bundle = True
         self.say(
             f"load source: payload system {opts.payload_sysid} (its GLOBAL_POSITION_INT "
@@ -558,7 +585,7 @@ class _Flight:
         steps, so its default limit is widened."""
         guard = self.opts.guard
         default = GuardConfig().max_prediction_error_rad_s
-        source = "payload" if self.payload is not None else "estimate"
+        source = "estimate" if self.estimator is not None else "payload"
         if (self.payload is None and self.estimator is None) or (
             guard.max_prediction_error_rad_s != default
         ):

@@ -74,6 +74,11 @@ SCHEMA: dict[str, Any] = {
                 "force_sigma_n": _VEC,
                 "accel_bias_m_s2": _VEC,
                 "disturbance": {**_VEC, "description": "the prediction's, model frame"},
+                "line": {"type": "string", "description": "taut, or slack (the filter's view)"},
+                "load_fused": {
+                    "type": "boolean",
+                    "description": "a load angle (the payload's position) fused this cycle",
+                },
             },
         },
     },
@@ -97,6 +102,8 @@ def estimate_record(e: Estimate) -> dict[str, Any]:
         "force_sigma_n": vec(e.force_sigma_n),
         "accel_bias_m_s2": vec(e.accel_bias_m_s2),
         "disturbance": vec(e.disturbance),
+        "line": e.line,
+        "load_fused": "phi" in e.innovations or "phi_x" in e.innovations,
     }
 
 

@@ -143,6 +143,14 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"the payload's system id with --load-source payload (default {PAYLOAD_SYSID})",
     )
     p.add_argument(
+        "--fuse-payload",
+        choices=("yes", "no"),
+        default="no",
+        help="with --load-source estimate on ArduPilot: also fuse the payload's own position "
+        "(its MAVLink system) into the estimate (default no: the estimate on the vehicle's "
+        "own telemetry alone, as a vehicle without a payload sensor flies)",
+    )
+    p.add_argument(
         "--set-guid-options",
         action="store_true",
         help="with --connect: let the offboard set ArduPilot's GUID_OPTIONS bit 3 (always done "
@@ -245,7 +253,7 @@ def _offboard_args(a: argparse.Namespace, controller: str, connect: str, own_pla
         args.append("--land")
     source = a.load_source or ("payload" if a.autopilot == "ardupilot" else "message")
     args += ["--load-source", source]
-    if source == "payload":
+    if source == "payload" or (source == "estimate" and a.fuse_payload == "yes"):
         args += ["--payload-sysid", str(a.payload_sysid or PAYLOAD_SYSID)]
     if a.autopilot == "ardupilot" and (own_plant or a.set_guid_options):
         args.append("--set-guid-options")
@@ -359,6 +367,17 @@ def describe(run: MissionRun, scenario: str) -> list[str]:
         f"{_f(f['solver_failures'], '.0f')}, latency p99 {_f(f['latency_p99_ms'], '.1f')} ms, "
         f"hover throttle {_f(f['hover_throttle'], '.3f')}"
     )
+    estimate = (run.summary.vehicle.get("estimate") if run.summary is not None else None) or {}
+    if estimate:
+        fused = (
+            f"payload {estimate.get('payload')}: {estimate.get('payload_fused', 0)} samples fused"
+            if estimate.get("payload", "none") != "none"
+            else "no payload fused"
+        )
+        lines.append(
+            f"  estimate: {fused}; the line seen slack {estimate.get('slack_phases', 0)} times; "
+            f"update median {_f(estimate.get('update_median_ms'), '.3f')} ms"
+        )
     lines.append(
         f"  solve median {_f(f['solve_median_ms'], '.1f')} ms, p99 "
         f"{_f(f['solve_p99_ms'], '.1f')} ms; {_f(f['overruns'], '.0f')} loop overruns; "
@@ -404,6 +423,13 @@ def main(argv: list[str] | None = None) -> int:
         a = parser.parse_args(argv)
     except SystemExit as exc:
         return usage_exit_code(exc)
+    if a.fuse_payload == "yes" and (a.load_source != "estimate" or a.autopilot != "ardupilot"):
+        print(
+            "mission.py: error: --fuse-payload yes needs --load-source estimate and --autopilot "
+            "ardupilot (its payload reports its own position)",
+            file=sys.stderr,
+        )
+        return ExitCode.CONFIG
     for controller in [a.controller, *([a.compare_with] if a.compare_with else [])]:
         if problem := _misfit(a, controller):
             print(f"mission.py: error: {problem}", file=sys.stderr)

@@ -8,7 +8,10 @@
 - ``estimate``: no load message and no payload position: an estimator of the load from the
   vehicle's own motion (attitude, position, velocity, HIGHRES_IMU / SCALED_IMU, the command
   flown): `estimate.EstimateLoadSource` (docs/estimation.md); the controller also takes its
-  wind and hover-thrust estimates into its prediction (offset-free).
+  wind and hover-thrust estimates into its prediction (offset-free). With `--payload-sysid`
+  a payload that reports its own position is fused as a cable-direction measurement each
+  time a new sample arrives (`--fuse-payload no` switches that off); the estimate never
+  needs it.
 """
 
 from __future__ import annotations
@@ -34,12 +37,18 @@ LOAD_SOURCE_HELP = (
 )
 
 
-def check_load_source(kind: LoadSourceKind, payload_sysid: int | None) -> None:
+def check_load_source(
+    kind: LoadSourceKind, payload_sysid: int | None, fuse_payload: bool = True
+) -> None:
     """A clear configuration error for a choice that cannot fly (ConfigurationError)."""
     if kind is LoadSourceKind.PAYLOAD and payload_sysid is None:
         raise ConfigurationError(
             "--load-source payload needs --payload-sysid N: the MAVLink system id the payload "
             "reports its position with (ArduCopter SITL: SIM_SLUP_SYSID, default 2)"
         )
-    if kind is not LoadSourceKind.PAYLOAD and payload_sysid is not None:
-        raise ConfigurationError("--payload-sysid is only used with --load-source payload")
+    if kind is LoadSourceKind.MESSAGE and payload_sysid is not None:
+        raise ConfigurationError(
+            "--payload-sysid is only used with --load-source payload or estimate (fused)"
+        )
+    if not fuse_payload and kind is not LoadSourceKind.ESTIMATE:
+        raise ConfigurationError("--fuse-payload is only used with --load-source estimate")

@@ -15,7 +15,16 @@ into the mission's frame by the loop) and the vehicle's acceleration, from
    trusts that acceleration as little as it deserves.
 
 The estimator (`PlanarEkf` for the planar controllers, `SpatialEkf` for the 3-D ones) gets
-the command flown since the previous bundle, the one the loop sent last. What it returns is
+the command flown since the previous bundle, the one the loop sent last.
+
+**A payload's position, fused.** Where the payload reports its own position (ArduPilot's
+payload as its own system, `payload.PayloadLoadSource`, given as `payload`), each *new*
+payload sample (about 10 Hz) that the payload source judges usable (on a taut line, at most
+`payload.MAX_HORIZON_S` old) becomes the measurement's `load_q`: the cable direction carried
+to the bundle's time, fused by the filter as a swing-angle measurement. One fusion per
+sample, not per bundle: the 50 Hz carries of one sample are not independent measurements.
+Without new samples (none yet, the payload silent, a slack line) the bundle is fused without
+it, so the estimate never depends on the payload; the stats count what was fused. What it returns is
 what the controller flies on: the state (planar `S`, 3-D `P3` of swing angles) and the
 disturbance (the wind and the hover thrust's shortfall, model frame; `heading_disturbance`
 turns a 3-D one into the controller's heading frame). Until the estimate is valid the
@@ -50,6 +59,7 @@ from ..estimation import (
     PlanarEkf,
     SpatialEkf,
 )
+from .payload import PayloadLoadSource
 
 IMU_STALE_S = 0.1  # an accelerometer reading older than this (against the bundle) is not used
 IMU_WAIT_S = 0.5  # no IMU this long after the first bundle: differentiate the velocity
@@ -69,17 +79,28 @@ class EstimateStats:
     hover_thrust_n: float | None  # the last valid estimate's
     force_n: tuple[float, ...] | None
     restarts_or_messages: int
+    payload: str = "none"  # "system N fused", "none" (no payload given)
+    payload_fused: int = 0  # payload samples fused as a cable direction
+    payload_unused: int = 0  # new payload samples not fused (slack line, too old, no direction)
+    slack_phases: int = 0  # the filter saw the line slack this often (`estimation.slack`)
 
     def describe(self) -> str:
         median = "n/a" if self.update_median_ms is None else f"{self.update_median_ms:.3f} ms"
         p99 = "n/a" if self.update_p99_ms is None else f"{self.update_p99_ms:.3f} ms"
         hover = "n/a" if self.hover_thrust_n is None else f"{self.hover_thrust_n:.2f} N"
         force = "n/a" if self.force_n is None else ", ".join(f"{f:+.2f}" for f in self.force_n)
+        payload = (
+            f"; payload {self.payload}: {self.payload_fused} samples fused, "
+            f"{self.payload_unused} not usable"
+            if self.payload != "none"
+            else "; no payload fused"
+        )
         return (
             f"estimate load source: {self.estimator}, acceleration from "
             f"{self.acceleration_from}; {self.updates} updates ({self.invalid_updates} not "
             f"valid, {self.samples_without_accel} without an acceleration), update median "
-            f"{median}, p99 {p99}; last hover thrust {hover}, force [{force}] N"
+            f"{median}, p99 {p99}; last hover thrust {hover}, force [{force}] N; line slack "
+            f"{self.slack_phases} times{payload}"
         )
 
     def to_dict(self) -> dict[str, object]:
@@ -91,9 +112,11 @@ def measurement_from_telemetry(
     p_m: FloatArray,
     v_m_s: FloatArray,
     accel_m_s2: FloatArray | None,
+    load_q: FloatArray | None = None,
 ) -> Measurement:
     """A `Measurement` from a bundle: its attitude, the given (mission-frame) position and
-    velocity (3 each, model frame) and acceleration."""
+    velocity (3 each, model frame), acceleration and, where a payload gave one, the cable
+    direction (model frame)."""
     return Measurement(
         roll_rad=est.roll_rad,
         theta_rad=est.theta_rad,
@@ -101,6 +124,7 @@ def measurement_from_telemetry(
         p_m=np.asarray(p_m, dtype=float),
         v_m_s=np.asarray(v_m_s, dtype=float),
         accel_m_s2=accel_m_s2,
+        load_q=load_q,
     )
 
 
@@ -139,10 +163,16 @@ class EstimateLoadSource:
         tuning: EkfTuning | None = None,
         estimator: Estimator | None = None,
         say: Callable[[str], None] = print,
+        payload: PayloadLoadSource | None = None,
     ) -> None:
         """`estimator`: one already built (e.g. reused across flights; reset here), else a
-        `PlanarEkf` (`three_d`: `SpatialEkf`) on `params` with `tuning`."""
+        `PlanarEkf` (`three_d`: `SpatialEkf`) on `params` with `tuning`. `payload`: a
+        payload source whose new samples are fused (see the module docstring)."""
         self.params = params
+        self.payload = payload
+        self._payload_t_s: float | None = None  # the newest payload sample already used
+        self._payload_fused = 0
+        self._payload_unused = 0
         self.three_d = three_d
         self.tuning = tuning or EkfTuning()
         self.say = say
@@ -191,7 +221,7 @@ class EstimateLoadSource:
         self._last_v = (t_s, v)
         if accel is None:
             self._without_accel += 1
-        meas = measurement_from_telemetry(est, p_m, v, accel)
+        meas = measurement_from_telemetry(est, p_m, v, accel, self._payload_direction(est))
         t0 = time.perf_counter()
         e = self.estimator.update(t_s, meas, self._flown)
         self._update_s.append(time.perf_counter() - t0)
@@ -203,6 +233,23 @@ class EstimateLoadSource:
             self._messages += 1
         self.last = e
         return e
+
+    def _payload_direction(self, est: StateEstimate) -> FloatArray | None:
+        """The cable direction from a payload sample not used before, carried to the
+        bundle's time, if the payload source judges it usable (else None)."""
+        payload = self.payload
+        if payload is None or payload.newest is None:
+            return None
+        sample_t = payload.newest[0].t_s
+        if self._payload_t_s is not None and sample_t <= self._payload_t_s:
+            return None
+        self._payload_t_s = sample_t
+        cable = payload.cable_at(est.t_boot_s)
+        if cable is None or not cable.valid or cable.slack:
+            self._payload_unused += 1
+            return None
+        self._payload_fused += 1
+        return np.asarray(cable.q, dtype=float)
 
     def _start_differentiating(self, t_s: float) -> None:
         """No IMU: rebuild the filter trusting the velocity's difference as it deserves."""
@@ -240,4 +287,8 @@ class EstimateLoadSource:
             hover_thrust_n=None if last is None else float(last.hover_thrust_n),
             force_n=None if last is None else tuple(float(f) for f in last.force_n),
             restarts_or_messages=self._messages,
+            payload="none" if self.payload is None else f"system {self.payload.payload_system}",
+            payload_fused=self._payload_fused,
+            payload_unused=self._payload_unused,
+            slack_phases=int(getattr(getattr(self.estimator, "line", None), "slack_phases", 0)),
         )

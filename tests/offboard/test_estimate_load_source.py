@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from mavlink_bridge.codec import StateEstimate
+from mavlink_bridge.codec import GlobalPosition, StateEstimate
+from offboard.estimation import Estimate
 from offboard.load_sources.estimate import (
     IMU_STALE_S,
     IMU_WAIT_S,
@@ -18,7 +19,9 @@ from offboard.load_sources.estimate import (
     heading_disturbance,
     imu_accel_m_s2,
 )
+from offboard.load_sources.geodesy import EARTH_RADIUS_M
 from slung_load_model import default_params
+from slung_load_model.frames import model3_to_ned
 
 G = default_params().physics.gravity_m_s2
 
@@ -85,3 +88,104 @@ def test_the_3d_disturbance_turns_into_the_heading_frame() -> None:
     d = np.array([1.0, 0.0, -2.0, 0.5, 0.0, 0.0])
     h = heading_disturbance(d, math.radians(90.0))
     assert h == pytest.approx([0.0, -1.0, -2.0, 0.0, -0.5, 0.0], abs=1e-12)
+
+
+# -- a payload's position, fused (ArduPilot's payload as its own system) ----------------------
+LAT0, LON0, ALT0 = 47.397742, 8.545594, 488.0
+PAYLOAD_SYSID = 2
+
+
+def _position(system: int, t_s: float, p_model: np.ndarray, v_model: np.ndarray) -> GlobalPosition:
+    """A GLOBAL_POSITION_INT as the codec decodes it, from a model-frame position."""
+    pos, vel = model3_to_ned(*p_model), model3_to_ned(*v_model)
+    n, e, d = pos.north_m, pos.east_m, pos.down_m
+    vn, ve, vd = vel.north_m, vel.east_m, vel.down_m
+    lat = LAT0 + math.degrees(n / EARTH_RADIUS_M)
+    lon = LON0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(LAT0))))
+    return GlobalPosition(
+        t_boot_s=t_s, altitude_amsl_m=ALT0 - d, relative_altitude_m=-d, latitude_deg=lat,
+        longitude_deg=lon, v_ned_m_s=(vn, ve, vd), system_id=system,
+        component_id=1 if system == 1 else 35,
+    )  # fmt: skip
+
+
+def _fly_with_payload(
+    payload_until_s: float | None, seconds: float = 6.0
+) -> tuple[list[tuple[float, float, Estimate]], EstimateLoadSource]:
+    """A 30 deg swing flown open loop (hover thrust, level) on the plant, its telemetry through
+    the plant's sensors and the wire (`realistic` noise, HIGHRES_IMU); the payload's
+    GLOBAL_POSITION_INT at 10 Hz (its true position, the vehicle's at 50 Hz) until
+    `payload_until_s` (None: no payload source at all). Returns (t, true phi, estimate) per
+    bundle and the source."""
+    from wire_roundtrip import SensedWire
+
+    from offboard.load_sources.payload import PayloadLoadSource
+    from plant_sim.physics import PlantPhysics
+    from slung_load_model.scenario import scenario_from_dict
+
+    params = default_params()
+    p = params.physics
+    scenario = scenario_from_dict(
+        {
+            "name": "swing",
+            "duration_s": seconds,
+            "initial_state": {"phi_deg": 30.0},
+            "reference": [{"t_s": 0.0, "x_m": 0.0, "z_m": 0.0}],
+        }
+    )
+    plant = PlantPhysics(params, scenario)
+    wire = SensedWire(params, params, "realistic", seed=4)
+    payload = None
+    if payload_until_s is not None:
+        payload = PayloadLoadSource(PAYLOAD_SYSID, cable_length_m=p.cable_length_m,
+                                    gravity_m_s2=p.gravity_m_s2)  # fmt: skip
+    src = EstimateLoadSource(params, three_d=False, say=lambda _: None, payload=payload)
+    out = []
+    for k in range(round(seconds / 0.02)):
+        truth = plant.truth()
+        t = 1.0 + 0.02 * k  # the vehicle's boot clock
+        seen = wire.telemetry(truth, p, round(t * 1e3))
+        s = truth.state
+        p_vehicle = np.array([s[0], 0.0, s[1]])
+        v_vehicle = np.array([s[2], 0.0, s[3]])
+        if payload is not None:
+            payload.on_position(_position(1, t, p_vehicle, v_vehicle), t)
+            if k % 5 == 0 and payload_until_s is not None and t < payload_until_s:
+                q = np.array([math.sin(s[4]), 0.0, -math.cos(s[4])])
+                qd = s[5] * np.array([math.cos(s[4]), 0.0, math.sin(s[4])])
+                payload.on_position(
+                    _position(PAYLOAD_SYSID, t, p_vehicle + p.cable_length_m * q,
+                              v_vehicle + p.cable_length_m * qd), t)  # fmt: skip
+        xs = np.asarray(seen.x, dtype=float)
+        e = src.update(t, seen, np.array([xs[0], 0.0, xs[1]]), np.array([xs[2], 0.0, xs[3]]))
+        out.append((t, float(s[4]), e))
+        src.flown(0.0, 0.0, p.hover_thrust_n)
+        plant.advance(0.02, 0.0, p.hover_thrust_n)
+    return out, src
+
+
+def _rms_deg(rows: list[tuple[float, float, Estimate]], t0: float, t1: float) -> float:
+    err = [phi - float(e.x[4]) for t, phi, e in rows if t0 <= t < t1]
+    return math.degrees(math.sqrt(float(np.mean(np.square(err)))))
+
+
+def test_a_payload_position_is_fused_when_it_arrives_and_not_needed_when_it_stops() -> None:
+    """The payload's 10 Hz samples are fused once each (as a cable direction), which brings
+    the swing estimate to the payload's accuracy (its angle sigma 0.01 rad: within 1 deg RMS,
+    against the IMU alone over the same first seconds); when the payload falls silent at
+    3.0 s the estimate stays valid and goes on, on the vehicle's telemetry alone, no worse
+    than the IMU-only flight (its 3 deg bound of tests/offboard/test_estimation_slack.py)."""
+    fused, src = _fly_with_payload(payload_until_s=3.0)
+    imu_only, _ = _fly_with_payload(payload_until_s=None)
+    assert all(e.valid for _, _, e in fused)
+    stats = src.stats()
+    sent = sum(1 for k in range(300) if k % 5 == 0 and 1.0 + 0.02 * k < 3.0)
+    assert stats.payload == f"system {PAYLOAD_SYSID}"
+    assert stats.payload_fused + stats.payload_unused == sent and stats.payload_fused >= sent - 1
+    fused_rows = [t for t, _, e in fused if "phi" in e.innovations]
+    assert len(fused_rows) == stats.payload_fused and max(fused_rows) < 3.0
+    with_payload = _rms_deg(fused, 1.5, 3.0)
+    without = _rms_deg(imu_only, 1.5, 3.0)
+    assert with_payload <= 1.0 and with_payload < without
+    assert _rms_deg(fused, 4.0, 7.0) <= 3.0
+    assert "samples fused" in stats.describe()

@@ -238,12 +238,14 @@ def test_load_source_choices() -> None:
     check_load_source(LoadSourceKind.MESSAGE, None)
     check_load_source(LoadSourceKind.PAYLOAD, 2)
     check_load_source(LoadSourceKind.ESTIMATE, None)  # the estimator flies (issue 12)
-    with pytest.raises(ConfigurationError, match="only used"):
-        check_load_source(LoadSourceKind.ESTIMATE, 2)
+    check_load_source(LoadSourceKind.ESTIMATE, 2)  # ... and fuses the payload's position
+    check_load_source(LoadSourceKind.ESTIMATE, 2, fuse_payload=False)
     with pytest.raises(ConfigurationError, match="--payload-sysid"):
         check_load_source(LoadSourceKind.PAYLOAD, None)
     with pytest.raises(ConfigurationError, match="only used"):
         check_load_source(LoadSourceKind.MESSAGE, 2)
+    with pytest.raises(ConfigurationError, match="--fuse-payload is only used"):
+        check_load_source(LoadSourceKind.PAYLOAD, 2, fuse_payload=False)
 
 
 # -- 3-D: the cable direction and rate in the model frame (x North, y West, z up) ------------

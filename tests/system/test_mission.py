@@ -113,6 +113,33 @@ def test_ardupilot_swing_with_the_payload_as_its_own_system_then_land(tmp_path: 
     assert float(np.percentile(errors, 95)) < 3.0
 
 
+def test_ardupilot_swing_on_the_estimate_fusing_the_payload(tmp_path: Path) -> None:
+    """`--load-source estimate` with the payload's own position also there (`--fuse-payload
+    yes`: the offboard gets `--payload-sysid 2`): the estimator fuses each new payload sample
+    (10 Hz, not every 50 Hz bundle), says so in the summary and marks the cycles in the log;
+    the estimate is valid on every fresh cycle (it never waits for the payload)."""
+    rc, out, s = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "swing",
+                         "--controller", "nmpc", "--params", "paper", "--load-source",
+                         "estimate", "--fuse-payload", "yes")  # fmt: skip
+    assert rc == ExitCode.OK, out
+    assert s is not None and s["load_source"] == "estimate"
+    vehicle = s["vehicle"]
+    assert isinstance(vehicle, dict)
+    estimate = vehicle["estimate"]
+    assert estimate["payload"] == "system 2"
+    assert "position of payload system 2 fused" in out and "samples fused" in out
+    diag = [m.json() for m in open_flight_log(tmp_path / "nmpc_offboard.mcap").messages(
+        ["/offboard/diagnostics"])]  # fmt: skip
+    cycles = [r["estimate"] for r in diag if r.get("fresh") and r.get("estimate")]
+    fused = sum(1 for e in cycles if e["load_fused"])
+    assert fused == estimate["payload_fused"]
+    # about one bundle in five (10 Hz samples, a 50 Hz loop): far from all, far from none
+    assert 0.1 * len(cycles) < fused < 0.35 * len(cycles), (fused, len(cycles))
+    assert all(e["valid"] for e in cycles[5:])
+    # the tool's figures say what was fused
+    assert f"payload system 2: {fused} samples fused" in out
+
+
 def payload_cable_against_truth3(out_dir: Path, stem: str) -> tuple[np.ndarray, int]:
     """The angle between the payload source's 3-D cable direction and the plant's true one at
     each bundle the 3-D controller flew on (taut line only), and how many were compared."""
@@ -222,3 +249,7 @@ def test_misfits_and_bad_input_are_refused_before_anything_starts(tmp_path: Path
     rc, out, _ = mission(tmp_path, "--autopilot", "ardupilot", "--scenario", "nope",
                          "--controller", "nmpc")  # fmt: skip
     assert rc == ExitCode.USAGE
+    rc, out, _ = mission(tmp_path, "--autopilot", "px4", "--scenario", "step",
+                         "--controller", "nmpc", "--load-source", "estimate",
+                         "--fuse-payload", "yes")  # fmt: skip
+    assert rc == ExitCode.CONFIG and "--fuse-payload yes needs" in out
