@@ -396,9 +396,11 @@ class ControlLoop:
         self._warn_transition(problem)
         self._last_sent = cmd
         self._send_counting_clamps(cmd, est.stamp_ms)
-        if self.load_estimator is not None:
-            self.load_estimator.flown(0.0, cmd.theta_rad, cmd.thrust_n)
         sent_s = self._now()
+        if self.load_estimator is not None:
+            self.load_estimator.flown(
+                0.0, cmd.theta_rad, cmd.thrust_n, self._sent_t_s(t_s, bundle, sent_s)
+            )
         if self.compensator is not None:
             self.compensator.note_sent(sent_s, cmd)
         if fresh and not problem and self.guard is not None:
@@ -417,6 +419,14 @@ class ControlLoop:
                                    **self._estimate_field(fresh))  # fmt: skip
         self._progress(t_s, x, cmd, out)
         return cfg.duration_s is not None and t_s >= cfg.duration_s - 1e-9
+
+    def _sent_t_s(self, t_s: float, bundle: ReceivedBundle, sent_s: float) -> float | None:
+        """When a command was sent, on the vehicle's clock (mission time): the cycle's bundle
+        time plus the wall time from its receipt to the send; None in lockstep (the plant
+        waits for the command: it flies from the bundle on)."""
+        if self.config.lockstep:
+            return None
+        return t_s + max(0.0, sent_s - bundle.received_s)
 
     def _estimate_field(self, fresh: bool) -> dict[str, Any]:
         """The diagnostics record's `estimate` (only with the estimate source, fresh cycles)."""

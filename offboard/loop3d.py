@@ -136,9 +136,11 @@ class ControlLoop3d(ControlLoop):
         self._warn_transition(problem)
         self._last_sent = cmd
         self._send_counting_clamps(cmd, est.stamp_ms)
-        if self.load_estimator is not None:
-            self.load_estimator.flown(cmd.roll_rad, cmd.theta_rad, cmd.thrust_n)
         sent_s = self._now()
+        if self.load_estimator is not None:
+            self.load_estimator.flown(
+                cmd.roll_rad, cmd.theta_rad, cmd.thrust_n, self._sent_t_s(t_s, bundle, sent_s)
+            )
         self._guard3(bundle, t_s, x3, cmd, sent_s, fresh=fresh and not problem)
         latency_s = self.timer.record(bundle.received_s, sent_s, fresh=fresh)
         self._last_cycle_s = sent_s

@@ -15,7 +15,18 @@ into the mission's frame by the loop) and the vehicle's acceleration, from
    trusts that acceleration as little as it deserves.
 
 The estimator (`PlanarEkf` for the planar controllers, `SpatialEkf` for the 3-D ones) gets
-the command flown since the previous bundle, the one the loop sent last.
+the command flown since the previous bundle: the last one that took effect before the bundle
+was measured. The real-time loop says when it sent each command on the vehicle's clock
+(`flown(..., sent_t_s)`: the cycle's bundle time plus the wall time from its receipt to the
+send), and a command takes effect `APPLY_DELAY_S` later (the link, the autopilot's loop).
+Normally that is the command sent after the previous bundle; but a cycle that overran (a
+32 ms solve at the takeover, at 50 Hz) sends its command after the next bundle has been
+measured, and that bundle was flown with the command before. Told the late one, the filter read the
+difference as a force: on ArduCopter's flavour the NMPC's first command after the takeover
+(20 N, after the excitation's 47 N) was taken as flown 30 ms early, the filter put 4.9 N of
+"wind" where the swing's pull was and lost the swing (6.8 deg RMS of error, the swing not
+damped). Without times (the in-process loops, lockstep: the plant waits for the command)
+the last command is taken, as before.
 
 **A payload's position, fused.** Where the payload reports its own position (ArduPilot's
 payload as its own system, `payload.PayloadLoadSource`, given as `payload`), each *new*
@@ -40,6 +51,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -63,6 +75,8 @@ from .payload import PayloadLoadSource
 
 IMU_STALE_S = 0.1  # an accelerometer reading older than this (against the bundle) is not used
 IMU_WAIT_S = 0.5  # no IMU this long after the first bundle: differentiate the velocity
+COMMANDS_KEPT = 8  # sent commands remembered to find the one a bundle was flown with
+APPLY_DELAY_S = 0.005  # a command takes effect about this long after it is sent
 
 
 @dataclass(frozen=True)
@@ -83,6 +97,7 @@ class EstimateStats:
     payload_fused: int = 0  # payload samples fused as a cable direction
     payload_unused: int = 0  # new payload samples not fused (slack line, too old, no direction)
     slack_phases: int = 0  # the filter saw the line slack this often (`estimation.slack`)
+    late_commands: int = 0  # bundles measured before the last command sent took effect
 
     def describe(self) -> str:
         median = "n/a" if self.update_median_ms is None else f"{self.update_median_ms:.3f} ms"
@@ -100,7 +115,8 @@ class EstimateStats:
             f"{self.acceleration_from}; {self.updates} updates ({self.invalid_updates} not "
             f"valid, {self.samples_without_accel} without an acceleration), update median "
             f"{median}, p99 {p99}; last hover thrust {hover}, force [{force}] N; line slack "
-            f"{self.slack_phases} times{payload}"
+            f"{self.slack_phases} times; {self.late_commands} bundles flown with the command "
+            f"before the last{payload}"
         )
 
     def to_dict(self) -> dict[str, object]:
@@ -180,6 +196,8 @@ class EstimateLoadSource:
             estimator.reset()
         self.estimator: Estimator = self._build(self.tuning) if estimator is None else estimator
         self._flown: CommandInput | None = None
+        self._sent: deque[tuple[float | None, CommandInput]] = deque(maxlen=COMMANDS_KEPT)
+        self._late = 0
         self._first_t_s: float | None = None
         self._last_v: tuple[float, FloatArray] | None = None
         self._accel_from = "none"
@@ -195,9 +213,23 @@ class EstimateLoadSource:
         cls = SpatialEkf if self.three_d else PlanarEkf
         return cls(self.params, tuning)
 
-    def flown(self, roll_rad: float, theta_rad: float, thrust_n: float) -> None:
-        """The setpoint just sent: the command flown until the next bundle."""
+    def flown(
+        self, roll_rad: float, theta_rad: float, thrust_n: float, sent_t_s: float | None = None
+    ) -> None:
+        """The setpoint just sent, at `sent_t_s` on the clock of `update`'s `t_s` (None: not
+        known, taken as flown from the previous bundle on)."""
         self._flown = CommandInput(roll_rad, theta_rad, thrust_n)
+        self._sent.append((sent_t_s, self._flown))
+
+    def command_flown_before(self, t_s: float) -> CommandInput | None:
+        """The last command in effect before the bundle measured at `t_s` (see the module
+        docstring); the oldest kept if every one came later."""
+        if not self._sent:
+            return self._flown
+        for sent_t_s, cmd in reversed(self._sent):
+            if sent_t_s is None or sent_t_s + APPLY_DELAY_S <= t_s:
+                return cmd
+        return self._sent[0][1]
 
     def update(
         self, t_s: float, est: StateEstimate, p_m: FloatArray, v_m_s: FloatArray
@@ -223,7 +255,10 @@ class EstimateLoadSource:
             self._without_accel += 1
         meas = measurement_from_telemetry(est, p_m, v, accel, self._payload_direction(est))
         t0 = time.perf_counter()
-        e = self.estimator.update(t_s, meas, self._flown)
+        flown = self.command_flown_before(t_s)
+        if flown is not self._flown:
+            self._late += 1
+        e = self.estimator.update(t_s, meas, flown)
         self._update_s.append(time.perf_counter() - t0)
         if e.valid:
             self._last_valid = e
@@ -291,4 +326,5 @@ class EstimateLoadSource:
             payload_fused=self._payload_fused,
             payload_unused=self._payload_unused,
             slack_phases=int(getattr(getattr(self.estimator, "line", None), "slack_phases", 0)),
+            late_commands=self._late,
         )

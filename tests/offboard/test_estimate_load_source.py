@@ -189,3 +189,25 @@ def test_a_payload_position_is_fused_when_it_arrives_and_not_needed_when_it_stop
     assert with_payload <= 1.0 and with_payload < without
     assert _rms_deg(fused, 4.0, 7.0) <= 3.0
     assert "samples fused" in stats.describe()
+
+
+def test_a_command_sent_after_the_next_bundle_was_measured_is_not_taken_as_flown() -> None:
+    """At 50 Hz a cycle whose solve took 33 ms sends its command after the next bundle was
+    measured: that bundle was flown with the command before (the real-time loop gives each
+    command's send time on the vehicle's clock; it takes effect APPLY_DELAY_S later)."""
+    params = default_params()
+    src = EstimateLoadSource(params, three_d=False, say=lambda _: None)
+    src.flown(0.0, 0.1, 47.0, sent_t_s=0.007)  # after the bundle at 0.000: 7 ms
+    assert src.command_flown_before(0.020).thrust_n == 47.0
+    src.flown(0.0, -0.3, 20.0, sent_t_s=0.020 + 0.033)  # after the bundle at 0.020: 33 ms
+    late = src.command_flown_before(0.040)  # measured before the 20 N took effect
+    assert late is not None and late.thrust_n == 47.0
+    assert src.command_flown_before(0.060).thrust_n == 20.0  # ... and after
+    # without send times (lockstep, in process) the last one sent counts, as always
+    src.flown(0.0, 0.0, 30.0)
+    assert src.command_flown_before(0.061).thrust_n == 30.0
+    # counted by the updates that used an earlier command than the last sent
+    src.flown(0.0, 0.0, 31.0, sent_t_s=0.100)
+    src.update(0.080, bundle(0.080, (0.0, 0.0, -G)), np.zeros(3), np.zeros(3))
+    src.update(0.120, bundle(0.120, (0.0, 0.0, -G)), np.zeros(3), np.zeros(3))
+    assert src.stats().late_commands == 1
