@@ -151,6 +151,13 @@ def build_parser() -> argparse.ArgumentParser:
         "own telemetry alone, as a vehicle without a payload sensor flies)",
     )
     p.add_argument(
+        "--sensor-seed",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --load-source estimate: the seed of the plant's sensor noise (default 0)",
+    )
+    p.add_argument(
         "--set-guid-options",
         action="store_true",
         help="with --connect: let the offboard set ArduPilot's GUID_OPTIONS bit 3 (always done "
@@ -307,7 +314,8 @@ def _start_plant(
     if is_3d_mission(a):
         args += ["--physics", "3d"]
     if a.load_source == "estimate":  # no load sensor, real sensors' noise (docs/estimation.md)
-        args += ["--no-load-sensor", "--sensor-noise", "realistic"]
+        args += ["--no-load-sensor", "--sensor-noise", "realistic",
+                 "--sensor-seed", str(a.sensor_seed)]  # fmt: skip
     if a.autopilot == "ardupilot":
         port = _free_tcp_port()
         args += ["--link", f"tcpin:127.0.0.1:{port}", "--payload-sysid", str(PAYLOAD_SYSID)]
