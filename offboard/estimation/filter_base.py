@@ -20,7 +20,14 @@ from slung_load_model import FloatArray, Params
 
 from .contract import CommandInput, Estimate, Measurement, finite_float
 from .ekf_core import BufferedStep, EkfFunctions
-from .slack import LineWatch, SlackTuning, cable_pull_n, pull_sigma_n, taut_tension_n
+from .slack import (
+    LineWatch,
+    SlackTuning,
+    Vec3,
+    cable_pull_n,
+    pull_sigma_n,
+    taut_tension_n,
+)
 from .tuning import EkfTuning
 
 MAX_PULL_N = 1e6  # a cable pull beyond this (diverging inputs) is not judged by the slack watch
@@ -70,13 +77,13 @@ class EkfEstimator(ABC):
         """The model's input: attitude, commanded thrust and the line's state (1 taut)."""
 
     @abstractmethod
-    def _thrust_direction3(self, attitude: tuple[float, float, float]) -> FloatArray:
-        """The thrust's unit direction, model frame (3-vector)."""
+    def _thrust_direction3(self, attitude: tuple[float, float, float]) -> Vec3:
+        """The thrust's unit direction, model frame."""
 
     @abstractmethod
     def _line_parts(
         self, x: FloatArray, z: FloatArray, mask: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float] | None:
+    ) -> tuple[Vec3, Vec3, Vec3, Vec3, float] | None:
         """For the slack test (3-vectors, model frame): (measured acceleration, the bias, the
         wind force, the cable direction q, |q_dot|^2) of the state `x` and this sample, or
         None without an accelerometer reading."""
@@ -228,19 +235,21 @@ class EkfEstimator(ABC):
         accel, bias, force, q_est, qdot_sq = parts
         physics = self.params.physics
         hover = max(float(self._x[self.hover_state]), 0.2 * self.hover0_n)
-        thrust_force = thrust_n * self.hover0_n / hover * self._thrust_direction3(attitude)
-        with np.errstate(all="ignore"):
-            pull = cable_pull_n(physics, accel, bias, thrust_force, force)
-        if not float(np.max(np.abs(pull))) < MAX_PULL_N:  # not a flight: no judgement
+        made = thrust_n * self.hover0_n / hover
+        d = self._thrust_direction3(attitude)
+        thrust_force = (made * d[0], made * d[1], made * d[2])
+        pull = cable_pull_n(physics, accel, bias, thrust_force, force)
+        size = math.sqrt(pull[0] * pull[0] + pull[1] * pull[1] + pull[2] * pull[2])
+        if not size < MAX_PULL_N:  # diverging inputs, not a flight: no judgement
             return
-        size = float(np.linalg.norm(pull))
         predicted = taut_tension_n(physics, q_est, qdot_sq, thrust_force, force)
         sigma = pull_sigma_n(
             physics, self.tuning.accel_sigma_m_s2, attitude_error_rad, self.slack_tuning
         )
         if self.line.observe(size, predicted, sigma) == "taut":
             angle_sigma = max(self.slack_tuning.reacquired_angle_sigma_rad, sigma / size)
-            self._reacquire(self._x, self._p, pull / size, angle_sigma)
+            direction = np.array(pull) / size
+            self._reacquire(self._x, self._p, direction, angle_sigma)
         if self.line.pending:  # neither model explains this sample: not fused (`slack`)
             mask[list(self.accel_measurements)] = 0.0
 

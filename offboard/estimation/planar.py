@@ -25,6 +25,7 @@ from slung_load_model import FloatArray, ModelKind, Params, build_model
 from .contract import Estimate, Measurement, finite_vector
 from .ekf_core import EkfFunctions, build_ekf
 from .filter_base import EkfEstimator
+from .slack import Vec3
 
 
 class E(IntEnum):
@@ -159,20 +160,21 @@ class PlanarEkf(EkfEstimator):
     def _thrust_direction(self, attitude: tuple[float, float, float]) -> FloatArray:
         return np.array([math.sin(attitude[1]), math.cos(attitude[1])])
 
-    def _thrust_direction3(self, attitude: tuple[float, float, float]) -> FloatArray:
-        return np.array([math.sin(attitude[1]), 0.0, math.cos(attitude[1])])
+    def _thrust_direction3(self, attitude: tuple[float, float, float]) -> Vec3:
+        return (math.sin(attitude[1]), 0.0, math.cos(attitude[1]))
 
     def _line_parts(
         self, x: FloatArray, z: FloatArray, mask: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float] | None:
+    ) -> tuple[Vec3, Vec3, Vec3, Vec3, float] | None:
         if not (mask[Z.AX] and mask[Z.AZ]):
             return None
-        phi, omega = float(x[E.PHI]), float(x[E.OMEGA])
+        xs, zs = x.tolist(), z.tolist()
+        phi, omega = xs[E.PHI], xs[E.OMEGA]
         return (
-            np.array([z[Z.AX], 0.0, z[Z.AZ]]),
-            np.array([x[E.BX], 0.0, x[E.BZ]]),
-            np.array([x[E.FX], 0.0, 0.0]),
-            np.array([math.sin(phi), 0.0, -math.cos(phi)]),
+            (zs[Z.AX], 0.0, zs[Z.AZ]),
+            (xs[E.BX], 0.0, xs[E.BZ]),
+            (xs[E.FX], 0.0, 0.0),
+            (math.sin(phi), 0.0, -math.cos(phi)),
             omega * omega,
         )
 

@@ -48,9 +48,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
-from slung_load_model import FloatArray
 from slung_load_model.params import Physics
 
 
@@ -71,36 +68,35 @@ class SlackTuning:
     reacquired_rate_sigma_rad_s: float = 1.5
 
 
+Vec3 = tuple[float, float, float]
+
+
 def cable_pull_n(
-    physics: Physics,
-    accel_m_s2: FloatArray,
-    bias_m_s2: FloatArray,
-    thrust_force_n: FloatArray,
-    force_n: FloatArray,
-) -> FloatArray:
-    """The cable's pull on the vehicle (model frame, 3-vector, z up) from its measured
-    acceleration (gravity removed), the estimated bias, the thrust force it makes and the
-    estimated external force on it: M (a - b) - f_thrust - F + M g e_z."""
+    physics: Physics, accel_m_s2: Vec3, bias_m_s2: Vec3, thrust_force_n: Vec3, force_n: Vec3
+) -> Vec3:
+    """The cable's pull on the vehicle (model frame, z up) from its measured acceleration
+    (gravity removed), the estimated bias, the thrust force it makes and the estimated
+    external force on it: M (a - b) - f_thrust - F + M g e_z. (Scalar arithmetic: it runs
+    every filter cycle, where numpy's per-call cost on 3-vectors would be most of its time.)"""
     m_v = physics.vehicle_mass_kg
-    pull = m_v * (np.asarray(accel_m_s2, dtype=float) - np.asarray(bias_m_s2, dtype=float))
-    pull -= np.asarray(thrust_force_n, dtype=float) + np.asarray(force_n, dtype=float)
-    pull[2] += m_v * physics.gravity_m_s2
-    return pull
+    a, b, f, w = accel_m_s2, bias_m_s2, thrust_force_n, force_n
+    return (
+        m_v * (a[0] - b[0]) - f[0] - w[0],
+        m_v * (a[1] - b[1]) - f[1] - w[1],
+        m_v * (a[2] - b[2]) - f[2] - w[2] + m_v * physics.gravity_m_s2,
+    )
 
 
 def taut_tension_n(
-    physics: Physics,
-    q: FloatArray,
-    qdot_squared_1_s2: float,
-    thrust_force_n: FloatArray,
-    force_n: FloatArray,
+    physics: Physics, q: Vec3, qdot_squared_1_s2: float, thrust_force_n: Vec3, force_n: Vec3
 ) -> float:
     """The tension of a taut cable along `q` (unit, vehicle to load) turning at |q_dot|^2,
     the vehicle pushed by `thrust_force_n` + `force_n` (no force on the load):
     m (M l |q_dot|^2 - (f_thrust + F) . q) / (M + m)."""
     m_v, m_l, cable = physics.vehicle_mass_kg, physics.load_mass_kg, physics.cable_length_m
-    push = np.asarray(thrust_force_n, dtype=float) + np.asarray(force_n, dtype=float)
-    return m_l * (m_v * cable * qdot_squared_1_s2 - float(push @ np.asarray(q))) / (m_v + m_l)
+    f, w = thrust_force_n, force_n
+    push_q = (f[0] + w[0]) * q[0] + (f[1] + w[1]) * q[1] + (f[2] + w[2]) * q[2]
+    return m_l * (m_v * cable * qdot_squared_1_s2 - push_q) / (m_v + m_l)
 
 
 def pull_sigma_n(

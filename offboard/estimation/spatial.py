@@ -24,12 +24,13 @@ import numpy as np
 
 from slung_load_model import FloatArray, ModelKind, Params
 from slung_load_model.dynamics3d import build_model3d, cable_direction_sx, thrust_direction_sx
-from slung_load_model.layout3d import ND3, NP3, NX3, cable_direction, cable_from_swing
+from slung_load_model.layout3d import ND3, NP3, NX3, cable_from_swing
 
 from .contract import Estimate, Measurement, finite_vector
 from .ekf_core import EkfFunctions, build_ekf
 from .filter_base import EkfEstimator
 from .planar import swing_from_pull
+from .slack import Vec3
 
 
 class E3(IntEnum):
@@ -151,24 +152,28 @@ class SpatialEkf(EkfEstimator):
     ) -> FloatArray:
         return np.array([attitude[0], attitude[1], attitude[2], thrust_n, 1.0 if taut else 0.0])
 
-    def _thrust_direction3(self, attitude: tuple[float, float, float]) -> FloatArray:
-        return self._thrust_direction(attitude)
+    def _thrust_direction3(self, attitude: tuple[float, float, float]) -> Vec3:
+        roll, theta, yaw = attitude
+        dx, dy = math.cos(roll) * math.sin(theta), -math.sin(roll)
+        c, s = math.cos(yaw), math.sin(yaw)
+        return (c * dx - s * dy, s * dx + c * dy, math.cos(roll) * math.cos(theta))
 
     def _line_parts(
         self, x: FloatArray, z: FloatArray, mask: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float] | None:
-        if not np.all(mask[Z3.AX : Z3.AZ + 1]):
+    ) -> tuple[Vec3, Vec3, Vec3, Vec3, float] | None:
+        if not (mask[Z3.AX] and mask[Z3.AY] and mask[Z3.AZ]):
             return None
-        phi_x, phi_y = float(x[E3.PHI_X]), float(x[E3.PHI_Y])
-        omega_x, omega_y = float(x[E3.OMEGA_X]), float(x[E3.OMEGA_Y])
+        xs, zs = x.tolist(), z.tolist()
+        phi_x, phi_y, omega_x, omega_y = xs[E3.PHI_X], xs[E3.PHI_Y], xs[E3.OMEGA_X], xs[E3.OMEGA_Y]
         # |q_dot|^2: the two columns of dq/d(phi_x, phi_y) are orthogonal, of lengths
         # cos(phi_y) and 1
-        qdot_sq = (math.cos(phi_y) * omega_x) ** 2 + omega_y**2
+        cy = math.cos(phi_y)
+        qdot_sq = (cy * omega_x) ** 2 + omega_y**2
         return (
-            z[Z3.AX : Z3.AZ + 1].copy(),
-            x[E3.BX : E3.BZ + 1].copy(),
-            np.array([x[E3.FX], x[E3.FY], 0.0]),
-            cable_direction(phi_x, phi_y),
+            (zs[Z3.AX], zs[Z3.AY], zs[Z3.AZ]),
+            (xs[E3.BX], xs[E3.BY], xs[E3.BZ]),
+            (xs[E3.FX], xs[E3.FY], 0.0),
+            (math.sin(phi_x) * cy, math.sin(phi_y), -math.cos(phi_x) * cy),
             qdot_sq,
         )
 
