@@ -55,6 +55,8 @@ class EkfEstimator(ABC):
         self.fn = self._functions()
         self._step = BufferedStep(self.fn.step)
         self._q, self._r = self._base_noise()
+        self._velocity_index = np.array(self.velocity_states, dtype=np.intp)
+        self._accel_index = np.array(self.accel_measurements, dtype=np.intp)
         self.line = LineWatch(params.physics, self.slack_tuning)
         self.reset()
 
@@ -251,7 +253,7 @@ class EkfEstimator(ABC):
             direction = np.array(pull) / size
             self._reacquire(self._x, self._p, direction, angle_sigma)
         if self.line.pending:  # neither model explains this sample: not fused (`slack`)
-            mask[list(self.accel_measurements)] = 0.0
+            mask[self._accel_index] = 0.0
 
     def _noise(
         self,
@@ -266,10 +268,10 @@ class EkfEstimator(ABC):
         sigma_a = (tu.thrust_sigma_n + tu.thrust_sigma_per_rad_n * error) / (
             self.params.physics.vehicle_mass_kg
         )
-        direction = self._thrust_direction(attitude) ** 2
+        along = sigma_a**2 * self._thrust_direction(attitude) ** 2
         q, r = self._q.copy(), self._r.copy()
-        q[list(self.velocity_states)] += sigma_a**2 * direction * dt
-        r[list(self.accel_measurements)] += sigma_a**2 * direction
+        q[self._velocity_index] += along * dt
+        r[self._accel_index] += along
         if not self.line.taut:
             q[list(self.swing_rate_states)] = self.slack_tuning.swing_process_rad_s2**2
         return q, r
