@@ -25,18 +25,22 @@ import numpy as np
 import pytest
 from closed_loop import measurement_of
 
-from offboard.estimation import CommandInput, PlanarEkf
+from offboard.estimation import CommandInput, Measurement, PlanarEkf, SpatialEkf
 from offboard.estimation.slack import LineWatch, cable_pull_n, taut_tension_n
 from plant_sim.contact import Contact
 from plant_sim.physics import PlantPhysics
-from plant_sim.sensors import SensorModel
+from plant_sim.plant3d import Plant3d
+from plant_sim.sensors import NoisyTelemetry, SensedTruth3d, SensorModel
 from slung_load_model import ModelKind, Params, build_model, load_scenario
+from slung_load_model.frames import specific_force_frd_to_accel
+from slung_load_model.layout3d import cable_direction
 
 DT_S = 0.02
 ESTIMATE_FROM_S = 5.0  # hovering, the line taut
 END_S = 18.0
 ANGLE_BOUND_DEG = 3.0  # see the module docstring
 RATE_BOUND_DEG_S = 8.6
+DIRECTION_BOUND_DEG = math.sqrt(2.0) * ANGLE_BOUND_DEG  # 3-D: two angles' errors together
 
 
 def _reference(t: float) -> tuple[float, float]:
@@ -129,6 +133,56 @@ def test_the_swing_is_found_again_after_a_slack_line(params: Params, seed: int) 
     assert hover == pytest.approx(params.physics.hover_thrust_n, rel=0.02)
     # the swing after the re-taut is a real one (the test would be empty otherwise)
     assert max(abs(s.phi_rad) for s in after) > math.radians(10.0)
+
+
+def test_the_3d_filter_finds_the_cable_again_after_a_slack_line(params: Params) -> None:
+    """The same flight on the 3-D plant (its ground, its slack line, its sensors as the plant
+    process sends them: `NoisyTelemetry`, HIGHRES_IMU's specific force), the 3-D filter:
+    the angle between the estimated and the true cable direction from 1 s after the re-taut,
+    two angles' errors (sqrt(2) x the planar bound). The 3-D filter without the slack watch:
+    13.7 deg on this flight."""
+    p = params.physics
+    m_v, m_l, g = p.vehicle_mass_kg, p.load_mass_kg, p.gravity_m_s2
+    plant = Plant3d(params, load_scenario("hover"), ground_start=True)
+    sensors = NoisyTelemetry(params, "realistic", seed=0)
+    est = SpatialEkf(params)
+    flown: CommandInput | None = None
+    rows: list[tuple[float, bool, float, str]] = []
+    for k in range(round(END_S / DT_S)):
+        t = k * DT_S
+        truth = plant.truth()
+        x_ref, z_ref = _reference(t)
+        taut = truth.contact is Contact.TAUT
+        az = 4.0 * (z_ref - truth.z_m) - 4.0 * truth.vz_m_s
+        ax = 1.0 * (x_ref - truth.x_m) - 1.5 * truth.vx_m_s
+        theta = max(-0.15, min(0.15, ax / g))
+        thrust = ((m_v + (m_l if taut else 0.0)) * g + (m_v + m_l) * az) / math.cos(theta)
+        if truth.contact is Contact.LANDED:
+            thrust = 1.3 * m_v * g
+        if t >= ESTIMATE_FROM_S:
+            seen = sensors.with_imu(truth)
+            assert isinstance(seen, SensedTruth3d)
+            x3 = seen.exact_state
+            attitude = (seen.roll_angle_rad, seen.theta_rad, seen.yaw_angle_rad)
+            accel = specific_force_frd_to_accel(list(seen.specific_force_frd_m_s2), *attitude, g)
+            meas = Measurement(
+                roll_rad=attitude[0], theta_rad=attitude[1], yaw_rad=attitude[2],
+                p_m=np.array(x3[0:3]), v_m_s=np.array(x3[3:6]), accel_m_s2=np.array(accel),
+            )  # fmt: skip
+            e = est.update(t, meas, flown)
+            assert e.valid
+            q_true = np.asarray(truth.exact_state[6:9], dtype=float)
+            q_est = cable_direction(float(e.x[6]), float(e.x[7]))
+            angle = math.acos(max(-1.0, min(1.0, float(q_true @ q_est))))
+            rows.append((t, taut, angle, e.line))
+            flown = CommandInput(0.0, theta, thrust)
+        plant.advance(DT_S, (0.0, theta, 0.0, thrust))
+    slack = [r for r in rows if not r[1]]
+    assert slack
+    t_retaut = next(r[0] for r in rows if r[1] and r[0] > slack[-1][0])
+    assert all(r[3] == "slack" for r in slack if r[0] > slack[0][0] + 0.1)
+    error = _rms_deg([r[2] for r in rows if r[0] >= t_retaut + 1.0])
+    assert error <= DIRECTION_BOUND_DEG, f"cable direction RMS error {error:.2f} deg"
 
 
 def test_the_taut_tension_is_the_models(params: Params) -> None:
