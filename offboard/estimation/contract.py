@@ -71,9 +71,10 @@ class Estimate:
     vehicle (planar: (Fx,), 3-D: (Fx, Fy)) [N]. A vertical external force cannot be told
     from a weight change and is part of the hover thrust. `accel_bias_m_s2`: the estimated
     accelerometer bias (model frame). `disturbance` is what the controllers' prediction
-    takes (`slung_load_model.layout.D` or `layout3d.D3`). `line`: "taut", or "slack" while
-    the filter sees the cable pull nothing (`offboard.estimation.slack`). `innovations`
-    names the measurements this update fused.
+    takes (`slung_load_model.layout.D` or `layout3d.D3`): the force and the hover thrust's
+    shortfall, each shrunk by its significance (`disturbance_gate`). `line`: "taut", or
+    "slack" while the filter sees the cable pull nothing (`offboard.estimation.slack`).
+    `innovations` names the measurements this update fused.
     """
 
     t_s: float

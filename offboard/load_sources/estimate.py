@@ -37,7 +37,8 @@ sample, not per bundle: the 50 Hz carries of one sample are not independent meas
 Without new samples (none yet, the payload silent, a slack line) the bundle is fused without
 it, so the estimate never depends on the payload; the stats count what was fused. What it returns is
 what the controller flies on: the state (planar `S`, 3-D `P3` of swing angles) and the
-disturbance (the wind and the hover thrust's shortfall, model frame; `heading_disturbance`
+disturbance (the wind and the hover thrust's shortfall, each shrunk by its significance:
+`offboard.estimation.disturbance_gate`; model frame; `heading_disturbance`
 turns a 3-D one into the controller's heading frame). Until the estimate is valid the
 controller gets the measured position and velocity with the load hanging, as the in-process
 loops do (`tools/closed_loop.py`).
