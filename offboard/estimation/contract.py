@@ -71,7 +71,10 @@ class Estimate:
     vehicle (planar: (Fx,), 3-D: (Fx, Fy)) [N]. A vertical external force cannot be told
     from a weight change and is part of the hover thrust. `accel_bias_m_s2`: the estimated
     accelerometer bias (model frame). `disturbance` is what the controllers' prediction
-    takes (`slung_load_model.layout.D` or `layout3d.D3`).
+    takes (`slung_load_model.layout.D` or `layout3d.D3`): the force and the hover thrust's
+    shortfall, each shrunk by its significance (`disturbance_gate`). `line`: "taut", or
+    "slack" while the filter sees the cable pull nothing (`offboard.estimation.slack`).
+    `innovations` names the measurements this update fused.
     """
 
     t_s: float
@@ -87,6 +90,7 @@ class Estimate:
     updates: int = 0
     message: str = ""
     innovations: dict[str, float] = field(default_factory=dict)
+    line: str = "taut"
 
 
 @runtime_checkable
@@ -112,6 +116,8 @@ def finite_vector(v: object, n: int) -> FloatArray | None:
     """`v` as a float vector of length n, or None if absent, malformed or not finite."""
     if v is None:
         return None
+    if type(v) is np.ndarray and v.shape == (n,) and v.dtype == np.float64:
+        return v if np.isfinite(v).all() else None  # the usual case, without the conversions
     try:
         a = np.asarray(v, dtype=float).reshape(-1)
     except (TypeError, ValueError):

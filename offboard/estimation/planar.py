@@ -7,7 +7,9 @@ pitch and the commanded thrust, the thrust the vehicle really makes taken as
 T_cmd (M + m) g / T_h: a hover thrust above nominal means a heavier vehicle or a weaker
 throttle, the same thing to a controller. Measurements: position, velocity, the vehicle's
 acceleration (the cable's pull shows the swing in it: docs/estimation.md), and the load angle
-when a sensor or the payload's position gives it.
+when a sensor or the payload's position gives it. The model's third input says whether the
+line is taut (1: the exact model) or slack (0: the vehicle alone, the swing coasting;
+`offboard.estimation.slack` decides).
 """
 
 from __future__ import annotations
@@ -21,8 +23,10 @@ import numpy as np
 from slung_load_model import FloatArray, ModelKind, Params, build_model
 
 from .contract import Estimate, Measurement, finite_vector
+from .disturbance_gate import gated_scalar
 from .ekf_core import EkfFunctions, build_ekf
 from .filter_base import EkfEstimator
+from .slack import Vec3
 
 
 class E(IntEnum):
@@ -61,10 +65,20 @@ def build_planar_functions(params: Params) -> EkfFunctions:
     model = build_model(ModelKind.EXACT, physics)
     hover0 = physics.hover_thrust_n
     xe = ca.SX.sym("xe", NE)
-    u = ca.SX.sym("u", 2)  # [theta (measured), thrust commanded]
+    u = ca.SX.sym("u", 3)  # [theta (measured), thrust commanded, line taut (1) or slack (0)]
     hover = ca.fmax(xe[E.HOVER], 0.2 * hover0)
     thrust = u[1] * hover0 / hover
-    xdot6 = model.f(xe[:6], ca.vertcat(u[0], thrust), ca.vertcat(xe[E.FX], 0.0, 0.0))
+    taut6 = model.f(xe[:6], ca.vertcat(u[0], thrust), ca.vertcat(xe[E.FX], 0.0, 0.0))
+    m_v, g = physics.vehicle_mass_kg, physics.gravity_m_s2
+    alone6 = ca.vertcat(  # the line slack: the vehicle alone, the swing coasting
+        xe[E.VX],
+        xe[E.VZ],
+        (thrust * ca.sin(u[0]) + xe[E.FX]) / m_v,
+        thrust * ca.cos(u[0]) / m_v - g,
+        xe[E.OMEGA],
+        0.0,
+    )
+    xdot6 = ca.if_else(u[2] > 0.5, taut6, alone6)
     f = ca.Function("planar_est_f", [xe, u], [ca.vertcat(xdot6, ca.DM.zeros(4))])
     z = ca.vertcat(
         xe[E.X],
@@ -117,6 +131,8 @@ class PlanarEkf(EkfEstimator):
     velocity_states = (E.VX, E.VZ)
     accel_measurements = (Z.AX, Z.AZ)
     angle_states = (E.PHI,)
+    swing_rate_states = (E.OMEGA,)
+    hover_state = E.HOVER
     measurement_names = tuple(n.name.lower() for n in Z)
 
     def _functions(self) -> EkfFunctions:
@@ -137,11 +153,45 @@ class PlanarEkf(EkfEstimator):
         r[Z.PHI] = t.load_angle_sigma_rad**2
         return q, r
 
-    def _inputs(self, attitude: tuple[float, float, float], thrust_n: float) -> FloatArray:
-        return np.array([attitude[1], thrust_n])
+    def _inputs(
+        self, attitude: tuple[float, float, float], thrust_n: float, taut: bool = True
+    ) -> FloatArray:
+        return np.array([attitude[1], thrust_n, 1.0 if taut else 0.0])
 
     def _thrust_direction(self, attitude: tuple[float, float, float]) -> FloatArray:
         return np.array([math.sin(attitude[1]), math.cos(attitude[1])])
+
+    def _thrust_direction3(self, attitude: tuple[float, float, float]) -> Vec3:
+        return (math.sin(attitude[1]), 0.0, math.cos(attitude[1]))
+
+    def _line_parts(
+        self, x: FloatArray, z: FloatArray, mask: FloatArray
+    ) -> tuple[Vec3, Vec3, Vec3, Vec3, float] | None:
+        if not (mask[Z.AX] and mask[Z.AZ]):
+            return None
+        xs, zs = x.tolist(), z.tolist()
+        phi, omega = xs[E.PHI], xs[E.OMEGA]
+        return (
+            (zs[Z.AX], 0.0, zs[Z.AZ]),
+            (xs[E.BX], 0.0, xs[E.BZ]),
+            (xs[E.FX], 0.0, 0.0),
+            (math.sin(phi), 0.0, -math.cos(phi)),
+            omega * omega,
+        )
+
+    def _reacquire(
+        self, x: FloatArray, p: FloatArray, q: FloatArray, angle_sigma_rad: float
+    ) -> None:
+        x[E.PHI] = math.atan2(float(q[0]), float(-q[2]))
+        x[E.OMEGA] = 0.0
+        tu = self.slack_tuning
+        for i, sigma in (
+            (E.PHI, angle_sigma_rad),
+            (E.OMEGA, tu.reacquired_rate_sigma_rad_s),
+        ):
+            p[i, :] = 0.0
+            p[:, i] = 0.0
+            p[i, i] = sigma**2
 
     def _measurement_vector(self, meas: Measurement) -> tuple[FloatArray, FloatArray]:
         z = np.zeros(NZ)
@@ -149,15 +199,16 @@ class PlanarEkf(EkfEstimator):
         p = finite_vector(meas.p_m, 3)
         v = finite_vector(meas.v_m_s, 3)
         a = finite_vector(meas.accel_m_s2, 3)
+        # plain int indices: a list of IntEnum members is the slow way to index numpy
         if p is not None:
-            z[Z.X], z[Z.Z] = p[0], p[2]
-            mask[[Z.X, Z.Z]] = 1.0
+            z[0], z[1] = p[0], p[2]  # Z.X, Z.Z
+            mask[0:2] = 1.0
         if v is not None:
-            z[Z.VX], z[Z.VZ] = v[0], v[2]
-            mask[[Z.VX, Z.VZ]] = 1.0
+            z[2], z[3] = v[0], v[2]  # Z.VX, Z.VZ
+            mask[2:4] = 1.0
         if a is not None:
-            z[Z.AX], z[Z.AZ] = a[0], a[2]
-            mask[[Z.AX, Z.AZ]] = 1.0
+            z[4], z[5] = a[0], a[2]  # Z.AX, Z.AZ
+            mask[4:6] = 1.0
         q = finite_vector(meas.load_q, 3)
         load_p = finite_vector(meas.load_p_m, 3)
         if q is None and load_p is not None and p is not None:
@@ -219,16 +270,19 @@ class PlanarEkf(EkfEstimator):
         innovations: dict[str, float],
     ) -> Estimate:
         hover = float(x[E.HOVER])
+        k = self.tuning.disturbance_gate_sigmas
+        fx = gated_scalar(float(x[E.FX]), float(sigma[E.FX]), k)
+        fz = gated_scalar(self.hover0_n - hover, float(sigma[E.HOVER]), k)
         return Estimate(
             t_s=t,
             x=x[:6].copy(),
             x_sigma=sigma[:6].copy(),
             hover_thrust_n=hover,
             hover_thrust_sigma_n=float(sigma[E.HOVER]),
-            force_n=x[[E.FX]].copy(),
-            force_sigma_n=sigma[[E.FX]].copy(),
+            force_n=x[E.FX : E.FX + 1].copy(),
+            force_sigma_n=sigma[E.FX : E.FX + 1].copy(),
             accel_bias_m_s2=np.array([x[E.BX], 0.0, x[E.BZ]]),
-            disturbance=np.array([x[E.FX], self.hover0_n - hover, 0.0]),
+            disturbance=np.array([fx, fz, 0.0]),
             valid=True,
             updates=updates,
             innovations=innovations,

@@ -10,6 +10,8 @@ The thrust is T_cmd (M + m) g / T_h along the measured attitude at the measured 
 (model frame: x North, y West, z up). Measurements: position, velocity, acceleration (3
 each) and the swing angles from a load sensor or the payload's position when there is one.
 The angles are singular where the cable lies along y (|phi_y| = 90 deg; docs/model.md §5.4).
+The model's fifth input says whether the line is taut (1: the exact model) or slack (0: the
+vehicle alone, the swing coasting; `offboard.estimation.slack` decides).
 """
 
 from __future__ import annotations
@@ -25,9 +27,11 @@ from slung_load_model.dynamics3d import build_model3d, cable_direction_sx, thrus
 from slung_load_model.layout3d import ND3, NP3, NX3, cable_from_swing
 
 from .contract import Estimate, Measurement, finite_vector
+from .disturbance_gate import gated_scalar, gated_vector
 from .ekf_core import EkfFunctions, build_ekf
 from .filter_base import EkfEstimator
 from .planar import swing_from_pull
+from .slack import Vec3
 
 
 class E3(IntEnum):
@@ -80,7 +84,7 @@ def build_spatial_functions(params: Params) -> EkfFunctions:
     assert exact.f_force is not None
     hover0 = physics.hover_thrust_n
     xe = ca.SX.sym("xe", NE3)
-    u = ca.SX.sym("u", 4)  # [roll, theta, yaw (model), thrust commanded]
+    u = ca.SX.sym("u", 5)  # [roll, theta, yaw (model), thrust commanded, line taut (1)]
     phis, om = xe[6:8], xe[8:10]
     q = cable_direction_sx(phis[0], phis[1])
     jac = ca.jacobian(q, phis)
@@ -95,6 +99,11 @@ def build_spatial_functions(params: Params) -> EkfFunctions:
     jdot_om = ca.jtimes(qd, phis, om)
     rhs = jac.T @ (qdd - jdot_om)
     om_dot = ca.vertcat(rhs[0] / ca.cos(phis[1]) ** 2, rhs[1])
+    # the line slack: the vehicle alone (thrust, wind, gravity), the swing coasting
+    alone = (f_thrust + d[0:3]) / physics.vehicle_mass_kg - ca.vertcat(0, 0, physics.gravity_m_s2)
+    taut = u[4] > 0.5
+    acc = ca.if_else(taut, acc, alone)
+    om_dot = ca.if_else(taut, om_dot, ca.DM.zeros(2))
     xdot = ca.vertcat(xe[3:6], acc, om, om_dot, ca.DM.zeros(NE3 - NP3))
     f = ca.Function("spatial_est_f", [xe, u], [xdot])
     z = ca.vertcat(xe[0:6], acc + xe[E3.BX : E3.BZ + 1], phis)
@@ -117,6 +126,8 @@ class SpatialEkf(EkfEstimator):
     velocity_states = (E3.VX, E3.VY, E3.VZ)
     accel_measurements = (Z3.AX, Z3.AY, Z3.AZ)
     angle_states = (E3.PHI_X, E3.PHI_Y)
+    swing_rate_states = (E3.OMEGA_X, E3.OMEGA_Y)
+    hover_state = E3.HOVER
     measurement_names = tuple(n.name.lower() for n in Z3)
 
     def _functions(self) -> EkfFunctions:
@@ -137,16 +148,58 @@ class SpatialEkf(EkfEstimator):
         r[[Z3.PHI_X, Z3.PHI_Y]] = t.load_angle_sigma_rad**2
         return q, r
 
-    def _inputs(self, attitude: tuple[float, float, float], thrust_n: float) -> FloatArray:
-        return np.array([attitude[0], attitude[1], attitude[2], thrust_n])
+    def _inputs(
+        self, attitude: tuple[float, float, float], thrust_n: float, taut: bool = True
+    ) -> FloatArray:
+        return np.array([attitude[0], attitude[1], attitude[2], thrust_n, 1.0 if taut else 0.0])
+
+    def _thrust_direction3(self, attitude: tuple[float, float, float]) -> Vec3:
+        roll, theta, yaw = attitude
+        dx, dy = math.cos(roll) * math.sin(theta), -math.sin(roll)
+        c, s = math.cos(yaw), math.sin(yaw)
+        return (c * dx - s * dy, s * dx + c * dy, math.cos(roll) * math.cos(theta))
+
+    def _line_parts(
+        self, x: FloatArray, z: FloatArray, mask: FloatArray
+    ) -> tuple[Vec3, Vec3, Vec3, Vec3, float] | None:
+        if not (mask[Z3.AX] and mask[Z3.AY] and mask[Z3.AZ]):
+            return None
+        xs, zs = x.tolist(), z.tolist()
+        phi_x, phi_y, omega_x, omega_y = xs[E3.PHI_X], xs[E3.PHI_Y], xs[E3.OMEGA_X], xs[E3.OMEGA_Y]
+        # |q_dot|^2: the two columns of dq/d(phi_x, phi_y) are orthogonal, of lengths
+        # cos(phi_y) and 1
+        cy = math.cos(phi_y)
+        qdot_sq = (cy * omega_x) ** 2 + omega_y**2
+        return (
+            (zs[Z3.AX], zs[Z3.AY], zs[Z3.AZ]),
+            (xs[E3.BX], xs[E3.BY], xs[E3.BZ]),
+            (xs[E3.FX], xs[E3.FY], 0.0),
+            (math.sin(phi_x) * cy, math.sin(phi_y), -math.cos(phi_x) * cy),
+            qdot_sq,
+        )
+
+    def _reacquire(
+        self, x: FloatArray, p: FloatArray, q: FloatArray, angle_sigma_rad: float
+    ) -> None:
+        x[E3.PHI_X], x[E3.PHI_Y] = angles_of(q)
+        x[E3.OMEGA_X] = x[E3.OMEGA_Y] = 0.0
+        tu = self.slack_tuning
+        for i, sigma in (
+            (E3.PHI_X, angle_sigma_rad),
+            (E3.PHI_Y, angle_sigma_rad),
+            (E3.OMEGA_X, tu.reacquired_rate_sigma_rad_s),
+            (E3.OMEGA_Y, tu.reacquired_rate_sigma_rad_s),
+        ):
+            p[i, :] = 0.0
+            p[:, i] = 0.0
+            p[i, i] = sigma**2
 
     def _thrust_direction(self, attitude: tuple[float, float, float]) -> FloatArray:
         roll, theta, yaw = attitude
-        d = np.array(
-            [math.cos(roll) * math.sin(theta), -math.sin(roll), math.cos(roll) * math.cos(theta)]
-        )
+        cr = math.cos(roll)
+        d0, d1, d2 = cr * math.sin(theta), -math.sin(roll), cr * math.cos(theta)
         c, s = math.cos(yaw), math.sin(yaw)
-        return np.array([c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]])
+        return np.array([c * d0 - s * d1, s * d0 + c * d1, d2])
 
     def _measurement_vector(self, meas: Measurement) -> tuple[FloatArray, FloatArray]:
         z = np.zeros(NZ3)
@@ -158,9 +211,8 @@ class SpatialEkf(EkfEstimator):
                 mask[first : first + 3] = 1.0
         q = finite_vector(meas.load_q, 3)
         load_p = finite_vector(meas.load_p_m, 3)
-        p = finite_vector(meas.p_m, 3)
-        if q is None and load_p is not None and p is not None:
-            q = load_p - p
+        if q is None and load_p is not None and mask[Z3.X]:
+            q = load_p - z[Z3.X : Z3.Z + 1]
         if q is not None and float(np.linalg.norm(q)) > 1e-6:
             z[Z3.PHI_X], z[Z3.PHI_Y] = angles_of(q)
             mask[[Z3.PHI_X, Z3.PHI_Y]] = 1.0
@@ -220,17 +272,18 @@ class SpatialEkf(EkfEstimator):
         innovations: dict[str, float],
     ) -> Estimate:
         hover = float(x[E3.HOVER])
+        k = self.tuning.disturbance_gate_sigmas
         disturbance = np.zeros(ND3)
-        disturbance[0:2] = x[[E3.FX, E3.FY]]
-        disturbance[2] = self.hover0_n - hover
+        disturbance[0:2] = gated_vector(x[E3.FX : E3.FY + 1], sigma[E3.FX : E3.FY + 1], k)
+        disturbance[2] = gated_scalar(self.hover0_n - hover, float(sigma[E3.HOVER]), k)
         return Estimate(
             t_s=t,
             x=x[:NP3].copy(),
             x_sigma=sigma[:NP3].copy(),
             hover_thrust_n=hover,
             hover_thrust_sigma_n=float(sigma[E3.HOVER]),
-            force_n=x[[E3.FX, E3.FY]].copy(),
-            force_sigma_n=sigma[[E3.FX, E3.FY]].copy(),
+            force_n=x[E3.FX : E3.FY + 1].copy(),
+            force_sigma_n=sigma[E3.FX : E3.FY + 1].copy(),
             accel_bias_m_s2=x[E3.BX : E3.BZ + 1].copy(),
             disturbance=disturbance,
             valid=True,
