@@ -9,7 +9,9 @@ attitude.
 
 Decision variables per stage, w = [x_0, u_0, x_1, u_1, ..., x_N] (fatrop's stage order);
 constraints: x_0 - p_x0 = 0, then x_{k+1} - F_k(x_k, u_k) = 0 (RK4 over interval k). Input bounds
-(|roll|, |theta| <= pitch_limit_rad; thrust as the planar bounds) live in lbw/ubw.
+(|roll|, |theta| <= pitch_limit_rad; thrust as the planar bounds) and |phi_y| <= 85 deg on the
+planned nodes x_1..x_N (`SWING_Y_LIMIT_RAD`: the angles' map is singular at 90 deg) live in
+lbw/ubw.
 
 Parameters p = [x_0 (nx), r_0, ..., r_N (6 each: position and velocity of the reference at each
 node), u_ref (3), d (6, layout `D3`)]: the reference varies over the horizon, so a trajectory is
@@ -49,6 +51,11 @@ from .ocp import interval_substeps
 from .stagewise import StageLayout, stagewise_derivatives
 
 NREF3 = 6  # reference per node: position (3) and velocity (3)
+# |phi_y| bound on the planned nodes: the swing angles' map is singular at 90 deg
+# (docs/model.md §5.4). Without it a cold start from a large oblique swing (phi_x 53 deg,
+# phi_y -36 deg) took a first Newton step into the singularity and fatrop's restoration phase
+# never returned; with it the same solve converges in about 25 iterations at the same cost.
+SWING_Y_LIMIT_RAD = math.radians(85.0)
 
 
 def weights3(diag: tuple[float, ...]) -> FloatArray:
@@ -225,8 +232,12 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
 
     u_min, u_max = input_bounds3(params)
     free = np.full(nx, np.inf)
-    lbw = np.concatenate([*([-free, u_min] * n), -free])
-    ubw = np.concatenate([*([free, u_max] * n), free])
+    # The planned nodes keep phi_y off the swing angles' singular map (|phi_y| = 90 deg); the
+    # first node is the measured state (pinned by its equality, so left free).
+    planned = free.copy()
+    planned[P3.PHI_Y] = SWING_Y_LIMIT_RAD
+    lbw = np.concatenate([-free, u_min, *([-planned, u_min] * (n - 1)), -planned])
+    ubw = np.concatenate([free, u_max, *([planned, u_max] * (n - 1)), planned])
     nlp = {"x": ca.vertcat(*w), "p": p, "f": cost, "g": ca.vertcat(*g)}
     zeros_g = np.zeros(nx * (n + 1))
     return Ocp3d(

@@ -425,3 +425,25 @@ def test_a_load_force_tilts_the_swing_reference(params: Params) -> None:
     np.testing.assert_allclose(
         out.command.as_array(), u_hold, atol=1e-4 * params.physics.hover_thrust_n
     )
+
+
+# The first state the 3-D estimator gave on damping_3d (a large oblique swing, phi_x 53 deg,
+# phi_y -36 deg, heading frame, the reference at its start): cold, fatrop's first Newton
+# step went into the swing angles' singularity (|phi_y| = 90 deg) and its restoration phase
+# never returned. The |phi_y| bound on the planned nodes keeps the iterates off it.
+OBLIQUE_SWING_START = np.array(
+    [0, 0, 0, -0.021968020126223564, -0.016327768564224243, -0.009489004500210285,
+     0.9170355799272826, -0.6263533929104347, 0, 0]
+)  # fmt: skip
+
+
+@pytest.mark.timeout(120, method="thread")  # without the bound: a C call that never returns
+def test_a_cold_solve_from_a_large_oblique_swing_returns_converged(params: Params) -> None:
+    fat = controller3d("nmpc3d", params)
+    ipo = controller3d("nmpc3d", params, solver="ipopt", compiled=False)
+    att = (-0.0015502552190828944, -0.0017795185166529469)
+    ref = Reference3d.hover_at(params)
+    a = fat.step(0.0, OBLIQUE_SWING_START, ref, attitude=att)
+    b = ipo.step(0.0, OBLIQUE_SWING_START, ref, attitude=att)
+    assert a.diagnostics.status is SolveStatus.OK and b.diagnostics.status is SolveStatus.OK
+    assert a.diagnostics.cost == pytest.approx(b.diagnostics.cost, rel=1e-4)
