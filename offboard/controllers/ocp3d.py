@@ -7,9 +7,12 @@ the state is augmented with the actual roll and theta (nx = 12), each following 
 through the first-order lag d/dt a = (a_cmd - a) / tau, and the model is driven by the actual
 attitude.
 
-Decision variables per stage, w = [x_0, u_0, x_1, u_1, ..., x_N] (fatrop's stage order);
-constraints: x_0 - p_x0 = 0, then x_{k+1} - F_k(x_k, u_k) = 0 (RK4 over interval k). Input bounds
-(|roll|, |theta| <= pitch_limit_rad; thrust as the planar bounds) live in lbw/ubw.
+Decision variables per stage, w = [x_0, u_0, s_0, x_1, u_1, s_1, ..., x_N] (fatrop's stage
+order); s_k are the slacks of the soft state bounds (none without them, as in Table I).
+Constraints: x_0 - p_x0 = 0, then per stage x_{k+1} - F_k(x_k, u_k) = 0 (RK4 over interval k)
+followed by the stage's soft-bound rows if any (the planar OCP's layout, which fatrop's
+structure detection accepts). Input bounds (|roll|, |theta| <= pitch_limit_rad; thrust as the
+planar bounds) and s_k >= 0 live in lbw/ubw.
 
 Parameters p = [x_0 (nx), r_0, ..., r_N (6 each: position and velocity of the reference at each
 node), u_ref (3), d (6, layout `D3`)]: the reference varies over the horizon, so a trajectory is
@@ -27,8 +30,29 @@ e_k = x_k - [r_k, phi_hang(d), 0, 0] (phi_hang = 0 for d = 0), w_k = dt_k / step
 weights reuse the planar diagonals per axis: the planar x weights serve x and y, z's serve z,
 phi's both swing angles, omega's both rates; theta's input weight serves roll and theta.
 `[mpc] swing_weight_growth_per_s` scales the swing weights of node k by 1 + c t_k as in the
-plane. The planar soft state bounds ([limits] x_error_soft_limit_m, swing_soft_limit_rad) are
-not part of the 3-D OCP.
+plane.
+
+Soft state bounds (`[limits] x_error_soft_limit_m`, `swing_soft_limit_rad`; 0 = off, as in
+Table I), the planar OCP's in the horizontal: the horizontal position error from the node's
+reference, e_k = (x_k - x_ref,k, y_k - y_ref,k), and the swing angles (phi_x, phi_y), each bound
+on its norm by a regular polygon of `SOFT_BOUND_DIRECTIONS` facet pairs whose first facet is
+normal to x:
+
+    |n_i . e_k| <= b_eff + s_k,    n_i = (cos a_i, sin a_i),  a_i = i pi / SOFT_BOUND_DIRECTIONS
+
+with one slack per bound per stage, priced as in the plane (l1 s + 1/2 l2 s^2, weighted by
+dt_k / step_s). Why a polygon of the norm, not a bound per axis: a box in the heading frame
+lets a swing along its diagonal take the vehicle sqrt(2) b away (0.68 m for 0.48 m), so the
+bound would depend on the heading; the polygon keeps the norm within b / cos(pi / 2n) (1.9 %
+for n = 8) in every direction. Its rows are linear in the decision variables, so the problem
+stays as convex in them as the planar one, the exact L1 penalty works as there, and the
+stage-wise Hessian needs nothing for them. In the plane y = 0 (e_y = 0, phi_y = 0) the first
+facet is the planar bound and every other is looser by its cos a_i, so it is exactly the planar
+OCP's bound. The position bound is never tighter than the error at the start of the plan:
+b_eff = max(b_x, |e_0|), |e_0| the horizontal distance of x_0 from the reference's first node
+(parameters only; in the plane the planar |x_0 - x_ref|). The swing bound is on the angles
+themselves (as the planar |phi| <= b_phi), not relative to the hanging direction under a load
+force.
 """
 
 from __future__ import annotations
@@ -49,6 +73,17 @@ from .ocp import interval_substeps
 from .stagewise import StageLayout, stagewise_derivatives
 
 NREF3 = 6  # reference per node: position (3) and velocity (3)
+# facet pairs of the polygon that bounds the norm of a soft-bounded 2-vector (module docstring)
+SOFT_BOUND_DIRECTIONS = 8
+
+
+def soft_bound_normals(directions: int = SOFT_BOUND_DIRECTIONS) -> FloatArray:
+    """(directions, 2) unit normals n_i = (cos a_i, sin a_i), a_i = i pi / directions: the
+    first is the x axis (the planar bound), and +/- each one the facets of a regular polygon."""
+    a = np.arange(directions) * math.pi / directions
+    normals = np.column_stack([np.cos(a), np.sin(a)])
+    normals[np.abs(normals) < 1e-15] = 0.0  # exact zeros: no spurious Jacobian entries
+    return normals
 
 
 def weights3(diag: tuple[float, ...]) -> FloatArray:
@@ -76,6 +111,8 @@ class Ocp3d:
     steps_s: tuple[float, ...]
     step_s: float
     nx: int  # 10, or 12 with the attitude lag (last two: actual roll, actual theta)
+    n_soft: int  # soft bounds per stage (slack variables per stage); 0, 1 or 2
+    n_path: int  # soft-bound rows per stage (two per facet pair and bound)
     nlp: dict[str, ca.SX]
     step_functions: tuple[ca.Function, ...]  # F_k(x, u, d) -> x_next over interval k
     lbw: FloatArray
@@ -93,7 +130,9 @@ class Ocp3d:
     def layout(self) -> StageLayout:
         """Where x_0 and d sit in p (for the stage-wise derivatives)."""
         d_start = self.nx + NREF3 * (self.horizon_steps + 1) + NU3
-        return StageLayout(self.nx, NU3, (0, self.nx), (d_start, d_start + ND3))
+        return StageLayout(
+            self.nx, NU3, (0, self.nx), (d_start, d_start + ND3), self.n_soft, self.n_path
+        )
 
     def derivatives(self) -> dict[str, ca.Function]:
         """The NLP's constraint Jacobian and Lagrangian Hessian built stage by stage
@@ -114,7 +153,7 @@ class Ocp3d:
 
     @property
     def stage_size(self) -> int:
-        return self.nx + NU3
+        return self.nx + NU3 + self.n_soft
 
     @property
     def n_w(self) -> int:
@@ -122,11 +161,13 @@ class Ocp3d:
 
     @property
     def n_g(self) -> int:
-        return self.nx * (self.horizon_steps + 1)
+        return self.nx + self.horizon_steps * (self.nx + self.n_path)
 
     @property
     def equality(self) -> list[bool]:
-        return [True] * self.n_g
+        """Which constraints are equalities (fatrop's structure detection needs it)."""
+        stage = [True] * self.nx + [False] * self.n_path
+        return [True] * self.nx + stage * self.horizon_steps
 
     @property
     def attitude_lag(self) -> bool:
@@ -149,24 +190,46 @@ class Ocp3d:
         k = int(np.searchsorted(self.node_times_s, t_s + 1e-9, side="right")) - 1
         return min(max(k, 0), self.horizon_steps - 1)
 
-    def unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """w -> (states (N + 1, nx), inputs (N, 3))."""
+    def _stages(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
         n, size = self.horizon_steps, self.stage_size
         flat = np.asarray(w, dtype=float)
-        stages = flat[: n * size].reshape(n, size)
-        return np.vstack([stages[:, : self.nx], flat[n * size :]]), stages[:, self.nx :].copy()
+        return flat[: n * size].reshape(n, size), flat[n * size :]
 
-    def pack(self, states: FloatArray, inputs: FloatArray) -> FloatArray:
-        stages = np.hstack([states[:-1], inputs]).ravel()
+    def unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """w -> (states (N + 1, nx), inputs (N, 3))."""
+        stages, last = self._stages(w)
+        states = np.vstack([stages[:, : self.nx], last])
+        return states, stages[:, self.nx : self.nx + NU3].copy()
+
+    def unpack_slacks(self, w: FloatArray) -> FloatArray:
+        """w -> slacks (N, n_soft): position first, then swing (those that are on)."""
+        stages, _ = self._stages(w)
+        return stages[:, self.nx + NU3 :].copy()
+
+    def pack(
+        self, states: FloatArray, inputs: FloatArray, slacks: FloatArray | None = None
+    ) -> FloatArray:
+        n = self.horizon_steps
+        s = np.zeros((n, self.n_soft)) if slacks is None else np.asarray(slacks, dtype=float)
+        stages = np.hstack([states[:-1], inputs, s.reshape(n, self.n_soft)]).ravel()
         return np.concatenate([stages, states[-1]])
 
-    def split_g(self, g: FloatArray) -> FloatArray:
-        """Constraint-sized vector -> per node (N + 1, nx)."""
-        return np.asarray(g, dtype=float).reshape(self.horizon_steps + 1, self.nx)
+    def split_g(self, g: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Constraint-sized vector -> (per node: the equality that defines it (N + 1, nx),
+        per stage: the soft-bound rows (N, n_path))."""
+        flat = np.asarray(g, dtype=float)
+        n, nx, npath = self.horizon_steps, self.nx, self.n_path
+        stages = flat[nx:].reshape(n, nx + npath)
+        return np.vstack([flat[:nx], stages[:, :nx]]), stages[:, nx:].copy()
+
+    def join_g(self, defining: FloatArray, path: FloatArray) -> FloatArray:
+        n = self.horizon_steps
+        stages = np.hstack([defining[1:], np.asarray(path).reshape(n, self.n_path)])
+        return np.concatenate([defining[0], stages.ravel()])
 
 
 def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
-    mpc = params.mpc
+    mpc, limits = params.mpc, params.limits
     steps_s = mpc.steps_s
     n = len(steps_s)
     model = build_model3d(kind, params.physics)
@@ -193,6 +256,21 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
     r = ca.diag(ca.DM(input_weights3(mpc.r_diag)))
     p_term = q_at(float(node_s[-1]), mpc.p_diag)
 
+    # Soft bounds as the planar OCP's: (what is bounded, bound, L1 price, L2 price) of those on.
+    soft = [
+        ("position", limits.x_error_soft_limit_m, mpc.x_slack_l1_per_m, mpc.x_slack_l2_per_m2),
+        (
+            "swing",
+            limits.swing_soft_limit_rad,
+            mpc.swing_slack_l1_per_rad,
+            mpc.swing_slack_l2_per_rad2,
+        ),
+    ]
+    soft = [b for b in soft if b[1] > 0.0]
+    n_soft = len(soft)
+    normals = soft_bound_normals()
+    n_path = 2 * len(normals) * n_soft
+
     n_ref = nx + NREF3 * (n + 1)
     p = ca.SX.sym("p", n_ref + NU3 + ND3)
     x0 = p[:nx]
@@ -201,47 +279,80 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
     d = p[n_ref + NU3 :]
     xs = [ca.SX.sym(f"x_{k}", nx) for k in range(n + 1)]
     us = [ca.SX.sym(f"u_{k}", NU3) for k in range(n)]
+    ss = [ca.SX.sym(f"s_{k}", n_soft) for k in range(n)]
     load_force = ca.DM.zeros(3) if kind is ModelKind.NO_LOAD else d[3:]
     swing_ref = ca.vertcat(hanging_angles_sx(load_force, params.physics), ca.DM.zeros(2))
 
     def error(k: int) -> ca.SX:
         return xs[k][:NP3] - ca.vertcat(refs[k], swing_ref)
 
+    def bounded(k: int, what: str, bound: float) -> tuple[ca.SX, ca.SX]:
+        """The 2-vector a soft bound holds at stage k, and its bound's margin b_eff."""
+        if what == "position":
+            # relative to the node's reference, never tighter than the error at the start
+            # (sqrt of the larger square: no 0/0 in its derivative at e_0 = 0)
+            e0 = x0[[P3.X, P3.Y]] - refs[0][:2]
+            b_eff = ca.sqrt(ca.fmax(bound * bound, ca.dot(e0, e0)))
+            return xs[k][[P3.X, P3.Y]] - refs[k][:2], b_eff
+        return xs[k][[P3.PHI_X, P3.PHI_Y]], ca.SX(bound)
+
     w: list[ca.SX] = []
     g: list[ca.SX] = [xs[0] - x0]
+    lbg: list[float] = [0.0] * nx
+    ubg: list[float] = [0.0] * nx
     cost = ca.SX(0.0)
     for k in range(n):
-        w += [xs[k], us[k]]
+        w += [xs[k], us[k], ss[k]]
         weight = steps_s[k] / mpc.step_s
         ex, eu = error(k), us[k] - u_ref
         stage_cost = 0.5 * ca.bilin(q_at(float(node_s[k]), mpc.q_diag), ex, ex) + 0.5 * ca.bilin(
             r, eu, eu
         )
         cost += stage_cost if weight == 1.0 else weight * stage_cost
+        # fatrop's stage layout: the gap-closing constraint of stage k, then its path rows
         g.append(xs[k + 1] - step_functions[k](xs[k], us[k], d))
+        lbg += [0.0] * nx
+        ubg += [0.0] * nx
+        for j, (what, bound, l1, l2) in enumerate(soft):
+            e, b_eff = bounded(k, what, bound)
+            s = ss[k][j]
+            for normal in normals:
+                along = _dot(normal, e)
+                g += [along - s - b_eff, along + s + b_eff]  # |n . e| <= b_eff + s
+                lbg += [-math.inf, 0.0]
+                ubg += [0.0, math.inf]
+            cost += weight * (l1 * s + 0.5 * l2 * s * s)
     w.append(xs[n])
     ex = error(n)
     cost += 0.5 * ca.bilin(p_term, ex, ex)
 
     u_min, u_max = input_bounds3(params)
     free = np.full(nx, np.inf)
-    lbw = np.concatenate([*([-free, u_min] * n), -free])
-    ubw = np.concatenate([*([free, u_max] * n), free])
+    s_lo, s_hi = np.zeros(n_soft), np.full(n_soft, np.inf)
+    lbw = np.concatenate([*([-free, u_min, s_lo] * n), -free])
+    ubw = np.concatenate([*([free, u_max, s_hi] * n), free])
     nlp = {"x": ca.vertcat(*w), "p": p, "f": cost, "g": ca.vertcat(*g)}
-    zeros_g = np.zeros(nx * (n + 1))
     return Ocp3d(
         steps_s,
         mpc.step_s,
         nx,
+        n_soft,
+        n_path,
         nlp,
         step_functions,
         lbw,
         ubw,
-        zeros_g,
-        zeros_g.copy(),
+        np.array(lbg),
+        np.array(ubg),
         u_min,
         u_max,
     )
+
+
+def _dot(normal: FloatArray, e: ca.SX) -> ca.SX:
+    """n . e without terms for the normal's zero entries (and no product for a 1)."""
+    terms = [e[i] if c == 1.0 else c * e[i] for i, c in enumerate(normal) if c != 0.0]
+    return terms[0] if len(terms) == 1 else terms[0] + terms[1]
 
 
 def _lumped(f: ca.Function) -> ca.Function:

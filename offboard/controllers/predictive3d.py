@@ -192,13 +192,16 @@ class Predictive3dController:
             inputs = np.tile(np.clip(u_ref, ocp.u_min, ocp.u_max), (n, 1))
             return ocp.pack(states, inputs), np.zeros(ocp.n_w), np.zeros(ocp.n_g)
         old_states, old_inputs = ocp.unpack(self._plan.w)
+        old_slacks = ocp.unpack_slacks(self._plan.w)
         shift = shift_plan(old_states, ocp.node_times_s, elapsed, x)
         states, keep_s, keep_u = shift.states, shift.keep_node, shift.keep_interval
-        inputs = old_inputs[shift.interval]
+        inputs, slacks = old_inputs[shift.interval], old_slacks[shift.interval]  # as applied
         lam_states, lam_inputs = ocp.unpack(self._plan.lam_w)
-        lam_w = ocp.pack(lam_states[keep_s], lam_inputs[keep_u])
-        lam_g = ocp.split_g(self._plan.lam_g)[keep_s].ravel()
-        return ocp.pack(states, inputs), lam_w, lam_g
+        lam_slacks = ocp.unpack_slacks(self._plan.lam_w)
+        lam_defining, lam_path = ocp.split_g(self._plan.lam_g)
+        lam_w = ocp.pack(lam_states[keep_s], lam_inputs[keep_u], lam_slacks[keep_u])
+        lam_g = ocp.join_g(lam_defining[keep_s], lam_path[keep_u])
+        return ocp.pack(states, inputs, slacks), lam_w, lam_g
 
     # --- failure policy -----------------------------------------------------------------
     def _fallback(

@@ -2,7 +2,9 @@
 own: the constraint Jacobian and the Lagrangian Hessian that fatrop would otherwise generate,
 with the same sparsity and the same numbers to rounding, at random points (random primal,
 parameters and multipliers), for both prediction models, with and without the attitude lag
-and on a non-uniform grid (several step functions: one map per run of equal intervals)."""
+on a non-uniform grid (several step functions: one map per run of equal intervals) and with the
+tuned preset's soft state bounds (slack variables in every stage, path rows after each
+gap-closing block)."""
 
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import pytest
 
 from offboard.controllers.ocp3d import build_ocp3d
 from offboard.controllers.stagewise import stagewise_derivatives
-from slung_load_model import ModelKind, Params, default_params
+from slung_load_model import ModelKind, Params, default_params, load_params
 
 
 def _variants() -> list[tuple[str, ModelKind, Params]]:
@@ -22,6 +24,12 @@ def _variants() -> list[tuple[str, ModelKind, Params]]:
         ("mpc3d", ModelKind.NO_LOAD, p),
         ("nmpc3d, no attitude lag", ModelKind.SIMPLIFIED, p.replace(mpc={"attitude_lag_s": 0.0})),
         ("nmpc3d, fine grid", ModelKind.SIMPLIFIED, p.replace(mpc={"fine_steps": 4})),
+        ("nmpc3d, tuned: soft bounds", ModelKind.SIMPLIFIED, load_params("tuned")),
+        (
+            "mpc3d, one soft bound, fine grid",
+            ModelKind.NO_LOAD,
+            p.replace(limits={"swing_soft_limit_rad": 0.3}, mpc={"fine_steps": 3}),
+        ),
     ]
 
 
