@@ -52,7 +52,9 @@ OCP's bound. The position bound is never tighter than the error at the start of 
 b_eff = max(b_x, |e_0|), |e_0| the horizontal distance of x_0 from the reference's first node
 (parameters only; in the plane the planar |x_0 - x_ref|). The swing bound is on the angles
 themselves (as the planar |phi| <= b_phi), not relative to the hanging direction under a load
-force.
+force. (The planar plan is then a stationary point of this OCP, and its solution with the roll
+held at 0; where the planar plan saturates pitch and thrust the 3-D optimum rolls and leaves
+the plane: docs/three-d.md, "Why the tuned damping differs".)
 """
 
 from __future__ import annotations
