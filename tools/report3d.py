@@ -108,12 +108,26 @@ def fly_cells(
         m = summary.metrics
         say(
             f"  [{k}/{len(jobs)}] {name}/{controller}: RMS xy {_fmt(m.rms_xy_m, '.3f')} m, "
+            f"max xy error {_fmt(max_xy_error_m(trace, summary), '.3f')} m, "
             f"max swing {_fmt(m.max_swing_deg)} deg, swing settle {_fmt(m.swing_settle_s)} s, "
             f"failures {summary.solver.failures}, solve median {_fmt(summary.solver.median_ms)}"
             f" ms ({wall:.0f} s)"
         )
         cells.append(Cell(name, controller, summary, wall, trace))
     return cells
+
+
+def max_xy_error_m(trace: ClosedLoop3dResult | None, summary: RunSummary) -> float | None:
+    """The largest horizontal distance from the reference over the metric window (the summary
+    holds its RMS only); None without a trace or a window."""
+    m = summary.metrics
+    if trace is None or m.window_start_s is None or m.window_end_s is None:
+        return None
+    inside = (trace.t_s >= m.window_start_s - 1e-9) & (trace.t_s <= m.window_end_s + 1e-9)
+    if not np.any(inside):
+        return None
+    error = trace.states3[inside, :2] - trace.p_ref_m[inside, :2]
+    return float(np.max(np.linalg.norm(error, axis=1)))
 
 
 def _fmt(v: float | None, spec: str = ".2f") -> str:
@@ -293,14 +307,16 @@ def tables_markdown(
         "",
         "## The 3-D scenarios",
         "",
-        "RMS xy = RMS horizontal distance from the reference and max swing = largest swing "
-        "magnitude, both over the scenario's metric window; swing settle = seconds from the "
+        "RMS xy = RMS horizontal distance from the reference, max xy error = its largest "
+        "value and max swing = largest swing "
+        "magnitude, all over the scenario's metric window; swing settle = seconds from the "
         "window start until the swing magnitude stays under 5 deg ('n/a': not within the "
         "run). Solve times as the solver reports them (this machine, loaded).",
         "",
-        "| scenario | controller | window [s] | RMS xy [m] | max swing [deg] | "
-        "swing settle [s] | max abs x [m] | failures | solve median / p99 [ms] |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| scenario | controller | window [s] | RMS xy [m] | max xy error [m] | "
+        "max swing [deg] | swing settle [s] | max abs x [m] | failures | "
+        "solve median / p99 [ms] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in cells:
         if c.scenario not in SCENARIOS3D:
@@ -309,6 +325,7 @@ def tables_markdown(
         lines.append(
             f"| {c.scenario} | {c.controller} | {_fmt(m.window_start_s, '.0f')}-"
             f"{_fmt(m.window_end_s, '.0f')} | {_fmt(m.rms_xy_m, '.3f')} | "
+            f"{_fmt(max_xy_error_m(c.trace, c.summary), '.3f')} | "
             f"{_fmt(m.max_swing_deg)} | {_fmt(m.swing_settle_s)} | {_fmt(m.max_abs_x_m, '.3f')}"
             f" | {sv.failures} | {_fmt(sv.median_ms)} / {_fmt(sv.p99_ms)} |"
         )

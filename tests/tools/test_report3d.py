@@ -7,8 +7,10 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import paper_report
 import pytest
+from closed_loop3d import ClosedLoop3dResult
 from report3d import (
     CONTROLLERS3D,
     NO_TORQUE,
@@ -17,6 +19,7 @@ from report3d import (
     Cell,
     figure8_trade_off,
     figure_checks,
+    max_xy_error_m,
     tables_markdown,
 )
 
@@ -74,6 +77,29 @@ def test_the_figures_are_checked_as_the_issue_states_them() -> None:
     slow = [_cell("damping_3d", "nmpc3d", swing_settle_s=3.2),
             _cell("damping_3d", "mpc3d", swing_settle_s=5.0)]  # fmt: skip
     assert not any(v["met"] for v in figure_checks(slow, 50.0).values())
+
+
+def test_the_max_xy_error_is_the_largest_horizontal_distance_in_the_window() -> None:
+    """From the trace (the summary has the RMS only): the window's samples, both axes, the
+    reference's horizontal position; samples outside the window do not count."""
+    t = np.arange(0.0, 8.0, 0.5)
+    states = np.zeros((t.size, 12))
+    ref = np.zeros((t.size, 3))
+    ref[:, 0] = 1.0  # the reference 1 m North, its height not part of the error
+    ref[:, 2] = 5.0
+    states[:, 0] = 1.0
+    states[t == 2.0, 0:2] = [1.3, -0.4]  # 0.5 m off, in the window
+    states[t == 7.0, 0] = 3.0  # 2 m off, after the window
+    trace = ClosedLoop3dResult(
+        FIGURE8, "nmpc3d", 2.0, False, t, states, np.zeros((t.size, 3)),
+        np.zeros((t.size, 4)), ref, np.zeros((t.size, 3)),
+    )  # fmt: skip
+    cell = _cell("damping_3d", "nmpc3d", window_end_s=6.0)
+    assert max_xy_error_m(trace, cell.summary) == pytest.approx(0.5, rel=1e-12)
+    assert max_xy_error_m(None, cell.summary) is None
+    table = tables_markdown([cell], "note", 50.0)
+    row = next(r for r in table.splitlines() if r.startswith("| damping_3d | nmpc3d | 0-6 |"))
+    assert "| max xy error [m] |" in table and row.count("|") == 11  # a column of its own
 
 
 def test_the_figure8_targets_cannot_both_hold_on_the_curve() -> None:
