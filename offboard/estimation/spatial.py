@@ -31,7 +31,8 @@ from .disturbance_gate import gated_scalar, gated_vector
 from .ekf_core import EkfFunctions, build_ekf
 from .filter_base import EkfEstimator
 from .planar import swing_from_pull
-from .slack import Vec3
+from .slack import SlackTuning, Vec3
+from .tuning import EkfTuning, spatial_tuning
 
 
 class E3(IntEnum):
@@ -129,6 +130,11 @@ class SpatialEkf(EkfEstimator):
     swing_rate_states = (E3.OMEGA_X, E3.OMEGA_Y)
     hover_state = E3.HOVER
     measurement_names = tuple(n.name.lower() for n in Z3)
+
+    def __init__(
+        self, params: Params, tuning: EkfTuning | None = None, slack: SlackTuning | None = None
+    ) -> None:
+        super().__init__(params, spatial_tuning() if tuning is None else tuning, slack)
 
     def _functions(self) -> EkfFunctions:
         return build_spatial_functions(self.params)

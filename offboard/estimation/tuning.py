@@ -45,3 +45,24 @@ class EkfTuning:
     disturbance_gate_sigmas: float = 1.0
     # a gap longer than this (or time going backwards) restarts the filter
     restart_after_s: float = 1.0
+
+
+# The 3-D filter's wind random walk [N / sqrt(s)]. The planar 6 N/sqrt(s) (tuned on the planar
+# disturbance scenario's gusts) lets the two horizontal force states take up a large oblique
+# swing's pull while the attitude loop chases roll and pitch (the thrust uncertainty then
+# leaves the accelerometer little weight): measured noise-free on damping_3d, 3 s, cable
+# direction error RMS 6.5 deg at 6, 2.9 at 2, 1.6 at 1, 1.1 at 0.3 (docs/estimation.md §6).
+SPATIAL_FORCE_PROCESS_N = 1.0
+# The 3-D filter's initial swing-rate one-sigma [rad/s]: a 3-D swing may start turning
+# (damping_3d: |q_dot| = 0.70 rad/s at t = 0, 2.3 of the planar 0.3 rad/s sigmas, which the
+# filter then took 0.5 s to believe). Noise-free on damping_3d (3 s): rate error RMS 15.9 deg/s
+# at 0.3, 11.8 at 1.0; 1.5 diverged once with realistic noise.
+SPATIAL_INITIAL_SWING_RATE_RAD_S = 1.0
+
+
+def spatial_tuning() -> EkfTuning:
+    """`EkfTuning` for the 3-D filter: the planar one with the two figures above."""
+    return EkfTuning(
+        force_process_n=SPATIAL_FORCE_PROCESS_N,
+        initial_swing_rate_rad_s=SPATIAL_INITIAL_SWING_RATE_RAD_S,
+    )

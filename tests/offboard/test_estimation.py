@@ -412,3 +412,34 @@ def test_nmpc3d_on_the_3d_estimate_holds_against_a_wind_from_an_unknown_directio
     truth_fed = run_closed_loop3d(params, scenario, "nmpc3d", controller=ctrl, duration_s=15.0)
     truth_offset = np.mean(truth_fed.states3[tail, :3] - truth_fed.p_ref_m[tail], axis=0)
     assert math.hypot(truth_offset[0], truth_offset[1]) > 0.15
+
+
+@pytest.mark.slow
+def test_the_3d_estimate_follows_a_large_oblique_swing_without_sensor_noise(
+    params: Params,
+) -> None:
+    """damping_3d (60 deg, oblique) on the 3-D estimate, noise-free: the filter's model is the
+    plant's exact one, so the cable direction's error is only what the thrust's uncertainty
+    leaves while the attitude loop chases roll and pitch (under 2 deg RMS). Before the 3-D
+    filter's own wind random walk the two force states took up the swing's pull: 6.5 deg RMS,
+    7.3 deg at 3 s (docs/estimation.md §6)."""
+    from closed_loop3d import run_closed_loop3d
+
+    from slung_load_model.layout3d import S3, angles_to_exact
+
+    r = run_closed_loop3d(
+        params,
+        load_scenario("damping_3d"),
+        "nmpc3d",
+        duration_s=3.0,
+        load_source="estimate",
+        sensor_noise="none",
+    )
+    assert r.est_states is not None
+    q_est = np.array([angles_to_exact(x)[S3.QX : S3.QZ + 1] for x in r.est_states])
+    q_true = r.states3[:, S3.QX : S3.QZ + 1]
+    q_true = q_true / np.linalg.norm(q_true, axis=1)[:, None]
+    error_deg = np.degrees(np.arccos(np.clip(np.sum(q_est * q_true, axis=1), -1.0, 1.0)))
+    assert math.sqrt(float(np.mean(error_deg**2))) <= 2.0, error_deg.max()
+    last_second = r.t_s >= r.t_s[-1] - 1.0
+    assert float(error_deg[last_second].max()) <= 1.5, error_deg[last_second]
