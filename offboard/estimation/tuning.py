@@ -47,16 +47,17 @@ class EkfTuning:
     restart_after_s: float = 1.0
 
 
-# The 3-D filter's wind random walk [N / sqrt(s)]. The planar 6 N/sqrt(s) (tuned on the planar
-# disturbance scenario's gusts) lets the two horizontal force states take up a large oblique
-# swing's pull while the attitude loop chases roll and pitch (the thrust uncertainty then
-# leaves the accelerometer little weight): measured noise-free on damping_3d, 3 s, cable
-# direction error RMS 6.5 deg at 6, 2.9 at 2, 1.6 at 1, 1.1 at 0.3 (docs/estimation.md §6).
-SPATIAL_FORCE_PROCESS_N = 1.0
-# The 3-D filter's initial swing-rate one-sigma [rad/s]: a 3-D swing may start turning
-# (damping_3d: |q_dot| = 0.70 rad/s at t = 0, 2.3 of the planar 0.3 rad/s sigmas, which the
-# filter then took 0.5 s to believe). Noise-free on damping_3d (3 s): rate error RMS 15.9 deg/s
-# at 0.3, 11.8 at 1.0; 1.5 diverged once with realistic noise.
+# The 3-D filter's own two figures (issue 12, damping_3d: a 60 deg oblique swing that starts
+# turning, |q_dot| = 0.70 rad/s at t = 0). Its swing rate is not measured at the start, and
+# the planar prior (0.3 rad/s) put the truth 2.3 sigmas out: the filter took 0.5 s to believe
+# it and, meanwhile, the swing's unexplained pull went into the two horizontal force states,
+# whose planar random walk (6 N/sqrt(s), tuned on the planar gusts) took it up while the
+# attitude loop chased roll and pitch (the thrust's uncertainty then leaves the accelerometer
+# little weight); the swing estimate stayed smaller and turned away afterwards. Measured
+# noise-free on damping_3d, 3 s, cable direction error RMS: 6.5 deg (6 N/sqrt(s), 0.3 rad/s),
+# 2.8 (6, 1.0), 1.6 (1, 0.3), 1.8 (3, 1.0), 1.6 (2, 1.0), 1.5 (1, 1.0); an initial 1.5 rad/s
+# diverged once with realistic noise (docs/estimation.md §6).
+SPATIAL_FORCE_PROCESS_N = 1.0  # [N / sqrt(s)]
 SPATIAL_INITIAL_SWING_RATE_RAD_S = 1.0
 
 

@@ -420,9 +420,10 @@ def test_the_3d_estimate_follows_a_large_oblique_swing_without_sensor_noise(
 ) -> None:
     """damping_3d (60 deg, oblique) on the 3-D estimate, noise-free: the filter's model is the
     plant's exact one, so the cable direction's error is only what the thrust's uncertainty
-    leaves while the attitude loop chases roll and pitch (under 2 deg RMS). Before the 3-D
-    filter's own wind random walk the two force states took up the swing's pull: 6.5 deg RMS,
-    7.3 deg at 3 s (docs/estimation.md §6)."""
+    leaves while the attitude loop chases roll and pitch and what the unmeasured initial swing
+    rate costs (under 2 deg RMS). Before the 3-D filter's own tuning (`spatial_tuning`) the
+    two force states took up the swing's pull: 6.5 deg RMS, 7.3 deg at 3 s (docs/estimation.md
+    §6)."""
     from closed_loop3d import run_closed_loop3d
 
     from slung_load_model.layout3d import S3, angles_to_exact
