@@ -10,7 +10,7 @@ from __future__ import annotations
 from .contract import CommandInput, Estimate, Estimator, Measurement
 from .planar import PlanarEkf
 from .spatial import SpatialEkf
-from .tuning import EkfTuning
+from .tuning import EkfTuning, spatial_tuning
 
 __all__ = [
     "CommandInput",
@@ -20,4 +20,5 @@ __all__ = [
     "Measurement",
     "PlanarEkf",
     "SpatialEkf",
+    "spatial_tuning",
 ]

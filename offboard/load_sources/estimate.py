@@ -71,6 +71,7 @@ from ..estimation import (
     Measurement,
     PlanarEkf,
     SpatialEkf,
+    spatial_tuning,
 )
 from .payload import PayloadLoadSource
 
@@ -183,7 +184,8 @@ class EstimateLoadSource:
         payload: PayloadLoadSource | None = None,
     ) -> None:
         """`estimator`: one already built (e.g. reused across flights; reset here), else a
-        `PlanarEkf` (`three_d`: `SpatialEkf`) on `params` with `tuning`. `payload`: a
+        `PlanarEkf` (`three_d`: `SpatialEkf`) on `params` with `tuning` (default: the filter's
+        own, `EkfTuning()` or `spatial_tuning()`). `payload`: a
         payload source whose new samples are fused (see the module docstring)."""
         self.params = params
         self.payload = payload
@@ -191,7 +193,7 @@ class EstimateLoadSource:
         self._payload_fused = 0
         self._payload_unused = 0
         self.three_d = three_d
-        self.tuning = tuning or EkfTuning()
+        self.tuning = tuning or (spatial_tuning() if three_d else EkfTuning())
         self.say = say
         if estimator is not None:
             estimator.reset()

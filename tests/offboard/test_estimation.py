@@ -444,3 +444,17 @@ def test_the_3d_estimate_follows_a_large_oblique_swing_without_sensor_noise(
     assert math.sqrt(float(np.mean(error_deg**2))) <= 2.0, error_deg.max()
     last_second = r.t_s >= r.t_s[-1] - 1.0
     assert float(error_deg[last_second].max()) <= 1.5, error_deg[last_second]
+
+
+def test_the_offboard_process_flies_the_3d_filter_on_its_own_tuning(params: Params) -> None:
+    """The offboard process builds its filter through `EstimateLoadSource`: in 3-D it must be
+    the in-process loop's (`SpatialEkf`'s default, `spatial_tuning`), in 2-D the planar one."""
+    from offboard.estimation import EkfTuning, SpatialEkf, spatial_tuning
+    from offboard.load_sources.estimate import EstimateLoadSource
+
+    three_d = EstimateLoadSource(params, three_d=True, say=lambda _: None)
+    assert isinstance(three_d.estimator, SpatialEkf)
+    assert three_d.estimator.tuning == spatial_tuning() == SpatialEkf(params).tuning
+    assert spatial_tuning() != EkfTuning()
+    planar = EstimateLoadSource(params, three_d=False, say=lambda _: None)
+    assert planar.estimator.tuning == EkfTuning()  # type: ignore[attr-defined]
