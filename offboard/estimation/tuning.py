@@ -45,3 +45,25 @@ class EkfTuning:
     disturbance_gate_sigmas: float = 1.0
     # a gap longer than this (or time going backwards) restarts the filter
     restart_after_s: float = 1.0
+
+
+# The 3-D filter's own two figures (issue 12, damping_3d: a 60 deg oblique swing that starts
+# turning, |q_dot| = 0.70 rad/s at t = 0). Its swing rate is not measured at the start, and
+# the planar prior (0.3 rad/s) put the truth 2.3 sigmas out: the filter took 0.5 s to believe
+# it and, meanwhile, the swing's unexplained pull went into the two horizontal force states,
+# whose planar random walk (6 N/sqrt(s), tuned on the planar gusts) took it up while the
+# attitude loop chased roll and pitch (the thrust's uncertainty then leaves the accelerometer
+# little weight); the swing estimate stayed smaller and turned away afterwards. Measured
+# noise-free on damping_3d, 3 s, cable direction error RMS: 6.5 deg (6 N/sqrt(s), 0.3 rad/s),
+# 2.8 (6, 1.0), 1.6 (1, 0.3), 1.8 (3, 1.0), 1.6 (2, 1.0), 1.5 (1, 1.0); an initial 1.5 rad/s
+# diverged once with realistic noise (docs/estimation.md §6).
+SPATIAL_FORCE_PROCESS_N = 1.0  # [N / sqrt(s)]
+SPATIAL_INITIAL_SWING_RATE_RAD_S = 1.0
+
+
+def spatial_tuning() -> EkfTuning:
+    """`EkfTuning` for the 3-D filter: the planar one with the two figures above."""
+    return EkfTuning(
+        force_process_n=SPATIAL_FORCE_PROCESS_N,
+        initial_swing_rate_rad_s=SPATIAL_INITIAL_SWING_RATE_RAD_S,
+    )
