@@ -56,10 +56,31 @@ def _symbols() -> tuple[ca.SX, ca.SX, ca.SX]:
 def build_model(kind: ModelKind | str, physics: Physics) -> Model:
     kind = ModelKind(kind)
     x, u, d = _symbols()
+    xdot, s = _rates(kind, physics, x, u, d, physics.cable_length_m)
+    f = ca.Function(f"f_{kind.value}", [x, u, d], [xdot], ["x", "u", "d"], ["xdot"])
+    tension = ca.Function(f"tension_{kind.value}", [x, u, d], [s], ["x", "u", "d"], ["S"])
+    return Model(kind=kind, physics=physics, f=f, tension=tension)
+
+
+def build_model_cable_input(kind: ModelKind | str, physics: Physics) -> ca.Function:
+    """`f(x, u, dl) -> xdot` with the cable length as an input: dl = [Fx, Fz, T_phi, l].
+
+    The same equations as `build_model` (one copy), for a controller that takes the cable
+    length as a parameter of its problem (an online estimate, offboard/controllers/
+    adaptation.py); `physics.cable_length_m` is not used."""
+    kind = ModelKind(kind)
+    x, u, dl = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("dl", ND + 1)
+    xdot, _ = _rates(kind, physics, x, u, dl[:ND], dl[ND])
+    return ca.Function(f"f_{kind.value}_l", [x, u, dl], [xdot], ["x", "u", "dl"], ["xdot"])
+
+
+def _rates(
+    kind: ModelKind, physics: Physics, x: ca.SX, u: ca.SX, d: ca.SX, l: float | ca.SX
+) -> tuple[ca.SX, ca.SX]:
+    """(xdot, cable tension S) of `kind` as expressions of x, u, d and the cable length l."""
     g = physics.gravity_m_s2
     M = physics.vehicle_mass_kg
     m = physics.load_mass_kg
-    l = physics.cable_length_m
     alpha = physics.swing_damping_per_s
     vx, vz, phi, om = x[2], x[3], x[4], x[5]
     th, T = u[0], u[1]
@@ -85,10 +106,7 @@ def build_model(kind: ModelKind | str, physics: Physics) -> Model:
         az = (T * ca.cos(th) + fz) / mt - g
         om_dot = -alpha * om
 
-    xdot = ca.vertcat(vx, vz, ax, az, om, om_dot)
-    f = ca.Function(f"f_{kind.value}", [x, u, d], [xdot], ["x", "u", "d"], ["xdot"])
-    tension = ca.Function(f"tension_{kind.value}", [x, u, d], [s], ["x", "u", "d"], ["S"])
-    return Model(kind=kind, physics=physics, f=f, tension=tension)
+    return ca.vertcat(vx, vz, ax, az, om, om_dot), s
 
 
 def rk4_step(f: ca.Function, dt: float, substeps: int = 1) -> ca.Function:

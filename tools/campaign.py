@@ -133,6 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", help="the controller's parameter file (default: Table I)")
     add_plant_arguments(p)
     p.add_argument("--solver", help="NMPC/MPC solver name (default: the measured fastest)")
+    p.add_argument(
+        "--adapt-cable",
+        action="store_true",
+        help="nmpc only: estimate the cable length in flight from the swing and predict with "
+        "it (the controller still starts from the nominal --params; docs/campaigns.md)",
+    )
     p.add_argument("--worst", type=int, default=5, help="worst samples to list (default 5)")
     p.add_argument("--report", type=Path, help="also write the report as JSON here")
     p.add_argument(
@@ -331,6 +337,8 @@ def replay_command(args: argparse.Namespace, index: int) -> str:
         parts += ["--plant-set", s]
     if args.uncalibrated_hover:
         parts.append("--uncalibrated-hover")
+    if args.adapt_cable:
+        parts.append("--adapt-cable")
     return shlex.join([*parts, "--replay", str(index)])
 
 
@@ -392,6 +400,7 @@ def _config(args: argparse.Namespace) -> CampaignConfig:
         rate_hz=args.rate,
         hover_calibrated=not args.uncalibrated_hover,
         solver=args.solver,
+        adapt_cable=args.adapt_cable,
     )
 
 

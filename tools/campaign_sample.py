@@ -112,6 +112,7 @@ class CampaignConfig:
     rate_hz: float = 50.0
     hover_calibrated: bool = True
     solver: str | None = None
+    adapt_cable: bool = False  # the nmpc estimates the cable length in flight
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -181,16 +182,20 @@ def draw_sample(config: CampaignConfig, index: int) -> Sample:
     return Sample(index, u, sampled, scenario)
 
 
-_CONTROLLERS: dict[tuple[str, str | None, str | None], Controller] = {}
+_CONTROLLERS: dict[tuple[str, str | None, str | None, bool], Controller] = {}
 
 
 def worker_controller(config: CampaignConfig) -> Controller:
     """This process's controller for the campaign, built (and its solver compiled or loaded
     from the on-disk cache) on first use, reset before each flight by the closed loop."""
-    key = (config.controller, config.params_file, config.solver)
+    key = (config.controller, config.params_file, config.solver, config.adapt_cable)
     c = _CONTROLLERS.get(key)
     if c is None:
-        options = {"solver": config.solver} if config.solver and config.controller != "lqr" else {}
+        options: dict[str, object] = (
+            {"solver": config.solver} if config.solver and config.controller != "lqr" else {}
+        )
+        if config.adapt_cable:
+            options["adapt_cable"] = True
         c = make_controller(config.controller, _nominal(config)[0], **options)
         _CONTROLLERS[key] = c
     return c

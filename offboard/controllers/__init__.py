@@ -45,7 +45,8 @@ def make_controller(name: str, params: Params, **options: object) -> Controller:
     """A controller by name (one of CONTROLLER_NAMES) with keyword options.
 
     nmpc / mpc options: solver (one of SOLVER_NAMES, default DEFAULT_SOLVER), rti, compiled,
-    max_iter, tol, cache_dir, mu_init, iterative_refinement (see `PredictiveOptions`). lqr
+    max_iter, tol, cache_dir, mu_init, iterative_refinement, adapt_cable (nmpc only; see
+    `PredictiveOptions`). lqr
     options: discrete.
     Raises ControllerOptionError on an unknown name or option.
     """
@@ -74,6 +75,8 @@ def make_controller3d(name: str, params: Params, **options: object) -> Controlle
         return Lqr3dController(params)
     if name in _PREDICTION_MODEL3D:
         opts = parse_options(PredictiveOptions, name, options)
+        if opts.adapt_cable:
+            raise ControllerOptionError("adapt_cable is a planar nmpc option, not one of 3-D")
         return Predictive3dController(name, params, _PREDICTION_MODEL3D[name], opts)
     raise ControllerOptionError(
         f"unknown 3-D controller {name!r}; choose one of {', '.join(CONTROLLER3D_NAMES)}"

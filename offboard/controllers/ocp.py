@@ -10,6 +10,10 @@ Parameters p = [x_0 (nx), x_ref (6), u_ref (2), d (3)]: d = [Fx, Fz, T_phi] is t
 held over the whole horizon (zeros by default: the paper's prediction, which assumes none; an
 estimator's force and hover-thrust estimates make the controller offset-free,
 docs/estimation.md).
+With `cable_parameter` (an option, off by default: off gives the same NLP as before it
+existed) p ends with one more number, the cable length l the prediction uses (an online
+estimate, `adaptation.py`), and the soft x bound scales with it: b_x l / l_nominal (the
+swing's horizontal reach grows with the cable).
 
 Beyond the paper (all off in Table I's configuration, which gives the paper's NLP exactly):
 - a non-uniform grid ([mpc] fine_steps intervals of fine_step_s, then step_s). Stage k's
@@ -42,6 +46,7 @@ import casadi as ca
 import numpy as np
 
 from slung_load_model import NU, NX, FloatArray, ModelKind, Params, S, build_model, rk4_step
+from slung_load_model.dynamics import build_model_cable_input
 from slung_load_model.layout import ND
 
 
@@ -59,6 +64,7 @@ class Ocp:
     ubg: FloatArray
     u_min: FloatArray
     u_max: FloatArray
+    cable_parameter: bool = False  # p ends with the cable length the prediction uses
 
     @property
     def horizon_steps(self) -> int:
@@ -111,10 +117,13 @@ class Ocp:
         x_ref: FloatArray,
         u_ref: FloatArray,
         disturbance: FloatArray | None = None,
+        cable_length_m: float | None = None,
     ) -> FloatArray:
-        """p of the NLP; `disturbance` [Fx, Fz, T_phi] held over the horizon (None: zeros)."""
+        """p of the NLP; `disturbance` [Fx, Fz, T_phi] held over the horizon (None: zeros);
+        `cable_length_m` only for an OCP built with `cable_parameter` (then required)."""
         d = np.zeros(ND) if disturbance is None else np.asarray(disturbance, dtype=float)
-        return np.concatenate([x0, x_ref, u_ref, d.reshape(ND)]).astype(float)
+        cable = [] if cable_length_m is None else [float(cable_length_m)]
+        return np.concatenate([x0, x_ref, u_ref, d.reshape(ND), cable]).astype(float)
 
     def interval_at(self, t_s: float) -> int:
         """The interval that holds time `t_s` after the plan's start (clipped to the grid)."""
@@ -165,11 +174,17 @@ def interval_substeps(dt_s: float, step_s: float, substeps: int) -> int:
     return max(1, math.ceil(substeps * dt_s / step_s - 1e-9))
 
 
-def build_ocp(kind: ModelKind, params: Params) -> Ocp:
+def build_ocp(kind: ModelKind, params: Params, cable_parameter: bool = False) -> Ocp:
+    """The NLP of `kind` on `params`; with `cable_parameter` the cable length is the last
+    entry of p (see the module docstring), else params' own (the paper's NLP)."""
     mpc, limits = params.mpc, params.limits
     steps_s = mpc.steps_s
     n = len(steps_s)
-    model = build_model(kind, params.physics)
+    f_model = (
+        build_model_cable_input(kind, params.physics)
+        if cable_parameter
+        else build_model(kind, params.physics).f
+    )
     tau = mpc.attitude_lag_s
     nx = NX + 1 if tau > 0 else NX
     functions: dict[float, ca.Function] = {}
@@ -177,9 +192,9 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
         if dt not in functions:
             sub = interval_substeps(dt, mpc.step_s, mpc.rk4_substeps)
             if tau > 0:
-                functions[dt] = _rk4_with_attitude_lag(model.f, tau, dt, sub)
+                functions[dt] = _rk4_with_attitude_lag(f_model, tau, dt, sub)
             else:
-                functions[dt] = rk4_step(model.f, dt, sub)
+                functions[dt] = rk4_step(f_model, dt, sub)
     step_functions = tuple(functions[dt] for dt in steps_s)
     node_s = np.concatenate([[0.0], np.cumsum(steps_s)])
     growth = mpc.swing_weight_growth_per_s
@@ -205,9 +220,11 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
     soft = [b for b in soft if b[1] > 0.0]
     n_soft = len(soft)
 
-    p = ca.SX.sym("p", nx + NX + NU + ND)
+    p = ca.SX.sym("p", nx + NX + NU + ND + (1 if cable_parameter else 0))
     x0, x_ref = p[:nx], p[nx : nx + NX]
     u_ref, dist = p[nx + NX : nx + NX + NU], p[nx + NX + NU :]
+    # with the cable parameter, dist = [Fx, Fz, T_phi, l] (what the model's input takes)
+    x_bound_scale = dist[ND] / params.physics.cable_length_m if cable_parameter else None
     xs = [ca.SX.sym(f"x_{k}", nx) for k in range(n + 1)]
     us = [ca.SX.sym(f"u_{k}", NU) for k in range(n)]
     ss = [ca.SX.sym(f"s_{k}", n_soft) for k in range(n)]
@@ -235,7 +252,8 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
                 # a step (an error of metres at once) is not rushed by the bound, only its
                 # overshoot and a hold are bounded. b_eff depends on parameters only.
                 e = ex[index]
-                b_eff = ca.fmax(bound, ca.fabs(x0[S.X] - x_ref[S.X]))
+                b_x = bound if x_bound_scale is None else bound * x_bound_scale
+                b_eff = ca.fmax(b_x, ca.fabs(x0[S.X] - x_ref[S.X]))
             else:
                 e, b_eff = xs[k][index], ca.SX(bound)
             s = ss[k][j]
@@ -267,6 +285,7 @@ def build_ocp(kind: ModelKind, params: Params) -> Ocp:
         np.array(ubg),
         u_min,
         u_max,
+        cable_parameter,
     )
 
 
@@ -277,7 +296,7 @@ def _rk4_with_attitude_lag(f: ca.Function, tau_s: float, dt: float, substeps: in
     exactly; RK4 integrates the model driven by that theta(t). (Plain RK4 on the stiff lag
     state would need sub-steps shorter than tau, about twice the work, to stay accurate.)
     """
-    xa, u, d = ca.SX.sym("xa", NX + 1), ca.SX.sym("u", NU), ca.SX.sym("d", ND)
+    xa, u, d = ca.SX.sym("xa", NX + 1), ca.SX.sym("u", NU), ca.SX.sym("d", f.size1_in(2))
     cmd, thrust, theta0 = u[0], u[1], xa[NX]
 
     def fx(x: ca.SX, t: float) -> ca.SX:

@@ -30,6 +30,9 @@ class PredictiveOptions:
     ~/.cache/slung-load-nmpc/solvers).
     mu_init: fatrop's initial barrier parameter (default 1e-3, see docs/controllers.md).
     iterative_refinement: fatrop's iterative refinement of each linear solve (default on).
+    adapt_cable: estimate the cable length online from the swing (`adaptation.py`) and
+    predict with it, the soft x bound scaled with it (nmpc only; default off: the paper's
+    NLP, the nominal length).
     """
 
     solver: str = DEFAULT_SOLVER
@@ -40,6 +43,7 @@ class PredictiveOptions:
     cache_dir: str | None = None
     mu_init: float | None = None
     iterative_refinement: bool = True
+    adapt_cable: bool = False
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVER_NAMES:
@@ -80,6 +84,7 @@ _TYPES: dict[str, tuple[type, ...]] = {
     "cache_dir": (str, type(None)),
     "mu_init": (float, int, type(None)),
     "iterative_refinement": (bool,),
+    "adapt_cable": (bool,),
     "discrete": (bool,),
 }
 

@@ -5,6 +5,11 @@ elapsed since it was computed. The step never raises: on a non-finite input, an 
 the solver, non-convergence or a non-finite solution it returns the previous plan's input for
 the current time if the plan still covers it, else the saturated hover LQR (else hover), and
 counts the failure.
+
+With the `adapt_cable` option the controller also estimates the cable length from the states
+it is given (`adaptation.CableLengthEstimator`, before each solve) and passes the estimate to
+the OCP as a parameter (`build_ocp(..., cable_parameter=True)`): the prediction's pendulum and
+the soft x bound follow the estimate. The controller starts from the nominal length.
 """
 
 from __future__ import annotations
@@ -25,9 +30,10 @@ from ..controller_api import (
     Reference,
     SolveStatus,
 )
+from .adaptation import CableLengthEstimator
 from .lqr import LqrController
 from .ocp import Ocp, build_ocp
-from .options import PredictiveOptions
+from .options import ControllerOptionError, PredictiveOptions
 from .plan_policy import (
     Failed,
     failure_diagnostics,
@@ -59,7 +65,14 @@ class PredictiveController:
         self.params = params
         self.model = model
         self.options = options
-        self.ocp: Ocp = build_ocp(model, params)
+        if options.adapt_cable and model is not ModelKind.SIMPLIFIED:
+            raise ControllerOptionError(
+                f"adapt_cable needs the load model (nmpc); {name!r} predicts without a cable"
+            )
+        self.cable_estimator: CableLengthEstimator | None = (
+            CableLengthEstimator(params.physics) if options.adapt_cable else None
+        )
+        self.ocp: Ocp = build_ocp(model, params, cable_parameter=options.adapt_cable)
         self.spec: SolverSpec = solver_spec(options, self.ocp)
         self._built: BuiltSolver = build_solver(self.ocp, self.spec, options)
         self._lqr = LqrController(params)
@@ -75,10 +88,20 @@ class PredictiveController:
         """The compiled NLP library in use (None on the uncompiled path)."""
         return self._built.library
 
+    @property
+    def cable_length_m(self) -> float:
+        """The cable length the prediction uses: the online estimate with `adapt_cable`,
+        else the nominal one."""
+        if self.cable_estimator is not None:
+            return self.cable_estimator.estimate_m
+        return self.params.physics.cable_length_m
+
     def reset(self) -> None:
         self._plan = None
         self._failures = 0
         self._last_cmd = None
+        if self.cable_estimator is not None:
+            self.cable_estimator.reset()
 
     # --- the control step -------------------------------------------------------------
     def step(
@@ -139,11 +162,14 @@ class PredictiveController:
             )
         xo = np.append(x, theta_now) if self.ocp.attitude_lag else x
         w0, lam_w0, lam_g0 = self._initial_guess(t_s, xo, u_ref)
+        cable_m = None
+        if self.cable_estimator is not None:
+            cable_m = self.cable_estimator.update(t_s, x)
         result = solve_nlp(
             self._built.function,
             self.spec.rti,
             x0=w0,
-            p=Ocp.parameters(xo, x_ref, u_ref, disturbance),
+            p=Ocp.parameters(xo, x_ref, u_ref, disturbance, cable_m),
             lbx=self.ocp.lbw,
             ubx=self.ocp.ubw,
             lbg=self.ocp.lbg,
