@@ -230,3 +230,40 @@ def test_interrupted_campaign_keeps_finished_flights_and_resumes(tmp_path: Path)
     assert f"{missing} flights to fly ({len(kept)} already in" in run.stderr
     indices = [r["index"] for r in lines(path)[1:]]
     assert len(indices) == len(set(indices)) == samples  # nothing flown twice
+
+
+def test_adaptation_is_refused_for_a_controller_without_a_cable(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert campaign.main(argv(tmp_path / "a.jsonl", 2, "--adapt-cable")) == ExitCode.CONFIG
+    assert "adapt_cable" in capsys.readouterr().err
+    assert not (tmp_path / "a.jsonl").exists()
+
+
+@pytest.mark.slow
+def test_adaptive_nmpc_learns_each_sample_cable_from_the_nominal() -> None:
+    """With --adapt-cable the campaign's controller starts every flight from the nominal
+    params (it is reset between flights) and ends it predicting with that sample's cable
+    (the tolerance: the central differences' truncation at 50 Hz for the third harmonic of
+    the swing, as in tests/offboard/test_cable_adaptation.py)."""
+    from campaign_sample import worker_controller
+
+    from offboard.controllers import PredictiveController
+
+    adaptive = CampaignConfig(
+        "damping", "nmpc", parse_spreads("cable_length=0.3"), 7, duration_s=3.0, adapt_cable=True
+    )
+    assert adaptive.to_dict()["adapt_cable"] is True
+    nmpc = worker_controller(adaptive)
+    assert isinstance(nmpc, PredictiveController)
+    lengths = []
+    for i in (0, 1):
+        rec = fly_sample(adaptive, i)
+        assert rec["status"] == "ok" and rec["solver_failures"] == 0
+        true_m = rec["plant_physics"]["cable_length_m"]
+        lengths.append(true_m)
+        w = math.sqrt(9.81 * 5.0 / (4.0 * true_m))  # the coupled swing's frequency
+        assert abs(nmpc.cable_length_m - true_m) / true_m <= (3 * w * 0.02) ** 2 / 6
+    assert abs(lengths[0] - lengths[1]) > 0.01  # two different cables, each learned
+    nmpc.reset()
+    assert nmpc.cable_length_m == 1.5
