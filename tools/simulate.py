@@ -133,6 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
         "3-D alike)",
     )
     p.add_argument("--solver", help="NMPC/MPC solver name (default: the measured fastest)")
+    p.add_argument(
+        "--adapt-cable",
+        action="store_true",
+        help="nmpc only: estimate the cable length in flight and predict with it, starting "
+        "from --params (docs/controllers.md, 'Adaptation')",
+    )
     p.add_argument("--summary", type=Path, help="write the summary JSON here")
     p.add_argument(
         "--plot",
@@ -172,7 +178,9 @@ def main(argv: list[str] | None = None) -> int:
         )
         return ExitCode.CONFIG
     has_solver = not args.controller.startswith("lqr")
-    options = {"solver": args.solver} if args.solver and has_solver else {}
+    options: dict[str, Any] = {"solver": args.solver} if args.solver and has_solver else {}
+    if args.adapt_cable:
+        options["adapt_cable"] = True
 
     def progress(t: float, total: float) -> None:
         if not args.quiet:
