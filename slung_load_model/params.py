@@ -17,10 +17,12 @@ from .errors import ConfigError
 
 DEFAULT_PARAMS_FILE = Path(__file__).with_name("params.toml")
 # Named configurations shipped with the package: "paper" is Table I (params.toml, the
-# default), "tuned" the NMPC tuned for 50 Hz near the limit (docs/controllers.md).
+# default), "tuned" the NMPC tuned for 50 Hz near the limit (docs/controllers.md), "robust"
+# the tuned one for the NMPC that learns the cable in flight (docs/campaigns.md §4).
 PRESETS: dict[str, Path] = {
     "paper": DEFAULT_PARAMS_FILE,
     "tuned": Path(__file__).with_name("params_tuned.toml"),
+    "robust": Path(__file__).with_name("params_robust.toml"),
 }
 
 

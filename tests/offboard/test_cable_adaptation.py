@@ -200,3 +200,11 @@ def test_adaptation_is_an_nmpc_option_only(params: Params) -> None:
     nmpc = make_controller("nmpc", params, compiled=False)
     assert isinstance(nmpc, PredictiveController) and nmpc.cable_estimator is None
     assert nmpc.cable_length_m == params.physics.cable_length_m
+
+
+def test_robust_preset_is_the_tuned_one_with_faster_growing_swing_weights() -> None:
+    from slung_load_model import load_params
+
+    robust, tuned = load_params("robust"), load_params("tuned")
+    assert robust.mpc.swing_weight_growth_per_s == 45.0
+    assert robust.replace(mpc={"swing_weight_growth_per_s": 30.0}) == tuned
