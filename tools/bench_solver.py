@@ -1,19 +1,25 @@
 """Benchmark the NMPC solver configurations in the same closed-loop episodes.
 
-    python tools/bench_solver.py [--json FILE] [--rate-hz 50] [--calls 100] [--configs a,b]
-                                 [--params FILE|paper|tuned]
+    python tools/bench_solver.py [--json FILE] [--rate-hz 50] [--calls 200] [--configs a,b]
+                                 [--configs3d a,b] [--params FILE|paper|tuned]
 
 Plant: the EXACT model (no inner loop, no disturbance), integrated with RK4 between calls
 (4 sub-steps per call), the command held over the call period. Closed loop at --rate-hz
 (default 50 Hz: an offboard rate; at the paper's 1/3 s, most calls find the plan already
 optimal and the figures say little). Three episodes (75 deg swing, -60 deg swing, 45 deg swing
-with a position offset), each started by one cold solve that is not counted, then --calls
-warm-started calls. Solve time is the solver's own t_wall_total; beside it, for the 3-D
-configurations, the CPU time of the whole step() call (this thread only: on a machine shared
-with other work the wall time's tail is other processes' time slices, the CPU time is not).
+with a position offset), each started by one cold solve that is not in the figures (whether it
+converged is: cold_failures), then --calls warm-started calls. The configurations are
+interleaved: each episode's call i is made by every configuration in turn, in a new (seeded
+random) order each call, so they share the machine's load call by call and each follows every
+other as often (the load average is printed at the start, after each episode and at the
+end). Solve time is the wall time of the solver call (`solvers.BufferedSolver`: the nlpsol
+through its buffers, timed around it); beside it the CPU time of the whole step() call (this
+thread only: on a machine shared with other work the wall time's tail is other processes'
+time slices, the CPU time is not).
 
-Each configuration's median is printed beside the fastest one's (ratio to the best) and its
-closed-loop cost beside IPOPT's on the same episodes. Where the time goes: the median per
+Each configuration's median is printed beside the fastest converged one's (ratio to the best:
+no failures, and not RTI, which stops after one step whatever its residual) and IPOPT's, and
+its closed-loop cost beside IPOPT's on the same episodes. Where the time goes: the median per
 call of CasADi's own timing statistics of each NLP function (t_wall_nlp_hess_l: the
 Lagrangian Hessian, nlp_jac_g: the constraint Jacobian, ...) and the rest of the solve, the
 solver's own linear algebra.
@@ -25,6 +31,10 @@ beside nmpc3d's with IPOPT (uncompiled) on the same episodes; JSON key "configs3
 
 Also measured for the default configuration: the first compile (empty cache) and a cached
 start in a fresh process (controller construction + first step, interpreter start excluded).
+
+Exit codes: 0 done (whether or not the targets are met: they are printed), 2 a bad command
+line (an unknown configuration, --calls below 1, --rate-hz not positive), 3 a parameter file
+that cannot be read or is invalid.
 """
 
 from __future__ import annotations
@@ -37,7 +47,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -60,12 +72,15 @@ from slung_load_model.dynamics3d import build_model3d, project_exact_state
 from slung_load_model.layout3d import cable_from_swing, exact_to_angles, state3
 
 CONFIGS: dict[str, dict[str, Any]] = {
-    "fatrop": {"solver": "fatrop"},
+    "fatrop": {"solver": "fatrop"},  # the package default (its barrier: solvers.default_mu_init)
+    "fatrop_mu1e-3": {"solver": "fatrop", "mu_init": 1e-3},  # the default before issue 13
+    "fatrop_mu1e-7": {"solver": "fatrop", "mu_init": 1e-7},
     "fatrop_no_itref": {"solver": "fatrop", "iterative_refinement": False},
     "fatrop_mu1e-4": {"solver": "fatrop", "mu_init": 1e-4},
     "fatrop_mu1e-2": {"solver": "fatrop", "mu_init": 1e-2},
     "fatrop_tol1e-5": {"solver": "fatrop", "tol": 1e-5},
     "fatrop_tol1e-4": {"solver": "fatrop", "tol": 1e-4},
+    "fatrop_no_itref_tol1e-5": {"solver": "fatrop", "iterative_refinement": False, "tol": 1e-5},
     "sqp_qrqp": {"solver": "sqp_qrqp"},
     "sqp_qrqp_rti": {"solver": "sqp_qrqp", "rti": True},
     "sqp_qpoases": {"solver": "sqp_qpoases"},
@@ -80,6 +95,8 @@ EPISODES: dict[str, FloatArray] = {
 CONFIGS3D: dict[str, tuple[str, dict[str, Any]]] = {
     "nmpc3d": ("nmpc3d", {}),
     "mpc3d": ("mpc3d", {}),
+    "nmpc3d_mu1e-3": ("nmpc3d", {"mu_init": 1e-3}),  # the default before issue 13
+    "nmpc3d_no_itref": ("nmpc3d", {"iterative_refinement": False}),
     "nmpc3d_ipopt": ("nmpc3d", {"solver": "ipopt", "compiled": False}),  # the cost reference
 }
 EPISODES3D: dict[str, FloatArray] = {
@@ -122,6 +139,8 @@ class ConfigResult:
     # unlike the solver's wall time, not stretched by other processes on a shared machine
     step_cpu_median_ms: float = math.nan
     step_cpu_p99_ms: float = math.nan
+    # the episodes' cold starts (not in the figures above): how many did not converge
+    cold_failures: int = 0
 
     @staticmethod
     def of(
@@ -158,6 +177,7 @@ class _Tally:
     parts: dict[str, list[float]] = field(default_factory=dict)
 
     step_cpu_ms: list[float] = field(default_factory=list)
+    cold_failures: int = 0
 
     def record(self, ctrl: Any, d: Diagnostics, step_cpu_s: float) -> None:
         self.step_cpu_ms.append(step_cpu_s * 1e3)
@@ -172,6 +192,7 @@ class _Tally:
         )
         r.step_cpu_median_ms = float(np.median(self.step_cpu_ms))
         r.step_cpu_p99_ms = float(np.percentile(self.step_cpu_ms, 99))
+        r.cold_failures = self.cold_failures
         return r
 
 
@@ -181,68 +202,108 @@ def stage_cost(params: Params, x: FloatArray, u: FloatArray, ref: Reference) -> 
     return 0.5 * float(ex @ (q * ex) + eu @ (r * eu))
 
 
-def run_config(
-    name: str, options: dict[str, Any], params: Params, rate_hz: float, calls: int, log: Any
-) -> ConfigResult:
-    t0 = time.perf_counter()
-    ctrl = make_controller("nmpc", params, **options)
-    build_s = time.perf_counter() - t0
+@dataclass
+class _Loop:
+    """One configuration's closed loop in an interleaved run."""
+
+    name: str
+    ctrl: Any
+    build_s: float
+    tally: _Tally = field(default_factory=_Tally)
+    cost: float = 0.0
+    x: FloatArray = field(default_factory=lambda: np.zeros(0))
+
+
+@dataclass(frozen=True)
+class Plant:
+    """How a run flies: the plant's step over one call period, what the controller is told of
+    the plant's state, and the running cost of one period."""
+
+    step: Callable[[FloatArray, FloatArray], FloatArray]
+    observe: Callable[[FloatArray], FloatArray]
+    stage_cost: Callable[[FloatArray, FloatArray], float]
+
+
+def run_interleaved(
+    builders: dict[str, Callable[[], Any]],
+    episodes: dict[str, FloatArray],
+    plant: Plant,
+    ref: Any,
+    rate_hz: float,
+    calls: int,
+    log: Any,
+) -> dict[str, ConfigResult]:
+    """Fly every configuration through the same episodes, one call of each in turn: the
+    configurations share the machine's load call by call (on a shared machine, runs one after
+    the other would compare different moments' load, not solvers)."""
     dt = 1.0 / rate_hz
-    plant = rk4_step(build_model(ModelKind.EXACT, params.physics).f, dt, 4)
-    no_disturbance = np.zeros(3)
+    loops = []
+    for name, build in builders.items():
+        t0 = time.perf_counter()
+        ctrl = build()
+        loops.append(_Loop(name, ctrl, time.perf_counter() - t0))
+    order = np.random.default_rng(0)
+    for episode, x0 in episodes.items():
+        for loop in loops:
+            loop.ctrl.reset()
+            loop.x = x0.copy()
+            cold = loop.ctrl.step(-dt, plant.observe(loop.x), ref)  # not in the figures
+            loop.tally.cold_failures += cold.diagnostics.status is not SolveStatus.OK
+        for i in range(calls):
+            # in a new order each call (seeded): the configuration after a slow one (IPOPT
+            # evicts the caches) pays for it, so each follows every other as often
+            for j in order.permutation(len(loops)):
+                loop = loops[j]
+                xo = plant.observe(loop.x)
+                cpu0 = time.thread_time()
+                out = loop.ctrl.step(i * dt, xo, ref)
+                loop.tally.record(loop.ctrl, out.diagnostics, time.thread_time() - cpu0)
+                u = out.command.as_array()
+                loop.cost += plant.stage_cost(xo, u) * dt
+                loop.x = plant.step(loop.x, u)
+        print(f"  {episode} done (load average {_load():.1f})", file=log, flush=True)
+    return {loop.name: loop.tally.result(loop.cost, loop.build_s) for loop in loops}
+
+
+def planar_plant(params: Params, rate_hz: float) -> Plant:
+    """The EXACT planar model, RK4 with 4 sub-steps per call; the state is observed as is."""
+    f = rk4_step(build_model(ModelKind.EXACT, params.physics).f, 1.0 / rate_hz, 4)
     ref = Reference.hover_at(params)
-    tally, cost = _Tally(), 0.0
-    for episode, x0 in EPISODES.items():
-        ctrl.reset()
-        x = x0.copy()
-        ctrl.step(-dt, x, ref)  # cold start, not counted
-        for i in range(calls):
-            cpu0 = time.thread_time()
-            out = ctrl.step(i * dt, x, ref)
-            tally.record(ctrl, out.diagnostics, time.thread_time() - cpu0)
-            u = out.command.as_array()
-            cost += stage_cost(params, x, u, ref) * dt
-            x = np.asarray(plant(x, u, no_disturbance), dtype=float).ravel()
-        print(
-            f"  {name}: {episode} done, final |phi| {math.degrees(abs(x[4])):.2f} deg",
-            file=log,
-            flush=True,
-        )
-    return tally.result(cost, build_s)
+
+    def step(x: FloatArray, u: FloatArray) -> FloatArray:
+        return np.asarray(f(x, u, np.zeros(3)), dtype=float).ravel()
+
+    return Plant(step, lambda x: x, lambda x, u: stage_cost(params, x, u, ref))
 
 
-def run_config3d(name: str, params: Params, rate_hz: float, calls: int, log: Any) -> ConfigResult:
-    """As `run_config`, for a 3-D controller on the 3-D EXACT model (reference: hover at the
-    origin; cost: the 3-D OCP's stage cost, `ocp3d.weights3`)."""
-    kind, options = CONFIGS3D[name]
-    t0 = time.perf_counter()
-    ctrl = make_controller3d(kind, params, **options)
-    build_s = time.perf_counter() - t0
-    dt = 1.0 / rate_hz
-    plant = rk4_step(build_model3d(ModelKind.EXACT, params.physics).f, dt, 20)
+def plant3d(params: Params, rate_hz: float) -> Plant:
+    """The 3-D EXACT model, RK4 with 20 sub-steps per call, observed as the prediction state;
+    cost: the 3-D OCP's stage cost (`ocp3d.weights3`) about hover at the origin."""
+    f = rk4_step(build_model3d(ModelKind.EXACT, params.physics).f, 1.0 / rate_hz, 20)
     q, r = weights3(params.mpc.q_diag), input_weights3(params.mpc.r_diag)
-    ref = Reference3d.hover_at(params)
-    tally, cost = _Tally(), 0.0
-    for episode, x0 in EPISODES3D.items():
-        ctrl.reset()
-        x = x0.copy()
-        ctrl.step(-dt, exact_to_angles(x), ref)  # cold start, not counted
-        for i in range(calls):
-            xp = exact_to_angles(x)
-            cpu0 = time.thread_time()
-            out = ctrl.step(i * dt, xp, ref)
-            tally.record(ctrl, out.diagnostics, time.thread_time() - cpu0)
-            u = out.command.as_array()
-            eu = u - ref.input
-            cost += 0.5 * float(xp @ (q * xp) + eu @ (r * eu)) * dt
-            x = project_exact_state(np.asarray(plant(x, u, np.zeros(6)), dtype=float).ravel())
-        print(f"  {name}: {episode} done", file=log, flush=True)
-    return tally.result(cost, build_s)
+    u_ref = Reference3d.hover_at(params).input
+
+    def step(x: FloatArray, u: FloatArray) -> FloatArray:
+        return project_exact_state(np.asarray(f(x, u, np.zeros(6)), dtype=float).ravel())
+
+    def cost(xp: FloatArray, u: FloatArray) -> float:
+        eu = u - u_ref
+        return 0.5 * float(xp @ (q * xp) + eu @ (r * eu))
+
+    return Plant(step, exact_to_angles, cost)
+
+
+def _load() -> float:
+    """The 1-minute load average (nan where the system does not say)."""
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return math.nan
 
 
 def _record_profile(ctrl: Any, total_s: float, parts: dict[str, list[float]]) -> None:
     """CasADi's per-function wall times of the last solve (t_wall_nlp_*), and the rest."""
-    solver = getattr(getattr(ctrl, "_built", None), "function", None)
+    solver = getattr(ctrl, "_last_solver", None)  # the warm- or the cold-start solver
     if solver is None:
         return
     stats = solver.stats()
@@ -314,6 +375,30 @@ def _fmt_profile(name: str, r: ConfigResult) -> str:
     return f"{name:14s} " + ", ".join(f"{k} {v:.3f}" for k, v in parts if v >= 0.0005)
 
 
+def _ratios(results: dict[str, ConfigResult], reference: ConfigResult, one_step: set[str]) -> None:
+    """Each configuration's median against the fastest converged one's (no failures, and not a
+    real-time iteration: `one_step`, which stops after one SQP step whatever its KKT residual)
+    and IPOPT's, and its closed-loop cost against IPOPT's."""
+    converged = [r for n, r in results.items() if r.failures == 0 and n not in one_step] or list(
+        results.values()
+    )
+    best = min(r.median_ms for r in converged)
+    for r in results.values():
+        r.median_ratio_to_ipopt = r.median_ms / reference.median_ms
+        r.cost_ratio_to_ipopt = r.cost / reference.cost
+        r.median_ratio_to_best = r.median_ms / best
+
+
+def _print_cpu(results: dict[str, ConfigResult]) -> None:
+    print(
+        "\nCPU time of a whole step (this thread: solver + controller; other processes'"
+        " load does not stretch it):"
+    )
+    for name, r in results.items():
+        cpu = f"median {r.step_cpu_median_ms:.3f} ms, p99 {r.step_cpu_p99_ms:.3f} ms"
+        print(f"{name:14s} {cpu}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
@@ -325,8 +410,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--calls",
         type=int,
-        default=100,
-        help="warm-started calls per episode (default 100; 3 episodes)",
+        default=200,
+        help="warm-started calls per episode (default 200; 3 episodes)",
     )
     ap.add_argument(
         "--configs",
@@ -350,6 +435,10 @@ def main(argv: list[str] | None = None) -> int:
         help="skip the first-compile / cached-start measurement",
     )
     args = ap.parse_args(argv)
+    if args.calls < 1:
+        ap.error(f"--calls must be at least 1, got {args.calls}")
+    if not (math.isfinite(args.rate_hz) and args.rate_hz > 0):
+        ap.error(f"--rate-hz must be a positive number, got {args.rate_hz:g}")
     names = [n.strip() for n in args.configs.split(",") if n.strip()]
     unknown = [n for n in names if n not in CONFIGS]
     if unknown:
@@ -378,18 +467,17 @@ def main(argv: list[str] | None = None) -> int:
         f"per config; plant = EXACT model, RK4",
         flush=True,
     )
-    results: dict[str, ConfigResult] = {}
+    load_start = _load()
+    print(f"load average at the start: {load_start:.2f}", flush=True)
+    builders: dict[str, Callable[[], Any]] = {
+        name: partial(make_controller, "nmpc", params, **CONFIGS[name]) for name in names
+    }
     for name in names:
         print(f"[{name}] options {CONFIGS[name]}", file=log, flush=True)
-        results[name] = run_config(name, CONFIGS[name], params, args.rate_hz, args.calls, log)
-    ref = results["ipopt"]
-    converged = [r for r in results.values() if r.failures == 0] or list(results.values())
-    best = min(r.median_ms for r in converged)
-    for r in results.values():
-        r.median_ratio_to_ipopt = r.median_ms / ref.median_ms
-        r.cost_ratio_to_ipopt = r.cost / ref.cost
-        r.median_ratio_to_best = r.median_ms / best
-
+    ref_planar = Reference.hover_at(params)
+    plant = planar_plant(params, args.rate_hz)
+    results = run_interleaved(builders, EPISODES, plant, ref_planar, args.rate_hz, args.calls, log)
+    _ratios(results, results["ipopt"], {n for n in names if CONFIGS[n].get("rti")})
     print(
         "\nconfig        median_ms   p99_ms   max_ms it_med it_mx fails       cost "
         "t/best t/ipopt cost/ipopt"
@@ -399,18 +487,26 @@ def main(argv: list[str] | None = None) -> int:
     print("\nwhere the time goes (median ms per call; solver_rest = the solver's own work):")
     for name, r in results.items():
         print(_fmt_profile(name, r))
+    _print_cpu(results)
 
     results3d: dict[str, ConfigResult] = {}
-    for name in names3d:
-        print(f"[{name}] 3-D, options {CONFIGS3D[name]}", file=log, flush=True)
-        results3d[name] = run_config3d(name, params, args.rate_hz, args.calls, log)
-    if results3d:
-        ref3 = results3d["nmpc3d_ipopt"]
-        best3 = min(r.median_ms for r in results3d.values())
-        for r in results3d.values():
-            r.median_ratio_to_ipopt = r.median_ms / ref3.median_ms
-            r.cost_ratio_to_ipopt = r.cost / ref3.cost
-            r.median_ratio_to_best = r.median_ms / best3
+    if names3d:
+        builders3d: dict[str, Callable[[], Any]] = {
+            name: partial(make_controller3d, CONFIGS3D[name][0], params, **CONFIGS3D[name][1])
+            for name in names3d
+        }
+        for name in names3d:
+            print(f"[{name}] 3-D, options {CONFIGS3D[name]}", file=log, flush=True)
+        results3d = run_interleaved(
+            builders3d,
+            EPISODES3D,
+            plant3d(params, args.rate_hz),
+            Reference3d.hover_at(params),
+            args.rate_hz,
+            args.calls,
+            log,
+        )
+        _ratios(results3d, results3d["nmpc3d_ipopt"], set())
         print("\n3-D config    median_ms   p99_ms   max_ms it_med it_mx fails       cost "
               "t/best t/ipopt cost/ipopt")  # fmt: skip
         for name, r in results3d.items():
@@ -418,13 +514,9 @@ def main(argv: list[str] | None = None) -> int:
         print("\nwhere the time goes, 3-D (median ms per call; solver_rest as above):")
         for name, r in results3d.items():
             print(_fmt_profile(name, r))
-        print(
-            "\nCPU time of a whole step (this thread: solver + controller; other processes'"
-            " load does not stretch it):"
-        )
-        for name, r in results3d.items():
-            cpu = f"median {r.step_cpu_median_ms:.3f} ms, p99 {r.step_cpu_p99_ms:.3f} ms"
-            print(f"{name:14s} {cpu}")
+        _print_cpu(results3d)
+    load_end = _load()
+    print(f"\nload average: {load_start:.2f} at the start, {load_end:.2f} at the end")
 
     compile_info: dict[str, float | bool] = {}
     if not args.no_compile_check and args.params is None:
@@ -440,7 +532,7 @@ def main(argv: list[str] | None = None) -> int:
         d = results[DEFAULT_CONFIG]
         checks[f"median <= {TARGETS['median_ms']} ms"] = d.median_ms <= TARGETS["median_ms"]
         checks[f"p99 <= {TARGETS['p99_ms']} ms"] = d.p99_ms <= TARGETS["p99_ms"]
-        checks["zero failures"] = d.failures == 0
+        checks["zero failures (cold starts too)"] = d.failures == d.cold_failures == 0
         checks["cost within 1 % of IPOPT"] = abs(d.cost_ratio_to_ipopt - 1) <= TARGETS["cost_rel"]
     if compile_info:
         checks["first compile <= 20 s"] = compile_info["first_compile_s"] <= 20.0
@@ -451,7 +543,7 @@ def main(argv: list[str] | None = None) -> int:
             d3.median_ms <= TARGETS3D["median_ms"]
         )
         checks[f"nmpc3d p99 <= {TARGETS3D['p99_ms']} ms"] = d3.p99_ms <= TARGETS3D["p99_ms"]
-        checks["nmpc3d zero failures"] = d3.failures == 0
+        checks["nmpc3d zero failures (cold starts too)"] = d3.failures == d3.cold_failures == 0
         checks["nmpc3d cost within 1 % of IPOPT"] = (
             abs(d3.cost_ratio_to_ipopt - 1) <= TARGETS["cost_rel"]
         )
@@ -471,6 +563,7 @@ def main(argv: list[str] | None = None) -> int:
                 for n, r in results3d.items()
             },
             "episodes3d": list(EPISODES3D),
+            "load_average": {"start": load_start, "end": load_end},
             "compile": compile_info,
             "targets_met": checks,
         }

@@ -42,7 +42,7 @@ from .plan_policy import (
     solve_nlp,
 )
 from .plan_policy import Plan as _Plan  # the name the failure-policy tests use
-from .solvers import BuiltSolver, SolverSpec, build_solver, solver_spec
+from .solvers import BufferedSolver, BuiltSolver, SolverSpec, build_solver, solver_spec
 from .warm_start import shift_plan
 
 
@@ -75,6 +75,7 @@ class PredictiveController:
         self.ocp: Ocp = build_ocp(model, params, cable_parameter=options.adapt_cable)
         self.spec: SolverSpec = solver_spec(options, self.ocp)
         self._built: BuiltSolver = build_solver(self.ocp, self.spec, options)
+        self._last_solver: BufferedSolver | None = None  # the solver of the last solve
         self._lqr = LqrController(params)
         self._hover = np.clip(hover_input(params.physics), self.ocp.u_min, self.ocp.u_max)
         self._plan: _Plan | None = None
@@ -165,8 +166,10 @@ class PredictiveController:
         cable_m = None
         if self.cable_estimator is not None:
             cable_m = self.cable_estimator.update(t_s, x)
+        # from a plan (warm) or from hover (cold): fatrop starts its barrier differently
+        self._last_solver = self._built.for_start(self._elapsed_s(t_s) is not None)
         result = solve_nlp(
-            self._built.function,
+            self._last_solver,
             self.spec.rti,
             x0=w0,
             p=Ocp.parameters(xo, x_ref, u_ref, disturbance, cable_m),
@@ -213,7 +216,7 @@ class PredictiveController:
             return ocp.pack(states, inputs), np.zeros(ocp.n_w), np.zeros(ocp.n_g)
         old_states, old_inputs = ocp.unpack(self._plan.w)
         old_slacks = ocp.unpack_slacks(self._plan.w)
-        shift = shift_plan(old_states, ocp.node_times_s, elapsed, ocp.interval_at, x)
+        shift = shift_plan(old_states, ocp.node_times_s, elapsed, x)
         states, keep_s, keep_u = shift.states, shift.keep_node, shift.keep_interval
         inputs, slacks = old_inputs[shift.interval], old_slacks[shift.interval]  # as applied
         lam_states, lam_inputs = ocp.unpack(self._plan.lam_w)
