@@ -32,6 +32,9 @@ class PredictiveOptions:
     a plan when the OCP's only inequalities are variable bounds, as in Table I's; 1e-3 for a
     cold start and with soft state bounds; `solvers.default_mu_init`).
     iterative_refinement: fatrop's iterative refinement of each linear solve (default on).
+    adapt_cable: estimate the cable length online from the swing (`adaptation.py`) and
+    predict with it, the soft x bound scaled with it (nmpc only; default off: the paper's
+    NLP, the nominal length).
     """
 
     solver: str = DEFAULT_SOLVER
@@ -42,6 +45,7 @@ class PredictiveOptions:
     cache_dir: str | None = None
     mu_init: float | None = None
     iterative_refinement: bool = True
+    adapt_cable: bool = False
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVER_NAMES:
@@ -82,6 +86,7 @@ _TYPES: dict[str, tuple[type, ...]] = {
     "cache_dir": (str, type(None)),
     "mu_init": (float, int, type(None)),
     "iterative_refinement": (bool,),
+    "adapt_cable": (bool,),
     "discrete": (bool,),
 }
 
