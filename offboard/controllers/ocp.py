@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from typing import ClassVar
 
 import casadi as ca
 import numpy as np
@@ -50,9 +50,12 @@ from slung_load_model import NU, NX, FloatArray, ModelKind, Params, S, build_mod
 from slung_load_model.dynamics import build_model_cable_input
 from slung_load_model.layout import ND
 
+from .stage_grid import StageGrid
+
 
 @dataclass(frozen=True)
-class Ocp:
+class Ocp(StageGrid):
+    n_inputs: ClassVar[int] = NU
     steps_s: tuple[float, ...]  # length of each interval, k = 0..N-1
     step_s: float  # the regular (Table I) step: the unit of the stage-cost weights
     nx: int  # OCP state size: 6, or 7 with the attitude lag (last = actual pitch)
@@ -68,43 +71,9 @@ class Ocp:
     cable_parameter: bool = False  # p ends with the cable length the prediction uses
 
     @property
-    def horizon_steps(self) -> int:
-        return len(self.steps_s)
-
-    @cached_property
-    def node_times_s(self) -> FloatArray:
-        """Time of each node from the start of the plan, N + 1 values (computed once: the warm
-        start asks for it every step)."""
-        times = np.concatenate([[0.0], np.cumsum(self.steps_s)])
-        times.setflags(write=False)
-        return times
-
-    @property
-    def horizon_s(self) -> float:
-        return float(sum(self.steps_s))
-
-    @property
-    def stage_size(self) -> int:
-        return self.nx + NU + self.n_soft
-
-    @property
-    def n_w(self) -> int:
-        return self.horizon_steps * self.stage_size + self.nx
-
-    @property
     def n_path(self) -> int:
         """Soft-bound constraints per stage (two per bound: upper and lower side)."""
         return 2 * self.n_soft
-
-    @property
-    def n_g(self) -> int:
-        return self.nx + self.horizon_steps * (self.n_path + self.nx)
-
-    @property
-    def equality(self) -> list[bool]:
-        """Which constraints are equalities (fatrop's structure detection needs it)."""
-        stage = [True] * self.nx + [False] * self.n_path
-        return [True] * self.nx + stage * self.horizon_steps
 
     @property
     def attitude_lag(self) -> bool:
@@ -128,49 +97,6 @@ class Ocp:
         d = np.zeros(ND) if disturbance is None else np.asarray(disturbance, dtype=float)
         cable = [] if cable_length_m is None else [float(cable_length_m)]
         return np.concatenate([x0, x_ref, u_ref, d.reshape(ND), cable]).astype(float)
-
-    def interval_at(self, t_s: float) -> int:
-        """The interval that holds time `t_s` after the plan's start (clipped to the grid)."""
-        k = int(np.searchsorted(self.node_times_s, t_s + 1e-9, side="right")) - 1
-        return min(max(k, 0), self.horizon_steps - 1)
-
-    def _stages(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
-        n, size = self.horizon_steps, self.stage_size
-        flat = np.asarray(w, dtype=float)
-        return flat[: n * size].reshape(n, size), flat[n * size :]
-
-    def unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """w -> (states (N + 1, nx), inputs (N, 2))."""
-        stages, last = self._stages(w)
-        states = np.vstack([stages[:, : self.nx], last])
-        return states, stages[:, self.nx : self.nx + NU].copy()
-
-    def unpack_slacks(self, w: FloatArray) -> FloatArray:
-        """w -> slacks (N, n_soft): x error first, then swing (those that are on)."""
-        stages, _ = self._stages(w)
-        return stages[:, self.nx + NU :].copy()
-
-    def pack(
-        self, states: FloatArray, inputs: FloatArray, slacks: FloatArray | None = None
-    ) -> FloatArray:
-        n = self.horizon_steps
-        s = np.zeros((n, self.n_soft)) if slacks is None else np.asarray(slacks, dtype=float)
-        stages = np.hstack([states[:-1], inputs, s.reshape(n, self.n_soft)]).ravel()
-        return np.concatenate([stages, states[-1]])
-
-    def split_g(self, g: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Constraint-sized vector -> (per node: the equality that defines it (N + 1, nx),
-        per stage: the soft bounds (N, n_path))."""
-        flat = np.asarray(g, dtype=float)
-        n, nx, npath = self.horizon_steps, self.nx, self.n_path
-        stages = flat[nx:].reshape(n, nx + npath)
-        defining = np.vstack([flat[:nx], stages[:, :nx]])
-        return defining, stages[:, nx:].copy()
-
-    def join_g(self, defining: FloatArray, path: FloatArray) -> FloatArray:
-        n = self.horizon_steps
-        stages = np.hstack([defining[1:], np.asarray(path).reshape(n, self.n_path)])
-        return np.concatenate([defining[0], stages.ravel()])
 
 
 def interval_substeps(dt_s: float, step_s: float, substeps: int) -> int:

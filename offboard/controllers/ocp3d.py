@@ -62,7 +62,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from typing import ClassVar
 
 import casadi as ca
 import numpy as np
@@ -73,6 +73,7 @@ from slung_load_model.layout3d import ND3, NP3, NU3, P3, U3
 
 from .disturbance3d import hanging_angles_sx
 from .ocp import interval_substeps
+from .stage_grid import StageGrid
 from .stagewise import StageLayout, stagewise_derivatives
 
 NREF3 = 6  # reference per node: position (3) and velocity (3)
@@ -115,7 +116,8 @@ def input_bounds3(params: Params) -> tuple[FloatArray, FloatArray]:
 
 
 @dataclass(frozen=True)
-class Ocp3d:
+class Ocp3d(StageGrid):
+    n_inputs: ClassVar[int] = NU3
     steps_s: tuple[float, ...]
     step_s: float
     nx: int  # 10, or 12 with the attitude lag (last two: actual roll, actual theta)
@@ -131,10 +133,6 @@ class Ocp3d:
     u_max: FloatArray
 
     @property
-    def horizon_steps(self) -> int:
-        return len(self.steps_s)
-
-    @property
     def layout(self) -> StageLayout:
         """Where x_0 and d sit in p (for the stage-wise derivatives)."""
         d_start = self.nx + NREF3 * (self.horizon_steps + 1) + NU3
@@ -146,36 +144,6 @@ class Ocp3d:
         """The NLP's constraint Jacobian and Lagrangian Hessian built stage by stage
         (`stagewise.py`): CasADi's derivatives, evaluated several times faster."""
         return stagewise_derivatives(self.nlp, self.step_functions, self.layout)
-
-    @cached_property
-    def node_times_s(self) -> FloatArray:
-        """Time of each node from the start of the plan, N + 1 values (computed once: the warm
-        start asks for it at every node)."""
-        times = np.concatenate([[0.0], np.cumsum(self.steps_s)])
-        times.setflags(write=False)
-        return times
-
-    @property
-    def horizon_s(self) -> float:
-        return float(sum(self.steps_s))
-
-    @property
-    def stage_size(self) -> int:
-        return self.nx + NU3 + self.n_soft
-
-    @property
-    def n_w(self) -> int:
-        return self.horizon_steps * self.stage_size + self.nx
-
-    @property
-    def n_g(self) -> int:
-        return self.nx + self.horizon_steps * (self.nx + self.n_path)
-
-    @property
-    def equality(self) -> list[bool]:
-        """Which constraints are equalities (fatrop's structure detection needs it)."""
-        stage = [True] * self.nx + [False] * self.n_path
-        return [True] * self.nx + stage * self.horizon_steps
 
     @property
     def attitude_lag(self) -> bool:
@@ -193,47 +161,6 @@ class Ocp3d:
         refs = np.asarray(ref_nodes, dtype=float).reshape(self.horizon_steps + 1, NREF3)
         d = np.zeros(ND3) if disturbance is None else np.asarray(disturbance, dtype=float)
         return np.concatenate([x0, refs.ravel(), u_ref, d.reshape(ND3)]).astype(float)
-
-    def interval_at(self, t_s: float) -> int:
-        k = int(np.searchsorted(self.node_times_s, t_s + 1e-9, side="right")) - 1
-        return min(max(k, 0), self.horizon_steps - 1)
-
-    def _stages(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
-        n, size = self.horizon_steps, self.stage_size
-        flat = np.asarray(w, dtype=float)
-        return flat[: n * size].reshape(n, size), flat[n * size :]
-
-    def unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """w -> (states (N + 1, nx), inputs (N, 3))."""
-        stages, last = self._stages(w)
-        states = np.vstack([stages[:, : self.nx], last])
-        return states, stages[:, self.nx : self.nx + NU3].copy()
-
-    def unpack_slacks(self, w: FloatArray) -> FloatArray:
-        """w -> slacks (N, n_soft): position first, then swing (those that are on)."""
-        stages, _ = self._stages(w)
-        return stages[:, self.nx + NU3 :].copy()
-
-    def pack(
-        self, states: FloatArray, inputs: FloatArray, slacks: FloatArray | None = None
-    ) -> FloatArray:
-        n = self.horizon_steps
-        s = np.zeros((n, self.n_soft)) if slacks is None else np.asarray(slacks, dtype=float)
-        stages = np.hstack([states[:-1], inputs, s.reshape(n, self.n_soft)]).ravel()
-        return np.concatenate([stages, states[-1]])
-
-    def split_g(self, g: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Constraint-sized vector -> (per node: the equality that defines it (N + 1, nx),
-        per stage: the soft-bound rows (N, n_path))."""
-        flat = np.asarray(g, dtype=float)
-        n, nx, npath = self.horizon_steps, self.nx, self.n_path
-        stages = flat[nx:].reshape(n, nx + npath)
-        return np.vstack([flat[:nx], stages[:, :nx]]), stages[:, nx:].copy()
-
-    def join_g(self, defining: FloatArray, path: FloatArray) -> FloatArray:
-        n = self.horizon_steps
-        stages = np.hstack([defining[1:], np.asarray(path).reshape(n, self.n_path)])
-        return np.concatenate([defining[0], stages.ravel()])
 
 
 def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
