@@ -30,6 +30,8 @@ def significance_weight(value_sq: float, variance: float, sigmas: float) -> floa
     """d^2 / (d^2 + k^2 s^2): 1 for k = 0 or s = 0, 0 for d = 0."""
     if sigmas <= 0.0 or not math.isfinite(variance) or variance <= 0.0:
         return 1.0
+    if value_sq == math.inf:  # a diverged estimate: passed on as it is (the filter restarts)
+        return 1.0
     gate = sigmas * sigmas * variance
     total = value_sq + gate
     return value_sq / total if total > 0.0 else 0.0
@@ -44,4 +46,5 @@ def gated_vector(value: FloatArray, sigma: FloatArray, sigmas: float) -> FloatAr
     """A force vector shrunk by the significance of its length against its mean variance."""
     v = np.asarray(value, dtype=float)
     s = np.asarray(sigma, dtype=float)
-    return v * significance_weight(float(v @ v), float(np.mean(s * s)), sigmas)
+    with np.errstate(over="ignore"):  # a length past the float range is inf: weight 1
+        return v * significance_weight(float(v @ v), float(np.mean(s * s)), sigmas)

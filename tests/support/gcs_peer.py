@@ -54,12 +54,17 @@ class GcsPeer:
                 return msg
         raise TimeoutError(f"no {kind} within {timeout_s} s")
 
-    def text(self, part: str, timeout_s: float = 5.0) -> Any:
-        """A STATUSTEXT containing `part`, already received or arriving within the timeout."""
+    def text(self, part: str, timeout_s: float = 5.0, *, at_start: bool = False) -> Any:
+        """A STATUSTEXT containing `part` (starting with it if `at_start`), already received
+        or arriving within the timeout."""
+
+        def match(m: Any) -> bool:
+            return bool(m.text.startswith(part) if at_start else part in m.text)
+
         for m in self.seen:
-            if m.get_type() == "STATUSTEXT" and part in m.text:
+            if m.get_type() == "STATUSTEXT" and match(m):
                 return m
-        return self.wait_for("STATUSTEXT", lambda m: part in m.text, timeout_s)
+        return self.wait_for("STATUSTEXT", match, timeout_s)
 
     def texts(self) -> list[str]:
         return [m.text for m in self.seen if m.get_type() == "STATUSTEXT"]

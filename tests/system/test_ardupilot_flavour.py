@@ -93,7 +93,7 @@ def test_arming_refused_until_the_ekf_uses_gps_in_simulated_time(tmp_path: Path)
         ack = c.arm()
         refused_at = c.wait_for("ATTITUDE", timeout_s=3.0).time_boot_ms
         assert ack.result == mavlink.MAV_RESULT_FAILED
-        said = c.text("Arm: ", timeout_s=2.0).text
+        said = c.text("Arm: ", timeout_s=2.0, at_start=True).text  # not "PreArm: ..."
         assert said in ("Arm: Gyros inconsistent", "Arm: AHRS: waiting for home",
                         "Arm: Need Position Estimate")  # fmt: skip
         assert refused_at < 8000
