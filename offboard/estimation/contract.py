@@ -16,6 +16,7 @@ None; a part with a non-finite entry counts as missing.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -117,7 +118,8 @@ def finite_vector(v: object, n: int) -> FloatArray | None:
     if v is None:
         return None
     if type(v) is np.ndarray and v.shape == (n,) and v.dtype == np.float64:
-        return v if np.isfinite(v).all() else None  # the usual case, without the conversions
+        # the usual case, without the conversions (math on a short list beats numpy's call)
+        return v if all(map(math.isfinite, v.tolist())) else None
     try:
         a = np.asarray(v, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -135,4 +137,4 @@ def finite_float(v: object) -> float | None:
         f = float(v)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         return None
-    return f if np.isfinite(f) else None
+    return f if math.isfinite(f) else None

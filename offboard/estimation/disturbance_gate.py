@@ -44,4 +44,8 @@ def gated_vector(value: FloatArray, sigma: FloatArray, sigmas: float) -> FloatAr
     """A force vector shrunk by the significance of its length against its mean variance."""
     v = np.asarray(value, dtype=float)
     s = np.asarray(sigma, dtype=float)
+    if s.shape == (2,):  # the 3-D filter's (Fx, Fy), every cycle: the mean in floats
+        # (v @ v stays numpy's: its dot may fuse a multiply-add, which plain floats do not)
+        s0, s1 = s.tolist()
+        return v * significance_weight(float(v @ v), (s0 * s0 + s1 * s1) / 2.0, sigmas)
     return v * significance_weight(float(v @ v), float(np.mean(s * s)), sigmas)

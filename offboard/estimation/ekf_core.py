@@ -113,7 +113,11 @@ def compiled_step(fn: ca.Function, *, cache: Path | None = None) -> ca.Function:
 
 class BufferedStep:
     """Calls a CasADi Function through preallocated numpy buffers (CasADi's FunctionBuffer):
-    about 10 us per EKF cycle against about 100 us for converting the arguments each call."""
+    about 10 us per EKF cycle against about 100 us for converting the arguments each call.
+
+    The arguments are written straight into the buffers (a matrix through a column-major view
+    of its buffer), the results copied out once: the Python around the compiled cycle is a
+    few microseconds."""
 
     def __init__(self, fn: ca.Function) -> None:
         self.fn = fn
@@ -124,17 +128,19 @@ class BufferedStep:
             self._buffer.set_arg(i, a.data)  # type: ignore[call-arg]  # the stub's size is optional
         for i, a in enumerate(self._outs):
             self._buffer.set_res(i, a.data)  # type: ignore[call-arg]
-        self._out_shapes = [(fn.size1_out(i), fn.size2_out(i)) for i in range(fn.n_out())]
+        # what each argument is written through: a matrix's column-major view of its buffer
+        self._in_views = [
+            a.reshape((fn.size1_in(i), fn.size2_in(i)), order="F") if fn.size2_in(i) > 1 else a
+            for i, a in enumerate(self._ins)
+        ]
+        self._out_views = [
+            o.reshape((fn.size1_out(i), fn.size2_out(i)), order="F") if fn.size2_out(i) > 1 else o
+            for i, o in enumerate(self._outs)
+        ]
 
     def __call__(self, *args: object) -> tuple[FloatArray, FloatArray, FloatArray]:
-        for a, v in zip(self._ins, args, strict=True):
-            if isinstance(v, np.ndarray) and v.ndim == 2:
-                a[:] = v.ravel(order="F")
-            else:
-                a[:] = v  # type: ignore[call-overload]  # scalars and vectors broadcast
+        for a, v in zip(self._in_views, args, strict=True):
+            a[...] = v  # type: ignore[call-overload]  # scalars and vectors broadcast
         self._trigger()
-        x, p, innovation = (
-            o.reshape(shape, order="F").copy() if shape[1] > 1 else o.copy()
-            for o, shape in zip(self._outs, self._out_shapes, strict=True)
-        )
+        x, p, innovation = (o.copy() for o in self._out_views)
         return x, p, innovation
