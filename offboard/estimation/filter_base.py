@@ -55,7 +55,7 @@ class EkfEstimator(ABC):
         self.fn = self._functions()
         self._step = BufferedStep(self.fn.step)
         self._q, self._r = self._base_noise()
-        self._velocity_index = np.array(self.velocity_states, dtype=np.intp)
+        self._q_list, self._r_list = self._q.tolist(), self._r.tolist()
         self._accel_index = np.array(self.accel_measurements, dtype=np.intp)
         self.line = LineWatch(params.physics, self.slack_tuning)
         self.reset()
@@ -149,6 +149,17 @@ class EkfEstimator(ABC):
     ) -> tuple[float, float, float]:
         """(roll, theta, yaw): measured where given, else the last one measured (before any,
         the command's; yaw: 0)."""
+        last = self._attitude
+        r, t, y = meas.roll_rad, meas.theta_rad, meas.yaw_rad
+        if (  # the usual case: three finite floats measured
+            type(r) is float
+            and type(t) is float
+            and type(y) is float
+            and math.isfinite(r)
+            and math.isfinite(t)
+            and math.isfinite(y)
+        ):
+            return (r, t, y)
         commanded = (None, None) if command is None else (command.roll_rad, command.theta_rad)
 
         def pick(measured: object, last: float, cmd: object) -> float:
@@ -158,7 +169,6 @@ class EkfEstimator(ABC):
             c = finite_float(cmd)
             return c if (self._updates == 0 and c is not None) else last
 
-        last = self._attitude
         return (
             pick(meas.roll_rad, last[0], commanded[0]),
             pick(meas.theta_rad, last[1], commanded[1]),
@@ -183,7 +193,12 @@ class EkfEstimator(ABC):
             self.reset()
             return self._initialise(t, z, mask, attitude, thrust)
         self._unwrap_measurement(z, mask, self._x)
-        flown = tuple(0.5 * (a + b) for a, b in zip(self._attitude, attitude, strict=True))
+        last = self._attitude
+        flown = (
+            0.5 * (last[0] + attitude[0]),
+            0.5 * (last[1] + attitude[1]),
+            0.5 * (last[2] + attitude[2]),
+        )
         error = self._attitude_error(attitude, command)
         self._watch_line(z, mask, attitude, thrust, error)
         taut = self.line.taut
@@ -192,7 +207,7 @@ class EkfEstimator(ABC):
             self._x,
             self._p,
             dt,
-            self._inputs((flown[0], flown[1], flown[2]), thrust, taut),
+            self._inputs(flown, thrust, taut),
             self._inputs(attitude, thrust, taut),
             z,
             mask,
@@ -203,7 +218,7 @@ class EkfEstimator(ABC):
             self.reset()
             return self._invalid(t, "the filter diverged: restarting on the next sample")
         for i in self.angle_states:
-            x_new[i] = math.remainder(x_new[i], 2.0 * math.pi)
+            x_new[i] = math.remainder(float(x_new[i]), 2.0 * math.pi)
         self._x, self._p, self._t_s, self._attitude = x_new, p_new, t, attitude
         self._updates += 1
         return self._publish(t, innov, mask)
@@ -268,13 +283,23 @@ class EkfEstimator(ABC):
         sigma_a = (tu.thrust_sigma_n + tu.thrust_sigma_per_rad_n * error) / (
             self.params.physics.vehicle_mass_kg
         )
-        along = sigma_a**2 * self._thrust_direction(attitude) ** 2
-        q, r = self._q.copy(), self._r.copy()
-        q[self._velocity_index] += along * dt
-        r[self._accel_index] += along
+        variance = sigma_a**2
+        # float by float (a few 2- and 3-vectors: numpy's per-call cost would be most of it)
+        q, r = self._q_list.copy(), self._r_list.copy()
+        for i, j, d in zip(
+            self.velocity_states,
+            self.accel_measurements,
+            self._thrust_direction(attitude).tolist(),
+            strict=True,
+        ):
+            along = variance * (d * d)
+            q[i] += along * dt
+            r[j] += along
         if not self.line.taut:
-            q[list(self.swing_rate_states)] = self.slack_tuning.swing_process_rad_s2**2
-        return q, r
+            rate = self.slack_tuning.swing_process_rad_s2**2
+            for i in self.swing_rate_states:
+                q[i] = rate
+        return np.array(q), np.array(r)
 
     def _initialise(
         self,
@@ -304,7 +329,8 @@ class EkfEstimator(ABC):
 
     def _innovations(self, innov: FloatArray, mask: FloatArray) -> dict[str, float]:
         names = self.measurement_names
-        return {names[i]: float(innov[i]) for i in range(innov.size) if mask[i]}
+        values, fused = innov.tolist(), mask.tolist()
+        return {names[i]: values[i] for i in range(len(values)) if fused[i]}
 
     def _invalid(self, t: float, message: str) -> Estimate:
         base = self._last if self._last is not None else self._invalid_record(t)

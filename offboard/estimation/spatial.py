@@ -72,6 +72,7 @@ class Z3(IntEnum):
 
 NE3 = len(E3)
 NZ3 = len(Z3)
+_ONES3 = (1.0, 1.0, 1.0)
 
 
 def _rot_z(yaw: ca.SX) -> ca.SX:
@@ -208,21 +209,23 @@ class SpatialEkf(EkfEstimator):
         return np.array([c * d0 - s * d1, s * d0 + c * d1, d2])
 
     def _measurement_vector(self, meas: Measurement) -> tuple[FloatArray, FloatArray]:
-        z = np.zeros(NZ3)
-        mask = np.zeros(NZ3)
+        # assembled as lists, one array each at the end (fewer numpy calls every cycle)
+        z = [0.0] * NZ3
+        mask = [0.0] * NZ3
         for part, first in ((meas.p_m, Z3.X), (meas.v_m_s, Z3.VX), (meas.accel_m_s2, Z3.AX)):
             v = finite_vector(part, 3)
             if v is not None:
-                z[first : first + 3] = v
-                mask[first : first + 3] = 1.0
-        q = finite_vector(meas.load_q, 3)
-        load_p = finite_vector(meas.load_p_m, 3)
-        if q is None and load_p is not None and mask[Z3.X]:
-            q = load_p - z[Z3.X : Z3.Z + 1]
-        if q is not None and float(np.linalg.norm(q)) > 1e-6:
-            z[Z3.PHI_X], z[Z3.PHI_Y] = angles_of(q)
-            mask[[Z3.PHI_X, Z3.PHI_Y]] = 1.0
-        return z, mask
+                z[first : first + 3] = v.tolist()
+                mask[first : first + 3] = _ONES3
+        if meas.load_q is not None or meas.load_p_m is not None:
+            q = finite_vector(meas.load_q, 3)
+            load_p = finite_vector(meas.load_p_m, 3)
+            if q is None and load_p is not None and mask[Z3.X]:
+                q = load_p - np.array(z[Z3.X : Z3.Z + 1])
+            if q is not None and float(np.linalg.norm(q)) > 1e-6:
+                z[Z3.PHI_X], z[Z3.PHI_Y] = angles_of(q)
+                mask[Z3.PHI_X] = mask[Z3.PHI_Y] = 1.0
+        return np.array(z), np.array(mask)
 
     def _unwrap_measurement(self, z: FloatArray, mask: FloatArray, x: FloatArray) -> None:
         if mask[Z3.PHI_X]:
@@ -278,18 +281,20 @@ class SpatialEkf(EkfEstimator):
         innovations: dict[str, float],
     ) -> Estimate:
         hover = float(x[E3.HOVER])
+        hover_sigma = float(sigma[E3.HOVER])
         k = self.tuning.disturbance_gate_sigmas
+        force, force_sigma = x[E3.FX : E3.FY + 1].copy(), sigma[E3.FX : E3.FY + 1].copy()
         disturbance = np.zeros(ND3)
-        disturbance[0:2] = gated_vector(x[E3.FX : E3.FY + 1], sigma[E3.FX : E3.FY + 1], k)
-        disturbance[2] = gated_scalar(self.hover0_n - hover, float(sigma[E3.HOVER]), k)
+        disturbance[0:2] = gated_vector(force, force_sigma, k)
+        disturbance[2] = gated_scalar(self.hover0_n - hover, hover_sigma, k)
         return Estimate(
             t_s=t,
             x=x[:NP3].copy(),
             x_sigma=sigma[:NP3].copy(),
             hover_thrust_n=hover,
-            hover_thrust_sigma_n=float(sigma[E3.HOVER]),
-            force_n=x[E3.FX : E3.FY + 1].copy(),
-            force_sigma_n=sigma[E3.FX : E3.FY + 1].copy(),
+            hover_thrust_sigma_n=hover_sigma,
+            force_n=force,
+            force_sigma_n=force_sigma,
             accel_bias_m_s2=x[E3.BX : E3.BZ + 1].copy(),
             disturbance=disturbance,
             valid=True,
