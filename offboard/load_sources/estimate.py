@@ -152,10 +152,8 @@ def imu_accel_m_s2(est: StateEstimate, gravity_m_s2: float) -> FloatArray | None
     f = est.specific_force_frd_m_s2
     if f is None or not est.imu_age_s <= IMU_STALE_S:
         return None
-    a = np.array(
-        specific_force_frd_to_accel(f, est.roll_rad, est.theta_rad, est.yaw_rad, gravity_m_s2)
-    )
-    return a if np.isfinite(a).all() else None
+    a = specific_force_frd_to_accel(f, est.roll_rad, est.theta_rad, est.yaw_rad, gravity_m_s2)
+    return np.array(a) if all(map(math.isfinite, a)) else None  # floats: cheaper than numpy's
 
 
 def heading_disturbance(d_model: FloatArray, yaw_rad: float) -> FloatArray:
