@@ -27,7 +27,7 @@ from slung_load_model.dynamics3d import build_model3d, cable_direction_sx, thrus
 from slung_load_model.layout3d import ND3, NP3, NX3, cable_from_swing
 
 from .contract import Estimate, Measurement, finite_vector
-from .disturbance_gate import gated_scalar, gated_vector
+from .disturbance_gate import gated_scalar, significance_weight
 from .ekf_core import EkfFunctions, build_ekf
 from .filter_base import EkfEstimator
 from .planar import swing_from_pull
@@ -284,9 +284,13 @@ class SpatialEkf(EkfEstimator):
         hover_sigma = float(sigma[E3.HOVER])
         k = self.tuning.disturbance_gate_sigmas
         force, force_sigma = x[E3.FX : E3.FY + 1].copy(), sigma[E3.FX : E3.FY + 1].copy()
+        # `gated_vector` written out in floats (its numbers exactly; one array at the end)
+        fx, fy = force.tolist()
+        sx, sy = force_sigma.tolist()
+        weight = significance_weight(float(force @ force), (sx * sx + sy * sy) / 2.0, k)
+        gated_hover = gated_scalar(self.hover0_n - hover, hover_sigma, k)
         disturbance = np.zeros(ND3)
-        disturbance[0:2] = gated_vector(force, force_sigma, k)
-        disturbance[2] = gated_scalar(self.hover0_n - hover, hover_sigma, k)
+        disturbance[0:3] = (fx * weight, fy * weight, gated_hover)
         return Estimate(
             t_s=t,
             x=x[:NP3].copy(),

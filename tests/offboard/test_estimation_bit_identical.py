@@ -22,7 +22,7 @@ from closed_loop3d import run_closed_loop3d
 
 from offboard.estimation import CommandInput, Estimate, Measurement, PlanarEkf, SpatialEkf
 from offboard.estimation.disturbance_gate import gated_scalar, significance_weight
-from offboard.estimation.spatial import NZ3, E3, Z3, angles_of
+from offboard.estimation.spatial import E3, NZ3, Z3, angles_of
 from slung_load_model import FloatArray, Params, load_scenario
 from slung_load_model.layout3d import ND3, NP3
 
@@ -137,7 +137,12 @@ class ReferenceSpatialEkf(_OldBase, SpatialEkf):
         return z, mask
 
     def _record(
-        self, t: float, x: FloatArray, sigma: FloatArray, updates: int, innovations: dict[str, float]
+        self,
+        t: float,
+        x: FloatArray,
+        sigma: FloatArray,
+        updates: int,
+        innovations: dict[str, float],
     ) -> Estimate:
         hover = float(x[E3.HOVER])
         k = self.tuning.disturbance_gate_sigmas
@@ -189,9 +194,10 @@ def _same(a: Estimate, b: Estimate) -> str | None:
             if not (u == v or (math.isnan(u) and math.isnan(v))):
                 return f.name
         elif isinstance(u, dict):
-            if list(u) != list(v) or np.array(list(u.values())).tobytes() != np.array(
-                list(v.values())
-            ).tobytes():
+            if (
+                list(u) != list(v)
+                or np.array(list(u.values())).tobytes() != np.array(list(v.values())).tobytes()
+            ):
                 return f.name
         elif u != v:
             return f.name
