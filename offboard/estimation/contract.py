@@ -129,6 +129,15 @@ def finite_vector(v: object, n: int) -> FloatArray | None:
     return a
 
 
+def finite_list(v: object, n: int) -> list[float] | None:
+    """`finite_vector(v, n)` as a list of floats (the estimators' per-cycle fast path)."""
+    if type(v) is np.ndarray and v.shape == (n,) and v.dtype == np.float64:
+        values: list[float] = v.tolist()
+        return values if all(map(math.isfinite, values)) else None
+    a = finite_vector(v, n)
+    return None if a is None else a.tolist()
+
+
 def finite_float(v: object) -> float | None:
     """`v` as a finite float, or None."""
     if v is None:

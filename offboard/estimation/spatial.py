@@ -26,7 +26,7 @@ from slung_load_model import FloatArray, ModelKind, Params
 from slung_load_model.dynamics3d import build_model3d, cable_direction_sx, thrust_direction_sx
 from slung_load_model.layout3d import ND3, NP3, NX3, cable_from_swing
 
-from .contract import Estimate, Measurement, finite_vector
+from .contract import Estimate, Measurement, finite_list, finite_vector
 from .disturbance_gate import gated_scalar, significance_weight
 from .ekf_core import EkfFunctions, build_ekf
 from .filter_base import EkfEstimator
@@ -213,9 +213,9 @@ class SpatialEkf(EkfEstimator):
         z = [0.0] * NZ3
         mask = [0.0] * NZ3
         for part, first in ((meas.p_m, Z3.X), (meas.v_m_s, Z3.VX), (meas.accel_m_s2, Z3.AX)):
-            v = finite_vector(part, 3)
+            v = finite_list(part, 3)
             if v is not None:
-                z[first : first + 3] = v.tolist()
+                z[first : first + 3] = v
                 mask[first : first + 3] = _ONES3
         if meas.load_q is not None or meas.load_p_m is not None:
             q = finite_vector(meas.load_q, 3)
