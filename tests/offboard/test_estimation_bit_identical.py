@@ -229,6 +229,8 @@ def test_the_3d_update_is_bit_identical_to_the_previous_code(
         duration_s=8.0,
         estimator=_recording(SpatialEkf, params, samples),
     )
+    # the load sensor's flight exercises the swing-angle measurements, the other not
+    assert any(meas.load_q is not None for _, meas, _ in samples) == load_sensor
     n = _replay_equal(samples, SpatialEkf(params), ReferenceSpatialEkf(params))
     assert n == 401
 
