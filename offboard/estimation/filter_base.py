@@ -119,7 +119,9 @@ class EkfEstimator(ABC):
         sigma: FloatArray,
         updates: int,
         innovations: dict[str, float],
-    ) -> Estimate: ...
+    ) -> Estimate:
+        """The estimate of the state `x` (the filter's own: copy what is kept) with one-sigma
+        `sigma` (made for this record: it may keep views of it)."""
 
     @abstractmethod
     def _invalid_record(self, t: float) -> Estimate:

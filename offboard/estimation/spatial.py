@@ -280,26 +280,30 @@ class SpatialEkf(EkfEstimator):
         updates: int,
         innovations: dict[str, float],
     ) -> Estimate:
-        hover = float(x[E3.HOVER])
-        hover_sigma = float(sigma[E3.HOVER])
+        # one copy of the state, the record's fields views of it (and of `sigma`, made for
+        # this record); the disturbance gate (`gated_vector`'s numbers exactly) in floats
+        own = x.copy()
+        xs, ss = own.tolist(), sigma.tolist()
+        hover, hover_sigma = xs[E3.HOVER], ss[E3.HOVER]
+        force = own[E3.FX : E3.FY + 1]
+        sx, sy = ss[E3.FX], ss[E3.FY]
         k = self.tuning.disturbance_gate_sigmas
-        force, force_sigma = x[E3.FX : E3.FY + 1].copy(), sigma[E3.FX : E3.FY + 1].copy()
-        # `gated_vector` written out in floats (its numbers exactly; one array at the end)
-        fx, fy = force.tolist()
-        sx, sy = force_sigma.tolist()
         weight = significance_weight(float(force @ force), (sx * sx + sy * sy) / 2.0, k)
-        gated_hover = gated_scalar(self.hover0_n - hover, hover_sigma, k)
         disturbance = np.zeros(ND3)
-        disturbance[0:3] = (fx * weight, fy * weight, gated_hover)
+        disturbance[0:3] = (
+            xs[E3.FX] * weight,
+            xs[E3.FY] * weight,
+            gated_scalar(self.hover0_n - hover, hover_sigma, k),
+        )
         return Estimate(
             t_s=t,
-            x=x[:NP3].copy(),
-            x_sigma=sigma[:NP3].copy(),
+            x=own[:NP3],
+            x_sigma=sigma[:NP3],
             hover_thrust_n=hover,
             hover_thrust_sigma_n=hover_sigma,
             force_n=force,
-            force_sigma_n=force_sigma,
-            accel_bias_m_s2=x[E3.BX : E3.BZ + 1].copy(),
+            force_sigma_n=sigma[E3.FX : E3.FY + 1],
+            accel_bias_m_s2=own[E3.BX : E3.BZ + 1],
             disturbance=disturbance,
             valid=True,
             updates=updates,
