@@ -16,6 +16,7 @@ None; a part with a non-finite entry counts as missing.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -117,7 +118,8 @@ def finite_vector(v: object, n: int) -> FloatArray | None:
     if v is None:
         return None
     if type(v) is np.ndarray and v.shape == (n,) and v.dtype == np.float64:
-        return v if np.isfinite(v).all() else None  # the usual case, without the conversions
+        # the usual case, without the conversions (math on a short list beats numpy's call)
+        return v if all(map(math.isfinite, v.tolist())) else None
     try:
         a = np.asarray(v, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -125,6 +127,15 @@ def finite_vector(v: object, n: int) -> FloatArray | None:
     if a.size != n or not np.isfinite(a).all():
         return None
     return a
+
+
+def finite_list(v: object, n: int) -> list[float] | None:
+    """`finite_vector(v, n)` as a list of floats (the estimators' per-cycle fast path)."""
+    if type(v) is np.ndarray and v.shape == (n,) and v.dtype == np.float64:
+        values: list[float] = v.tolist()
+        return values if all(map(math.isfinite, values)) else None
+    a = finite_vector(v, n)
+    return None if a is None else a.tolist()
 
 
 def finite_float(v: object) -> float | None:
@@ -135,4 +146,4 @@ def finite_float(v: object) -> float | None:
         f = float(v)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         return None
-    return f if np.isfinite(f) else None
+    return f if math.isfinite(f) else None

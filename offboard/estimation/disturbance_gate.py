@@ -25,6 +25,8 @@ import numpy as np
 
 from slung_load_model import FloatArray
 
+_SQUARE_OVERFLOWS = 1e150  # its square, summed, may pass the float range (1.8e308)
+
 
 def significance_weight(value_sq: float, variance: float, sigmas: float) -> float:
     """d^2 / (d^2 + k^2 s^2): 1 for k = 0 or s = 0, 0 for d = 0."""
@@ -46,5 +48,12 @@ def gated_vector(value: FloatArray, sigma: FloatArray, sigmas: float) -> FloatAr
     """A force vector shrunk by the significance of its length against its mean variance."""
     v = np.asarray(value, dtype=float)
     s = np.asarray(sigma, dtype=float)
+    if s.shape == (2,):  # the 3-D filter's (Fx, Fy), every cycle: the mean in floats
+        v0, v1 = v.tolist()
+        if abs(v0) > _SQUARE_OVERFLOWS or abs(v1) > _SQUARE_OVERFLOWS:
+            return v  # its length is past the float range: weight 1 (a diverged estimate)
+        # (v @ v stays numpy's: its dot may fuse a multiply-add, which plain floats do not)
+        s0, s1 = s.tolist()
+        return v * significance_weight(float(v @ v), (s0 * s0 + s1 * s1) / 2.0, sigmas)
     with np.errstate(over="ignore"):  # a length past the float range is inf: weight 1
         return v * significance_weight(float(v @ v), float(np.mean(s * s)), sigmas)

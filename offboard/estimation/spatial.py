@@ -26,8 +26,8 @@ from slung_load_model import FloatArray, ModelKind, Params
 from slung_load_model.dynamics3d import build_model3d, cable_direction_sx, thrust_direction_sx
 from slung_load_model.layout3d import ND3, NP3, NX3, cable_from_swing
 
-from .contract import Estimate, Measurement, finite_vector
-from .disturbance_gate import gated_scalar, gated_vector
+from .contract import Estimate, Measurement, finite_list, finite_vector
+from .disturbance_gate import gated_scalar, significance_weight
 from .ekf_core import EkfFunctions, build_ekf
 from .filter_base import EkfEstimator
 from .planar import swing_from_pull
@@ -72,6 +72,7 @@ class Z3(IntEnum):
 
 NE3 = len(E3)
 NZ3 = len(Z3)
+_ONES3 = (1.0, 1.0, 1.0)
 
 
 def _rot_z(yaw: ca.SX) -> ca.SX:
@@ -208,21 +209,23 @@ class SpatialEkf(EkfEstimator):
         return np.array([c * d0 - s * d1, s * d0 + c * d1, d2])
 
     def _measurement_vector(self, meas: Measurement) -> tuple[FloatArray, FloatArray]:
-        z = np.zeros(NZ3)
-        mask = np.zeros(NZ3)
+        # assembled as lists, one array each at the end (fewer numpy calls every cycle)
+        z = [0.0] * NZ3
+        mask = [0.0] * NZ3
         for part, first in ((meas.p_m, Z3.X), (meas.v_m_s, Z3.VX), (meas.accel_m_s2, Z3.AX)):
-            v = finite_vector(part, 3)
+            v = finite_list(part, 3)
             if v is not None:
                 z[first : first + 3] = v
-                mask[first : first + 3] = 1.0
-        q = finite_vector(meas.load_q, 3)
-        load_p = finite_vector(meas.load_p_m, 3)
-        if q is None and load_p is not None and mask[Z3.X]:
-            q = load_p - z[Z3.X : Z3.Z + 1]
-        if q is not None and float(np.linalg.norm(q)) > 1e-6:
-            z[Z3.PHI_X], z[Z3.PHI_Y] = angles_of(q)
-            mask[[Z3.PHI_X, Z3.PHI_Y]] = 1.0
-        return z, mask
+                mask[first : first + 3] = _ONES3
+        if meas.load_q is not None or meas.load_p_m is not None:
+            q = finite_vector(meas.load_q, 3)
+            load_p = finite_vector(meas.load_p_m, 3)
+            if q is None and load_p is not None and mask[Z3.X]:
+                q = load_p - np.array(z[Z3.X : Z3.Z + 1])
+            if q is not None and float(np.linalg.norm(q)) > 1e-6:
+                z[Z3.PHI_X], z[Z3.PHI_Y] = angles_of(q)
+                mask[Z3.PHI_X] = mask[Z3.PHI_Y] = 1.0
+        return np.array(z), np.array(mask)
 
     def _unwrap_measurement(self, z: FloatArray, mask: FloatArray, x: FloatArray) -> None:
         if mask[Z3.PHI_X]:
@@ -277,20 +280,30 @@ class SpatialEkf(EkfEstimator):
         updates: int,
         innovations: dict[str, float],
     ) -> Estimate:
-        hover = float(x[E3.HOVER])
+        # one copy of the state, the record's fields views of it (and of `sigma`, made for
+        # this record); the disturbance gate (`gated_vector`'s numbers exactly) in floats
+        own = x.copy()
+        xs, ss = own.tolist(), sigma.tolist()
+        hover, hover_sigma = xs[E3.HOVER], ss[E3.HOVER]
+        force = own[E3.FX : E3.FY + 1]
+        sx, sy = ss[E3.FX], ss[E3.FY]
         k = self.tuning.disturbance_gate_sigmas
+        weight = significance_weight(float(force @ force), (sx * sx + sy * sy) / 2.0, k)
         disturbance = np.zeros(ND3)
-        disturbance[0:2] = gated_vector(x[E3.FX : E3.FY + 1], sigma[E3.FX : E3.FY + 1], k)
-        disturbance[2] = gated_scalar(self.hover0_n - hover, float(sigma[E3.HOVER]), k)
+        disturbance[0:3] = (
+            xs[E3.FX] * weight,
+            xs[E3.FY] * weight,
+            gated_scalar(self.hover0_n - hover, hover_sigma, k),
+        )
         return Estimate(
             t_s=t,
-            x=x[:NP3].copy(),
-            x_sigma=sigma[:NP3].copy(),
+            x=own[:NP3],
+            x_sigma=sigma[:NP3],
             hover_thrust_n=hover,
-            hover_thrust_sigma_n=float(sigma[E3.HOVER]),
-            force_n=x[E3.FX : E3.FY + 1].copy(),
-            force_sigma_n=sigma[E3.FX : E3.FY + 1].copy(),
-            accel_bias_m_s2=x[E3.BX : E3.BZ + 1].copy(),
+            hover_thrust_sigma_n=hover_sigma,
+            force_n=force,
+            force_sigma_n=sigma[E3.FX : E3.FY + 1],
+            accel_bias_m_s2=own[E3.BX : E3.BZ + 1],
             disturbance=disturbance,
             valid=True,
             updates=updates,
