@@ -25,7 +25,7 @@ import numpy as np
 
 from slung_load_model import FloatArray
 
-_SQUARE_OVERFLOWS = 1e150  # its square, summed, may pass the float range (1.8e308)
+SQUARE_OVERFLOWS = 1e150  # its square, summed, may pass the float range (1.8e308)
 
 
 def significance_weight(value_sq: float, variance: float, sigmas: float) -> float:
@@ -50,7 +50,7 @@ def gated_vector(value: FloatArray, sigma: FloatArray, sigmas: float) -> FloatAr
     s = np.asarray(sigma, dtype=float)
     if s.shape == (2,):  # the 3-D filter's (Fx, Fy), every cycle: the mean in floats
         v0, v1 = v.tolist()
-        if abs(v0) > _SQUARE_OVERFLOWS or abs(v1) > _SQUARE_OVERFLOWS:
+        if abs(v0) > SQUARE_OVERFLOWS or abs(v1) > SQUARE_OVERFLOWS:
             return v  # its length is past the float range: weight 1 (a diverged estimate)
         # (v @ v stays numpy's: its dot may fuse a multiply-add, which plain floats do not)
         s0, s1 = s.tolist()

@@ -27,7 +27,7 @@ from slung_load_model.dynamics3d import build_model3d, cable_direction_sx, thrus
 from slung_load_model.layout3d import ND3, NP3, NX3, cable_from_swing
 
 from .contract import Estimate, Measurement, finite_list, finite_vector
-from .disturbance_gate import gated_scalar, significance_weight
+from .disturbance_gate import SQUARE_OVERFLOWS, gated_scalar, significance_weight
 from .ekf_core import EkfFunctions, build_ekf
 from .filter_base import EkfEstimator
 from .planar import swing_from_pull
@@ -288,7 +288,10 @@ class SpatialEkf(EkfEstimator):
         force = own[E3.FX : E3.FY + 1]
         sx, sy = ss[E3.FX], ss[E3.FY]
         k = self.tuning.disturbance_gate_sigmas
-        weight = significance_weight(float(force @ force), (sx * sx + sy * sy) / 2.0, k)
+        if abs(xs[E3.FX]) > SQUARE_OVERFLOWS or abs(xs[E3.FY]) > SQUARE_OVERFLOWS:
+            weight = 1.0  # a length past the float range (a diverged estimate): as it is
+        else:
+            weight = significance_weight(float(force @ force), (sx * sx + sy * sy) / 2.0, k)
         disturbance = np.zeros(ND3)
         disturbance[0:3] = (
             xs[E3.FX] * weight,
