@@ -215,6 +215,30 @@ def _median(values: Sequence[float | None]) -> float | None:
     return float(np.median(finite)) if finite else None
 
 
+ComparisonFigures = tuple[float | None, float | None, float, float, float, float, float, float]
+
+
+def _comparison_figures(
+    truth: ClosedLoopResult | ClosedLoop3dResult,
+    estimates: Sequence[ClosedLoopResult | ClosedLoop3dResult],
+    errors: Sequence[tuple[float, float]],
+) -> ComparisonFigures:
+    """A comparison row's figures, in the rows' field order: settle truth / estimate, RMS
+    truth / estimate, angle and rate errors (medians over the seeds), then their worst."""
+    summaries = [r.summary().metrics for r in estimates]
+    tm = truth.summary().metrics
+    return (
+        tm.settle_5deg_s,
+        _median([m.settle_5deg_s for m in summaries]),
+        float(tm.rms_x_m or math.nan),
+        float(np.median([m.rms_x_m or math.nan for m in summaries])),
+        float(np.median([e[0] for e in errors])),
+        float(np.median([e[1] for e in errors])),
+        max(e[0] for e in errors),
+        max(e[1] for e in errors),
+    )
+
+
 def build_report(
     params: Params,
     controller_name: str = "nmpc",
@@ -258,21 +282,7 @@ def build_report(
         truth = fly(name, "truth")
         estimates = [fly(name, "estimate", seed) for seed in range(seeds)]
         errors = [swing_errors(r) for r in estimates]
-        summaries = [r.summary().metrics for r in estimates]
-        tm = truth.summary().metrics
-        rows.append(
-            ComparisonRow(
-                scenario=name,
-                truth_settle_s=tm.settle_5deg_s,
-                estimate_settle_s=_median([m.settle_5deg_s for m in summaries]),
-                truth_rms_x_m=float(tm.rms_x_m or math.nan),
-                estimate_rms_x_m=float(np.median([m.rms_x_m or math.nan for m in summaries])),
-                phi_rms_error_deg=float(np.median([e[0] for e in errors])),
-                omega_rms_error_deg_s=float(np.median([e[1] for e in errors])),
-                phi_rms_error_worst_deg=max(e[0] for e in errors),
-                omega_rms_error_worst_deg_s=max(e[1] for e in errors),
-            )
-        )
+        rows.append(ComparisonRow(name, *_comparison_figures(truth, estimates, errors)))
     wind_rows = []
     if wind:
         for name, force in WIND_SCENARIOS:
@@ -336,21 +346,7 @@ def build_report(
             truth3 = fly3d(name, "truth")
             estimates3 = [fly3d(name, "estimate", seed) for seed in range(seeds)]
             errors3 = [swing_errors3(r) for r in estimates3]
-            summaries3 = [r.summary().metrics for r in estimates3]
-            tm3 = truth3.summary().metrics
-            rows3.append(
-                Comparison3dRow(
-                    scenario=name,
-                    truth_settle_s=tm3.settle_5deg_s,
-                    estimate_settle_s=_median([m.settle_5deg_s for m in summaries3]),
-                    truth_rms_m=float(tm3.rms_x_m or math.nan),
-                    estimate_rms_m=float(np.median([m.rms_x_m or math.nan for m in summaries3])),
-                    angle_rms_error_deg=float(np.median([e[0] for e in errors3])),
-                    rate_rms_error_deg_s=float(np.median([e[1] for e in errors3])),
-                    angle_rms_error_worst_deg=max(e[0] for e in errors3),
-                    rate_rms_error_worst_deg_s=max(e[1] for e in errors3),
-                )
-            )
+            rows3.append(Comparison3dRow(name, *_comparison_figures(truth3, estimates3, errors3)))
 
         def offset3(r: ClosedLoop3dResult) -> tuple[float, float]:
             tail = r.t_s >= r.t_s[-1] - STEADY_TAIL_S
