@@ -159,8 +159,16 @@ def test_offboard_is_accepted_with_half_the_setpoints_lost(tmp_path: Path) -> No
     rc, _, plant, offboard, proxy = fly_through(
         tmp_path, "uplink", FaultSpec(), FaultSpec(loss=0.5), duration_s=2.0
     )
-    assert rc == ExitCode.OK, offboard.text
     assert "engaged: OFFBOARD, armed" in offboard.text and "refused" not in offboard.text
+    assert "flying damping with nmpc" in offboard.text
+    assert "summary: damping / nmpc" in offboard.text
+    # The hand-back afterwards goes through the same lossy uplink: its 3 tries for each of the
+    # 2 hold modes are all lost with probability 0.5^6 (1.6 %), and then the process says so
+    # and exits ENGAGE (test_hand_back.py tests that path on its own). Either way, no traceback.
+    handed_back = "handed back: " in offboard.text
+    assert rc == (ExitCode.OK if handed_back else ExitCode.ENGAGE), offboard.text
+    assert handed_back or "Take over with the RC or a ground station now" in offboard.text
+    assert "Traceback" not in offboard.text
     assert plant.exit_summary()["engagements"] == 1
     assert proxy.stats.back.dropped_loss > 0.3 * proxy.stats.back.packets_in
 
