@@ -69,6 +69,27 @@ def height_hold_n(params: Params, hover_thrust_n: float, z_error_m: float, vz_m_
     return min(limit, max(-limit, (p.vehicle_mass_kg + p.load_mass_kg) * accel))
 
 
+class HeightHold:
+    """The excitation's thrust: hover plus `height_hold_n` toward the height of its first
+    finite sample (held until `reset`)."""
+
+    def __init__(self, params: Params) -> None:
+        self.params = params
+        self.hover_thrust_n = params.physics.hover_thrust_n
+        self.hold_z_m: float | None = None
+
+    def thrust_n(self, z_m: float, vz_m_s: float) -> float:
+        if self.hold_z_m is None and math.isfinite(z_m):
+            self.hold_z_m = z_m
+        z_error_m = (self.hold_z_m or 0.0) - z_m
+        return self.hover_thrust_n + height_hold_n(
+            self.params, self.hover_thrust_n, z_error_m, vz_m_s
+        )
+
+    def reset(self) -> None:
+        self.hold_z_m = None
+
+
 @dataclass(frozen=True)
 class PitchDoublets:
     amplitude_rad: float
@@ -113,11 +134,10 @@ class ExcitedController:
         self.inner = inner
         self.excitation = excitation
         self.params = params
-        self.hover_thrust_n = params.physics.hover_thrust_n
         self.takeover_s = takeover_s
         self.name = inner.name
         self.swing = SwingAtTakeover(takeover_s, excitation.period_s)
-        self.hold_z_m: float | None = None  # the height at the excitation's first step
+        self.height = HeightHold(params)
 
     def step(
         self,
@@ -129,17 +149,13 @@ class ExcitedController:
     ) -> ControlOutput:
         self.swing.observe(t_s, float(x[4]))
         if t_s < self.takeover_s:
-            z, vz = float(x[1]), float(x[3])
-            if self.hold_z_m is None and math.isfinite(z):
-                self.hold_z_m = z
-            hold = height_hold_n(self.params, self.hover_thrust_n, (self.hold_z_m or 0.0) - z, vz)
-            cmd = self.excitation.command_at(t_s, self.hover_thrust_n + hold)
+            cmd = self.excitation.command_at(t_s, self.height.thrust_n(float(x[1]), float(x[3])))
             return ControlOutput(cmd, direct_diagnostics(SolveStatus.OK, 0, "excitation"))
         return self.inner.step(t_s, x, ref, theta_rad, disturbance)
 
     def reset(self) -> None:
         self.inner.reset()
-        self.hold_z_m = None
+        self.height.reset()
 
 
 @dataclass(frozen=True)
@@ -191,12 +207,11 @@ class ExcitedController3d:
         self.inner = inner
         self.excitation = excitation
         self.params = params
-        self.hover_thrust_n = params.physics.hover_thrust_n
         self.takeover_s = takeover_s
         self.yaw_rad = yaw_rad
         self.name = inner.name
         self.swing = SwingAtTakeover(takeover_s, excitation.period_s)
-        self.hold_z_m: float | None = None  # the height at the excitation's first step
+        self.height = HeightHold(params)
 
     def step(
         self,
@@ -208,14 +223,11 @@ class ExcitedController3d:
     ) -> ControlOutput3d:
         self.swing.observe(t_s, swing_of_prediction_state_rad(x))
         if t_s < self.takeover_s:
-            z, vz = float(x[P3.Z]), float(x[P3.VZ])
-            if self.hold_z_m is None and math.isfinite(z):
-                self.hold_z_m = z
-            hold = height_hold_n(self.params, self.hover_thrust_n, (self.hold_z_m or 0.0) - z, vz)
-            cmd = self.excitation.command3_at(t_s, self.hover_thrust_n + hold, self.yaw_rad)
+            thrust_n = self.height.thrust_n(float(x[P3.Z]), float(x[P3.VZ]))
+            cmd = self.excitation.command3_at(t_s, thrust_n, self.yaw_rad)
             return ControlOutput3d(cmd, direct_diagnostics(SolveStatus.OK, 0, "excitation"))
         return self.inner.step(t_s, x, ref, attitude, disturbance)
 
     def reset(self) -> None:
         self.inner.reset()
-        self.hold_z_m = None
+        self.height.reset()
