@@ -95,6 +95,13 @@ def soft_bound_normals(directions: int = SOFT_BOUND_DIRECTIONS) -> FloatArray:
     return normals
 
 
+def polygon_norm(e: FloatArray, normals: FloatArray | None = None) -> FloatArray:
+    """max_i |n_i . e| over the last axis of `e` (..., 2): the polygon's own norm, the one the
+    soft bounds hold (within [cos(pi / 2n) |e|, |e|], |e| along a facet's normal)."""
+    m = soft_bound_normals() if normals is None else normals
+    return np.asarray(np.abs(np.asarray(e, dtype=float) @ m.T).max(axis=-1))
+
+
 def weights3(diag: tuple[float, ...]) -> FloatArray:
     """A planar state-weight diagonal [x, z, vx, vz, phi, omega] spread over `P3`."""
     d = np.asarray(diag, dtype=float)
@@ -221,14 +228,15 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
     def error(k: int) -> ca.SX:
         return xs[k][:NP3] - ca.vertcat(refs[k], swing_ref)
 
+    # the position bound relative to the node's reference, never tighter than the error at the
+    # start in the polygon's own norm (so x_0 is inside the polygon: a function of p only)
+    e0 = x0[[P3.X, P3.Y]] - refs[0][:2]
+    start_norm = _polygon_norm_sx(normals, e0)
+
     def bounded(k: int, what: str, bound: float) -> tuple[ca.SX, ca.SX]:
         """The 2-vector a soft bound holds at stage k, and its bound's margin b_eff."""
         if what == "position":
-            # relative to the node's reference, never tighter than the error at the start
-            # (sqrt of the larger square: no 0/0 in its derivative at e_0 = 0)
-            e0 = x0[[P3.X, P3.Y]] - refs[0][:2]
-            b_eff = ca.sqrt(ca.fmax(bound * bound, ca.dot(e0, e0)))
-            return xs[k][[P3.X, P3.Y]] - refs[k][:2], b_eff
+            return xs[k][[P3.X, P3.Y]] - refs[k][:2], ca.fmax(bound, start_norm)
         return xs[k][[P3.PHI_X, P3.PHI_Y]], ca.SX(bound)
 
     w: list[ca.SX] = []
@@ -288,6 +296,14 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
         u_min,
         u_max,
     )
+
+
+def _polygon_norm_sx(normals: FloatArray, e: ca.SX) -> ca.SX:
+    """max_i |n_i . e| (`polygon_norm`) of a symbolic 2-vector."""
+    reach = ca.fabs(_dot(normals[0], e))
+    for normal in normals[1:]:
+        reach = ca.fmax(reach, ca.fabs(_dot(normal, e)))
+    return reach
 
 
 def _dot(normal: FloatArray, e: ca.SX) -> ca.SX:

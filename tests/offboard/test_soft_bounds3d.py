@@ -7,6 +7,7 @@ nmpc3d's Table I optimal costs as before."""
 
 from __future__ import annotations
 
+import hashlib
 import math
 
 import casadi as ca
@@ -17,7 +18,12 @@ import pytest
 from offboard.controller_api import Reference3d, SolveStatus
 from offboard.controllers import Predictive3dController, make_controller3d
 from offboard.controllers.ocp import build_ocp
-from offboard.controllers.ocp3d import SOFT_BOUND_DIRECTIONS, build_ocp3d, soft_bound_normals
+from offboard.controllers.ocp3d import (
+    SOFT_BOUND_DIRECTIONS,
+    build_ocp3d,
+    polygon_norm,
+    soft_bound_normals,
+)
 from offboard.controllers.solvers import MU_INIT_WITH_PATH_BOUNDS, default_mu_init
 from slung_load_model import (
     FloatArray,
@@ -188,7 +194,7 @@ def test_the_bounds_bind_off_the_plane(tuned: Params, nmpc3d_tuned: Predictive3d
     is zero, the position bound is active (the vehicle stops at it), and where the swing is
     above its bound the slack measures exactly the excess. Then the same swing with the
     vehicle held 1.0 m off the reference along 30 deg: the plan never goes farther than the
-    error it starts with."""
+    error it starts with, in the polygon's own norm."""
     limits = tuned.limits
     b_x, b_phi = limits.x_error_soft_limit_m, limits.swing_soft_limit_rad
     corner = 1.0 / math.cos(math.pi / (2 * SOFT_BOUND_DIRECTIONS))  # the polygon's vertices
@@ -196,8 +202,9 @@ def test_the_bounds_bind_off_the_plane(tuned: Params, nmpc3d_tuned: Predictive3d
     q = cable_from_swing(math.radians(60.0), math.radians(45.0))
     rate = np.cross([0.0, 0.0, 1.0], q)
     rate *= 0.7 / np.linalg.norm(rate)
-    for offset_m, bound_m in ((0.0, b_x), (1.0, 1.0)):
+    for offset_m in (0.0, 1.0):
         p0 = offset_m * np.array([math.cos(math.radians(30.0)), math.sin(math.radians(30.0))])
+        bound_m = max(b_x, float(polygon_norm(p0)))  # 1.0 m off: cos(7.5 deg) m
         exact = np.concatenate([[p0[0], p0[1], 0.0], np.zeros(3), q, rate])
         x3 = exact_to_angles(exact)
         nmpc3d_tuned.reset()
@@ -224,6 +231,71 @@ def test_the_bounds_bind_off_the_plane(tuned: Params, nmpc3d_tuned: Predictive3d
         assert over[0]
         np.testing.assert_allclose(slacks[over, 1], reach_phi[over] - b_phi, rtol=0, atol=tol)
         assert np.isfinite(states).all() and states.shape[1] >= NP3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speed_m_s", [0.0, 0.5])
+def test_from_beyond_the_bound_the_plan_goes_no_farther(
+    speed_m_s: float, tuned: Params, nmpc3d_tuned: Predictive3dController
+) -> None:
+    """The vehicle 0.6 m off the reference (beyond the 0.48 m bound) along a vertex direction
+    of the polygon, where the polygon's norm is cos(pi / 2n) of the distance, and the load
+    30 deg out the same way, pulling it farther. The position bound's margin is the start's
+    polygon norm, so the start lies on the polygon and no planned node lies beyond it by more
+    than its slack. At rest the exact L1 price keeps the slack at zero and the plan goes
+    exactly as far as the start, never farther (with the start's distance as the margin the
+    polygon's vertex let it go to 0.6 / cos(pi / 2n) = 0.612 m, and in the closed loop each
+    re-plan could do it again: damping_3d's 0.502 m). Moving outward at 0.5 m/s the vehicle
+    cannot stop within the bound: the slack takes the excess and no more."""
+    b_x = tuned.limits.x_error_soft_limit_m
+    azimuth = math.pi / (2 * SOFT_BOUND_DIRECTIONS)  # halfway between two facets' normals
+    out_dir = np.array([math.cos(azimuth), math.sin(azimuth)])
+    start_m = 0.6
+    p0 = start_m * out_dir
+    b_eff = float(polygon_norm(p0))
+    assert b_eff == pytest.approx(start_m * math.cos(azimuth), rel=1e-12) and b_eff > b_x
+    q = cable_from_swing(math.radians(30.0), azimuth)
+    v0 = speed_m_s * out_dir
+    exact = np.concatenate([[p0[0], p0[1], 0.0], [v0[0], v0[1], 0.0], q, np.zeros(3)])
+    nmpc3d_tuned.reset()
+    out = nmpc3d_tuned.step(0.0, exact_to_angles(exact), Reference3d.hover_at(tuned))
+    assert out.diagnostics.status is SolveStatus.OK, out.diagnostics.message
+    plan = nmpc3d_tuned._plan
+    assert plan is not None
+    ocp = nmpc3d_tuned.ocp
+    states, _ = ocp.unpack(plan.w)
+    slack = ocp.unpack_slacks(plan.w)[:, 0]
+    e = states[:-1, [P3.X, P3.Y]]  # the bounded nodes 0..N-1 (the reference: the origin)
+    reach = polygon_norm(e)
+    tol = 1e-4  # the barrier's margin at the solver's tolerance
+    np.testing.assert_array_less(reach, b_eff + slack + tol)
+    if speed_m_s == 0.0:
+        assert slack.max() < tol
+        assert reach[1:].max() == pytest.approx(b_eff, abs=tol)  # the plan goes to the bound
+        assert np.linalg.norm(e, axis=1).max() <= start_m + tol  # and no farther than it is
+    else:
+        over = slack > tol
+        assert over.any()  # the bound bends: the vehicle goes past the start
+        np.testing.assert_allclose(slack[over], reach[over] - b_eff, rtol=0, atol=tol)
+
+
+# The serialized 3-D NLPs of Table I (sha256, `_nlp_digest`), recorded on the OCP before the
+# start's margin was the polygon's norm: without soft limits the problem is unchanged, bit
+# for bit (no slack, no path row: the margin is built but in no expression of the NLP).
+TABLE_I_NLP3D_SHA256 = {
+    ModelKind.SIMPLIFIED: "32295edfb6b5393feae3b080724122020b994403f29d05d976bd1548fb962b95",
+    ModelKind.NO_LOAD: "60176ece425d2ac04b93e63bbf0b31fb2f268e9b9a606b03fb952b31e5b829a6",
+}
+
+
+def _nlp_digest(nlp: dict[str, ca.SX]) -> str:
+    f = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
+    return hashlib.sha256(f.serialize().encode()).hexdigest()
+
+
+@pytest.mark.parametrize("kind", [ModelKind.SIMPLIFIED, ModelKind.NO_LOAD])
+def test_table_i_3d_nlp_is_bit_identical(kind: ModelKind) -> None:
+    assert _nlp_digest(build_ocp3d(kind, default_params()).nlp) == TABLE_I_NLP3D_SHA256[kind]
 
 
 @pytest.mark.slow
