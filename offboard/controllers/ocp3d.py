@@ -50,12 +50,18 @@ stays as convex in them as the planar one, the exact L1 penalty works as there, 
 stage-wise Hessian needs nothing for them. In the plane y = 0 (e_y = 0, phi_y = 0) the first
 facet is the planar bound and every other is looser by its cos a_i, so it is exactly the planar
 OCP's bound. The position bound is never tighter than the error at the start of the plan:
-b_eff = max(b_x, |e_0|), |e_0| the horizontal distance of x_0 from the reference's first node
-(parameters only; in the plane the planar |x_0 - x_ref|). The swing bound is on the angles
-themselves (as the planar |phi| <= b_phi), not relative to the hanging direction under a load
-force. (The planar plan is then a stationary point of this OCP, and its solution with the roll
-held at 0; where the planar plan saturates pitch and thrust the 3-D optimum rolls and leaves
-the plane: docs/three-d.md, "Why the tuned damping differs".)
+b_eff = max(b_x, ||e_0||_P), e_0 the horizontal error of x_0 from the reference's first node and
+||e||_P = max_i |n_i . e| the polygon's own norm (`polygon_norm`; parameters only; in the plane
+the planar |x_0 - x_ref|, the first facet being the planar one and every other looser). In the
+polygon's norm and not the distance |e_0| (which is larger by up to 1 / cos(pi / 2n)): x_0 then
+lies on the polygon and no planned node lies beyond it but for its slack: the plan goes no
+farther out than it is. With |e_0| a start beyond b_x near a vertex direction let the plan go up
+to 1.9 % farther than the start, again at every re-plan, and the closed loop crept outward
+(damping_3d: 0.502 m of horizontal error under the 0.48 m bound; docs/three-d.md). The swing
+bound is on the angles themselves (as the planar |phi| <= b_phi), not relative to the hanging
+direction under a load force. (The planar plan is then a stationary point of this OCP, and its
+solution with the roll held at 0; where the planar plan saturates pitch and thrust the 3-D
+optimum rolls and leaves the plane: docs/three-d.md, "Why the tuned damping differs".)
 """
 
 from __future__ import annotations
@@ -229,7 +235,7 @@ def build_ocp3d(kind: ModelKind, params: Params) -> Ocp3d:
         return xs[k][:NP3] - ca.vertcat(refs[k], swing_ref)
 
     # the position bound relative to the node's reference, never tighter than the error at the
-    # start in the polygon's own norm (so x_0 is inside the polygon: a function of p only)
+    # start in the polygon's own norm (x_0 lies on or inside the polygon; a function of p only)
     e0 = x0[[P3.X, P3.Y]] - refs[0][:2]
     start_norm = _polygon_norm_sx(normals, e0)
 
