@@ -99,6 +99,9 @@ def test_the_polygon_is_regular_and_starts_with_the_planar_facet() -> None:
     a = np.linspace(0.0, 2.0 * math.pi, 2001)
     reach = np.abs(np.column_stack([np.cos(a), np.sin(a)]) @ normals.T).max(axis=1)
     assert reach.min() >= inner - 1e-12
+    # the polygon's norm (the position margin's): the same reach, the distance at most
+    np.testing.assert_array_equal(polygon_norm(np.column_stack([np.cos(a), np.sin(a)])), reach)
+    assert reach.max() <= 1.0 + 1e-15
     v = (np.arange(2 * n) + 0.5) * math.pi / n
     vertex = np.abs(np.column_stack([np.cos(v), np.sin(v)]) @ normals.T).max(axis=1)
     np.testing.assert_allclose(vertex, inner, rtol=0, atol=1e-12)
