@@ -50,6 +50,7 @@ from slung_load_model import FloatArray, ModelKind, Params, Scenario, build_mode
 from slung_load_model.frames import theta_to_quaternion
 from slung_load_model.layout import ND, NX
 
+from .buffered_call import BufferedCall
 from .contact import (
     GROUND_Z_M,
     LIFTOFF_MARGIN_N,
@@ -152,13 +153,14 @@ class Truth:
 class _Functions:
     step: ca.Function  # (X, ucmd, d) -> X_next, one physics step
     outputs: ca.Function  # (X, ucmd, d) -> [T, S, w_front, w_rear, w_left, w_right]
-    chunks: dict[int, ca.Function] = field(default_factory=dict)
+    chunks: dict[int, BufferedCall] = field(default_factory=dict)
 
-    def chunk(self, n: int) -> ca.Function:
+    def chunk(self, n: int) -> BufferedCall:
         """(X0, U 2xn, D_in 3xn, D_out 3xn) -> (states NXPxn, outputs 6xn) for n steps.
 
         Column k holds the state at the end of step k and the outputs there (D_out: the
-        disturbance at that instant)."""
+        disturbance at that instant). Called through numpy buffers (`BufferedCall`: the same
+        evaluation as calling the Function, without converting to CasADi matrices)."""
         fn = self.chunks.get(n)
         if fn is None:
             x0 = ca.MX.sym("x0", NXP)
@@ -167,7 +169,9 @@ class _Functions:
             d_out = ca.MX.sym("d_out", ND, n)
             traj = self.step.mapaccum(f"plant_{n}", n)(x0, u, d_in)
             ys = self.outputs.map(n)(traj, u, d_out) if n > 1 else self.outputs(traj, u, d_out)
-            fn = ca.Function(f"plant_chunk_{n}", [x0, u, d_in, d_out], [traj, ys]).expand()
+            fn = BufferedCall(
+                ca.Function(f"plant_chunk_{n}", [x0, u, d_in, d_out], [traj, ys]).expand()
+            )
             if len(self.chunks) > 64:
                 self.chunks.clear()
             self.chunks[n] = fn
@@ -439,8 +443,7 @@ class PlantPhysics:
         t = (k0 + np.arange(n + 1, dtype=np.float64)) * self.dt_s
         d = self.disturbance_series(t).T  # 3 x (n + 1)
         u = np.repeat(self._cmd.reshape(2, 1), n, axis=1)
-        traj_dm, ys_dm = self._functions().chunk(n)(self._xp, u, d[:, :n], d[:, 1:])
-        traj, ys = traj_dm.full(), ys_dm.full()
+        traj, ys = self._functions().chunk(n)(self._xp, u, d[:, :n], d[:, 1:])
         if not np.all(np.isfinite(traj[:, -1])):
             raise PhysicsError(f"plant state diverged near t = {t[-1]:.3f} s")
         self._xp = traj[:, -1].copy()
@@ -459,7 +462,8 @@ class PlantPhysics:
         if self.scenario_t0_s is None:
             return np.zeros((len(t_s), ND))
         t_s = np.asarray(t_s, dtype=float) - self.scenario_t0_s
-        out = np.tile(self._base_disturbance, (len(t_s), 1))
+        out = np.empty((len(t_s), ND))
+        out[:] = self._base_disturbance  # each row the base disturbance (np.tile, cheaper)
         if self._gust_windows:
             active = np.zeros(len(t_s), dtype=bool)
             for start, end in self._gust_windows:
