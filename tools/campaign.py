@@ -24,9 +24,10 @@ import os
 import shlex
 import signal
 import sys
+import threading
 import time
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import fields
 from pathlib import Path
 from types import FrameType
@@ -201,6 +202,43 @@ def _json_default(v: Any) -> Any:
     if isinstance(v, np.generic):
         return v.item()
     raise TypeError(f"{type(v).__name__} is not JSON")
+
+
+class LoadSampler:
+    """The machine's 1-minute load average, sampled every `period_s` in a daemon thread while
+    a campaign runs: a wall time means little without the other work beside it."""
+
+    def __init__(self, period_s: float = 5.0) -> None:
+        self.period_s = period_s
+        self.samples: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="load-sampler", daemon=True)
+
+    def _run(self) -> None:
+        while True:
+            try:
+                self.samples.append(os.getloadavg()[0])
+            except OSError:  # not on this platform
+                return
+            if self._stop.wait(self.period_s):
+                return
+
+    def __enter__(self) -> LoadSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        with suppress(OSError):
+            self.samples.append(os.getloadavg()[0])
+
+    def summary(self) -> dict[str, float] | None:
+        """mean / min / max of the samples (None: none taken)."""
+        if not self.samples:
+            return None
+        v = self.samples
+        return {"mean": sum(v) / len(v), "min": min(v), "max": max(v)}
 
 
 # --- running on Dask -------------------------------------------------------------------------
@@ -450,9 +488,12 @@ def main(argv: list[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     wall0 = time.perf_counter()
     try:
-        flown = (
-            run_flights(config, todo, path, args.scheduler, args.workers, args.quiet) if todo else 0
-        )
+        with LoadSampler() as load:
+            flown = (
+                run_flights(config, todo, path, args.scheduler, args.workers, args.quiet)
+                if todo
+                else 0
+            )
     except SchedulerUnreachable as exc:
         print(f"campaign.py: {exc}", file=sys.stderr)
         return ExitCode.CONFIG
@@ -477,6 +518,8 @@ def main(argv: list[str] | None = None) -> int:
     report["flown"] = flown
     cpu = [r["cpu_s"] for r in records.values() if "cpu_s" in r]
     report["cpu_s"] = float(sum(cpu))
+    report["cpu_per_flight_p50_s"] = float(np.median(cpu)) if cpu else None
+    report["load_average"] = load.summary()
     print(format_report(report, records, args))
     print(
         f"campaign: {flown} flights in {wall:.1f} s wall "
@@ -484,8 +527,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     if cpu:
         print(
-            f"  flights' own CPU: {sum(cpu):.1f} s ({sum(cpu) / len(cpu):.2f} s per flight; "
-            f"{sum(cpu) / args.workers:.1f} s over {args.workers} idle cores)"
+            f"  flights' own CPU: {sum(cpu):.1f} s ({sum(cpu) / len(cpu):.2f} s per flight, "
+            f"p50 {np.median(cpu):.2f} s; {sum(cpu) / args.workers:.1f} s over "
+            f"{args.workers} idle cores)"
+        )
+    if report["load_average"] is not None:
+        la = report["load_average"]
+        print(
+            f"  machine load average (1 min) over the run: mean {la['mean']:.1f} "
+            f"({la['min']:.1f}-{la['max']:.1f}; the campaign's own workers are part of it)"
         )
     if args.report:
         args.report.parent.mkdir(parents=True, exist_ok=True)
