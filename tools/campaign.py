@@ -41,6 +41,7 @@ from offboard.summary import RunMetrics
 from slung_load_model import ModelError, scenario_names
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
+    from .campaign_profile import format_profile, profile_flights
     from .campaign_sample import (
         SPREADS,
         CampaignConfig,
@@ -51,6 +52,7 @@ if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .plant_params import add_plant_arguments
     from .two_process import work_dir
 else:  # run as a script (python tools/<name>.py) or imported by the tests
+    from campaign_profile import format_profile, profile_flights
     from campaign_sample import (
         SPREADS,
         CampaignConfig,
@@ -147,6 +149,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         metavar="INDEX",
         help="fly sample INDEX alone, in this process, and print its record",
+    )
+    p.add_argument(
+        "--profile",
+        type=int,
+        metavar="N",
+        help="no campaign: fly samples 1..N here (no Dask; sample 0 first, as a warm-up) and "
+        "print where a flight's CPU time goes (controller step, plant physics, wire, setup, "
+        "metrics, the loop)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     return p
@@ -457,6 +467,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.replay is not None and not 0 <= args.replay < args.samples:
         print(f"campaign.py: --replay must be in [0, {args.samples})", file=sys.stderr)
         return ExitCode.USAGE
+    if args.profile is not None and not 1 <= args.profile < args.samples:
+        print(f"campaign.py: --profile must be in [1, {args.samples})", file=sys.stderr)
+        return ExitCode.USAGE
     try:
         config = _config(args)
         # loads and checks everything once here, and compiles (or loads) the solver, so the
@@ -465,6 +478,15 @@ def main(argv: list[str] | None = None) -> int:
     except (ModelError, ControllerOptionError) as exc:
         print(f"campaign.py: {exc}", file=sys.stderr)
         return ExitCode.CONFIG
+
+    if args.profile is not None:
+        try:
+            profile = profile_flights(config, range(1, args.profile + 1))
+        except RuntimeError as exc:  # a profiled flight raised
+            print(f"campaign.py: --profile: {exc}", file=sys.stderr)
+            return ExitCode.FAILED
+        print(format_profile(profile, args.workers, args.samples))
+        return ExitCode.OK
 
     if args.replay is not None:
         record = fly_sample(config, args.replay)

@@ -191,14 +191,19 @@ def worker_controller(config: CampaignConfig) -> Controller:
     key = (config.controller, config.params_file, config.solver, config.adapt_cable)
     c = _CONTROLLERS.get(key)
     if c is None:
-        options: dict[str, object] = (
-            {"solver": config.solver} if config.solver and config.controller != "lqr" else {}
-        )
-        if config.adapt_cable:
-            options["adapt_cable"] = True
-        c = make_controller(config.controller, _nominal(config)[0], **options)
+        c = build_controller(config)
         _CONTROLLERS[key] = c
     return c
+
+
+def build_controller(config: CampaignConfig) -> Controller:
+    """A new controller for the campaign (its solver compiled, or loaded from the cache)."""
+    options: dict[str, object] = (
+        {"solver": config.solver} if config.solver and config.controller != "lqr" else {}
+    )
+    if config.adapt_cable:
+        options["adapt_cable"] = True
+    return make_controller(config.controller, _nominal(config)[0], **options)
 
 
 def is_unstable(metrics: dict[str, float | None]) -> bool:
