@@ -22,7 +22,8 @@ The 10 states [x, z, vx, vz, phi, omega, theta, theta_rate, pid_integral, pid_fi
 integrated together with classic RK4 at `[inner_loop] physics_rate_hz` (1 kHz by default); the
 commands and the disturbance are held over each 1 ms step, the disturbance taken from the
 scenario at the step's start time. One CasADi Function does one step; `mapaccum` runs a whole
-control period in one call.
+control period in one call, through numpy buffers (`buffered_call`: no conversion to CasADi
+matrices and back, which cost four fifths of the call).
 
 The stepping rule (what the plant process does in lockstep, and what an in-process simulation
 must do to reproduce it exactly)::
