@@ -24,9 +24,10 @@ import os
 import shlex
 import signal
 import sys
+import threading
 import time
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import fields
 from pathlib import Path
 from types import FrameType
@@ -40,6 +41,7 @@ from offboard.summary import RunMetrics
 from slung_load_model import ModelError, scenario_names
 
 if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
+    from .campaign_profile import format_profile, profile_flights
     from .campaign_sample import (
         SPREADS,
         CampaignConfig,
@@ -50,6 +52,7 @@ if TYPE_CHECKING or __package__:  # imported as tools.<name> (console scripts)
     from .plant_params import add_plant_arguments
     from .two_process import work_dir
 else:  # run as a script (python tools/<name>.py) or imported by the tests
+    from campaign_profile import format_profile, profile_flights
     from campaign_sample import (
         SPREADS,
         CampaignConfig,
@@ -147,6 +150,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="INDEX",
         help="fly sample INDEX alone, in this process, and print its record",
     )
+    p.add_argument(
+        "--profile",
+        type=int,
+        metavar="N",
+        help="no campaign: fly samples 1..N here (no Dask; sample 0 first, as a warm-up) and "
+        "print where a flight's CPU time goes (controller step, plant physics, wire, setup, "
+        "metrics, the loop)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -201,6 +212,43 @@ def _json_default(v: Any) -> Any:
     if isinstance(v, np.generic):
         return v.item()
     raise TypeError(f"{type(v).__name__} is not JSON")
+
+
+class LoadSampler:
+    """The machine's 1-minute load average, sampled every `period_s` in a daemon thread while
+    a campaign runs: a wall time means little without the other work beside it."""
+
+    def __init__(self, period_s: float = 5.0) -> None:
+        self.period_s = period_s
+        self.samples: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="load-sampler", daemon=True)
+
+    def _run(self) -> None:
+        while True:
+            try:
+                self.samples.append(os.getloadavg()[0])
+            except OSError:  # not on this platform
+                return
+            if self._stop.wait(self.period_s):
+                return
+
+    def __enter__(self) -> LoadSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        with suppress(OSError):
+            self.samples.append(os.getloadavg()[0])
+
+    def summary(self) -> dict[str, float] | None:
+        """mean / min / max of the samples (None: none taken)."""
+        if not self.samples:
+            return None
+        v = self.samples
+        return {"mean": sum(v) / len(v), "min": min(v), "max": max(v)}
 
 
 # --- running on Dask -------------------------------------------------------------------------
@@ -419,6 +467,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.replay is not None and not 0 <= args.replay < args.samples:
         print(f"campaign.py: --replay must be in [0, {args.samples})", file=sys.stderr)
         return ExitCode.USAGE
+    if args.profile is not None and not 1 <= args.profile < args.samples:
+        print(f"campaign.py: --profile must be in [1, {args.samples})", file=sys.stderr)
+        return ExitCode.USAGE
     try:
         config = _config(args)
         # loads and checks everything once here, and compiles (or loads) the solver, so the
@@ -427,6 +478,15 @@ def main(argv: list[str] | None = None) -> int:
     except (ModelError, ControllerOptionError) as exc:
         print(f"campaign.py: {exc}", file=sys.stderr)
         return ExitCode.CONFIG
+
+    if args.profile is not None:
+        try:
+            profile = profile_flights(config, range(1, args.profile + 1))
+        except RuntimeError as exc:  # a profiled flight raised
+            print(f"campaign.py: --profile: {exc}", file=sys.stderr)
+            return ExitCode.FAILED
+        print(format_profile(profile, args.workers, args.samples))
+        return ExitCode.OK
 
     if args.replay is not None:
         record = fly_sample(config, args.replay)
@@ -450,9 +510,12 @@ def main(argv: list[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     wall0 = time.perf_counter()
     try:
-        flown = (
-            run_flights(config, todo, path, args.scheduler, args.workers, args.quiet) if todo else 0
-        )
+        with LoadSampler() as load:
+            flown = (
+                run_flights(config, todo, path, args.scheduler, args.workers, args.quiet)
+                if todo
+                else 0
+            )
     except SchedulerUnreachable as exc:
         print(f"campaign.py: {exc}", file=sys.stderr)
         return ExitCode.CONFIG
@@ -477,6 +540,8 @@ def main(argv: list[str] | None = None) -> int:
     report["flown"] = flown
     cpu = [r["cpu_s"] for r in records.values() if "cpu_s" in r]
     report["cpu_s"] = float(sum(cpu))
+    report["cpu_per_flight_p50_s"] = float(np.median(cpu)) if cpu else None
+    report["load_average"] = load.summary()
     print(format_report(report, records, args))
     print(
         f"campaign: {flown} flights in {wall:.1f} s wall "
@@ -484,8 +549,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     if cpu:
         print(
-            f"  flights' own CPU: {sum(cpu):.1f} s ({sum(cpu) / len(cpu):.2f} s per flight; "
-            f"{sum(cpu) / args.workers:.1f} s over {args.workers} idle cores)"
+            f"  flights' own CPU: {sum(cpu):.1f} s ({sum(cpu) / len(cpu):.2f} s per flight, "
+            f"p50 {np.median(cpu):.2f} s; {sum(cpu) / args.workers:.1f} s over "
+            f"{args.workers} idle cores)"
+        )
+    if report["load_average"] is not None:
+        la = report["load_average"]
+        print(
+            f"  machine load average (1 min) over the run: mean {la['mean']:.1f} "
+            f"({la['min']:.1f}-{la['max']:.1f}; the campaign's own workers are part of it)"
         )
     if args.report:
         args.report.parent.mkdir(parents=True, exist_ok=True)
