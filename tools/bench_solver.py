@@ -72,6 +72,7 @@ from slung_load_model.dynamics3d import build_model3d, project_exact_state
 from slung_load_model.layout3d import cable_from_swing, exact_to_angles, state3
 
 CONFIGS: dict[str, dict[str, Any]] = {
+    "riccati_ip": {"solver": "riccati_ip"},  # the project's own solver (riccati_ip.py)
     "fatrop": {"solver": "fatrop"},  # the package default (its barrier: solvers.default_mu_init)
     "fatrop_mu1e-3": {"solver": "fatrop", "mu_init": 1e-3},  # the default before issue 13
     "fatrop_mu1e-7": {"solver": "fatrop", "mu_init": 1e-7},
@@ -94,6 +95,8 @@ EPISODES: dict[str, FloatArray] = {
 }
 CONFIGS3D: dict[str, tuple[str, dict[str, Any]]] = {
     "nmpc3d": ("nmpc3d", {}),
+    "nmpc3d_riccati_ip": ("nmpc3d", {"solver": "riccati_ip"}),
+    "nmpc3d_fatrop": ("nmpc3d", {"solver": "fatrop"}),
     "mpc3d": ("mpc3d", {}),
     "nmpc3d_mu1e-3": ("nmpc3d", {"mu_init": 1e-3}),  # the default before issue 13
     "nmpc3d_no_itref": ("nmpc3d", {"iterative_refinement": False}),

@@ -51,6 +51,7 @@ from slung_load_model.dynamics import build_model_cable_input
 from slung_load_model.layout import ND
 
 from .stage_grid import StageGrid
+from .stagewise import StageLayout
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,14 @@ class Ocp(StageGrid):
     @property
     def attitude_lag(self) -> bool:
         return self.nx > NX
+
+    @property
+    def layout(self) -> StageLayout:
+        """Where the stages sit in w and p (`stagewise.StageLayout`): x_0 first in p, the
+        disturbance (and the cable length with `cable_parameter`) last."""
+        d_start = self.nx + NX + NU
+        n_p = int(self.nlp["p"].numel())
+        return StageLayout(self.nx, NU, (0, self.nx), (d_start, n_p), self.n_soft, self.n_path)
 
     @property
     def step(self) -> ca.Function:

@@ -11,7 +11,8 @@ from ..errors import ConfigurationError
 # Measured by tools/bench_solver.py (see docs/controllers.md): the fastest configuration that
 # converges every solve at IPOPT's cost (issue 13's targets: median <= 0.30 ms, p99 <= 1 ms).
 DEFAULT_SOLVER = "fatrop"
-SOLVER_NAMES = ("sqp_qrqp", "fatrop", "ipopt", "sqp_qpoases")
+SOLVER_NAMES = ("sqp_qrqp", "fatrop", "riccati_ip", "ipopt", "sqp_qpoases")
+INTERIOR_POINT_SOLVERS = ("fatrop", "riccati_ip")
 RTI_SOLVERS = ("sqp_qrqp", "sqp_qpoases")
 
 
@@ -62,10 +63,14 @@ class PredictiveOptions:
             raise ControllerOptionError(f"tol must be in (0, 1), got {self.tol}")
         if self.mu_init is not None and not 0.0 < self.mu_init <= 1e3:
             raise ControllerOptionError(f"mu_init must be in (0, 1000], got {self.mu_init}")
-        fatrop_only = self.mu_init is not None or not self.iterative_refinement
-        if fatrop_only and self.solver != "fatrop":
+        if self.mu_init is not None and self.solver not in INTERIOR_POINT_SOLVERS:
             raise ControllerOptionError(
-                f"mu_init and iterative_refinement are fatrop options, not {self.solver!r}'s"
+                f"mu_init is an option of {' and '.join(INTERIOR_POINT_SOLVERS)}, "
+                f"not {self.solver!r}'s"
+            )
+        if not self.iterative_refinement and self.solver != "fatrop":
+            raise ControllerOptionError(
+                f"iterative_refinement is a fatrop option, not {self.solver!r}'s"
             )
 
 

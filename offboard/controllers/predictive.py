@@ -42,7 +42,7 @@ from .plan_policy import (
     solve_nlp,
 )
 from .plan_policy import Plan as _Plan  # the name the failure-policy tests use
-from .solvers import BufferedSolver, BuiltSolver, SolverSpec, build_solver, solver_spec
+from .solvers import BuiltSolver, SolverCall, SolverSpec, build_solver, solver_spec
 from .warm_start import shift_plan
 
 
@@ -75,7 +75,7 @@ class PredictiveController:
         self.ocp: Ocp = build_ocp(model, params, cable_parameter=options.adapt_cable)
         self.spec: SolverSpec = solver_spec(options, self.ocp)
         self._built: BuiltSolver = build_solver(self.ocp, self.spec, options)
-        self._last_solver: BufferedSolver | None = None  # the solver of the last solve
+        self._last_solver: SolverCall | None = None  # the solver of the last solve
         self._lqr = LqrController(params)
         self._hover = np.clip(hover_input(params.physics), self.ocp.u_min, self.ocp.u_max)
         self._plan: _Plan | None = None

@@ -43,7 +43,7 @@ from .plan_policy import (
     shifted_plan_input,
     solve_nlp,
 )
-from .solvers import BufferedSolver, BuiltSolver, SolverSpec, build_solver, solver_spec
+from .solvers import BuiltSolver, SolverCall, SolverSpec, build_solver, solver_spec
 from .warm_start import shift_plan
 
 
@@ -60,7 +60,7 @@ class Predictive3dController:
         # fatrop gets the stage-wise derivatives (the same numbers, several times faster)
         derivatives = self.ocp.derivatives() if self.spec.plugin == "fatrop" else None
         self._built: BuiltSolver = build_solver(self.ocp, self.spec, options, derivatives)
-        self._last_solver: BufferedSolver | None = None  # the solver of the last solve
+        self._last_solver: SolverCall | None = None  # the solver of the last solve
         self._lqr = Lqr3dController(params)
         self._hover = np.clip(hover_input3(params.physics), self.ocp.u_min, self.ocp.u_max)
         self._plan: Plan | None = None

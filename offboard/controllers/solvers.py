@@ -13,7 +13,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -22,8 +22,10 @@ import numpy as np
 
 from slung_load_model import FloatArray
 
+from . import riccati_ip
 from .compile_cache import CompileError, cache_dir, cached_library, find_c_compiler
 from .options import PredictiveOptions
+from .stagewise import StageLayout
 
 _QUIET_QP: dict[str, dict[str, Any]] = {
     "qrqp": {
@@ -46,6 +48,21 @@ class SolverProblem(Protocol):
     @property
     def equality(self) -> list[bool]: ...
 
+    @property
+    def step_functions(self) -> tuple[ca.Function, ...]: ...
+
+    @property
+    def layout(self) -> StageLayout: ...
+
+
+class SolverCall(Protocol):
+    """A built solver: an nlpsol-like callable with the statistics of its last call
+    (`BufferedSolver`, `riccati_ip.RiccatiIpSolver`)."""
+
+    def __call__(self, **args: Any) -> dict[str, FloatArray]: ...
+
+    def stats(self) -> dict[str, Any]: ...
+
 
 # fatrop's initial barrier parameter (docs/controllers.md, "Issue 13: the barrier start and the
 # buffered call"). With the input bounds the only inequalities (Table I, the 3-D OCP) a barrier
@@ -56,6 +73,10 @@ class SolverProblem(Protocol):
 # bench against 179), so those OCPs keep the earlier 1e-3 throughout.
 MU_INIT_INPUT_BOUNDS_ONLY = 1e-7
 MU_INIT_WITH_PATH_BOUNDS = 1e-3
+# The project's own solver (riccati_ip.py) from a plan: started with the plan's multipliers,
+# at a barrier below the tolerance, moved only slightly inside the input bounds.
+RICCATI_MU_INIT_WARM = 1e-7
+RICCATI_BOUND_PUSH_WARM = 1e-6
 
 
 def default_mu_init(ocp: SolverProblem) -> float:
@@ -94,6 +115,23 @@ def solver_spec(opts: PredictiveOptions, ocp: SolverProblem) -> SolverSpec:
             "print_status": False,
         }
         return SolverSpec(opts.solver, "sqpmethod", o, opts.rti)
+    if opts.solver == "riccati_ip":
+        if not riccati_ip.supports(ocp) or not opts.compiled or find_c_compiler() is None:
+            # it is C compiled with the OCP, for OCPs whose inequalities are variable bounds:
+            # the others (soft state bounds, or no compiler) are solved by fatrop
+            return solver_spec(replace(opts, solver="fatrop"), ocp)
+        tol = 1e-6 if opts.tol is None else opts.tol
+        max_iter = 100 if opts.max_iter is None else opts.max_iter
+        warm_opts = riccati_ip.RiccatiOptions(
+            tol,
+            RICCATI_MU_INIT_WARM if opts.mu_init is None else opts.mu_init,
+            RICCATI_BOUND_PUSH_WARM,
+            max_iter,
+        )
+        cold_opts = riccati_ip.RiccatiOptions(
+            tol, 1e-3 if opts.mu_init is None else opts.mu_init, 1e-2, max_iter
+        )
+        return SolverSpec("riccati_ip", "riccati_ip", asdict(warm_opts), False, asdict(cold_opts))
     if opts.solver == "fatrop":
         # Start from the shifted plan, not from a re-centred point (fatrop uses the primal
         # warm start only).
@@ -193,12 +231,12 @@ class BufferedSolver:
 
 @dataclass(frozen=True)
 class BuiltSolver:
-    function: BufferedSolver  # the solver of a warm start (a plan to start from)
+    function: SolverCall  # the solver of a warm start (a plan to start from)
     library: Path | None  # the compiled NLP functions, None on the uncompiled path
     compiled_now: bool
-    cold: BufferedSolver | None = None  # the solver of a cold start, None: `function`
+    cold: SolverCall | None = None  # the solver of a cold start, None: `function`
 
-    def for_start(self, warm: bool) -> BufferedSolver:
+    def for_start(self, warm: bool) -> SolverCall:
         """The solver for a warm start (from a plan) or a cold one."""
         return self.function if warm or self.cold is None else self.cold
 
@@ -237,6 +275,8 @@ def build_solver(
     them up under (e.g. `stagewise.stagewise_derivatives`' `nlp_jac_g` and `nlp_hess_l`, which
     have fatrop's signatures); they are compiled into the library like the others.
     """
+    if spec.plugin == "riccati_ip":
+        return _riccati_solver(ocp, spec, opts)
     extra = dict(derivatives or {})
     vm_options = {"expand": True, **({"cache": extra} if extra else {})}
     uncompiled = {**spec.options, **vm_options}
@@ -279,6 +319,26 @@ def build_solver(
 
     def one(options: dict[str, Any]) -> BufferedSolver:
         return BufferedSolver(ca.nlpsol("mpc", spec.plugin, str(library), options))
+
+    cold = None if spec.cold_options is None else one(spec.cold_options)
+    return BuiltSolver(one(spec.options), library, compiled_now, cold)
+
+
+def _riccati_solver(ocp: SolverProblem, spec: SolverSpec, opts: PredictiveOptions) -> BuiltSolver:
+    """The project's own solver, compiled with the OCP (solver_spec chose it only when a C
+    compiler exists); if compiling fails, fatrop as the default would be, uncompiled."""
+    compiler = find_c_compiler()
+    try:
+        if compiler is None:
+            raise CompileError("no C compiler found")
+        library, compiled_now = riccati_ip.build_library(ocp, cache_dir(opts.cache_dir), compiler)
+    except (CompileError, OSError) as exc:
+        _warn_uncompiled(f"compiling the solver failed ({exc})")
+        fallback = replace(opts, solver="fatrop", compiled=False)
+        return build_solver(ocp, solver_spec(fallback, ocp), fallback)
+
+    def one(options: dict[str, Any]) -> riccati_ip.RiccatiIpSolver:
+        return riccati_ip.RiccatiIpSolver(library, ocp, riccati_ip.RiccatiOptions(**options))
 
     cold = None if spec.cold_options is None else one(spec.cold_options)
     return BuiltSolver(one(spec.options), library, compiled_now, cold)

@@ -44,7 +44,9 @@ class StageLayout:
         return self.nx + self.nu + self.ns
 
 
-def _stage_functions(step: ca.Function, layout: StageLayout) -> tuple[ca.Function, ca.Function]:
+def stage_derivative_functions(
+    step: ca.Function, layout: StageLayout
+) -> tuple[ca.Function, ca.Function]:
     """(jacobian, hessian) of one interval: (x, u, d) -> (F, dF/dz) and
     (x, u, mu, d) -> (grad_z mu.F, hess_z mu.F), z = [x; u]."""
     nd = layout.d_index[1] - layout.d_index[0]
@@ -57,7 +59,7 @@ def _stage_functions(step: ca.Function, layout: StageLayout) -> tuple[ca.Functio
     return jac, ca.Function("stage_hess", [x, u, mu, d], [grad, hess])
 
 
-def _runs(items: Sequence[ca.Function]) -> list[tuple[int, int]]:
+def equal_runs(items: Sequence[ca.Function]) -> list[tuple[int, int]]:
     """[start, stop) of each run of consecutive equal step functions (one map each)."""
     runs: list[tuple[int, int]] = []
     start = 0
@@ -99,8 +101,8 @@ def stagewise_derivatives(
         return block if ns == 0 else ca.horzcat(block, ca.MX(rows, ns))
 
     f_parts, jac_blocks, grad_parts, hess_blocks = [], [], [], []
-    for start, stop in _runs(steps):
-        jac_fn, hess_fn = _stage_functions(steps[start], layout)
+    for start, stop in equal_runs(steps):
+        jac_fn, hess_fn = stage_derivative_functions(steps[start], layout)
         m = stop - start
         ds = ca.repmat(d, 1, m)
         f_k, jac_k = jac_fn.map(m)(xs[:, start:stop], us[:, start:stop], ds)

@@ -1,0 +1,256 @@
+"""The project's own solver of the multiple-shooting OCP: a primal-dual interior point with a
+stage-wise Riccati recursion (`riccati_ip.c`), compiled together with the OCP's derivatives.
+
+Why its own: fatrop solves the same problem in the same number of Newton iterations, but
+through CasADi's generic NLP interface, which copies the sparse Jacobian and Hessian into
+fatrop's stage blocks at every iteration and evaluates the derivatives as whole-NLP functions;
+the OCP here is small (7 states, 2 inputs, 15 stages), so that glue is most of the solve. This
+solver takes the stage blocks [A_k B_k] and the Lagrangian Hessian's blocks straight from one
+generated function (the interval's derivatives mapped over the horizon, as `stagewise.py`),
+factors each stage's small dense system in place, and starts from the shifted plan with its
+multipliers (the bound multipliers and the costates), which fatrop's interface does not take.
+docs/controllers.md, "The project's own solver", has the algorithm and the measurements.
+
+It solves OCPs whose only inequalities are variable bounds (Table I, the 3-D OCPs without soft
+bounds: every constraint row an equality); `supports` says whether an OCP qualifies.
+The interface is an nlpsol's: keyword arguments x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0 in;
+x, f, g, lam_x, lam_g, lam_p out; `stats()` with success, return_status, iter_count and
+t_wall_total, CasADi's sign conventions throughout.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Protocol
+
+import casadi as ca
+import numpy as np
+
+from slung_load_model import FloatArray
+
+from .compile_cache import cached_library
+from .stagewise import StageLayout, equal_runs, stage_derivative_functions
+
+SOURCE_NAME = "riccati_ip.c"
+EVAL_NAME = "rip_eval"
+
+STATUS_TEXT = {
+    0: "Solve_Succeeded",
+    1: "Maximum_Iterations_Exceeded",
+    2: "Line_Search_Failed",
+    3: "Invalid_Number_Detected",
+    4: "Regularisation_Failed",
+    5: "Evaluation_Failed",
+    6: "Out_Of_Memory",
+}
+
+
+class RiccatiOcp(Protocol):
+    """What the solver needs of an OCP (the planar `ocp.Ocp` and the 3-D `ocp3d.Ocp3d`)."""
+
+    @property
+    def nlp(self) -> dict[str, ca.SX]: ...
+
+    @property
+    def step_functions(self) -> tuple[ca.Function, ...]: ...
+
+    @property
+    def layout(self) -> StageLayout: ...
+
+    @property
+    def equality(self) -> list[bool]: ...
+
+
+@dataclass(frozen=True)
+class RiccatiOptions:
+    """tol: IPOPT's scaled optimality error at which a solve has converged. mu_init: the
+    initial barrier. bound_push: how far inside its bounds the start is moved (relative, as
+    IPOPT's bound_push). max_iter: the iteration limit."""
+
+    tol: float = 1e-6
+    mu_init: float = 1e-3
+    bound_push: float = 1e-2
+    max_iter: int = 100
+
+
+def supports(ocp: RiccatiOcp) -> bool:
+    """Whether the solver can take `ocp`: no slack variables and no path rows."""
+    layout = ocp.layout
+    return layout.ns == 0 and layout.n_path == 0 and all(ocp.equality)
+
+
+def evaluation_function(
+    nlp: dict[str, ca.SX], steps: Sequence[ca.Function], layout: StageLayout
+) -> ca.Function:
+    """(w, p, pi_1..N) -> (f, grad f, F_k, [A_k B_k], Lagrangian Hessian blocks), the layout
+    of `riccati_ip.c`'s header; pi_k = -lam_g of the gap-closing rows (the costates)."""
+    if layout.ns or layout.n_path:
+        raise ValueError("the Riccati solver takes OCPs without slacks or path rows")
+    nx, nu, n = layout.nx, layout.nu, len(steps)
+    nz = nx + nu
+    n_w, n_p = int(nlp["x"].numel()), int(nlp["p"].numel())
+    if n_w != n * nz + nx:
+        raise ValueError("not the stage layout w = [x_0, u_0, ..., x_N]")
+    # the cost: its value, gradient and Hessian blocks (block-diagonal by stage, checked)
+    ws, ps = nlp["x"], nlp["p"]
+    hess_f = ca.hessian(nlp["f"], ws)[0]
+    blocks = [hess_f[k * nz : (k + 1) * nz, k * nz : (k + 1) * nz] for k in range(n)]
+    blocks.append(hess_f[n * nz :, n * nz :])
+    if sum(int(b.nnz()) for b in blocks) != int(hess_f.nnz()):
+        raise ValueError("the cost couples stages: its Hessian is not block-diagonal")
+    cost = ca.Function(
+        "rip_cost",
+        [ws, ps],
+        [nlp["f"], ca.gradient(nlp["f"], ws), ca.vertcat(*[ca.vec(ca.densify(b)) for b in blocks])],
+    )
+
+    w, p = ca.MX.sym("w", n_w), ca.MX.sym("p", n_p)
+    pi = ca.MX.sym("pi", nx * n)
+    stages = ca.reshape(w[: n * nz], nz, n)
+    xs, us = stages[:nx, :], stages[nx:, :]
+    d = p[layout.d_index[0] : layout.d_index[1]]
+    pis = ca.reshape(pi, nx, n)
+    f_parts, jac_parts, hess_parts = [], [], []
+    for start, stop in equal_runs(steps):
+        jac_fn, hess_fn = stage_derivative_functions(steps[start], layout)
+        m = stop - start
+        ds = ca.repmat(d, 1, m)
+        f_k, jac_k = jac_fn.map(m)(xs[:, start:stop], us[:, start:stop], ds)
+        # the Lagrangian's dynamics term: -lam' F = pi' F
+        _, hess_k = hess_fn.map(m)(xs[:, start:stop], us[:, start:stop], pis[:, start:stop], ds)
+        f_parts.append(ca.vec(f_k))
+        jac_parts.append(ca.vec(jac_k))
+        hess_parts.append(ca.vec(hess_k))
+    f, grad, hess_cost = cost(w, p)
+    hess_dyn = ca.vertcat(*hess_parts, ca.MX(nx * nx, 1))
+    return ca.Function(
+        EVAL_NAME,
+        [w, p, pi],
+        # dense outputs: the C side reads every entry of each block
+        [
+            ca.densify(e)
+            for e in (
+                f,
+                grad,
+                ca.vertcat(*f_parts),
+                ca.vertcat(*jac_parts),
+                hess_cost + hess_dyn,
+            )
+        ],
+        ["w", "p", "pi"],
+        ["f", "grad_f", "F", "J", "H"],
+    )
+
+
+def solver_source() -> str:
+    return resources.files(__package__).joinpath(SOURCE_NAME).read_text(encoding="utf-8")
+
+
+def build_library(ocp: RiccatiOcp, directory: Path, compiler: str) -> tuple[Path, bool]:
+    """The compiled solver for `ocp` (from the cache if there): (path, compiled now).
+    Raises compile_cache.CompileError or OSError."""
+    function = evaluation_function(ocp.nlp, ocp.step_functions, ocp.layout)
+    source = solver_source()
+    material = b"riccati_ip|" + function.serialize().encode() + source.encode()
+
+    def write_sources(build_dir: Path) -> list[Path]:
+        code = ca.CodeGenerator("rip_eval_gen", {"with_header": False})
+        code.add(function)
+        generated = build_dir / "rip_eval_gen.c"
+        generated.write_text(code.dump())
+        solver = build_dir / SOURCE_NAME
+        solver.write_text(source)
+        return [generated, solver]
+
+    return cached_library(material, write_sources, directory, compiler, prefix="riccati_ip")
+
+
+_DoublePtr = ctypes.POINTER(ctypes.c_double)
+
+
+class RiccatiIpSolver:
+    """The compiled solver as an nlpsol-like callable (see the module docstring). Buffers are
+    allocated once; each call copies its arguments in and the results out."""
+
+    def __init__(self, library: Path, ocp: RiccatiOcp, options: RiccatiOptions) -> None:
+        layout = ocp.layout
+        self.options = options
+        self._lib = ctypes.CDLL(str(library))
+        fn = self._lib.rip_solve
+        fn.restype = ctypes.c_int
+        fn.argtypes = [ctypes.POINTER(ctypes.c_int)] + [_DoublePtr] * 9
+        self._fn = fn
+        n = len(ocp.step_functions)
+        n_w, n_p = int(ocp.nlp["x"].numel()), int(ocp.nlp["p"].numel())
+        self.n_w, self.n_g, self.n_p = n_w, layout.nx * (n + 1), n_p
+        self._dims = (ctypes.c_int * 5)(layout.nx, layout.nu, n, n_p, layout.x0_index[0])
+        self._opts = np.array(
+            [options.tol, options.mu_init, options.bound_push, float(options.max_iter), 0.0]
+        )
+        self._p, self._lbw, self._ubw = np.zeros(n_p), np.zeros(n_w), np.zeros(n_w)
+        self._w, self._lam_x = np.zeros(n_w), np.zeros(n_w)
+        self._lam_g, self._g = np.zeros(self.n_g), np.zeros(self.n_g)
+        self._out = np.zeros(6)
+        self._ptrs = [
+            a.ctypes.data_as(_DoublePtr)
+            for a in (
+                self._opts,
+                self._p,
+                self._lbw,
+                self._ubw,
+                self._w,
+                self._lam_g,
+                self._lam_x,
+                self._g,
+                self._out,
+            )
+        ]
+        self._stats: dict[str, Any] = {}
+
+    def __call__(self, **args: Any) -> dict[str, FloatArray]:
+        known = {"x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0"}
+        unknown = set(args) - known
+        if unknown:
+            raise KeyError(f"not an input of the Riccati solver: {', '.join(sorted(unknown))}")
+        for name in ("lbg", "ubg"):
+            if name in args and np.any(np.asarray(args[name], dtype=float) != 0.0):
+                raise ValueError(f"{name}: the Riccati solver takes equality constraints only")
+        self._p[:] = np.asarray(args["p"], dtype=float).reshape(-1)
+        self._w[:] = np.asarray(args.get("x0", 0.0), dtype=float).reshape(-1)
+        self._lbw[:] = np.asarray(args.get("lbx", -np.inf), dtype=float).reshape(-1)
+        self._ubw[:] = np.asarray(args.get("ubx", np.inf), dtype=float).reshape(-1)
+        self._lam_x[:] = np.asarray(args.get("lam_x0", 0.0), dtype=float).reshape(-1)
+        self._lam_g[:] = np.asarray(args.get("lam_g0", 0.0), dtype=float).reshape(-1)
+        # the multipliers warm-start the solve when there are any (a plan to start from)
+        self._opts[4] = 1.0 if (np.any(self._lam_g) or np.any(self._lam_x)) else 0.0
+        self._out[:] = 0.0
+        t0 = time.perf_counter()
+        status = self._fn(self._dims, *self._ptrs)
+        wall_s = time.perf_counter() - t0
+        self._stats = {
+            "success": status == 0,
+            "return_status": STATUS_TEXT.get(status, f"status {status}"),
+            "iter_count": int(self._out[1]),
+            "t_wall_total": wall_s,
+            "mu_final": float(self._out[3]),
+            "regularisation": float(self._out[4]),
+            "backtracks": int(self._out[5]),
+            "warm_start": bool(self._opts[4]),
+        }
+        return {
+            "x": self._w.copy(),
+            "f": np.array([self._out[0]]),
+            "g": self._g.copy(),
+            "lam_x": self._lam_x.copy(),
+            "lam_g": self._lam_g.copy(),
+            "lam_p": np.zeros(self.n_p),
+        }
+
+    def stats(self) -> dict[str, Any]:
+        """The statistics of the last call."""
+        return dict(self._stats)
