@@ -1,24 +1,34 @@
 /* A primal-dual interior-point method for the multiple-shooting OCP, with a stage-wise Riccati
  * recursion for the Newton step (docs/controllers.md, "The project's own solver").
  *
- * Problem (the layout of stage_grid.py without slacks or path rows):
- *   w = [x_0, u_0, x_1, u_1, ..., x_N], z_k = [x_k; u_k] (nz = nx + nu),
- *   min f(w, p)  s.t.  x_0 = p[x0_offset .. +nx],  x_{k+1} = F_k(x_k, u_k, p),  lbw <= w <= ubw.
- * The bounds of x_0 are ignored (x_0 is fixed by its constraint). CasADi's sign conventions are
- * used at the interface: g = [x_0 - p_x0, x_1 - F_0, ..., x_N - F_{N-1}], Lagrangian
- * f + lam_g' g + lam_x' w. Inside, pi_k = -lam_g[block k] is the costate (the gradient of the
- * cost to go), and z_L, z_U >= 0 are the bound multipliers (lam_x = z_U - z_L).
+ * Problem (the layout of stage_grid.py):
+ *   w = [x_0, v_0, x_1, v_1, ..., x_N], v_k = [u_k; s_k] the stage's inputs and slacks,
+ *   z_k = [x_k; v_k] (nz = nx + nv),
+ *   min f(w, p)  s.t.  x_0 = p[x0_offset .. +nx],  x_{k+1} = F_k(x_k, u_k, p),
+ *                      lbc_k <= c_k(z_k, p) <= ubc_k (n_path rows per stage, linear in z_k),
+ *                      lbw <= w <= ubw.
+ * The bounds of x_0 are ignored (x_0 is fixed by its constraint). The path rows are handled
+ * as c_k - t_k = 0 with the bounds on t_k, t_k and its multiplier eliminated from the Newton
+ * system (they add C' Sigma_t C to the stage's Hessian).
+ *
+ * Sign conventions at the interface are CasADi's, with the rows split by kind:
+ *   lam_dyn: the multipliers of [x_0 - p_x0, x_1 - F_0, ..., x_N - F_{N-1}] (nx (N + 1)),
+ *   lam_c: those of the path rows (n_path N), lam_x: those of the bounds on w;
+ * the Lagrangian is f + lam' g + lam_x' w. Inside, pi_k = -lam_dyn[block k] is the costate
+ * (the gradient of the cost to go), z_L, z_U >= 0 the bound multipliers (lam_x = z_U - z_L),
+ * y = zt_U - zt_L the path rows' multipliers.
  *
  * The derivatives come from one CasADi-generated function (riccati_ip.py builds it):
- *   rip_eval(w, p, pi_1..N) -> f, grad f (nw), F_k (nx x N), [A_k B_k] (nx x nz x N, column
- *   major), the Lagrangian Hessian's stage blocks (nz x nz x N, then nx x nx at N).
+ *   rip_eval(w, p, pi_1..N) -> f, grad f (nw), F_k (nx x N), [dF_k/dz_k] (nx x nz x N,
+ *   column major), the Lagrangian Hessian's stage blocks (nz x nz x N, then nx x nx at N),
+ *   c_k (n_path x N), dc_k/dz_k (n_path x nz x N).
  *
  * Each iteration: one evaluation, one Riccati recursion (with IPOPT's inertia correction: a
  * multiple of the identity added to the Hessian until every reduced input Hessian
  * R + B' P B is positive definite, which makes the reduced Hessian of the step positive
- * definite), a fraction-to-the-boundary rule and a backtracking line search on an l1 merit
- * function. The barrier follows IPOPT's monotone rule. Convergence is IPOPT's scaled
- * optimality error <= tol.
+ * definite), the fraction-to-the-boundary rule and a backtracking line search on an l1 merit
+ * function. The barrier follows IPOPT's monotone rule. Convergence: IPOPT's scaled optimality
+ * error <= tol.
  */
 #include <math.h>
 #include <stdlib.h>
@@ -39,9 +49,8 @@ enum {
     RIP_NO_MEMORY = 6
 };
 
-/* opts: tol, mu_init, bound_push, max_iter, warm (1: use lam_g, lam_x as the start) */
 typedef struct {
-    int nx, nu, n, np, x0_offset;
+    int nx, nv, n, np, x0_offset, nc;
 } rip_dims;
 
 #define BIG_BOUND 1e19
@@ -52,21 +61,25 @@ typedef struct {
 #define ETA_ARMIJO 1e-4
 #define KAPPA_SIGMA 1e10
 
+/* one evaluation of the derivatives */
 typedef struct {
-    /* evaluation */
+    double f;
+    double *grad, *F, *J, *H, *c, *C;
+} rip_eval_out;
+
+typedef struct {
     const double** arg;
     double** res;
     rip_int* iw;
     double* ew;
-    /* per-evaluation results (current and trial) */
-    double *grad, *F, *J, *H, *grad_t, *F_t, *J_t, *H_t;
-    double f, f_t;
-    /* iterates */
+    rip_eval_out e, e_t; /* at the iterate, at the trial point */
+    /* iterates: w's bound slacks and multipliers, the path rows' t, its slacks, multipliers */
     double *pi, *pi_t, *pi_new, *zl, *zu, *dw, *w_t, *sl, *su;
-    unsigned char *has_l, *has_u;
+    double *t, *t_t, *dt, *tl, *tu, *ztl, *ztu, *y_new;
+    unsigned char *has_l, *has_u, *has_tl, *has_tu;
     /* Riccati */
     double *P, *p, *K, *kk, *M, *PJ, *h, *gz, *L;
-    double *gb; /* barrier gradient */
+    double *gb, *gbt; /* barrier gradients of w and t */
 } rip_work;
 
 static double sq(double a) { return a * a; }
@@ -112,45 +125,54 @@ static int all_finite(const double* a, int n) {
 }
 
 static int evaluate(rip_work* m, const rip_dims* d, const double* w, const double* p,
-                    const double* pi, double* f, double* grad, double* F, double* J, double* H) {
+                    const double* pi, rip_eval_out* e) {
     m->arg[0] = w;
     m->arg[1] = p;
     m->arg[2] = pi + d->nx; /* pi_1 .. pi_N */
-    m->res[0] = f;
-    m->res[1] = grad;
-    m->res[2] = F;
-    m->res[3] = J;
-    m->res[4] = H;
+    m->res[0] = &e->f;
+    m->res[1] = e->grad;
+    m->res[2] = e->F;
+    m->res[3] = e->J;
+    m->res[4] = e->H;
+    m->res[5] = e->c;
+    m->res[6] = e->C;
     if (rip_eval(m->arg, m->res, m->iw, m->ew, 0)) return 1;
-    int nz = d->nx + d->nu, nw = d->n * nz + d->nx;
-    if (!isfinite(*f) || !all_finite(grad, nw) || !all_finite(F, d->nx * d->n)) return 1;
+    int nz = d->nx + d->nv, nw = d->n * nz + d->nx;
+    if (!isfinite(e->f) || !all_finite(e->grad, nw) || !all_finite(e->F, d->nx * d->n) ||
+        !all_finite(e->c, d->nc * d->n))
+        return 1;
     return 0;
 }
 
-/* Constraint residual c (x_0 - p_x0, then x_{k+1} - F_k), its l1 and max norms. */
-static void constraint_norms(const rip_dims* d, const double* w, const double* p, const double* F,
-                             double* l1, double* linf) {
-    int nx = d->nx, nz = nx + d->nu;
+/* The l1 and max norms of the equality residuals: x_0 - p_x0, x_{k+1} - F_k and c_k - t_k. */
+static void constraint_norms(const rip_dims* d, const double* w, const double* p,
+                             const rip_eval_out* e, const double* t, double* l1, double* linf) {
+    int nx = d->nx, nz = nx + d->nv;
     double s1 = 0, sm = 0;
     for (int i = 0; i < nx; ++i) {
-        double c = w[i] - p[d->x0_offset + i];
-        s1 += fabs(c);
-        if (fabs(c) > sm) sm = fabs(c);
+        double c = fabs(w[i] - p[d->x0_offset + i]);
+        s1 += c;
+        sm = c > sm ? c : sm;
     }
     for (int k = 0; k < d->n; ++k)
         for (int i = 0; i < nx; ++i) {
-            double c = w[(k + 1) * nz + i] - F[k * nx + i];
-            s1 += fabs(c);
-            if (fabs(c) > sm) sm = fabs(c);
+            double c = fabs(w[(k + 1) * nz + i] - e->F[k * nx + i]);
+            s1 += c;
+            sm = c > sm ? c : sm;
         }
+    for (int i = 0; i < d->nc * d->n; ++i) {
+        double c = fabs(e->c[i] - t[i]);
+        s1 += c;
+        sm = c > sm ? c : sm;
+    }
     *l1 = s1;
     *linf = sm;
 }
 
 /* The scaled optimality error at barrier mu (IPOPT's E_mu); pi_0 is free (x_0 is fixed). */
 static double optimality_error(const rip_dims* d, rip_work* m, const double* w, const double* p,
-                               const double* grad, const double* F, const double* J, double mu) {
-    int nx = d->nx, nu = d->nu, nz = nx + nu, n = d->n, nw = n * nz + nx;
+                               const rip_eval_out* e, double mu) {
+    int nx = d->nx, nz = nx + d->nv, n = d->n, nw = n * nz + nx, nc = d->nc;
     double dual = 0, sum_mult = 0, compl = 0, sum_z = 0;
     int n_mult = nx * (n + 1), n_z = 0;
     for (int k = 0; k <= n; ++k) {
@@ -158,62 +180,90 @@ static double optimality_error(const rip_dims* d, rip_work* m, const double* w, 
         for (int i = 0; i < width; ++i) {
             int wi = k * nz + i;
             if (k == 0 && i < nx) continue; /* x_0: its stationarity defines pi_0 */
-            double r = grad[wi] - m->zl[wi] + m->zu[wi];
+            double r = e->grad[wi] - m->zl[wi] + m->zu[wi];
             if (i < nx) r -= m->pi[k * nx + i];
-            if (k < n) { /* + [A_k B_k]' pi_{k+1} */
-                const double* col = J + k * nx * nz + i * nx;
+            if (k < n) { /* + (dF_k/dz)' pi_{k+1} + C_k' y_k */
+                const double* col = e->J + k * nx * nz + i * nx;
                 for (int j = 0; j < nx; ++j) r += col[j] * m->pi[(k + 1) * nx + j];
+                const double* ccol = e->C + k * nc * nz + i * nc;
+                for (int j = 0; j < nc; ++j)
+                    r += ccol[j] * (m->ztu[k * nc + j] - m->ztl[k * nc + j]);
             }
             if (fabs(r) > dual) dual = fabs(r);
         }
     }
     for (int i = 0; i < n_mult; ++i) sum_mult += fabs(m->pi[i]);
+    for (int i = 0; i < n * nc; ++i) sum_mult += fabs(m->ztu[i] - m->ztl[i]);
+    n_mult += n * nc;
     for (int i = nx; i < nw; ++i) {
         if (m->has_l[i]) {
-            double c = fabs(m->sl[i] * m->zl[i] - mu);
-            if (c > compl) compl = c;
+            compl = fmax(compl, fabs(m->sl[i] * m->zl[i] - mu));
             sum_z += m->zl[i];
             ++n_z;
         }
         if (m->has_u[i]) {
-            double c = fabs(m->su[i] * m->zu[i] - mu);
-            if (c > compl) compl = c;
+            compl = fmax(compl, fabs(m->su[i] * m->zu[i] - mu));
             sum_z += m->zu[i];
             ++n_z;
         }
     }
+    for (int i = 0; i < n * nc; ++i) {
+        if (m->has_tl[i]) {
+            compl = fmax(compl, fabs(m->tl[i] * m->ztl[i] - mu));
+            sum_z += m->ztl[i];
+            ++n_z;
+        }
+        if (m->has_tu[i]) {
+            compl = fmax(compl, fabs(m->tu[i] * m->ztu[i] - mu));
+            sum_z += m->ztu[i];
+            ++n_z;
+        }
+    }
     double l1, linf;
-    constraint_norms(d, w, p, F, &l1, &linf);
+    constraint_norms(d, w, p, e, m->t, &l1, &linf);
     double s_d = (sum_mult + sum_z) / (double)(n_mult + n_z > 0 ? n_mult + n_z : 1);
     s_d = (s_d > S_MAX ? s_d : S_MAX) / S_MAX;
     double s_c = n_z > 0 ? sum_z / n_z : 0.0;
     s_c = (s_c > S_MAX ? s_c : S_MAX) / S_MAX;
-    double e = dual / s_d;
-    if (linf > e) e = linf;
-    if (compl / s_c > e) e = compl / s_c;
-    return e;
+    double err = dual / s_d;
+    if (linf > err) err = linf;
+    if (compl / s_c > err) err = compl / s_c;
+    return err;
+}
+
+static double sigma_w(const rip_work* m, int wi) {
+    double s = 0.0;
+    if (m->has_l[wi]) s += m->zl[wi] / m->sl[wi];
+    if (m->has_u[wi]) s += m->zu[wi] / m->su[wi];
+    return s;
+}
+
+static double sigma_t(const rip_work* m, int i) {
+    double s = 0.0;
+    if (m->has_tl[i]) s += m->ztl[i] / m->tl[i];
+    if (m->has_tu[i]) s += m->ztu[i] / m->tu[i];
+    return s;
 }
 
 /* The Newton step's Riccati recursion with the Hessian shifted by delta. 0 on success. */
 static int riccati(const rip_dims* d, rip_work* m, const double* w, const double* p, double delta) {
-    int nx = d->nx, nu = d->nu, nz = nx + nu, n = d->n;
+    int nx = d->nx, nv = d->nv, nz = nx + nv, n = d->n, nc = d->nc;
+    const rip_eval_out* e = &m->e;
     double* P = m->P + n * nx * nx; /* P_N, p_N */
     double* pv = m->p + n * nx;
-    const double* HN = m->H + n * nz * nz;
+    const double* HN = e->H + n * nz * nz;
     for (int j = 0; j < nx; ++j) {
         for (int i = 0; i < nx; ++i) P[i + j * nx] = HN[i + j * nx];
         int wi = n * nz + j;
-        double sig = delta;
-        if (m->has_l[wi]) sig += m->zl[wi] / m->sl[wi];
-        if (m->has_u[wi]) sig += m->zu[wi] / m->su[wi];
-        P[j + j * nx] += sig;
+        P[j + j * nx] += delta + sigma_w(m, wi);
         pv[j] = m->gb[wi];
     }
     for (int k = n - 1; k >= 0; --k) {
         const double* Pn = m->P + (k + 1) * nx * nx;
         const double* pn = m->p + (k + 1) * nx;
-        const double* J = m->J + k * nx * nz;
-        const double* H = m->H + k * nz * nz;
+        const double* J = e->J + k * nx * nz;
+        const double* H = e->H + k * nz * nz;
+        const double* C = e->C + k * nc * nz;
         double* M = m->M;
         /* PJ = P_{k+1} J (nx x nz) */
         for (int c = 0; c < nz; ++c)
@@ -222,64 +272,66 @@ static int riccati(const rip_dims* d, rip_work* m, const double* w, const double
                 for (int j = 0; j < nx; ++j) s += Pn[i + j * nx] * J[j + c * nx];
                 m->PJ[i + c * nx] = s;
             }
-        /* M = H + J' P J + diag(Sigma + delta) */
+        /* M = H + J' P J + C' Sigma_t C + diag(Sigma_w + delta) */
         for (int c = 0; c < nz; ++c)
             for (int r = c; r < nz; ++r) {
                 double s = H[r + c * nz];
                 for (int j = 0; j < nx; ++j) s += J[j + r * nx] * m->PJ[j + c * nx];
+                for (int j = 0; j < nc; ++j)
+                    s += C[j + r * nc] * sigma_t(m, k * nc + j) * C[j + c * nc];
                 M[r + c * nz] = s;
                 M[c + r * nz] = s;
             }
         for (int i = 0; i < nz; ++i) {
             int wi = k * nz + i;
-            double sig = delta;
-            if (!(k == 0 && i < nx)) {
-                if (m->has_l[wi]) sig += m->zl[wi] / m->sl[wi];
-                if (m->has_u[wi]) sig += m->zu[wi] / m->su[wi];
-            }
-            M[i + i * nz] += sig;
+            M[i + i * nz] += delta + ((k == 0 && i < nx) ? 0.0 : sigma_w(m, wi));
         }
-        /* h = P b + p, b = F_k - x_{k+1} (the defect); gz = gb_k + J' h */
+        /* h = P b + p, b = F_k - x_{k+1} (the defect);
+         * gz = gb_k + J' h + C' (gb_t + Sigma_t (c - t)) */
         for (int i = 0; i < nx; ++i) {
             double s = pn[i];
-            for (int j = 0; j < nx; ++j)
-                s += Pn[i + j * nx] * (m->F[k * nx + j] - w[(k + 1) * nz + j]);
+            for (int j = 0; j < nx; ++j) s += Pn[i + j * nx] * (e->F[k * nx + j] - w[(k + 1) * nz + j]);
             m->h[i] = s;
         }
         for (int c = 0; c < nz; ++c) {
             double s = m->gb[k * nz + c];
             for (int j = 0; j < nx; ++j) s += J[j + c * nx] * m->h[j];
+            for (int j = 0; j < nc; ++j) {
+                int ci = k * nc + j;
+                s += C[j + c * nc] * (m->gbt[ci] + sigma_t(m, ci) * (e->c[ci] - m->t[ci]));
+            }
             m->gz[c] = s;
         }
-        /* Rb = M_uu (Cholesky), K = -Rb^-1 M_ux, kk = -Rb^-1 g_u */
+        /* Rb = M_vv (Cholesky), K = -Rb^-1 M_vx, kk = -Rb^-1 g_v */
         double* L = m->L;
-        for (int c = 0; c < nu; ++c)
-            for (int r = 0; r < nu; ++r) L[r + c * nu] = M[(nx + r) + (nx + c) * nz];
-        if (chol(L, nu)) return 1;
-        double* K = m->K + k * nu * nx;
-        double* kk = m->kk + k * nu;
+        for (int c = 0; c < nv; ++c)
+            for (int r = 0; r < nv; ++r) L[r + c * nv] = M[(nx + r) + (nx + c) * nz];
+        if (chol(L, nv)) return 1;
+        double* K = m->K + k * nv * nx;
+        double* kk = m->kk + k * nv;
         for (int c = 0; c < nx; ++c)
-            for (int r = 0; r < nu; ++r) K[r + c * nu] = -M[(nx + r) + c * nz];
-        chol_solve(L, nu, K, nx);
-        for (int r = 0; r < nu; ++r) kk[r] = -m->gz[nx + r];
-        chol_solve(L, nu, kk, 1);
-        /* P_k = M_xx + M_xu K, p_k = g_x + M_xu kk */
+            for (int r = 0; r < nv; ++r) K[r + c * nv] = -M[(nx + r) + c * nz];
+        chol_solve(L, nv, K, nx);
+        for (int r = 0; r < nv; ++r) kk[r] = -m->gz[nx + r];
+        chol_solve(L, nv, kk, 1);
+        /* P_k = M_xx + M_xv K, p_k = g_x + M_xv kk */
         double* Pk = m->P + k * nx * nx;
         double* pk = m->p + k * nx;
         for (int c = 0; c < nx; ++c)
             for (int r = c; r < nx; ++r) {
                 double s = M[r + c * nz];
-                for (int j = 0; j < nu; ++j) s += M[r + (nx + j) * nz] * K[j + c * nu];
+                for (int j = 0; j < nv; ++j) s += M[r + (nx + j) * nz] * K[j + c * nv];
                 Pk[r + c * nx] = s;
                 Pk[c + r * nx] = s;
             }
         for (int r = 0; r < nx; ++r) {
             double s = m->gz[r];
-            for (int j = 0; j < nu; ++j) s += M[r + (nx + j) * nz] * kk[j];
+            for (int j = 0; j < nv; ++j) s += M[r + (nx + j) * nz] * kk[j];
             pk[r] = s;
         }
     }
-    /* forward: dx_0 = p_x0 - x_0, du_k = K dx_k + kk, dx_{k+1} = A dx + B du + b, pi = P dx + p */
+    /* forward: dx_0 = p_x0 - x_0, dv_k = K dx_k + kk, dx_{k+1} = A dx + B dv + b,
+     * pi = P dx + p, dt = C dz + (c - t), y = gb_t + Sigma_t dt */
     for (int i = 0; i < nx; ++i) m->dw[i] = p[d->x0_offset + i] - w[i];
     for (int k = 0; k <= n; ++k) {
         double* dx = m->dw + k * nz;
@@ -291,66 +343,99 @@ static int riccati(const rip_dims* d, rip_work* m, const double* w, const double
             m->pi_new[k * nx + i] = s;
         }
         if (k == n) break;
-        const double* K = m->K + k * nu * nx;
-        const double* kk = m->kk + k * nu;
-        double* du = dx + nx;
-        for (int r = 0; r < nu; ++r) {
+        const double* K = m->K + k * nv * nx;
+        const double* kk = m->kk + k * nv;
+        double* dv = dx + nx;
+        for (int r = 0; r < nv; ++r) {
             double s = kk[r];
-            for (int c = 0; c < nx; ++c) s += K[r + c * nu] * dx[c];
-            du[r] = s;
+            for (int c = 0; c < nx; ++c) s += K[r + c * nv] * dx[c];
+            dv[r] = s;
         }
-        const double* J = m->J + k * nx * nz;
+        const double* J = e->J + k * nx * nz;
         double* dxn = m->dw + (k + 1) * nz;
         for (int i = 0; i < nx; ++i) {
-            double s = m->F[k * nx + i] - w[(k + 1) * nz + i];
+            double s = e->F[k * nx + i] - w[(k + 1) * nz + i];
             for (int c = 0; c < nz; ++c) s += J[i + c * nx] * dx[c];
             dxn[i] = s;
         }
+        const double* C = e->C + k * nc * nz;
+        for (int j = 0; j < nc; ++j) {
+            int ci = k * nc + j;
+            double s = e->c[ci] - m->t[ci];
+            for (int c = 0; c < nz; ++c) s += C[j + c * nc] * dx[c];
+            m->dt[ci] = s;
+            m->y_new[ci] = m->gbt[ci] + sigma_t(m, ci) * s;
+        }
     }
-    return all_finite(m->dw, n * nz + nx) && all_finite(m->pi_new, (n + 1) * nx) ? 0 : 2;
+    int nw = n * nz + nx;
+    return all_finite(m->dw, nw) && all_finite(m->pi_new, (n + 1) * nx) &&
+                   all_finite(m->dt, n * nc)
+               ? 0
+               : 2;
 }
 
-/* The merit function at a point with slacks s_l = w - l, s_u = u - w. */
-static double merit(const rip_dims* d, const rip_work* m, double f, const double* w,
-                    const double* p, const double* F, const double* lbw, const double* ubw,
-                    double mu, double nu_pen) {
-    int nw = d->n * (d->nx + d->nu) + d->nx;
-    double phi = f;
+/* The l1 merit function of the barrier problem. */
+static double merit(const rip_dims* d, const rip_work* m, const rip_eval_out* e, const double* w,
+                    const double* t, const double* p, const double* lbw, const double* ubw,
+                    const double* lbc, const double* ubc, double mu, double nu_pen) {
+    int nw = d->n * (d->nx + d->nv) + d->nx;
+    double phi = e->f;
     for (int i = d->nx; i < nw; ++i) {
         if (m->has_l[i]) phi -= mu * log(w[i] - lbw[i]);
         if (m->has_u[i]) phi -= mu * log(ubw[i] - w[i]);
     }
+    for (int i = 0; i < d->n * d->nc; ++i) {
+        if (m->has_tl[i]) phi -= mu * log(t[i] - lbc[i]);
+        if (m->has_tu[i]) phi -= mu * log(ubc[i] - t[i]);
+    }
     double l1, linf;
-    constraint_norms(d, w, p, F, &l1, &linf);
+    constraint_norms(d, w, p, e, t, &l1, &linf);
     return phi + nu_pen * l1;
 }
 
-/* out: [f, iterations, status, final mu, regularisation, line-search backtracks]
- * opts: [tol, mu_init, bound_push, max_iter, warm] */
+/* Move v inside [l, u] by IPOPT's bound_push rule; has_l/has_u: which bounds are finite. */
+static double pushed(double v, double l, double u, int has_l, int has_u, double push) {
+    double pl = push * (fabs(l) > 1.0 ? fabs(l) : 1.0);
+    double pu = push * (fabs(u) > 1.0 ? fabs(u) : 1.0);
+    if (has_l && has_u) {
+        double half = 0.5 * (u - l);
+        pl = pl < half * push ? pl : half * push;
+        pu = pu < half * push ? pu : half * push;
+        if (!(pl > 0)) pl = pu = 0.5 * (u - l);
+    }
+    if (has_l && v < l + pl) v = l + pl;
+    if (has_u && v > u - pu) v = u - pu;
+    return v;
+}
+
+/* dims: [nx, nv, N, np, x0_offset, n_path]; opts: [tol, mu_init, bound_push, max_iter, warm];
+ * out: [f, iterations, status, final mu, largest regularisation, line-search backtracks]. */
 int rip_solve(const int* dims_in, const double* opts, const double* p, const double* lbw,
-              const double* ubw, double* w, double* lam_g, double* lam_x, double* g_out,
+              const double* ubw, const double* lbc, const double* ubc, double* w,
+              double* lam_dyn, double* lam_c, double* lam_x, double* g_dyn, double* c_out,
               double* out) {
-    rip_dims d = {dims_in[0], dims_in[1], dims_in[2], dims_in[3], dims_in[4]};
-    int nx = d.nx, nu = d.nu, nz = nx + nu, n = d.n, nw = n * nz + nx, ng = nx * (n + 1);
+    rip_dims d = {dims_in[0], dims_in[1], dims_in[2], dims_in[3], dims_in[4], dims_in[5]};
+    int nx = d.nx, nv = d.nv, nz = nx + nv, n = d.n, nw = n * nz + nx, ng = nx * (n + 1);
+    int nct = d.nc * n;
     double tol = opts[0], mu = opts[1], push = opts[2];
     int max_iter = (int)opts[3], warm = opts[4] != 0.0;
     int status = RIP_MAX_ITER, iter = 0, backtracks = 0;
     double delta_last = 0.0, nu_pen = 1.0;
+    out[4] = 0.0;
 
     rip_int sz_arg, sz_res, sz_iw, sz_w;
     rip_eval_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-    size_t n_blocks = (size_t)n * nx * nz + (size_t)n * nz * nz + (size_t)nx * nx;
-    size_t n_dbl = (size_t)sz_w + 2 * ((size_t)nw + (size_t)nx * n + n_blocks) /* eval x2 */
-                   + 3 * (size_t)ng + 2 * (size_t)nw + 4 * (size_t)nw         /* iterates */
-                   + (size_t)(n + 1) * nx * nx + (size_t)(n + 1) * nx          /* P, p */
-                   + (size_t)n * nu * nx + (size_t)n * nu                      /* K, kk */
-                   + (size_t)nz * nz + (size_t)nx * nz + (size_t)nx + (size_t)nz + (size_t)nu * nu +
-                   (size_t)nw;
+    size_t n_eval = (size_t)nw + (size_t)nx * n + (size_t)n * nx * nz + (size_t)n * nz * nz +
+                    (size_t)nx * nx + (size_t)nct + (size_t)nct * nz;
+    size_t n_dbl = (size_t)sz_w + 2 * n_eval + 3 * (size_t)ng + 7 * (size_t)nw + 9 * (size_t)nct +
+                   (size_t)(n + 1) * nx * nx + (size_t)(n + 1) * nx + (size_t)n * nv * nx +
+                   (size_t)n * nv + (size_t)nz * nz + (size_t)nx * nz + (size_t)nx + (size_t)nz +
+                   (size_t)nv * nv + 16;
     double* block = (double*)calloc(n_dbl, sizeof(double));
     rip_int* iw = (rip_int*)calloc((size_t)sz_iw + 1, sizeof(rip_int));
     const double** arg = (const double**)calloc((size_t)sz_arg + 1, sizeof(double*));
     double** res = (double**)calloc((size_t)sz_res + 1, sizeof(double*));
-    unsigned char* flags = (unsigned char*)calloc(2 * (size_t)nw, 1);
+    unsigned char* flags = (unsigned char*)calloc(2 * (size_t)nw + 2 * (size_t)nct + 1, 1);
     if (!block || !iw || !arg || !res || !flags) {
         free(block), free(iw), free(arg), free(res), free(flags);
         out[2] = RIP_NO_MEMORY;
@@ -361,50 +446,53 @@ int rip_solve(const int* dims_in, const double* opts, const double* p, const dou
 #define TAKE(ptr, count) ((ptr) = q, q += (count))
     m.arg = arg, m.res = res, m.iw = iw;
     TAKE(m.ew, (size_t)sz_w);
-    TAKE(m.grad, nw), TAKE(m.F, nx * n), TAKE(m.J, n * nx * nz), TAKE(m.H, n * nz * nz + nx * nx);
-    TAKE(m.grad_t, nw), TAKE(m.F_t, nx * n), TAKE(m.J_t, n * nx * nz),
-        TAKE(m.H_t, n * nz * nz + nx * nx);
+    rip_eval_out* evals[2] = {&m.e, &m.e_t};
+    for (int i = 0; i < 2; ++i) {
+        rip_eval_out* e = evals[i];
+        TAKE(e->grad, nw), TAKE(e->F, nx * n), TAKE(e->J, n * nx * nz);
+        TAKE(e->H, n * nz * nz + nx * nx), TAKE(e->c, nct), TAKE(e->C, nct * nz);
+    }
     TAKE(m.pi, ng), TAKE(m.pi_t, ng), TAKE(m.pi_new, ng);
-    TAKE(m.zl, nw), TAKE(m.zu, nw), TAKE(m.dw, nw), TAKE(m.w_t, nw), TAKE(m.sl, nw),
-        TAKE(m.su, nw);
-    TAKE(m.P, (n + 1) * nx * nx), TAKE(m.p, (n + 1) * nx), TAKE(m.K, n * nu * nx),
-        TAKE(m.kk, n * nu);
-    TAKE(m.M, nz * nz), TAKE(m.PJ, nx * nz), TAKE(m.h, nx), TAKE(m.gz, nz), TAKE(m.L, nu * nu);
-    TAKE(m.gb, nw);
+    TAKE(m.zl, nw), TAKE(m.zu, nw), TAKE(m.dw, nw), TAKE(m.w_t, nw), TAKE(m.sl, nw);
+    TAKE(m.su, nw), TAKE(m.gb, nw);
+    TAKE(m.t, nct), TAKE(m.t_t, nct), TAKE(m.dt, nct), TAKE(m.tl, nct), TAKE(m.tu, nct);
+    TAKE(m.ztl, nct), TAKE(m.ztu, nct), TAKE(m.y_new, nct);
+    TAKE(m.gbt, nct);
+    TAKE(m.P, (n + 1) * nx * nx), TAKE(m.p, (n + 1) * nx), TAKE(m.K, n * nv * nx);
+    TAKE(m.kk, n * nv), TAKE(m.M, nz * nz), TAKE(m.PJ, nx * nz), TAKE(m.h, nx), TAKE(m.gz, nz);
+    TAKE(m.L, nv * nv);
 #undef TAKE
-    m.has_l = flags, m.has_u = flags + nw;
+    m.has_l = flags, m.has_u = flags + nw, m.has_tl = flags + 2 * nw, m.has_tu = flags + 2 * nw + nct;
 
     /* the start: x_0 fixed, the rest pushed inside its bounds */
     for (int i = 0; i < nx; ++i) w[i] = p[d.x0_offset + i];
     for (int i = nx; i < nw; ++i) {
-        double l = lbw[i], u = ubw[i];
-        m.has_l[i] = l > -BIG_BOUND, m.has_u[i] = u < BIG_BOUND;
-        double pl = push * (fabs(l) > 1.0 ? fabs(l) : 1.0);
-        double pu = push * (fabs(u) > 1.0 ? fabs(u) : 1.0);
-        if (m.has_l[i] && m.has_u[i]) {
-            double half = 0.5 * push * (u - l);
-            if (pl > half) pl = half;
-            if (pu > half) pu = half;
-        }
-        if (m.has_l[i] && w[i] < l + pl) w[i] = l + pl;
-        if (m.has_u[i] && w[i] > u - pu) w[i] = u - pu;
-        if (m.has_l[i]) m.sl[i] = w[i] - l;
-        if (m.has_u[i]) m.su[i] = u - w[i];
+        m.has_l[i] = lbw[i] > -BIG_BOUND, m.has_u[i] = ubw[i] < BIG_BOUND;
+        w[i] = pushed(w[i], lbw[i], ubw[i], m.has_l[i], m.has_u[i], push);
+        if (m.has_l[i]) m.sl[i] = w[i] - lbw[i];
+        if (m.has_u[i]) m.su[i] = ubw[i] - w[i];
     }
-    for (int i = 0; i < ng; ++i) m.pi[i] = warm ? -lam_g[i] : 0.0;
-    for (int i = 0; i < nw; ++i) {
+    for (int i = 0; i < ng; ++i) m.pi[i] = warm ? -lam_dyn[i] : 0.0;
+    for (int i = nx; i < nw; ++i) {
         double lx = warm ? lam_x[i] : 0.0;
         m.zl[i] = m.has_l[i] ? (warm ? fmax(-lx, mu / m.sl[i]) : 1.0) : 0.0;
         m.zu[i] = m.has_u[i] ? (warm ? fmax(lx, mu / m.su[i]) : 1.0) : 0.0;
-        if (i < nx) m.zl[i] = m.zu[i] = 0.0;
     }
-
-    if (evaluate(&m, &d, w, p, m.pi, &m.f, m.grad, m.F, m.J, m.H)) {
+    if (evaluate(&m, &d, w, p, m.pi, &m.e)) {
         status = RIP_EVAL_FAILED;
         goto done;
     }
+    for (int i = 0; i < nct; ++i) {
+        m.has_tl[i] = lbc[i] > -BIG_BOUND, m.has_tu[i] = ubc[i] < BIG_BOUND;
+        m.t[i] = pushed(m.e.c[i], lbc[i], ubc[i], m.has_tl[i], m.has_tu[i], push);
+        if (m.has_tl[i]) m.tl[i] = m.t[i] - lbc[i];
+        if (m.has_tu[i]) m.tu[i] = ubc[i] - m.t[i];
+        double lc = warm ? lam_c[i] : 0.0;
+        m.ztl[i] = m.has_tl[i] ? (warm ? fmax(-lc, mu / m.tl[i]) : 1.0) : 0.0;
+        m.ztu[i] = m.has_tu[i] ? (warm ? fmax(lc, mu / m.tu[i]) : 1.0) : 0.0;
+    }
     for (iter = 0;; ++iter) {
-        if (optimality_error(&d, &m, w, p, m.grad, m.F, m.J, 0.0) <= tol) {
+        if (optimality_error(&d, &m, w, p, &m.e, 0.0) <= tol) {
             status = RIP_SUCCESS;
             break;
         }
@@ -412,18 +500,22 @@ int rip_solve(const int* dims_in, const double* opts, const double* p, const dou
             status = RIP_MAX_ITER;
             break;
         }
-        while (mu > tol / 10.0 && optimality_error(&d, &m, w, p, m.grad, m.F, m.J, mu) <= KAPPA_EPS * mu) {
-            double next = fmin(KAPPA_MU * mu, pow(mu, THETA_MU));
-            mu = fmax(tol / 10.0, next);
-        }
-        /* the barrier gradient */
+        while (mu > tol / 10.0 && optimality_error(&d, &m, w, p, &m.e, mu) <= KAPPA_EPS * mu)
+            mu = fmax(tol / 10.0, fmin(KAPPA_MU * mu, pow(mu, THETA_MU)));
+        /* the barrier gradients */
         for (int i = 0; i < nw; ++i) {
-            double g = m.grad[i];
+            double g = m.e.grad[i];
             if (i >= nx) {
                 if (m.has_l[i]) g -= mu / m.sl[i];
                 if (m.has_u[i]) g += mu / m.su[i];
             }
             m.gb[i] = g;
+        }
+        for (int i = 0; i < nct; ++i) {
+            double g = 0.0;
+            if (m.has_tl[i]) g -= mu / m.tl[i];
+            if (m.has_tu[i]) g += mu / m.tu[i];
+            m.gbt[i] = g;
         }
         /* the Newton step, with IPOPT's inertia correction */
         double delta = 0.0;
@@ -441,7 +533,7 @@ int rip_solve(const int* dims_in, const double* opts, const double* p, const dou
             break;
         }
         if (delta > out[4]) out[4] = delta;
-        /* fraction to the boundary, primal and dual */
+        /* fraction to the boundary, primal (w and t) and dual (their bound multipliers) */
         double tau = fmax(0.99, 1.0 - mu);
         double a_pr = 1.0, a_du = 1.0;
         for (int i = nx; i < nw; ++i) {
@@ -457,22 +549,38 @@ int rip_solve(const int* dims_in, const double* opts, const double* p, const dou
                 if (dz < 0 && -tau * m.zu[i] / dz < a_du) a_du = -tau * m.zu[i] / dz;
             }
         }
+        for (int i = 0; i < nct; ++i) {
+            double dti = m.dt[i];
+            if (m.has_tl[i]) {
+                if (dti < 0 && -tau * m.tl[i] / dti < a_pr) a_pr = -tau * m.tl[i] / dti;
+                double dz = mu / m.tl[i] - m.ztl[i] - m.ztl[i] / m.tl[i] * dti;
+                if (dz < 0 && -tau * m.ztl[i] / dz < a_du) a_du = -tau * m.ztl[i] / dz;
+            }
+            if (m.has_tu[i]) {
+                if (dti > 0 && tau * m.tu[i] / dti < a_pr) a_pr = tau * m.tu[i] / dti;
+                double dz = mu / m.tu[i] - m.ztu[i] + m.ztu[i] / m.tu[i] * dti;
+                if (dz < 0 && -tau * m.ztu[i] / dz < a_du) a_du = -tau * m.ztu[i] / dz;
+            }
+        }
         /* backtracking on the l1 merit function of the barrier problem */
-        double pi_max = 0.0;
-        for (int i = 0; i < ng; ++i) pi_max = fmax(pi_max, fabs(m.pi_new[i]));
-        if (nu_pen < 1.1 * pi_max) nu_pen = fmax(1.5 * pi_max, 2.0 * nu_pen);
+        double mult_max = 0.0;
+        for (int i = 0; i < ng; ++i) mult_max = fmax(mult_max, fabs(m.pi_new[i]));
+        for (int i = 0; i < nct; ++i) mult_max = fmax(mult_max, fabs(m.y_new[i]));
+        if (nu_pen < 1.1 * mult_max) nu_pen = fmax(1.5 * mult_max, 2.0 * nu_pen);
         double l1, linf;
-        constraint_norms(&d, w, p, m.F, &l1, &linf);
+        constraint_norms(&d, w, p, &m.e, m.t, &l1, &linf);
         double slope = -nu_pen * l1;
         for (int i = 0; i < nw; ++i) slope += m.gb[i] * m.dw[i];
-        double phi0 = merit(&d, &m, m.f, w, p, m.F, lbw, ubw, mu, nu_pen);
+        for (int i = 0; i < nct; ++i) slope += m.gbt[i] * m.dt[i];
+        double phi0 = merit(&d, &m, &m.e, w, m.t, p, lbw, ubw, lbc, ubc, mu, nu_pen);
         double alpha = a_pr;
         int accepted = 0;
         for (int ls = 0; ls < 30; ++ls) {
             for (int i = 0; i < nw; ++i) m.w_t[i] = w[i] + alpha * m.dw[i];
+            for (int i = 0; i < nct; ++i) m.t_t[i] = m.t[i] + alpha * m.dt[i];
             for (int i = 0; i < ng; ++i) m.pi_t[i] = m.pi[i] + alpha * (m.pi_new[i] - m.pi[i]);
-            if (evaluate(&m, &d, m.w_t, p, m.pi_t, &m.f_t, m.grad_t, m.F_t, m.J_t, m.H_t) == 0) {
-                double phi = merit(&d, &m, m.f_t, m.w_t, p, m.F_t, lbw, ubw, mu, nu_pen);
+            if (evaluate(&m, &d, m.w_t, p, m.pi_t, &m.e_t) == 0) {
+                double phi = merit(&d, &m, &m.e_t, m.w_t, m.t_t, p, lbw, ubw, lbc, ubc, mu, nu_pen);
                 if (isfinite(phi) &&
                     (phi <= phi0 + ETA_ARMIJO * alpha * (slope < 0 ? slope : 0) ||
                      fabs(phi - phi0) <= 1e-12 * fmax(1.0, fabs(phi0)))) {
@@ -487,50 +595,61 @@ int rip_solve(const int* dims_in, const double* opts, const double* p, const dou
             status = RIP_LINE_SEARCH_FAILED;
             break;
         }
-        /* accept: the trial point and its evaluation become the current ones */
-        double* tmp;
-        for (int i = 0; i < nw; ++i) {
+        /* accept: the trial point and its evaluation become the current ones; the bound
+         * multipliers take the dual step, kept within IPOPT's kappa_sigma band of mu / s */
+        for (int i = nx; i < nw; ++i) {
             double dwi = m.dw[i];
-            if (m.has_l[i] && i >= nx) {
-                double dz = mu / m.sl[i] - m.zl[i] - m.zl[i] / m.sl[i] * dwi;
-                m.zl[i] += a_du * dz;
-            }
-            if (m.has_u[i] && i >= nx) {
-                double dz = mu / m.su[i] - m.zu[i] + m.zu[i] / m.su[i] * dwi;
-                m.zu[i] += a_du * dz;
-            }
-            w[i] = m.w_t[i];
-            if (m.has_l[i]) m.sl[i] = w[i] - lbw[i];
-            if (m.has_u[i]) m.su[i] = ubw[i] - w[i];
-            /* IPOPT's safeguard: z s within a factor kappa_sigma of mu */
-            if (m.has_l[i] && i >= nx)
+            if (m.has_l[i]) {
+                m.zl[i] += a_du * (mu / m.sl[i] - m.zl[i] - m.zl[i] / m.sl[i] * dwi);
+                m.sl[i] = m.w_t[i] - lbw[i];
                 m.zl[i] = fmax(fmin(m.zl[i], KAPPA_SIGMA * mu / m.sl[i]), mu / (KAPPA_SIGMA * m.sl[i]));
-            if (m.has_u[i] && i >= nx)
+            }
+            if (m.has_u[i]) {
+                m.zu[i] += a_du * (mu / m.su[i] - m.zu[i] + m.zu[i] / m.su[i] * dwi);
+                m.su[i] = ubw[i] - m.w_t[i];
                 m.zu[i] = fmax(fmin(m.zu[i], KAPPA_SIGMA * mu / m.su[i]), mu / (KAPPA_SIGMA * m.su[i]));
+            }
         }
-        tmp = m.pi, m.pi = m.pi_t, m.pi_t = tmp;
-        m.f = m.f_t;
-        tmp = m.grad, m.grad = m.grad_t, m.grad_t = tmp;
-        tmp = m.F, m.F = m.F_t, m.F_t = tmp;
-        tmp = m.J, m.J = m.J_t, m.J_t = tmp;
-        tmp = m.H, m.H = m.H_t, m.H_t = tmp;
+        for (int i = 0; i < nct; ++i) {
+            double dti = m.dt[i];
+            m.t[i] = m.t_t[i];
+            if (m.has_tl[i]) {
+                m.ztl[i] += a_du * (mu / m.tl[i] - m.ztl[i] - m.ztl[i] / m.tl[i] * dti);
+                m.tl[i] = m.t[i] - lbc[i];
+                m.ztl[i] = fmax(fmin(m.ztl[i], KAPPA_SIGMA * mu / m.tl[i]), mu / (KAPPA_SIGMA * m.tl[i]));
+            }
+            if (m.has_tu[i]) {
+                m.ztu[i] += a_du * (mu / m.tu[i] - m.ztu[i] + m.ztu[i] / m.tu[i] * dti);
+                m.tu[i] = ubc[i] - m.t[i];
+                m.ztu[i] = fmax(fmin(m.ztu[i], KAPPA_SIGMA * mu / m.tu[i]), mu / (KAPPA_SIGMA * m.tu[i]));
+            }
+        }
+        memcpy(w, m.w_t, sizeof(double) * (size_t)nw);
+        double* tmp = m.pi;
+        m.pi = m.pi_t, m.pi_t = tmp;
+        rip_eval_out swap = m.e;
+        m.e = m.e_t, m.e_t = swap;
     }
 
 done:
-    /* pi_0 from x_0's stationarity: pi_0 = grad_x0 + A_0' pi_1 */
     if (status != RIP_EVAL_FAILED) {
+        /* pi_0 from x_0's stationarity: pi_0 = grad_x0 + A_0' pi_1 + C_0,x' y_0 */
         for (int i = 0; i < nx; ++i) {
-            double s = m.grad[i];
-            const double* col = m.J + i * nx;
+            double s = m.e.grad[i];
+            const double* col = m.e.J + i * nx;
             for (int j = 0; j < nx; ++j) s += col[j] * m.pi[nx + j];
+            const double* ccol = m.e.C + i * d.nc;
+            for (int j = 0; j < d.nc; ++j) s += ccol[j] * (m.ztu[j] - m.ztl[j]);
             m.pi[i] = s;
         }
-        for (int i = 0; i < ng; ++i) lam_g[i] = -m.pi[i];
+        for (int i = 0; i < ng; ++i) lam_dyn[i] = -m.pi[i];
+        for (int i = 0; i < nct; ++i) lam_c[i] = m.ztu[i] - m.ztl[i];
         for (int i = 0; i < nw; ++i) lam_x[i] = m.zu[i] - m.zl[i];
-        for (int i = 0; i < nx; ++i) g_out[i] = w[i] - p[d.x0_offset + i];
+        for (int i = 0; i < nx; ++i) g_dyn[i] = w[i] - p[d.x0_offset + i];
         for (int k = 0; k < n; ++k)
-            for (int i = 0; i < nx; ++i) g_out[(k + 1) * nx + i] = w[(k + 1) * nz + i] - m.F[k * nx + i];
-        out[0] = m.f;
+            for (int i = 0; i < nx; ++i) g_dyn[(k + 1) * nx + i] = w[(k + 1) * nz + i] - m.e.F[k * nx + i];
+        memcpy(c_out, m.e.c, sizeof(double) * (size_t)nct);
+        out[0] = m.e.f;
     } else {
         out[0] = NAN;
     }

@@ -79,40 +79,81 @@ class RiccatiOptions:
 
 
 def supports(ocp: RiccatiOcp) -> bool:
-    """Whether the solver can take `ocp`: no slack variables and no path rows."""
+    """Whether the solver can take `ocp`: its equality rows are the gap-closing ones (the
+    stage layout), its path rows linear (checked when the evaluation function is built)."""
     layout = ocp.layout
-    return layout.ns == 0 and layout.n_path == 0 and all(ocp.equality)
+    n = len(ocp.step_functions)
+    equality = ocp.equality
+    per_stage = [True] * layout.nx + [False] * layout.n_path
+    return equality == [True] * layout.nx + per_stage * n
+
+
+def path_rows(layout: StageLayout, n: int) -> FloatArray:
+    """Indices in g of the path rows (after each stage's gap-closing rows)."""
+    nx, npath = layout.nx, layout.n_path
+    return np.array(
+        [nx + k * (nx + npath) + nx + j for k in range(n) for j in range(npath)], dtype=np.intp
+    )
+
+
+def dynamic_rows(layout: StageLayout, n: int) -> FloatArray:
+    """Indices in g of x_0's rows and the gap-closing rows, node by node."""
+    nx, npath = layout.nx, layout.n_path
+    rows = [np.arange(nx)] + [nx + k * (nx + npath) + np.arange(nx) for k in range(n)]
+    return np.concatenate(rows).astype(np.intp)
 
 
 def evaluation_function(
     nlp: dict[str, ca.SX], steps: Sequence[ca.Function], layout: StageLayout
 ) -> ca.Function:
-    """(w, p, pi_1..N) -> (f, grad f, F_k, [A_k B_k], Lagrangian Hessian blocks), the layout
-    of `riccati_ip.c`'s header; pi_k = -lam_g of the gap-closing rows (the costates)."""
-    if layout.ns or layout.n_path:
-        raise ValueError("the Riccati solver takes OCPs without slacks or path rows")
-    nx, nu, n = layout.nx, layout.nu, len(steps)
-    nz = nx + nu
+    """(w, p, pi_1..N) -> (f, grad f, F_k, dF_k/dz_k, the Lagrangian Hessian's blocks, c_k,
+    dc_k/dz_k), the layout of `riccati_ip.c`'s header; pi_k = -lam_g of the gap-closing rows
+    (the costates). Raises ValueError for an NLP outside that structure (a cost or path rows
+    that couple stages, path rows that are not linear)."""
+    nx, nu, ns, n = layout.nx, layout.nu, layout.ns, len(steps)
+    nz, npath = layout.nz, layout.n_path
     n_w, n_p = int(nlp["x"].numel()), int(nlp["p"].numel())
-    if n_w != n * nz + nx:
-        raise ValueError("not the stage layout w = [x_0, u_0, ..., x_N]")
-    # the cost: its value, gradient and Hessian blocks (block-diagonal by stage, checked)
+    if n_w != n * nz + nx or int(nlp["g"].numel()) != nx * (n + 1) + n * npath:
+        raise ValueError("not the stage layout w = [x_0, u_0, s_0, ..., x_N]")
     ws, ps = nlp["x"], nlp["p"]
+
+    def stage_blocks(matrix: ca.SX, rows_per_stage: int, what: str) -> list[ca.SX]:
+        """The stage blocks of a matrix with rows_per_stage rows per stage (0: the Hessian's
+        diagonal blocks), checked to hold every nonzero."""
+        blocks = []
+        for k in range(n + (1 if rows_per_stage == 0 else 0)):
+            cols = slice(k * nz, min((k + 1) * nz, n_w))
+            rows = (
+                cols if rows_per_stage == 0 else slice(k * rows_per_stage, (k + 1) * rows_per_stage)
+            )
+            blocks.append(matrix[rows, cols])
+        if sum(int(b.nnz()) for b in blocks) != int(matrix.nnz()):
+            raise ValueError(f"{what} couples stages")
+        return blocks
+
     hess_f = ca.hessian(nlp["f"], ws)[0]
-    blocks = [hess_f[k * nz : (k + 1) * nz, k * nz : (k + 1) * nz] for k in range(n)]
-    blocks.append(hess_f[n * nz :, n * nz :])
-    if sum(int(b.nnz()) for b in blocks) != int(hess_f.nnz()):
-        raise ValueError("the cost couples stages: its Hessian is not block-diagonal")
+    cost_blocks = stage_blocks(hess_f, 0, "the cost")
+    c_sx = nlp["g"][path_rows(layout, n).tolist()] if npath else ca.SX(0, 1)
+    jac_c = ca.jacobian(c_sx, ws)
+    if npath and ca.depends_on(jac_c, ws):
+        raise ValueError("the Riccati solver takes path rows linear in w")
+    c_blocks = stage_blocks(jac_c, npath, "a path row") if npath else []
     cost = ca.Function(
         "rip_cost",
         [ws, ps],
-        [nlp["f"], ca.gradient(nlp["f"], ws), ca.vertcat(*[ca.vec(ca.densify(b)) for b in blocks])],
+        [
+            nlp["f"],
+            ca.gradient(nlp["f"], ws),
+            ca.vertcat(*[ca.vec(ca.densify(b)) for b in cost_blocks]),
+            c_sx,
+            ca.vertcat(*[ca.vec(ca.densify(b)) for b in c_blocks]) if npath else ca.SX(0, 1),
+        ],
     )
 
     w, p = ca.MX.sym("w", n_w), ca.MX.sym("p", n_p)
     pi = ca.MX.sym("pi", nx * n)
     stages = ca.reshape(w[: n * nz], nz, n)
-    xs, us = stages[:nx, :], stages[nx:, :]
+    xs, us = stages[:nx, :], stages[nx : nx + nu, :]
     d = p[layout.d_index[0] : layout.d_index[1]]
     pis = ca.reshape(pi, nx, n)
     f_parts, jac_parts, hess_parts = [], [], []
@@ -124,9 +165,11 @@ def evaluation_function(
         # the Lagrangian's dynamics term: -lam' F = pi' F
         _, hess_k = hess_fn.map(m)(xs[:, start:stop], us[:, start:stop], pis[:, start:stop], ds)
         f_parts.append(ca.vec(f_k))
-        jac_parts.append(ca.vec(jac_k))
-        hess_parts.append(ca.vec(hess_k))
-    f, grad, hess_cost = cost(w, p)
+        for jac_b in ca.horzsplit(jac_k, nx + nu):  # widened by the slacks' zero columns
+            jac_parts.append(ca.vec(ca.horzcat(jac_b, ca.MX(nx, ns)) if ns else jac_b))
+        for hess_b in ca.horzsplit(hess_k, nx + nu):
+            hess_parts.append(ca.vec(ca.diagcat(hess_b, ca.MX(ns, ns)) if ns else hess_b))
+    f, grad, hess_cost, c, jac_c_blocks = cost(w, p)
     hess_dyn = ca.vertcat(*hess_parts, ca.MX(nx * nx, 1))
     return ca.Function(
         EVAL_NAME,
@@ -140,10 +183,12 @@ def evaluation_function(
                 ca.vertcat(*f_parts),
                 ca.vertcat(*jac_parts),
                 hess_cost + hess_dyn,
+                c,
+                jac_c_blocks,
             )
         ],
         ["w", "p", "pi"],
-        ["f", "grad_f", "F", "J", "H"],
+        ["f", "grad_f", "F", "J", "H", "c", "C"],
     )
 
 
@@ -183,52 +228,67 @@ class RiccatiIpSolver:
         self._lib = ctypes.CDLL(str(library))
         fn = self._lib.rip_solve
         fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.POINTER(ctypes.c_int)] + [_DoublePtr] * 9
+        fn.argtypes = [ctypes.POINTER(ctypes.c_int)] + [_DoublePtr] * 13
         self._fn = fn
         n = len(ocp.step_functions)
         n_w, n_p = int(ocp.nlp["x"].numel()), int(ocp.nlp["p"].numel())
-        self.n_w, self.n_g, self.n_p = n_w, layout.nx * (n + 1), n_p
-        self._dims = (ctypes.c_int * 5)(layout.nx, layout.nu, n, n_p, layout.x0_index[0])
+        self.n_w, self.n_p = n_w, n_p
+        self.n_g = layout.nx * (n + 1) + layout.n_path * n
+        self._dyn_rows = dynamic_rows(layout, n)
+        self._path_rows = path_rows(layout, n)
+        n_dyn, n_c = len(self._dyn_rows), len(self._path_rows)
+        self._dims = (ctypes.c_int * 6)(
+            layout.nx, layout.nu + layout.ns, n, n_p, layout.x0_index[0], layout.n_path
+        )
         self._opts = np.array(
             [options.tol, options.mu_init, options.bound_push, float(options.max_iter), 0.0]
         )
         self._p, self._lbw, self._ubw = np.zeros(n_p), np.zeros(n_w), np.zeros(n_w)
+        self._lbc, self._ubc = np.zeros(n_c), np.zeros(n_c)
         self._w, self._lam_x = np.zeros(n_w), np.zeros(n_w)
-        self._lam_g, self._g = np.zeros(self.n_g), np.zeros(self.n_g)
+        self._lam_dyn, self._lam_c = np.zeros(n_dyn), np.zeros(n_c)
+        self._g_dyn, self._c = np.zeros(n_dyn), np.zeros(n_c)
         self._out = np.zeros(6)
-        self._ptrs = [
-            a.ctypes.data_as(_DoublePtr)
-            for a in (
-                self._opts,
-                self._p,
-                self._lbw,
-                self._ubw,
-                self._w,
-                self._lam_g,
-                self._lam_x,
-                self._g,
-                self._out,
-            )
-        ]
+        arrays = (
+            self._opts,
+            self._p,
+            self._lbw,
+            self._ubw,
+            self._lbc,
+            self._ubc,
+            self._w,
+            self._lam_dyn,
+            self._lam_c,
+            self._lam_x,
+            self._g_dyn,
+            self._c,
+            self._out,
+        )
+        self._ptrs = [a.ctypes.data_as(_DoublePtr) for a in arrays]
         self._stats: dict[str, Any] = {}
+
+    def _rows(self, name: str, args: dict[str, Any], default: float) -> FloatArray:
+        value = np.asarray(args.get(name, default), dtype=float)
+        return np.broadcast_to(value.reshape(-1) if value.ndim else value, (self.n_g,))
 
     def __call__(self, **args: Any) -> dict[str, FloatArray]:
         known = {"x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0"}
         unknown = set(args) - known
         if unknown:
             raise KeyError(f"not an input of the Riccati solver: {', '.join(sorted(unknown))}")
-        for name in ("lbg", "ubg"):
-            if name in args and np.any(np.asarray(args[name], dtype=float) != 0.0):
-                raise ValueError(f"{name}: the Riccati solver takes equality constraints only")
+        lbg, ubg = self._rows("lbg", args, 0.0), self._rows("ubg", args, 0.0)
+        if np.any(lbg[self._dyn_rows] != 0.0) or np.any(ubg[self._dyn_rows] != 0.0):
+            raise ValueError("lbg/ubg: the gap-closing rows are equalities (0)")
+        self._lbc[:], self._ubc[:] = lbg[self._path_rows], ubg[self._path_rows]
         self._p[:] = np.asarray(args["p"], dtype=float).reshape(-1)
         self._w[:] = np.asarray(args.get("x0", 0.0), dtype=float).reshape(-1)
         self._lbw[:] = np.asarray(args.get("lbx", -np.inf), dtype=float).reshape(-1)
         self._ubw[:] = np.asarray(args.get("ubx", np.inf), dtype=float).reshape(-1)
         self._lam_x[:] = np.asarray(args.get("lam_x0", 0.0), dtype=float).reshape(-1)
-        self._lam_g[:] = np.asarray(args.get("lam_g0", 0.0), dtype=float).reshape(-1)
+        lam_g = self._rows("lam_g0", args, 0.0)
+        self._lam_dyn[:], self._lam_c[:] = lam_g[self._dyn_rows], lam_g[self._path_rows]
         # the multipliers warm-start the solve when there are any (a plan to start from)
-        self._opts[4] = 1.0 if (np.any(self._lam_g) or np.any(self._lam_x)) else 0.0
-        self._out[:] = 0.0
+        self._opts[4] = 1.0 if (np.any(lam_g) or np.any(self._lam_x)) else 0.0
         t0 = time.perf_counter()
         status = self._fn(self._dims, *self._ptrs)
         wall_s = time.perf_counter() - t0
@@ -242,12 +302,15 @@ class RiccatiIpSolver:
             "backtracks": int(self._out[5]),
             "warm_start": bool(self._opts[4]),
         }
+        g, lam_g_out = np.empty(self.n_g), np.empty(self.n_g)
+        g[self._dyn_rows], g[self._path_rows] = self._g_dyn, self._c
+        lam_g_out[self._dyn_rows], lam_g_out[self._path_rows] = self._lam_dyn, self._lam_c
         return {
             "x": self._w.copy(),
             "f": np.array([self._out[0]]),
-            "g": self._g.copy(),
+            "g": g,
             "lam_x": self._lam_x.copy(),
-            "lam_g": self._lam_g.copy(),
+            "lam_g": lam_g_out,
             "lam_p": np.zeros(self.n_p),
         }
 
