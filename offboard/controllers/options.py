@@ -10,7 +10,7 @@ from ..errors import ConfigurationError
 
 # Measured by tools/bench_solver.py (see docs/controllers.md): the fastest configuration that
 # converges every solve at IPOPT's cost (issue 13's targets: median <= 0.30 ms, p99 <= 1 ms).
-DEFAULT_SOLVER = "fatrop"
+DEFAULT_SOLVER = "riccati_ip"
 SOLVER_NAMES = ("sqp_qrqp", "fatrop", "riccati_ip", "ipopt", "sqp_qpoases")
 INTERIOR_POINT_SOLVERS = ("fatrop", "riccati_ip")
 RTI_SOLVERS = ("sqp_qrqp", "sqp_qpoases")

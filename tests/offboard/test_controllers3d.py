@@ -296,11 +296,12 @@ def test_lemniscate_is_tracked(name: str, params: Params) -> None:
     assert rms_xy < 0.3
 
 
-def test_nmpc3d_cost_equals_ipopts(params: Params) -> None:
-    """Cold solves of the same problems by fatrop (compiled) and IPOPT: equal optimal costs
+@pytest.mark.parametrize("solver", ["riccati_ip", "fatrop"])
+def test_nmpc3d_cost_equals_ipopts(solver: str, params: Params) -> None:
+    """Cold solves of the same problems by each compiled solver and IPOPT: equal optimal costs
     within the solvers' tolerance (relative 1e-4: both stop at 1e-6 or tighter in the scaled
     KKT residual, the cost is flat at the optimum)."""
-    fat = controller3d("nmpc3d", params)
+    fat = controller3d("nmpc3d", params, solver=solver)
     ipo = controller3d("nmpc3d", params, solver="ipopt", compiled=False)
     lem = Reference3d(lemniscate(3.0, 15.0), hover_input3(params.physics))
     problems = [
@@ -312,7 +313,7 @@ def test_nmpc3d_cost_equals_ipopts(params: Params) -> None:
         fat.reset(), ipo.reset()
         a, b = fat.step(t, x, ref), ipo.step(t, x, ref)
         assert a.diagnostics.status is SolveStatus.OK and b.diagnostics.status is SolveStatus.OK
-        print(f"\ncost fatrop {a.diagnostics.cost:.8g} ipopt {b.diagnostics.cost:.8g}")
+        print(f"\ncost {solver} {a.diagnostics.cost:.8g} ipopt {b.diagnostics.cost:.8g}")
         assert a.diagnostics.cost == pytest.approx(b.diagnostics.cost, rel=1e-4)
 
 
@@ -438,8 +439,11 @@ OBLIQUE_SWING_START = np.array(
 
 
 @pytest.mark.timeout(120, method="thread")  # without the bound: a C call that never returns
-def test_a_cold_solve_from_a_large_oblique_swing_returns_converged(params: Params) -> None:
-    fat = controller3d("nmpc3d", params)
+@pytest.mark.parametrize("solver", ["riccati_ip", "fatrop"])
+def test_a_cold_solve_from_a_large_oblique_swing_returns_converged(
+    solver: str, params: Params
+) -> None:
+    fat = controller3d("nmpc3d", params, solver=solver)
     ipo = controller3d("nmpc3d", params, solver="ipopt", compiled=False)
     att = (-0.0015502552190828944, -0.0017795185166529469)
     ref = Reference3d.hover_at(params)

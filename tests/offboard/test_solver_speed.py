@@ -3,8 +3,8 @@
 - fatrop's initial barrier follows the OCP's inequalities (1e-7 when the only ones are variable
   bounds: Table I, the 3-D OCP; the earlier 1e-3 with soft state bounds: the tuned preset), and
   an explicit `mu_init` still wins;
-- the default's solutions along a warm-started closed loop are IPOPT's within the solver
-  tolerance, and so are the previous default's (mu_init = 1e-3, still selectable);
+- the default's (riccati_ip) solutions along a warm-started closed loop are IPOPT's within the
+  solver tolerance, and so are the previous default's (fatrop, still selectable);
 - the nlpsol called through its buffers (`BufferedSolver`) returns the nlpsol's own numbers,
   bit for bit, with each call's own statistics.
 """
@@ -41,16 +41,17 @@ def test_the_barrier_start_follows_the_ocps_inequalities(params: Params) -> None
     assert default_mu_init(paper) == default_mu_init(three_d) == MU_INIT_INPUT_BOUNDS_ONLY
     assert default_mu_init(tuned) == MU_INIT_WITH_PATH_BOUNDS
     # what reaches fatrop, and an explicit option before the default
-    default = solver_spec(PredictiveOptions(), paper).options["fatrop"]
-    explicit = solver_spec(PredictiveOptions(mu_init=1e-3), paper).options["fatrop"]
+    fatrop = PredictiveOptions(solver="fatrop")
+    default = solver_spec(fatrop, paper).options["fatrop"]
+    explicit = solver_spec(PredictiveOptions("fatrop", mu_init=1e-3), paper).options["fatrop"]
     assert default["mu_init"] == 1e-7 and explicit["mu_init"] == 1e-3
-    assert solver_spec(PredictiveOptions(), tuned).options["fatrop"]["mu_init"] == 1e-3
+    assert solver_spec(fatrop, tuned).options["fatrop"]["mu_init"] == 1e-3
     # a cold start (no plan) starts at 1e-3 whatever the OCP; an explicit mu_init is used for
     # both, and OCPs that start at 1e-3 anyway need no second solver
-    cold = solver_spec(PredictiveOptions(), paper).cold_options
+    cold = solver_spec(fatrop, paper).cold_options
     assert cold is not None and cold["fatrop"]["mu_init"] == 1e-3
-    assert solver_spec(PredictiveOptions(mu_init=1e-7), paper).cold_options is None
-    assert solver_spec(PredictiveOptions(), tuned).cold_options is None
+    assert solver_spec(PredictiveOptions("fatrop", mu_init=1e-7), paper).cold_options is None
+    assert solver_spec(fatrop, tuned).cold_options is None
 
 
 def test_a_cold_start_far_from_hover_converges(params: Params) -> None:
@@ -72,16 +73,18 @@ def test_a_cold_start_far_from_hover_converges(params: Params) -> None:
 
 @pytest.mark.slow
 def test_default_and_previous_default_equal_ipopt_along_a_closed_loop(params: Params) -> None:
-    """Fly the default NMPC at 50 Hz from three swings (warm-started solves, as in flight); at
-    every fifth call the default, the previous default (mu_init 1e-3, warm-started along its
-    own copy of the loop) and IPOPT (cold, tol 1e-10) solve the same state and pitch."""
+    """Fly the default NMPC (riccati_ip) at 50 Hz from three swings (warm-started solves, as in
+    flight); at every fifth call the default, the previous default (fatrop, warm-started along
+    its own copy of the loop) and IPOPT (cold, tol 1e-10) solve the same state and pitch."""
     new = compiled_controller("nmpc")
-    previous = make_controller("nmpc", params, mu_init=1e-3)
+    assert new.spec.name == "riccati_ip"
+    previous = make_controller("nmpc", params, solver="fatrop")
     ipopt = uncompiled_controller("nmpc", solver="ipopt", tol=1e-10)
     ref = Reference.hover_at(params)
     dt = 0.02
     plant = rk4_step(build_model(ModelKind.EXACT, params.physics).f, dt, 4)
-    # fatrop's KKT tolerance 1e-6 bounds the solution's error by it over the reduced problem's
+    # the KKT tolerance 1e-6 (both solvers) bounds the solution's error by it over the reduced
+    # problem's
     # smallest curvature, at least R_min = 0.1 in u (as test_nmpc_first_input_matches_ipopt)
     atol = 100 * 1e-6 / min(params.mpc.r_diag)
     checked = 0

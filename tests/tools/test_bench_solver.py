@@ -26,13 +26,13 @@ def test_bench_prints_ratios_and_cost_against_ipopt(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out_json = tmp_path / "bench.json"
-    argv = ["--configs", "fatrop,fatrop_mu1e-3,sqp_qrqp_rti", "--configs3d", "", "--calls", "3",
+    argv = ["--configs", "riccati_ip,fatrop,sqp_qrqp_rti", "--configs3d", "", "--calls", "3",
             "--no-compile-check", "--json", str(out_json)]  # fmt: skip
     assert bench_solver.main(argv) == ExitCode.OK
     out = capsys.readouterr().out
     data = json.loads(out_json.read_text())
     assert "t/best t/ipopt cost/ipopt" in out
-    assert list(data["configs"]) == ["fatrop", "fatrop_mu1e-3", "sqp_qrqp_rti", "ipopt"]
+    assert list(data["configs"]) == ["riccati_ip", "fatrop", "sqp_qrqp_rti", "ipopt"]
     # the best is the fastest converged configuration: RTI (one step, whatever its residual)
     # is not one, however fast
     converged = [
@@ -59,7 +59,7 @@ def test_bench_prints_ratios_and_cost_against_ipopt(
     load = data["load_average"]
     assert all(math.isfinite(v) and v >= 0.0 for v in (load["start"], load["end"]))
     assert f"load average: {load['start']:.2f} at the start" in out
-    assert "targets for the default configuration (fatrop)" in out
+    assert "targets for the default configuration (riccati_ip)" in out
 
 
 @pytest.mark.parametrize(
