@@ -30,9 +30,11 @@
  * function. The barrier follows IPOPT's monotone rule. Convergence: IPOPT's scaled optimality
  * error <= tol.
  */
+#define _POSIX_C_SOURCE 199309L /* clock_gettime */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 typedef long long int rip_int;
 
@@ -80,7 +82,15 @@ typedef struct {
     /* Riccati */
     double *P, *p, *K, *kk, *M, *PJ, *h, *gz, *L;
     double *gb, *gbt; /* barrier gradients of w and t */
+    double t_eval_s;  /* time spent in the evaluations, and their count */
+    int n_eval;
 } rip_work;
+
+static double now_s(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
 
 static double sq(double a) { return a * a; }
 
@@ -136,7 +146,11 @@ static int evaluate(rip_work* m, const rip_dims* d, const double* w, const doubl
     m->res[4] = e->H;
     m->res[5] = e->c;
     m->res[6] = e->C;
-    if (rip_eval(m->arg, m->res, m->iw, m->ew, 0)) return 1;
+    double t0 = now_s();
+    int failed = rip_eval(m->arg, m->res, m->iw, m->ew, 0);
+    m->t_eval_s += now_s() - t0;
+    m->n_eval += 1;
+    if (failed) return 1;
     int nz = d->nx + d->nv, nw = d->n * nz + d->nx;
     if (!isfinite(e->f) || !all_finite(e->grad, nw) || !all_finite(e->F, d->nx * d->n) ||
         !all_finite(e->c, d->nc * d->n))
@@ -408,8 +422,18 @@ static double pushed(double v, double l, double u, int has_l, int has_u, double 
     return v;
 }
 
+/* The sizes of rip_solve's dims, opts and out arrays, which the caller checks. */
+#define RIP_N_DIMS 6
+#define RIP_N_OPTS 5
+#define RIP_N_OUT 8
+int rip_interface(int* sizes) {
+    sizes[0] = RIP_N_DIMS, sizes[1] = RIP_N_OPTS, sizes[2] = RIP_N_OUT;
+    return 0;
+}
+
 /* dims: [nx, nv, N, np, x0_offset, n_path]; opts: [tol, mu_init, bound_push, max_iter, warm];
- * out: [f, iterations, status, final mu, largest regularisation, line-search backtracks]. */
+ * out: [f, iterations, status, final mu, largest regularisation, line-search backtracks,
+ *       seconds in the derivatives' evaluations, their count]. */
 int rip_solve(const int* dims_in, const double* opts, const double* p, const double* lbw,
               const double* ubw, const double* lbc, const double* ubc, double* w,
               double* lam_dyn, double* lam_c, double* lam_x, double* g_dyn, double* c_out,
@@ -445,6 +469,7 @@ int rip_solve(const int* dims_in, const double* opts, const double* p, const dou
     double* q = block;
 #define TAKE(ptr, count) ((ptr) = q, q += (count))
     m.arg = arg, m.res = res, m.iw = iw;
+    m.t_eval_s = 0.0, m.n_eval = 0;
     TAKE(m.ew, (size_t)sz_w);
     rip_eval_out* evals[2] = {&m.e, &m.e_t};
     for (int i = 0; i < 2; ++i) {
@@ -657,6 +682,8 @@ done:
     out[2] = status;
     out[3] = mu;
     out[5] = backtracks;
+    out[6] = m.t_eval_s;
+    out[7] = m.n_eval;
     free(block), free(iw), free(arg), free(res), free(flags);
     return status;
 }

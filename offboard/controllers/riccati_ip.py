@@ -33,7 +33,7 @@ import numpy as np
 
 from slung_load_model import FloatArray
 
-from .compile_cache import cached_library
+from .compile_cache import CompileError, cached_library
 from .stagewise import StageLayout, equal_runs, stage_derivative_functions
 
 SOURCE_NAME = "riccati_ip.c"
@@ -226,6 +226,12 @@ class RiccatiIpSolver:
         layout = ocp.layout
         self.options = options
         self._lib = ctypes.CDLL(str(library))
+        sizes = (ctypes.c_int * 3)()
+        self._lib.rip_interface(sizes)
+        if tuple(sizes) != (6, 5, 8):  # dims, opts, out: a library built from another source
+            raise CompileError(
+                f"{library} is not this version's Riccati solver (sizes {tuple(sizes)})"
+            )
         fn = self._lib.rip_solve
         fn.restype = ctypes.c_int
         fn.argtypes = [ctypes.POINTER(ctypes.c_int)] + [_DoublePtr] * 13
@@ -248,7 +254,7 @@ class RiccatiIpSolver:
         self._w, self._lam_x = np.zeros(n_w), np.zeros(n_w)
         self._lam_dyn, self._lam_c = np.zeros(n_dyn), np.zeros(n_c)
         self._g_dyn, self._c = np.zeros(n_dyn), np.zeros(n_c)
-        self._out = np.zeros(6)
+        self._out = np.zeros(8)
         arrays = (
             self._opts,
             self._p,
@@ -301,6 +307,9 @@ class RiccatiIpSolver:
             "regularisation": float(self._out[4]),
             "backtracks": int(self._out[5]),
             "warm_start": bool(self._opts[4]),
+            # the derivatives' evaluations (bench_solver's "where the time goes")
+            "t_wall_nlp_eval": float(self._out[6]),
+            "n_call_nlp_eval": int(self._out[7]),
         }
         g, lam_g_out = np.empty(self.n_g), np.empty(self.n_g)
         g[self._dyn_rows], g[self._path_rows] = self._g_dyn, self._c
