@@ -62,11 +62,14 @@ typedef struct {
 #define S_MAX 100.0
 #define ETA_ARMIJO 1e-4
 #define KAPPA_SIGMA 1e10
+#define DELTA_FIRST 1e-4     /* IPOPT's first Hessian shift */
+#define DELTA_MIN 1e-20
+#define DELTA_MAX_EXACT 1e-1 /* beyond this shift, the Gauss-Newton Hessian instead */
 
 /* one evaluation of the derivatives */
 typedef struct {
     double f;
-    double *grad, *F, *J, *H, *c, *C;
+    double *grad, *F, *J, *H, *c, *C, *Hc; /* Hc: the cost's Hessian alone (Gauss-Newton) */
 } rip_eval_out;
 
 typedef struct {
@@ -146,6 +149,7 @@ static int evaluate(rip_work* m, const rip_dims* d, const double* w, const doubl
     m->res[4] = e->H;
     m->res[5] = e->c;
     m->res[6] = e->C;
+    m->res[7] = e->Hc;
     double t0 = now_s();
     int failed = rip_eval(m->arg, m->res, m->iw, m->ew, 0);
     m->t_eval_s += now_s() - t0;
@@ -260,12 +264,14 @@ static double sigma_t(const rip_work* m, int i) {
 }
 
 /* The Newton step's Riccati recursion with the Hessian shifted by delta. 0 on success. */
-static int riccati(const rip_dims* d, rip_work* m, const double* w, const double* p, double delta) {
+static int riccati(const rip_dims* d, rip_work* m, const double* w, const double* p, double delta,
+                   int gauss_newton) {
     int nx = d->nx, nv = d->nv, nz = nx + nv, n = d->n, nc = d->nc;
     const rip_eval_out* e = &m->e;
+    const double* Hs = gauss_newton ? e->Hc : e->H;
     double* P = m->P + n * nx * nx; /* P_N, p_N */
     double* pv = m->p + n * nx;
-    const double* HN = e->H + n * nz * nz;
+    const double* HN = Hs + n * nz * nz;
     for (int j = 0; j < nx; ++j) {
         for (int i = 0; i < nx; ++i) P[i + j * nx] = HN[i + j * nx];
         int wi = n * nz + j;
@@ -276,7 +282,7 @@ static int riccati(const rip_dims* d, rip_work* m, const double* w, const double
         const double* Pn = m->P + (k + 1) * nx * nx;
         const double* pn = m->p + (k + 1) * nx;
         const double* J = e->J + k * nx * nz;
-        const double* H = e->H + k * nz * nz;
+        const double* H = Hs + k * nz * nz;
         const double* C = e->C + k * nc * nz;
         double* M = m->M;
         /* PJ = P_{k+1} J (nx x nz) */
@@ -425,7 +431,7 @@ static double pushed(double v, double l, double u, int has_l, int has_u, double 
 /* The sizes of rip_solve's dims, opts and out arrays, which the caller checks. */
 #define RIP_N_DIMS 6
 #define RIP_N_OPTS 5
-#define RIP_N_OUT 8
+#define RIP_N_OUT 9
 int rip_interface(int* sizes) {
     sizes[0] = RIP_N_DIMS, sizes[1] = RIP_N_OPTS, sizes[2] = RIP_N_OUT;
     return 0;
@@ -433,7 +439,7 @@ int rip_interface(int* sizes) {
 
 /* dims: [nx, nv, N, np, x0_offset, n_path]; opts: [tol, mu_init, bound_push, max_iter, warm];
  * out: [f, iterations, status, final mu, largest regularisation, line-search backtracks,
- *       seconds in the derivatives' evaluations, their count]. */
+ *       seconds in the derivatives' evaluations, their count, Gauss-Newton iterations]. */
 int rip_solve(const int* dims_in, const double* opts, const double* p, const double* lbw,
               const double* ubw, const double* lbc, const double* ubc, double* w,
               double* lam_dyn, double* lam_c, double* lam_x, double* g_dyn, double* c_out,
@@ -443,14 +449,14 @@ int rip_solve(const int* dims_in, const double* opts, const double* p, const dou
     int nct = d.nc * n;
     double tol = opts[0], mu = opts[1], push = opts[2];
     int max_iter = (int)opts[3], warm = opts[4] != 0.0;
-    int status = RIP_MAX_ITER, iter = 0, backtracks = 0;
+    int status = RIP_MAX_ITER, iter = 0, backtracks = 0, n_gauss_newton = 0;
     double delta_last = 0.0, nu_pen = 1.0;
     out[4] = 0.0;
 
     rip_int sz_arg, sz_res, sz_iw, sz_w;
     rip_eval_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-    size_t n_eval = (size_t)nw + (size_t)nx * n + (size_t)n * nx * nz + (size_t)n * nz * nz +
-                    (size_t)nx * nx + (size_t)nct + (size_t)nct * nz;
+    size_t n_eval = (size_t)nw + (size_t)nx * n + (size_t)n * nx * nz +
+                    2 * ((size_t)n * nz * nz + (size_t)nx * nx) + (size_t)nct + (size_t)nct * nz;
     size_t n_dbl = (size_t)sz_w + 2 * n_eval + 3 * (size_t)ng + 7 * (size_t)nw + 9 * (size_t)nct +
                    (size_t)(n + 1) * nx * nx + (size_t)(n + 1) * nx + (size_t)n * nv * nx +
                    (size_t)n * nv + (size_t)nz * nz + (size_t)nx * nz + (size_t)nx + (size_t)nz +
@@ -476,6 +482,7 @@ int rip_solve(const int* dims_in, const double* opts, const double* p, const dou
         rip_eval_out* e = evals[i];
         TAKE(e->grad, nw), TAKE(e->F, nx * n), TAKE(e->J, n * nx * nz);
         TAKE(e->H, n * nz * nz + nx * nx), TAKE(e->c, nct), TAKE(e->C, nct * nz);
+        TAKE(e->Hc, n * nz * nz + nx * nx);
     }
     TAKE(m.pi, ng), TAKE(m.pi_t, ng), TAKE(m.pi_new, ng);
     TAKE(m.zl, nw), TAKE(m.zu, nw), TAKE(m.dw, nw), TAKE(m.w_t, nw), TAKE(m.sl, nw);
@@ -542,17 +549,30 @@ int rip_solve(const int* dims_in, const double* opts, const double* p, const dou
             if (m.has_tu[i]) g += mu / m.tu[i];
             m.gbt[i] = g;
         }
-        /* the Newton step, with IPOPT's inertia correction */
+        /* the Newton step: the exact Hessian if the reduced Hessian is positive definite or
+         * becomes so with a small shift (IPOPT's inertia correction, the shift remembered
+         * between iterations); else the cost's Hessian alone (Gauss-Newton: positive
+         * definite with the input weights, so a descent direction far from the optimum, where
+         * the costates times the dynamics' curvature make the exact one strongly indefinite) */
         double delta = 0.0;
-        int rc = riccati(&d, &m, w, p, 0.0);
+        int gauss_newton = 0;
+        int rc = riccati(&d, &m, w, p, 0.0, 0);
         if (rc == 1) {
-            delta = delta_last > 0.0 ? fmax(1e-20, delta_last / 3.0) : 1e-4;
-            while ((rc = riccati(&d, &m, w, p, delta)) == 1) {
+            delta = delta_last > 0.0 ? fmax(DELTA_MIN, delta_last / 3.0) : DELTA_FIRST;
+            while (delta <= DELTA_MAX_EXACT && (rc = riccati(&d, &m, w, p, delta, 0)) == 1)
                 delta *= delta_last > 0.0 ? 8.0 : 100.0;
-                if (delta > 1e20) break;
+            if (rc == 0) {
+                delta_last = delta;
+            } else {
+                gauss_newton = 1, ++n_gauss_newton;
+                delta = 0.0;
+                while ((rc = riccati(&d, &m, w, p, delta, 1)) == 1) {
+                    delta = delta > 0.0 ? 8.0 * delta : DELTA_FIRST;
+                    if (delta > 1e20) break;
+                }
             }
-            delta_last = delta;
         }
+        (void)gauss_newton;
         if (rc != 0) {
             status = rc == 1 ? RIP_REGULARISATION_FAILED : RIP_NOT_FINITE;
             break;
@@ -684,6 +704,7 @@ done:
     out[5] = backtracks;
     out[6] = m.t_eval_s;
     out[7] = m.n_eval;
+    out[8] = n_gauss_newton;
     free(block), free(iw), free(arg), free(res), free(flags);
     return status;
 }

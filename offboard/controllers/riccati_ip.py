@@ -185,10 +185,11 @@ def evaluation_function(
                 hess_cost + hess_dyn,
                 c,
                 jac_c_blocks,
+                hess_cost,
             )
         ],
         ["w", "p", "pi"],
-        ["f", "grad_f", "F", "J", "H", "c", "C"],
+        ["f", "grad_f", "F", "J", "H", "c", "C", "H_cost"],
     )
 
 
@@ -228,7 +229,7 @@ class RiccatiIpSolver:
         self._lib = ctypes.CDLL(str(library))
         sizes = (ctypes.c_int * 3)()
         self._lib.rip_interface(sizes)
-        if tuple(sizes) != (6, 5, 8):  # dims, opts, out: a library built from another source
+        if tuple(sizes) != (6, 5, 9):  # dims, opts, out: a library built from another source
             raise CompileError(
                 f"{library} is not this version's Riccati solver (sizes {tuple(sizes)})"
             )
@@ -254,7 +255,7 @@ class RiccatiIpSolver:
         self._w, self._lam_x = np.zeros(n_w), np.zeros(n_w)
         self._lam_dyn, self._lam_c = np.zeros(n_dyn), np.zeros(n_c)
         self._g_dyn, self._c = np.zeros(n_dyn), np.zeros(n_c)
-        self._out = np.zeros(8)
+        self._out = np.zeros(9)
         arrays = (
             self._opts,
             self._p,
@@ -310,6 +311,7 @@ class RiccatiIpSolver:
             # the derivatives' evaluations (bench_solver's "where the time goes")
             "t_wall_nlp_eval": float(self._out[6]),
             "n_call_nlp_eval": int(self._out[7]),
+            "gauss_newton_iterations": int(self._out[8]),
         }
         g, lam_g_out = np.empty(self.n_g), np.empty(self.n_g)
         g[self._dyn_rows], g[self._path_rows] = self._g_dyn, self._c

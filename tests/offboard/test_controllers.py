@@ -341,8 +341,9 @@ def test_bad_options_are_rejected(
 
 
 def test_default_options_select_the_default_solver(params: Params) -> None:
-    ctrl = uncompiled_controller("nmpc")
-    assert ctrl.spec.name == DEFAULT_SOLVER
+    assert compiled_controller("nmpc").spec.name == DEFAULT_SOLVER == "riccati_ip"
+    # the default exists only compiled: uncompiled, fatrop solves the same OCP
+    assert uncompiled_controller("nmpc").spec.name == "fatrop"
 
 
 # --- compiled-code cache ------------------------------------------------------------------
