@@ -31,6 +31,9 @@
  * error <= tol.
  */
 #define _POSIX_C_SOURCE 199309L /* clock_gettime */
+/* The generated derivatives compile at -O1 (they are long straight-line code that -O2 does not
+ * speed up); this file is small loops over small dense blocks, which -O3 vectorises. */
+#pragma GCC optimize("O3")
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -47,8 +50,7 @@ enum {
     RIP_LINE_SEARCH_FAILED = 2,
     RIP_NOT_FINITE = 3,
     RIP_REGULARISATION_FAILED = 4,
-    RIP_EVAL_FAILED = 5,
-    RIP_NO_MEMORY = 6
+    RIP_EVAL_FAILED = 5
 };
 
 typedef struct {
@@ -428,22 +430,77 @@ static double pushed(double v, double l, double u, int has_l, int has_u, double 
     return v;
 }
 
-/* The sizes of rip_solve's dims, opts and out arrays, which the caller checks. */
+/* The sizes of rip_solve's dims, opts and out arrays and the interface's version, which the
+ * caller checks. */
 #define RIP_N_DIMS 6
 #define RIP_N_OPTS 5
 #define RIP_N_OUT 9
+#define RIP_INTERFACE_VERSION 2 /* 2: a memory handle made once by rip_create */
 int rip_interface(int* sizes) {
     sizes[0] = RIP_N_DIMS, sizes[1] = RIP_N_OPTS, sizes[2] = RIP_N_OUT;
+    sizes[3] = RIP_INTERFACE_VERSION;
     return 0;
 }
 
-/* dims: [nx, nv, N, np, x0_offset, n_path]; opts: [tol, mu_init, bound_push, max_iter, warm];
+/* The memory of one solver instance, allocated once (rip_create) and reused by every call. */
+typedef struct {
+    int dims[RIP_N_DIMS];
+    double* block;
+    rip_int* iw;
+    const double** arg;
+    double** res;
+    unsigned char* flags;
+    size_t n_flags;
+} rip_mem;
+
+static size_t block_doubles(const rip_dims* d, rip_int sz_w) {
+    int nx = d->nx, nv = d->nv, nz = nx + d->nv, n = d->n, nw = n * nz + nx, ng = nx * (n + 1);
+    size_t nct = (size_t)d->nc * n;
+    size_t n_eval = (size_t)nw + (size_t)nx * n + (size_t)n * nx * nz +
+                    2 * ((size_t)n * nz * nz + (size_t)nx * nx) + nct + nct * nz;
+    return (size_t)sz_w + 2 * n_eval + 3 * (size_t)ng + 7 * (size_t)nw + 9 * nct +
+           (size_t)(n + 1) * nx * nx + (size_t)(n + 1) * nx + (size_t)n * nv * nx + (size_t)n * nv +
+           (size_t)nz * nz + (size_t)nx * nz + (size_t)nx + (size_t)nz + (size_t)nv * nv + 16;
+}
+
+void rip_free(void* handle) {
+    rip_mem* mem = (rip_mem*)handle;
+    if (!mem) return;
+    free(mem->block), free(mem->iw), free(mem->arg), free(mem->res), free(mem->flags);
+    free(mem);
+}
+
+/* dims: [nx, nv, N, np, x0_offset, n_path]. NULL when out of memory. */
+void* rip_create(const int* dims) {
+    rip_mem* mem = (rip_mem*)calloc(1, sizeof(rip_mem));
+    if (!mem) return NULL;
+    memcpy(mem->dims, dims, sizeof(mem->dims));
+    rip_dims d = {dims[0], dims[1], dims[2], dims[3], dims[4], dims[5]};
+    int nw = d.n * (d.nx + d.nv) + d.nx;
+    rip_int sz_arg, sz_res, sz_iw, sz_w;
+    rip_eval_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+    mem->n_flags = 2 * (size_t)nw + 2 * (size_t)d.nc * d.n + 1;
+    mem->block = (double*)calloc(block_doubles(&d, sz_w), sizeof(double));
+    mem->iw = (rip_int*)calloc((size_t)sz_iw + 1, sizeof(rip_int));
+    mem->arg = (const double**)calloc((size_t)sz_arg + 1, sizeof(double*));
+    mem->res = (double**)calloc((size_t)sz_res + 1, sizeof(double*));
+    mem->flags = (unsigned char*)calloc(mem->n_flags, 1);
+    if (!mem->block || !mem->iw || !mem->arg || !mem->res || !mem->flags) {
+        rip_free(mem);
+        return NULL;
+    }
+    return mem;
+}
+
+/* opts: [tol, mu_init, bound_push, max_iter, warm];
  * out: [f, iterations, status, final mu, largest regularisation, line-search backtracks,
  *       seconds in the derivatives' evaluations, their count, Gauss-Newton iterations]. */
-int rip_solve(const int* dims_in, const double* opts, const double* p, const double* lbw,
+int rip_solve(void* handle, const double* opts, const double* p, const double* lbw,
               const double* ubw, const double* lbc, const double* ubc, double* w,
               double* lam_dyn, double* lam_c, double* lam_x, double* g_dyn, double* c_out,
               double* out) {
+    rip_mem* mem = (rip_mem*)handle;
+    const int* dims_in = mem->dims;
     rip_dims d = {dims_in[0], dims_in[1], dims_in[2], dims_in[3], dims_in[4], dims_in[5]};
     int nx = d.nx, nv = d.nv, nz = nx + nv, n = d.n, nw = n * nz + nx, ng = nx * (n + 1);
     int nct = d.nc * n;
@@ -455,22 +512,12 @@ int rip_solve(const int* dims_in, const double* opts, const double* p, const dou
 
     rip_int sz_arg, sz_res, sz_iw, sz_w;
     rip_eval_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-    size_t n_eval = (size_t)nw + (size_t)nx * n + (size_t)n * nx * nz +
-                    2 * ((size_t)n * nz * nz + (size_t)nx * nx) + (size_t)nct + (size_t)nct * nz;
-    size_t n_dbl = (size_t)sz_w + 2 * n_eval + 3 * (size_t)ng + 7 * (size_t)nw + 9 * (size_t)nct +
-                   (size_t)(n + 1) * nx * nx + (size_t)(n + 1) * nx + (size_t)n * nv * nx +
-                   (size_t)n * nv + (size_t)nz * nz + (size_t)nx * nz + (size_t)nx + (size_t)nz +
-                   (size_t)nv * nv + 16;
-    double* block = (double*)calloc(n_dbl, sizeof(double));
-    rip_int* iw = (rip_int*)calloc((size_t)sz_iw + 1, sizeof(rip_int));
-    const double** arg = (const double**)calloc((size_t)sz_arg + 1, sizeof(double*));
-    double** res = (double**)calloc((size_t)sz_res + 1, sizeof(double*));
-    unsigned char* flags = (unsigned char*)calloc(2 * (size_t)nw + 2 * (size_t)nct + 1, 1);
-    if (!block || !iw || !arg || !res || !flags) {
-        free(block), free(iw), free(arg), free(res), free(flags);
-        out[2] = RIP_NO_MEMORY;
-        return RIP_NO_MEMORY;
-    }
+    double* block = mem->block;
+    rip_int* iw = mem->iw;
+    const double** arg = mem->arg;
+    double** res = mem->res;
+    unsigned char* flags = mem->flags;
+    memset(flags, 0, mem->n_flags);
     rip_work m;
     double* q = block;
 #define TAKE(ptr, count) ((ptr) = q, q += (count))
@@ -495,6 +542,8 @@ int rip_solve(const int* dims_in, const double* opts, const double* p, const dou
     TAKE(m.L, nv * nv);
 #undef TAKE
     m.has_l = flags, m.has_u = flags + nw, m.has_tl = flags + 2 * nw, m.has_tu = flags + 2 * nw + nct;
+    memset(m.zl, 0, sizeof(double) * (size_t)nw);
+    memset(m.zu, 0, sizeof(double) * (size_t)nw);
 
     /* the start: x_0 fixed, the rest pushed inside its bounds */
     for (int i = 0; i < nx; ++i) w[i] = p[d.x0_offset + i];
@@ -705,6 +754,5 @@ done:
     out[6] = m.t_eval_s;
     out[7] = m.n_eval;
     out[8] = n_gauss_newton;
-    free(block), free(iw), free(arg), free(res), free(flags);
     return status;
 }

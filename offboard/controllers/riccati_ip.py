@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import ctypes
 import time
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
@@ -39,6 +40,13 @@ from .stagewise import StageLayout, equal_runs, stage_derivative_functions
 SOURCE_NAME = "riccati_ip.c"
 EVAL_NAME = "rip_eval"
 
+# the statuses after which a warm-started solve is tried again cold (not an evaluation that
+# failed: the same numbers would fail again)
+RETRY_STATUSES = frozenset({1, 2, 3, 4})
+_INPUTS = frozenset({"x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0"})
+# rip_interface's answer: the sizes of dims, opts and out, and the interface's version
+INTERFACE = (6, 5, 9, 2)
+
 STATUS_TEXT = {
     0: "Solve_Succeeded",
     1: "Maximum_Iterations_Exceeded",
@@ -46,7 +54,6 @@ STATUS_TEXT = {
     3: "Invalid_Number_Detected",
     4: "Regularisation_Failed",
     5: "Evaluation_Failed",
-    6: "Out_Of_Memory",
 }
 
 
@@ -202,13 +209,13 @@ def build_library(ocp: RiccatiOcp, directory: Path, compiler: str) -> tuple[Path
     Raises compile_cache.CompileError or OSError."""
     function = evaluation_function(ocp.nlp, ocp.step_functions, ocp.layout)
     source = solver_source()
-    material = b"riccati_ip|" + function.serialize().encode() + source.encode()
+    material = b"riccati_ip|O2|" + function.serialize().encode() + source.encode()
 
     def write_sources(build_dir: Path) -> list[Path]:
         code = ca.CodeGenerator("rip_eval_gen", {"with_header": False})
         code.add(function)
         generated = build_dir / "rip_eval_gen.c"
-        generated.write_text(code.dump())
+        generated.write_text('#pragma GCC optimize("O2")\n' + code.dump())
         solver = build_dir / SOURCE_NAME
         solver.write_text(source)
         return [generated, solver]
@@ -223,19 +230,29 @@ class RiccatiIpSolver:
     """The compiled solver as an nlpsol-like callable (see the module docstring). Buffers are
     allocated once; each call copies its arguments in and the results out."""
 
-    def __init__(self, library: Path, ocp: RiccatiOcp, options: RiccatiOptions) -> None:
+    def __init__(
+        self,
+        library: Path,
+        ocp: RiccatiOcp,
+        options: RiccatiOptions,
+        retry: RiccatiOptions | None = None,
+    ) -> None:
+        """`retry`: the options of a second, cold attempt (no multipliers, from the same
+        primal start) when a warm-started solve does not converge."""
         layout = ocp.layout
-        self.options = options
+        self.options, self.retry = options, retry
         self._lib = ctypes.CDLL(str(library))
-        sizes = (ctypes.c_int * 3)()
+        sizes = (ctypes.c_int * 4)()
         self._lib.rip_interface(sizes)
-        if tuple(sizes) != (6, 5, 9):  # dims, opts, out: a library built from another source
-            raise CompileError(
-                f"{library} is not this version's Riccati solver (sizes {tuple(sizes)})"
-            )
+        if tuple(sizes) != INTERFACE:  # a library built from another version's source
+            raise CompileError(f"{library} is not this version's Riccati solver ({tuple(sizes)})")
+        self._lib.rip_create.restype = ctypes.c_void_p
+        self._lib.rip_create.argtypes = [ctypes.POINTER(ctypes.c_int)]
+        self._lib.rip_free.restype = None
+        self._lib.rip_free.argtypes = [ctypes.c_void_p]
         fn = self._lib.rip_solve
         fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.POINTER(ctypes.c_int)] + [_DoublePtr] * 13
+        fn.argtypes = [ctypes.c_void_p] + [_DoublePtr] * 13
         self._fn = fn
         n = len(ocp.step_functions)
         n_w, n_p = int(ocp.nlp["x"].numel()), int(ocp.nlp["p"].numel())
@@ -244,12 +261,18 @@ class RiccatiIpSolver:
         self._dyn_rows = dynamic_rows(layout, n)
         self._path_rows = path_rows(layout, n)
         n_dyn, n_c = len(self._dyn_rows), len(self._path_rows)
-        self._dims = (ctypes.c_int * 6)(
+        dims = (ctypes.c_int * 6)(
             layout.nx, layout.nu + layout.ns, n, n_p, layout.x0_index[0], layout.n_path
         )
-        self._opts = np.array(
-            [options.tol, options.mu_init, options.bound_push, float(options.max_iter), 0.0]
-        )
+        # the solver's memory, made once and freed with this object
+        self._handle = self._lib.rip_create(dims)
+        if not self._handle:
+            raise MemoryError("the Riccati solver could not allocate its memory")
+        weakref.finalize(self, self._lib.rip_free, self._handle)
+        self._opts = self._option_array(options)
+        self._warm_opts = self._opts.copy()
+        self._retry_opts = None if retry is None else self._option_array(retry)
+        self._w_start = np.zeros(n_w)
         self._p, self._lbw, self._ubw = np.zeros(n_p), np.zeros(n_w), np.zeros(n_w)
         self._lbc, self._ubc = np.zeros(n_c), np.zeros(n_c)
         self._w, self._lam_x = np.zeros(n_w), np.zeros(n_w)
@@ -273,52 +296,90 @@ class RiccatiIpSolver:
         )
         self._ptrs = [a.ctypes.data_as(_DoublePtr) for a in arrays]
         self._stats: dict[str, Any] = {}
+        self._checked_bounds: tuple[object, object] = (None, None)
 
-    def _rows(self, name: str, args: dict[str, Any], default: float) -> FloatArray:
-        value = np.asarray(args.get(name, default), dtype=float)
-        return np.broadcast_to(value.reshape(-1) if value.ndim else value, (self.n_g,))
+    @staticmethod
+    def _option_array(o: RiccatiOptions) -> FloatArray:
+        return np.array([o.tol, o.mu_init, o.bound_push, float(o.max_iter), 0.0])
+
+    def _rows(self, value: Any) -> FloatArray:
+        """A constraint-sized vector (or a scalar for every row)."""
+        v = np.asarray(value, dtype=float)
+        return np.broadcast_to(v.reshape(-1) if v.ndim else v, (self.n_g,))
+
+    def _constraint_bounds(self, lbg: Any, ubg: Any) -> None:
+        """Check lbg/ubg (the gap-closing rows are equalities) and take the path rows'. The
+        controllers pass the OCP's own arrays every call: those are checked once."""
+        if lbg is self._checked_bounds[0] and ubg is self._checked_bounds[1]:
+            return
+        lo, hi = self._rows(lbg), self._rows(ubg)
+        if np.any(lo[self._dyn_rows] != 0.0) or np.any(hi[self._dyn_rows] != 0.0):
+            raise ValueError("lbg/ubg: the gap-closing rows are equalities (0)")
+        self._lbc[:], self._ubc[:] = lo[self._path_rows], hi[self._path_rows]
+        # only arrays that cannot change under us are remembered (a copy is checked each call)
+        fixed = all(isinstance(b, np.ndarray) and not b.flags.writeable for b in (lbg, ubg))
+        self._checked_bounds = (lbg, ubg) if fixed else (None, None)
 
     def __call__(self, **args: Any) -> dict[str, FloatArray]:
-        known = {"x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0"}
-        unknown = set(args) - known
-        if unknown:
-            raise KeyError(f"not an input of the Riccati solver: {', '.join(sorted(unknown))}")
-        lbg, ubg = self._rows("lbg", args, 0.0), self._rows("ubg", args, 0.0)
-        if np.any(lbg[self._dyn_rows] != 0.0) or np.any(ubg[self._dyn_rows] != 0.0):
-            raise ValueError("lbg/ubg: the gap-closing rows are equalities (0)")
-        self._lbc[:], self._ubc[:] = lbg[self._path_rows], ubg[self._path_rows]
-        self._p[:] = np.asarray(args["p"], dtype=float).reshape(-1)
-        self._w[:] = np.asarray(args.get("x0", 0.0), dtype=float).reshape(-1)
-        self._lbw[:] = np.asarray(args.get("lbx", -np.inf), dtype=float).reshape(-1)
-        self._ubw[:] = np.asarray(args.get("ubx", np.inf), dtype=float).reshape(-1)
-        self._lam_x[:] = np.asarray(args.get("lam_x0", 0.0), dtype=float).reshape(-1)
-        lam_g = self._rows("lam_g0", args, 0.0)
-        self._lam_dyn[:], self._lam_c[:] = lam_g[self._dyn_rows], lam_g[self._path_rows]
+        if not args.keys() <= _INPUTS:
+            unknown = ", ".join(sorted(set(args) - _INPUTS))
+            raise KeyError(f"not an input of the Riccati solver: {unknown}")
+        self._constraint_bounds(args.get("lbg", 0.0), args.get("ubg", 0.0))
+        self._p[:] = args["p"]
+        self._w[:] = args.get("x0", 0.0)
+        self._lbw[:] = args.get("lbx", -np.inf)
+        self._ubw[:] = args.get("ubx", np.inf)
+        self._lam_x[:] = args.get("lam_x0", 0.0)
+        lam_g = args.get("lam_g0", 0.0)
+        if self._path_rows.size:
+            lam = self._rows(lam_g)
+            self._lam_dyn[:], self._lam_c[:] = lam[self._dyn_rows], lam[self._path_rows]
+        else:  # the rows are the dynamic ones, in order
+            self._lam_dyn[:] = lam_g
         # the multipliers warm-start the solve when there are any (a plan to start from)
-        self._opts[4] = 1.0 if (np.any(lam_g) or np.any(self._lam_x)) else 0.0
+        warm = bool(self._lam_dyn.any() or self._lam_c.any() or self._lam_x.any())
+        self._opts[:] = self._warm_opts
+        self._opts[4] = 1.0 if warm else 0.0
+        retried = False
         t0 = time.perf_counter()
-        status = self._fn(self._dims, *self._ptrs)
+        if warm and self._retry_opts is not None:
+            self._w_start[:] = self._w
+        status = self._fn(self._handle, *self._ptrs)
+        iterations = int(self._out[1])
+        if status in RETRY_STATUSES and warm and self._retry_opts is not None:
+            # a plan far from this problem's solution (a jump in the state or reference)
+            # can jam the small barrier: start again as a cold start from the same guess
+            retried = True
+            self._w[:] = self._w_start
+            self._opts[:] = self._retry_opts
+            status = self._fn(self._handle, *self._ptrs)
+            iterations += int(self._out[1])
         wall_s = time.perf_counter() - t0
+        out = self._out.tolist()
         self._stats = {
             "success": status == 0,
             "return_status": STATUS_TEXT.get(status, f"status {status}"),
-            "iter_count": int(self._out[1]),
+            "iter_count": iterations,
             "t_wall_total": wall_s,
-            "mu_final": float(self._out[3]),
-            "regularisation": float(self._out[4]),
-            "backtracks": int(self._out[5]),
-            "warm_start": bool(self._opts[4]),
+            "retried_cold": retried,
+            "mu_final": out[3],
+            "regularisation": out[4],
+            "backtracks": int(out[5]),
+            "warm_start": warm,
             # the derivatives' evaluations (bench_solver's "where the time goes")
-            "t_wall_nlp_eval": float(self._out[6]),
-            "n_call_nlp_eval": int(self._out[7]),
-            "gauss_newton_iterations": int(self._out[8]),
+            "t_wall_nlp_eval": out[6],
+            "n_call_nlp_eval": int(out[7]),
+            "gauss_newton_iterations": int(out[8]),
         }
-        g, lam_g_out = np.empty(self.n_g), np.empty(self.n_g)
-        g[self._dyn_rows], g[self._path_rows] = self._g_dyn, self._c
-        lam_g_out[self._dyn_rows], lam_g_out[self._path_rows] = self._lam_dyn, self._lam_c
+        if self._path_rows.size:
+            g, lam_g_out = np.empty(self.n_g), np.empty(self.n_g)
+            g[self._dyn_rows], g[self._path_rows] = self._g_dyn, self._c
+            lam_g_out[self._dyn_rows], lam_g_out[self._path_rows] = self._lam_dyn, self._lam_c
+        else:
+            g, lam_g_out = self._g_dyn.copy(), self._lam_dyn.copy()
         return {
             "x": self._w.copy(),
-            "f": np.array([self._out[0]]),
+            "f": np.array([out[0]]),
             "g": g,
             "lam_x": self._lam_x.copy(),
             "lam_g": lam_g_out,

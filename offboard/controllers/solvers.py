@@ -77,6 +77,9 @@ MU_INIT_WITH_PATH_BOUNDS = 1e-3
 # at a barrier below the tolerance, moved only slightly inside the input bounds.
 RICCATI_MU_INIT_WARM = 1e-7
 RICCATI_BOUND_PUSH_WARM = 1e-6
+# A warm start that has not converged in this many iterations is jammed (they take 2-5): it is
+# tried again as a cold start (riccati_ip.RiccatiIpSolver's retry).
+RICCATI_MAX_ITER_WARM = 30
 
 
 def default_mu_init(ocp: SolverProblem) -> float:
@@ -126,7 +129,7 @@ def solver_spec(opts: PredictiveOptions, ocp: SolverProblem) -> SolverSpec:
             tol,
             RICCATI_MU_INIT_WARM if opts.mu_init is None else opts.mu_init,
             RICCATI_BOUND_PUSH_WARM,
-            max_iter,
+            RICCATI_MAX_ITER_WARM if opts.max_iter is None else opts.max_iter,
         )
         cold_opts = riccati_ip.RiccatiOptions(
             tol, 1e-3 if opts.mu_init is None else opts.mu_init, 1e-2, max_iter
@@ -337,8 +340,11 @@ def _riccati_solver(ocp: SolverProblem, spec: SolverSpec, opts: PredictiveOption
         fallback = replace(opts, solver="fatrop", compiled=False)
         return build_solver(ocp, solver_spec(fallback, ocp), fallback)
 
-    def one(options: dict[str, Any]) -> riccati_ip.RiccatiIpSolver:
-        return riccati_ip.RiccatiIpSolver(library, ocp, riccati_ip.RiccatiOptions(**options))
-
-    cold = None if spec.cold_options is None else one(spec.cold_options)
-    return BuiltSolver(one(spec.options), library, compiled_now, cold)
+    warm = riccati_ip.RiccatiOptions(**spec.options)
+    cold = None if spec.cold_options is None else riccati_ip.RiccatiOptions(**spec.cold_options)
+    return BuiltSolver(
+        riccati_ip.RiccatiIpSolver(library, ocp, warm, retry=cold),
+        library,
+        compiled_now,
+        None if cold is None else riccati_ip.RiccatiIpSolver(library, ocp, cold),
+    )

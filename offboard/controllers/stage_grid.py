@@ -28,6 +28,11 @@ class StageGrid:
             """Soft-bound rows per stage."""
             ...
 
+    def __post_init__(self) -> None:
+        # The bounds are the problem's, read-only: a solver may check them once (riccati_ip).
+        for name in ("lbw", "ubw", "lbg", "ubg"):
+            getattr(self, name).setflags(write=False)
+
     @property
     def horizon_steps(self) -> int:
         return len(self.steps_s)

@@ -155,3 +155,29 @@ def test_the_c_source_ships_with_the_package() -> None:
     source = riccati_ip.solver_source()
     assert "int rip_solve(" in source
     assert Path(riccati_ip.__file__).with_name(riccati_ip.SOURCE_NAME).is_file()
+
+
+def test_a_warm_start_that_does_not_converge_is_tried_again_cold() -> None:
+    """A warm start far from the new problem's solution (a jump in the state) can jam the
+    small barrier; the solver then starts again cold from the same guess, in the same call."""
+    params = load_params("paper")
+    ocp = build_ocp(ModelKind.SIMPLIFIED, params)
+    first = _planar_problem(ocp, params, STARTS["swing 75 deg"])
+    plan = _solver(ocp)(**first)
+    jumped = _planar_problem(ocp, params, STARTS["5 m step"])
+    warm = {**jumped, "x0": plan["x"], "lam_x0": plan["lam_x"], "lam_g0": plan["lam_g"]}
+    compiler = find_c_compiler()
+    assert compiler is not None
+    library, _ = riccati_ip.build_library(ocp, TEST_CACHE_DIR, compiler)
+    jammed = riccati_ip.RiccatiOptions(mu_init=1e-7, bound_push=1e-6, max_iter=1)
+    solver = riccati_ip.RiccatiIpSolver(library, ocp, jammed, retry=riccati_ip.RiccatiOptions())
+    out = solver(**warm)
+    stats = solver.stats()
+    assert stats["success"] and stats["retried_cold"] and stats["iter_count"] > 1, stats
+    reference = _ipopt(ocp)(**jumped)
+    assert float(out["f"][0]) == pytest.approx(float(reference["f"]), rel=10 * KKT_TOL)
+    # without a retry the same call reports the iteration limit
+    alone = riccati_ip.RiccatiIpSolver(library, ocp, jammed)
+    alone(**warm)
+    assert alone.stats()["return_status"] == "Maximum_Iterations_Exceeded"
+    assert not alone.stats()["retried_cold"]

@@ -63,7 +63,7 @@ def test_bench_solver_writes_the_documented_json(tmp_path: Path) -> None:
     argv = ["--configs", "fatrop,ipopt", "--calls", "5", "--no-compile-check", "--json", str(out)]
     assert bench_solver.main(argv) == 0
     data = json.loads(out.read_text())
-    assert data["default"] == "fatrop"
+    assert data["default"] == "riccati_ip"
     for name in ("fatrop", "ipopt"):
         cfg = data["configs"][name]
         for key in ("median_ms", "p99_ms", "max_ms", "failures", "cost"):
