@@ -20,8 +20,9 @@
  *
  * The derivatives come from one CasADi-generated function (riccati_ip.py builds it):
  *   rip_eval(w, p, pi_1..N) -> f, grad f (nw), F_k (nx x N), [dF_k/dz_k] (nx x nz x N,
- *   column major), the Lagrangian Hessian's stage blocks (nz x nz x N, then nx x nx at N),
- *   c_k (n_path x N), dc_k/dz_k (n_path x nz x N).
+ *   column major), the dynamics' part of the Lagrangian Hessian's stage blocks (nz x nz x N,
+ *   then nx x nx at N, zero), c_k (n_path x N); the cost's Hessian and the path rows'
+ *   Jacobian are constant (a quadratic cost, linear rows) and given once to rip_create.
  *
  * Each iteration: one evaluation, one Riccati recursion (with IPOPT's inertia correction: a
  * multiple of the identity added to the Hessian until every reduced input Hessian
@@ -71,7 +72,8 @@ typedef struct {
 /* one evaluation of the derivatives */
 typedef struct {
     double f;
-    double *grad, *F, *J, *H, *c, *C, *Hc; /* Hc: the cost's Hessian alone (Gauss-Newton) */
+    double *grad, *F, *J, *H, *c; /* H: the Lagrangian's blocks (the cost's added to the
+                                   * dynamics' after each evaluation) */
 } rip_eval_out;
 
 typedef struct {
@@ -87,7 +89,8 @@ typedef struct {
     /* Riccati */
     double *P, *p, *K, *kk, *M, *PJ, *h, *gz, *L;
     double *gb, *gbt; /* barrier gradients of w and t */
-    double t_eval_s;  /* time spent in the evaluations, and their count */
+    const double *Hc, *C; /* the constant blocks (rip_mem) */
+    double t_eval_s;       /* time spent in the evaluations, and their count */
     int n_eval;
 } rip_work;
 
@@ -150,13 +153,13 @@ static int evaluate(rip_work* m, const rip_dims* d, const double* w, const doubl
     m->res[3] = e->J;
     m->res[4] = e->H;
     m->res[5] = e->c;
-    m->res[6] = e->C;
-    m->res[7] = e->Hc;
     double t0 = now_s();
     int failed = rip_eval(m->arg, m->res, m->iw, m->ew, 0);
     m->t_eval_s += now_s() - t0;
     m->n_eval += 1;
     if (failed) return 1;
+    for (int i = 0; i < d->n * (d->nx + d->nv) * (d->nx + d->nv) + d->nx * d->nx; ++i)
+        e->H[i] += m->Hc[i];
     int nz = d->nx + d->nv, nw = d->n * nz + d->nx;
     if (!isfinite(e->f) || !all_finite(e->grad, nw) || !all_finite(e->F, d->nx * d->n) ||
         !all_finite(e->c, d->nc * d->n))
@@ -205,7 +208,7 @@ static double optimality_error(const rip_dims* d, rip_work* m, const double* w, 
             if (k < n) { /* + (dF_k/dz)' pi_{k+1} + C_k' y_k */
                 const double* col = e->J + k * nx * nz + i * nx;
                 for (int j = 0; j < nx; ++j) r += col[j] * m->pi[(k + 1) * nx + j];
-                const double* ccol = e->C + k * nc * nz + i * nc;
+                const double* ccol = m->C + k * nc * nz + i * nc;
                 for (int j = 0; j < nc; ++j)
                     r += ccol[j] * (m->ztu[k * nc + j] - m->ztl[k * nc + j]);
             }
@@ -270,7 +273,7 @@ static int riccati(const rip_dims* d, rip_work* m, const double* w, const double
                    int gauss_newton) {
     int nx = d->nx, nv = d->nv, nz = nx + nv, n = d->n, nc = d->nc;
     const rip_eval_out* e = &m->e;
-    const double* Hs = gauss_newton ? e->Hc : e->H;
+    const double* Hs = gauss_newton ? m->Hc : e->H;
     double* P = m->P + n * nx * nx; /* P_N, p_N */
     double* pv = m->p + n * nx;
     const double* HN = Hs + n * nz * nz;
@@ -285,7 +288,7 @@ static int riccati(const rip_dims* d, rip_work* m, const double* w, const double
         const double* pn = m->p + (k + 1) * nx;
         const double* J = e->J + k * nx * nz;
         const double* H = Hs + k * nz * nz;
-        const double* C = e->C + k * nc * nz;
+        const double* C = m->C + k * nc * nz;
         double* M = m->M;
         /* PJ = P_{k+1} J (nx x nz) */
         for (int c = 0; c < nz; ++c)
@@ -380,7 +383,7 @@ static int riccati(const rip_dims* d, rip_work* m, const double* w, const double
             for (int c = 0; c < nz; ++c) s += J[i + c * nx] * dx[c];
             dxn[i] = s;
         }
-        const double* C = e->C + k * nc * nz;
+        const double* C = m->C + k * nc * nz;
         for (int j = 0; j < nc; ++j) {
             int ci = k * nc + j;
             double s = e->c[ci] - m->t[ci];
@@ -435,7 +438,8 @@ static double pushed(double v, double l, double u, int has_l, int has_u, double 
 #define RIP_N_DIMS 6
 #define RIP_N_OPTS 5
 #define RIP_N_OUT 9
-#define RIP_INTERFACE_VERSION 2 /* 2: a memory handle made once by rip_create */
+#define RIP_INTERFACE_VERSION 3 /* 2: a memory handle made once by rip_create; 3: the constant
+                                  * blocks given to rip_create */
 int rip_interface(int* sizes) {
     sizes[0] = RIP_N_DIMS, sizes[1] = RIP_N_OPTS, sizes[2] = RIP_N_OUT;
     sizes[3] = RIP_INTERFACE_VERSION;
@@ -451,13 +455,14 @@ typedef struct {
     double** res;
     unsigned char* flags;
     size_t n_flags;
+    double *Hc, *C; /* the constant blocks: the cost's Hessian, the path rows' Jacobian */
 } rip_mem;
 
 static size_t block_doubles(const rip_dims* d, rip_int sz_w) {
     int nx = d->nx, nv = d->nv, nz = nx + d->nv, n = d->n, nw = n * nz + nx, ng = nx * (n + 1);
     size_t nct = (size_t)d->nc * n;
     size_t n_eval = (size_t)nw + (size_t)nx * n + (size_t)n * nx * nz +
-                    2 * ((size_t)n * nz * nz + (size_t)nx * nx) + nct + nct * nz;
+                    (size_t)n * nz * nz + (size_t)nx * nx + nct;
     return (size_t)sz_w + 2 * n_eval + 3 * (size_t)ng + 7 * (size_t)nw + 9 * nct +
            (size_t)(n + 1) * nx * nx + (size_t)(n + 1) * nx + (size_t)n * nv * nx + (size_t)n * nv +
            (size_t)nz * nz + (size_t)nx * nz + (size_t)nx + (size_t)nz + (size_t)nv * nv + 16;
@@ -467,11 +472,14 @@ void rip_free(void* handle) {
     rip_mem* mem = (rip_mem*)handle;
     if (!mem) return;
     free(mem->block), free(mem->iw), free(mem->arg), free(mem->res), free(mem->flags);
+    free(mem->Hc), free(mem->C);
     free(mem);
 }
 
-/* dims: [nx, nv, N, np, x0_offset, n_path]. NULL when out of memory. */
-void* rip_create(const int* dims) {
+/* dims: [nx, nv, N, np, x0_offset, n_path]; hess_cost: the cost's Hessian blocks (constant,
+ * N nz x nz, then nx x nx, column major); jac_path: the path rows' Jacobian blocks (constant,
+ * N n_path x nz). Both are copied. NULL when out of memory. */
+void* rip_create(const int* dims, const double* hess_cost, const double* jac_path) {
     rip_mem* mem = (rip_mem*)calloc(1, sizeof(rip_mem));
     if (!mem) return NULL;
     memcpy(mem->dims, dims, sizeof(mem->dims));
@@ -485,10 +493,16 @@ void* rip_create(const int* dims) {
     mem->arg = (const double**)calloc((size_t)sz_arg + 1, sizeof(double*));
     mem->res = (double**)calloc((size_t)sz_res + 1, sizeof(double*));
     mem->flags = (unsigned char*)calloc(mem->n_flags, 1);
-    if (!mem->block || !mem->iw || !mem->arg || !mem->res || !mem->flags) {
+    size_t n_hc = (size_t)d.n * (d.nx + d.nv) * (d.nx + d.nv) + (size_t)d.nx * d.nx;
+    size_t n_jc = (size_t)d.n * d.nc * (d.nx + d.nv);
+    mem->Hc = (double*)calloc(n_hc, sizeof(double));
+    mem->C = (double*)calloc(n_jc + 1, sizeof(double));
+    if (!mem->block || !mem->iw || !mem->arg || !mem->res || !mem->flags || !mem->Hc || !mem->C) {
         rip_free(mem);
         return NULL;
     }
+    memcpy(mem->Hc, hess_cost, n_hc * sizeof(double));
+    if (n_jc) memcpy(mem->C, jac_path, n_jc * sizeof(double));
     return mem;
 }
 
@@ -523,13 +537,13 @@ int rip_solve(void* handle, const double* opts, const double* p, const double* l
 #define TAKE(ptr, count) ((ptr) = q, q += (count))
     m.arg = arg, m.res = res, m.iw = iw;
     m.t_eval_s = 0.0, m.n_eval = 0;
+    m.Hc = mem->Hc, m.C = mem->C;
     TAKE(m.ew, (size_t)sz_w);
     rip_eval_out* evals[2] = {&m.e, &m.e_t};
     for (int i = 0; i < 2; ++i) {
         rip_eval_out* e = evals[i];
         TAKE(e->grad, nw), TAKE(e->F, nx * n), TAKE(e->J, n * nx * nz);
-        TAKE(e->H, n * nz * nz + nx * nx), TAKE(e->c, nct), TAKE(e->C, nct * nz);
-        TAKE(e->Hc, n * nz * nz + nx * nx);
+        TAKE(e->H, n * nz * nz + nx * nx), TAKE(e->c, nct);
     }
     TAKE(m.pi, ng), TAKE(m.pi_t, ng), TAKE(m.pi_new, ng);
     TAKE(m.zl, nw), TAKE(m.zu, nw), TAKE(m.dw, nw), TAKE(m.w_t, nw), TAKE(m.sl, nw);
@@ -732,7 +746,7 @@ done:
             double s = m.e.grad[i];
             const double* col = m.e.J + i * nx;
             for (int j = 0; j < nx; ++j) s += col[j] * m.pi[nx + j];
-            const double* ccol = m.e.C + i * d.nc;
+            const double* ccol = m.C + i * d.nc;
             for (int j = 0; j < d.nc; ++j) s += ccol[j] * (m.ztu[j] - m.ztl[j]);
             m.pi[i] = s;
         }

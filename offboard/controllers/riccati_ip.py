@@ -45,7 +45,7 @@ EVAL_NAME = "rip_eval"
 RETRY_STATUSES = frozenset({1, 2, 3, 4})
 _INPUTS = frozenset({"x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0"})
 # rip_interface's answer: the sizes of dims, opts and out, and the interface's version
-INTERFACE = (6, 5, 9, 2)
+INTERFACE = (6, 5, 9, 3)
 
 STATUS_TEXT = {
     0: "Solve_Succeeded",
@@ -110,19 +110,36 @@ def dynamic_rows(layout: StageLayout, n: int) -> FloatArray:
     return np.concatenate(rows).astype(np.intp)
 
 
-def evaluation_function(
+@dataclass(frozen=True)
+class Evaluation:
+    """What the C solver is built from: the generated function and the constant blocks."""
+
+    function: ca.Function  # (w, p, pi_1..N) -> f, grad f, F_k, dF_k/dz_k, dynamics Hessian, c_k
+    hess_cost: FloatArray  # the cost's Hessian blocks: N nz x nz, then nx x nx (column major)
+    jac_path: FloatArray  # the path rows' Jacobian blocks: N n_path x nz (column major)
+
+
+def _constant(blocks: Sequence[ca.SX]) -> FloatArray:
+    if not blocks:
+        return np.zeros(0)
+    stacked = ca.vertcat(*[ca.vec(ca.densify(b)) for b in blocks])
+    return np.asarray(ca.Function("constant", [], [stacked])()["o0"], dtype=float).ravel()
+
+
+def evaluation(
     nlp: dict[str, ca.SX], steps: Sequence[ca.Function], layout: StageLayout
-) -> ca.Function:
-    """(w, p, pi_1..N) -> (f, grad f, F_k, dF_k/dz_k, the Lagrangian Hessian's blocks, c_k,
-    dc_k/dz_k), the layout of `riccati_ip.c`'s header; pi_k = -lam_g of the gap-closing rows
-    (the costates). Raises ValueError for an NLP outside that structure (a cost or path rows
-    that couple stages, path rows that are not linear)."""
+) -> Evaluation:
+    """The generated function of `riccati_ip.c`'s header (pi_k = -lam_g of the gap-closing
+    rows: the costates) and the constant blocks. Raises ValueError for an NLP outside that
+    structure: a cost or path rows that couple stages, a cost that is not quadratic (its
+    Hessian must be a constant), path rows that are not linear."""
     nx, nu, ns, n = layout.nx, layout.nu, layout.ns, len(steps)
     nz, npath = layout.nz, layout.n_path
     n_w, n_p = int(nlp["x"].numel()), int(nlp["p"].numel())
     if n_w != n * nz + nx or int(nlp["g"].numel()) != nx * (n + 1) + n * npath:
         raise ValueError("not the stage layout w = [x_0, u_0, s_0, ..., x_N]")
     ws, ps = nlp["x"], nlp["p"]
+    both = ca.vertcat(ws, ps)
 
     def stage_blocks(matrix: ca.SX, rows_per_stage: int, what: str) -> list[ca.SX]:
         """The stage blocks of a matrix with rows_per_stage rows per stage (0: the Hessian's
@@ -138,24 +155,18 @@ def evaluation_function(
             raise ValueError(f"{what} couples stages")
         return blocks
 
+    # Constant blocks are computed here once, not generated: as C they are tens of thousands
+    # of assignments, which the compiler takes minutes over (the 3-D soft bounds).
     hess_f = ca.hessian(nlp["f"], ws)[0]
+    if ca.depends_on(hess_f, both):
+        raise ValueError("the Riccati solver takes a quadratic cost (a constant Hessian)")
     cost_blocks = stage_blocks(hess_f, 0, "the cost")
     c_sx = nlp["g"][path_rows(layout, n).tolist()] if npath else ca.SX(0, 1)
     jac_c = ca.jacobian(c_sx, ws)
-    if npath and ca.depends_on(jac_c, ws):
+    if npath and ca.depends_on(jac_c, both):
         raise ValueError("the Riccati solver takes path rows linear in w")
     c_blocks = stage_blocks(jac_c, npath, "a path row") if npath else []
-    cost = ca.Function(
-        "rip_cost",
-        [ws, ps],
-        [
-            nlp["f"],
-            ca.gradient(nlp["f"], ws),
-            ca.vertcat(*[ca.vec(ca.densify(b)) for b in cost_blocks]),
-            c_sx,
-            ca.vertcat(*[ca.vec(ca.densify(b)) for b in c_blocks]) if npath else ca.SX(0, 1),
-        ],
-    )
+    cost = ca.Function("rip_cost", [ws, ps], [nlp["f"], ca.gradient(nlp["f"], ws), c_sx])
 
     w, p = ca.MX.sym("w", n_w), ca.MX.sym("p", n_p)
     pi = ca.MX.sym("pi", nx * n)
@@ -176,38 +187,41 @@ def evaluation_function(
             jac_parts.append(ca.vec(ca.horzcat(jac_b, ca.MX(nx, ns)) if ns else jac_b))
         for hess_b in ca.horzsplit(hess_k, nx + nu):
             hess_parts.append(ca.vec(ca.diagcat(hess_b, ca.MX(ns, ns)) if ns else hess_b))
-    f, grad, hess_cost, c, jac_c_blocks = cost(w, p)
+    f, grad, c = cost(w, p)
     hess_dyn = ca.vertcat(*hess_parts, ca.MX(nx * nx, 1))
-    return ca.Function(
+    function = ca.Function(
         EVAL_NAME,
         [w, p, pi],
         # dense outputs: the C side reads every entry of each block
         [
             ca.densify(e)
-            for e in (
-                f,
-                grad,
-                ca.vertcat(*f_parts),
-                ca.vertcat(*jac_parts),
-                hess_cost + hess_dyn,
-                c,
-                jac_c_blocks,
-                hess_cost,
-            )
+            for e in (f, grad, ca.vertcat(*f_parts), ca.vertcat(*jac_parts), hess_dyn, c)
         ],
         ["w", "p", "pi"],
-        ["f", "grad_f", "F", "J", "H", "c", "C", "H_cost"],
+        ["f", "grad_f", "F", "J", "H_dynamics", "c"],
     )
+    return Evaluation(function, _constant(cost_blocks), _constant(c_blocks))
 
 
 def solver_source() -> str:
     return resources.files(__package__).joinpath(SOURCE_NAME).read_text(encoding="utf-8")
 
 
-def build_library(ocp: RiccatiOcp, directory: Path, compiler: str) -> tuple[Path, bool]:
-    """The compiled solver for `ocp` (from the cache if there): (path, compiled now).
-    Raises compile_cache.CompileError or OSError."""
-    function = evaluation_function(ocp.nlp, ocp.step_functions, ocp.layout)
+@dataclass(frozen=True)
+class Library:
+    """A compiled solver for one OCP, and the constant blocks its instances are given."""
+
+    path: Path
+    compiled_now: bool
+    hess_cost: FloatArray
+    jac_path: FloatArray
+
+
+def build_library(ocp: RiccatiOcp, directory: Path, compiler: str) -> Library:
+    """The compiled solver for `ocp` (from the cache if there). Raises
+    compile_cache.CompileError, OSError, or ValueError for an OCP it cannot take."""
+    built = evaluation(ocp.nlp, ocp.step_functions, ocp.layout)
+    function = built.function
     source = solver_source()
     material = b"riccati_ip|O2|" + function.serialize().encode() + source.encode()
 
@@ -215,12 +229,16 @@ def build_library(ocp: RiccatiOcp, directory: Path, compiler: str) -> tuple[Path
         code = ca.CodeGenerator("rip_eval_gen", {"with_header": False})
         code.add(function)
         generated = build_dir / "rip_eval_gen.c"
+        # -O2 for the generated derivatives (small mapped functions: ~13 % faster than -O1)
         generated.write_text('#pragma GCC optimize("O2")\n' + code.dump())
         solver = build_dir / SOURCE_NAME
         solver.write_text(source)
         return [generated, solver]
 
-    return cached_library(material, write_sources, directory, compiler, prefix="riccati_ip")
+    path, compiled_now = cached_library(
+        material, write_sources, directory, compiler, prefix="riccati_ip"
+    )
+    return Library(path, compiled_now, built.hess_cost, built.jac_path)
 
 
 _DoublePtr = ctypes.POINTER(ctypes.c_double)
@@ -232,7 +250,7 @@ class RiccatiIpSolver:
 
     def __init__(
         self,
-        library: Path,
+        library: Library,
         ocp: RiccatiOcp,
         options: RiccatiOptions,
         retry: RiccatiOptions | None = None,
@@ -241,13 +259,15 @@ class RiccatiIpSolver:
         primal start) when a warm-started solve does not converge."""
         layout = ocp.layout
         self.options, self.retry = options, retry
-        self._lib = ctypes.CDLL(str(library))
+        self._lib = ctypes.CDLL(str(library.path))
         sizes = (ctypes.c_int * 4)()
         self._lib.rip_interface(sizes)
         if tuple(sizes) != INTERFACE:  # a library built from another version's source
-            raise CompileError(f"{library} is not this version's Riccati solver ({tuple(sizes)})")
+            raise CompileError(
+                f"{library.path} is not this version's Riccati solver ({tuple(sizes)})"
+            )
         self._lib.rip_create.restype = ctypes.c_void_p
-        self._lib.rip_create.argtypes = [ctypes.POINTER(ctypes.c_int)]
+        self._lib.rip_create.argtypes = [ctypes.POINTER(ctypes.c_int), _DoublePtr, _DoublePtr]
         self._lib.rip_free.restype = None
         self._lib.rip_free.argtypes = [ctypes.c_void_p]
         fn = self._lib.rip_solve
@@ -265,7 +285,11 @@ class RiccatiIpSolver:
             layout.nx, layout.nu + layout.ns, n, n_p, layout.x0_index[0], layout.n_path
         )
         # the solver's memory, made once and freed with this object
-        self._handle = self._lib.rip_create(dims)
+        hess_cost = np.ascontiguousarray(library.hess_cost, dtype=float)
+        jac_path = np.append(library.jac_path, 0.0)  # never empty
+        self._handle = self._lib.rip_create(
+            dims, hess_cost.ctypes.data_as(_DoublePtr), jac_path.ctypes.data_as(_DoublePtr)
+        )
         if not self._handle:
             raise MemoryError("the Riccati solver could not allocate its memory")
         weakref.finalize(self, self._lib.rip_free, self._handle)

@@ -334,7 +334,7 @@ def _riccati_solver(ocp: SolverProblem, spec: SolverSpec, opts: PredictiveOption
     try:
         if compiler is None:
             raise CompileError("no C compiler found")
-        library, compiled_now = riccati_ip.build_library(ocp, cache_dir(opts.cache_dir), compiler)
+        library = riccati_ip.build_library(ocp, cache_dir(opts.cache_dir), compiler)
     except (CompileError, OSError) as exc:
         _warn_uncompiled(f"compiling the solver failed ({exc})")
         fallback = replace(opts, solver="fatrop", compiled=False)
@@ -344,7 +344,7 @@ def _riccati_solver(ocp: SolverProblem, spec: SolverSpec, opts: PredictiveOption
     cold = None if spec.cold_options is None else riccati_ip.RiccatiOptions(**spec.cold_options)
     return BuiltSolver(
         riccati_ip.RiccatiIpSolver(library, ocp, warm, retry=cold),
-        library,
-        compiled_now,
+        library.path,
+        library.compiled_now,
         None if cold is None else riccati_ip.RiccatiIpSolver(library, ocp, cold),
     )

@@ -33,7 +33,7 @@ KKT_TOL = 1e-6
 def _solver(ocp: Ocp | Ocp3d, **options: float) -> riccati_ip.RiccatiIpSolver:
     compiler = find_c_compiler()
     assert compiler is not None
-    library, _ = riccati_ip.build_library(ocp, TEST_CACHE_DIR, compiler)
+    library = riccati_ip.build_library(ocp, TEST_CACHE_DIR, compiler)
     return riccati_ip.RiccatiIpSolver(
         library,
         ocp,
@@ -141,7 +141,10 @@ def test_an_nlp_outside_the_stage_structure_is_refused() -> None:
     g = ca.vertcat(x[:2] - p, x[2:4], x[4:6], x[6:8])
     coupled = {"x": x, "p": p, "f": x[0] * x[7], "g": g}  # the cost couples x_0 and x_3
     with pytest.raises(ValueError, match="couples stages"):
-        riccati_ip.evaluation_function(coupled, [step] * 3, layout)
+        riccati_ip.evaluation(coupled, [step] * 3, layout)
+    curved = {**coupled, "f": ca.sin(x[2])}  # its Hessian depends on w
+    with pytest.raises(ValueError, match="quadratic cost"):
+        riccati_ip.evaluation(curved, [step] * 3, layout)
 
 
 def test_where_it_does_not_apply_the_default_is_fatrop(params: Params) -> None:
@@ -168,7 +171,7 @@ def test_a_warm_start_that_does_not_converge_is_tried_again_cold() -> None:
     warm = {**jumped, "x0": plan["x"], "lam_x0": plan["lam_x"], "lam_g0": plan["lam_g"]}
     compiler = find_c_compiler()
     assert compiler is not None
-    library, _ = riccati_ip.build_library(ocp, TEST_CACHE_DIR, compiler)
+    library = riccati_ip.build_library(ocp, TEST_CACHE_DIR, compiler)
     jammed = riccati_ip.RiccatiOptions(mu_init=1e-7, bound_push=1e-6, max_iter=1)
     solver = riccati_ip.RiccatiIpSolver(library, ocp, jammed, retry=riccati_ip.RiccatiOptions())
     out = solver(**warm)
