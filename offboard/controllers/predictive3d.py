@@ -57,8 +57,10 @@ class Predictive3dController:
         self.options = options
         self.ocp: Ocp3d = build_ocp3d(model, params)
         self.spec: SolverSpec = solver_spec(options, self.ocp)
-        # fatrop gets the stage-wise derivatives (the same numbers, several times faster)
-        derivatives = self.ocp.derivatives() if self.spec.plugin == "fatrop" else None
+        # fatrop (also riccati_ip's rescue) gets the stage-wise derivatives (the same numbers,
+        # several times faster)
+        uses_fatrop = self.spec.plugin in ("fatrop", "riccati_ip")
+        derivatives = self.ocp.derivatives() if uses_fatrop else None
         self._built: BuiltSolver = build_solver(self.ocp, self.spec, options, derivatives)
         self._last_solver: SolverCall | None = None  # the solver of the last solve
         self._lqr = Lqr3dController(params)

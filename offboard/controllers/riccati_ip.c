@@ -28,7 +28,7 @@
  * multiple of the identity added to the Hessian until every reduced input Hessian
  * R + B' P B is positive definite, which makes the reduced Hessian of the step positive
  * definite), the fraction-to-the-boundary rule and a backtracking line search on an l1 merit
- * function. The barrier follows IPOPT's monotone rule. Convergence: IPOPT's scaled optimality
+ * function, with IPOPT's second-order correction of a rejected full step. The barrier follows IPOPT's monotone rule. Convergence: IPOPT's scaled optimality
  * error <= tol.
  */
 #define _POSIX_C_SOURCE 199309L /* clock_gettime */
@@ -89,6 +89,8 @@ typedef struct {
     /* Riccati */
     double *P, *p, *K, *kk, *M, *PJ, *h, *gz, *L;
     double *gb, *gbt; /* barrier gradients of w and t */
+    double *b, *r;    /* the step's right-hand side: the defects F_k - x_{k+1}, c_k - t_k */
+    double *dw0, *dt0, *pi_new0, *y_new0; /* the step, kept while a correction is tried */
     const double *Hc, *C; /* the constant blocks (rip_mem) */
     double t_eval_s;       /* time spent in the evaluations, and their count */
     int n_eval;
@@ -315,7 +317,7 @@ static int riccati(const rip_dims* d, rip_work* m, const double* w, const double
          * gz = gb_k + J' h + C' (gb_t + Sigma_t (c - t)) */
         for (int i = 0; i < nx; ++i) {
             double s = pn[i];
-            for (int j = 0; j < nx; ++j) s += Pn[i + j * nx] * (e->F[k * nx + j] - w[(k + 1) * nz + j]);
+            for (int j = 0; j < nx; ++j) s += Pn[i + j * nx] * m->b[k * nx + j];
             m->h[i] = s;
         }
         for (int c = 0; c < nz; ++c) {
@@ -323,7 +325,7 @@ static int riccati(const rip_dims* d, rip_work* m, const double* w, const double
             for (int j = 0; j < nx; ++j) s += J[j + c * nx] * m->h[j];
             for (int j = 0; j < nc; ++j) {
                 int ci = k * nc + j;
-                s += C[j + c * nc] * (m->gbt[ci] + sigma_t(m, ci) * (e->c[ci] - m->t[ci]));
+                s += C[j + c * nc] * (m->gbt[ci] + sigma_t(m, ci) * m->r[ci]);
             }
             m->gz[c] = s;
         }
@@ -379,14 +381,14 @@ static int riccati(const rip_dims* d, rip_work* m, const double* w, const double
         const double* J = e->J + k * nx * nz;
         double* dxn = m->dw + (k + 1) * nz;
         for (int i = 0; i < nx; ++i) {
-            double s = e->F[k * nx + i] - w[(k + 1) * nz + i];
+            double s = m->b[k * nx + i];
             for (int c = 0; c < nz; ++c) s += J[i + c * nx] * dx[c];
             dxn[i] = s;
         }
         const double* C = m->C + k * nc * nz;
         for (int j = 0; j < nc; ++j) {
             int ci = k * nc + j;
-            double s = e->c[ci] - m->t[ci];
+            double s = m->r[ci];
             for (int c = 0; c < nz; ++c) s += C[j + c * nc] * dx[c];
             m->dt[ci] = s;
             m->y_new[ci] = m->gbt[ci] + sigma_t(m, ci) * s;
@@ -397,6 +399,56 @@ static int riccati(const rip_dims* d, rip_work* m, const double* w, const double
                    all_finite(m->dt, n * nc)
                ? 0
                : 2;
+}
+
+/* The right-hand side of the step: the defects at (w, t) with evaluation e, plus those at a
+ * trial point (w2, t2, e2) if given (IPOPT's second-order correction). */
+static void set_rhs(const rip_dims* d, rip_work* m, const double* w, const double* t,
+                    const rip_eval_out* e, const double* w2, const double* t2,
+                    const rip_eval_out* e2) {
+    int nx = d->nx, nz = nx + d->nv;
+    for (int k = 0; k < d->n; ++k)
+        for (int i = 0; i < nx; ++i) {
+            double b = e->F[k * nx + i] - w[(k + 1) * nz + i];
+            if (e2) b += e2->F[k * nx + i] - w2[(k + 1) * nz + i];
+            m->b[k * nx + i] = b;
+        }
+    for (int i = 0; i < d->n * d->nc; ++i) m->r[i] = e->c[i] - t[i] + (e2 ? e2->c[i] - t2[i] : 0.0);
+}
+
+/* The largest primal step in (0, 1] that keeps w and t a fraction tau inside their bounds,
+ * and the same for the bound multipliers' step (a_du). */
+static void step_to_boundary(const rip_dims* d, const rip_work* m, double mu, double tau,
+                             double* a_pr_out, double* a_du_out) {
+    int nx = d->nx, nw = d->n * (nx + d->nv) + nx, nct = d->n * d->nc;
+    double a_pr = 1.0, a_du = 1.0;
+    for (int i = nx; i < nw; ++i) {
+        double dwi = m->dw[i];
+        if (m->has_l[i]) {
+            if (dwi < 0 && -tau * m->sl[i] / dwi < a_pr) a_pr = -tau * m->sl[i] / dwi;
+            double dz = mu / m->sl[i] - m->zl[i] - m->zl[i] / m->sl[i] * dwi;
+            if (dz < 0 && -tau * m->zl[i] / dz < a_du) a_du = -tau * m->zl[i] / dz;
+        }
+        if (m->has_u[i]) {
+            if (dwi > 0 && tau * m->su[i] / dwi < a_pr) a_pr = tau * m->su[i] / dwi;
+            double dz = mu / m->su[i] - m->zu[i] + m->zu[i] / m->su[i] * dwi;
+            if (dz < 0 && -tau * m->zu[i] / dz < a_du) a_du = -tau * m->zu[i] / dz;
+        }
+    }
+    for (int i = 0; i < nct; ++i) {
+        double dti = m->dt[i];
+        if (m->has_tl[i]) {
+            if (dti < 0 && -tau * m->tl[i] / dti < a_pr) a_pr = -tau * m->tl[i] / dti;
+            double dz = mu / m->tl[i] - m->ztl[i] - m->ztl[i] / m->tl[i] * dti;
+            if (dz < 0 && -tau * m->ztl[i] / dz < a_du) a_du = -tau * m->ztl[i] / dz;
+        }
+        if (m->has_tu[i]) {
+            if (dti > 0 && tau * m->tu[i] / dti < a_pr) a_pr = tau * m->tu[i] / dti;
+            double dz = mu / m->tu[i] - m->ztu[i] + m->ztu[i] / m->tu[i] * dti;
+            if (dz < 0 && -tau * m->ztu[i] / dz < a_du) a_du = -tau * m->ztu[i] / dz;
+        }
+    }
+    *a_pr_out = a_pr, *a_du_out = a_du;
 }
 
 /* The l1 merit function of the barrier problem. */
@@ -437,7 +489,7 @@ static double pushed(double v, double l, double u, int has_l, int has_u, double 
  * caller checks. */
 #define RIP_N_DIMS 6
 #define RIP_N_OPTS 5
-#define RIP_N_OUT 9
+#define RIP_N_OUT 10
 #define RIP_INTERFACE_VERSION 3 /* 2: a memory handle made once by rip_create; 3: the constant
                                   * blocks given to rip_create */
 int rip_interface(int* sizes) {
@@ -465,7 +517,8 @@ static size_t block_doubles(const rip_dims* d, rip_int sz_w) {
                     (size_t)n * nz * nz + (size_t)nx * nx + nct;
     return (size_t)sz_w + 2 * n_eval + 3 * (size_t)ng + 7 * (size_t)nw + 9 * nct +
            (size_t)(n + 1) * nx * nx + (size_t)(n + 1) * nx + (size_t)n * nv * nx + (size_t)n * nv +
-           (size_t)nz * nz + (size_t)nx * nz + (size_t)nx + (size_t)nz + (size_t)nv * nv + 16;
+           (size_t)nz * nz + (size_t)nx * nz + (size_t)nx + (size_t)nz + (size_t)nv * nv +
+           (size_t)nx * n + (size_t)nw + (size_t)ng + 3 * nct + 16;
 }
 
 void rip_free(void* handle) {
@@ -508,7 +561,8 @@ void* rip_create(const int* dims, const double* hess_cost, const double* jac_pat
 
 /* opts: [tol, mu_init, bound_push, max_iter, warm];
  * out: [f, iterations, status, final mu, largest regularisation, line-search backtracks,
- *       seconds in the derivatives' evaluations, their count, Gauss-Newton iterations]. */
+ *       seconds in the derivatives' evaluations, their count, Gauss-Newton iterations,
+ *       accepted second-order corrections]. */
 int rip_solve(void* handle, const double* opts, const double* p, const double* lbw,
               const double* ubw, const double* lbc, const double* ubc, double* w,
               double* lam_dyn, double* lam_c, double* lam_x, double* g_dyn, double* c_out,
@@ -520,7 +574,7 @@ int rip_solve(void* handle, const double* opts, const double* p, const double* l
     int nct = d.nc * n;
     double tol = opts[0], mu = opts[1], push = opts[2];
     int max_iter = (int)opts[3], warm = opts[4] != 0.0;
-    int status = RIP_MAX_ITER, iter = 0, backtracks = 0, n_gauss_newton = 0;
+    int status = RIP_MAX_ITER, iter = 0, backtracks = 0, n_gauss_newton = 0, n_corrections = 0;
     double delta_last = 0.0, nu_pen = 1.0;
     out[4] = 0.0;
 
@@ -550,7 +604,8 @@ int rip_solve(void* handle, const double* opts, const double* p, const double* l
     TAKE(m.su, nw), TAKE(m.gb, nw);
     TAKE(m.t, nct), TAKE(m.t_t, nct), TAKE(m.dt, nct), TAKE(m.tl, nct), TAKE(m.tu, nct);
     TAKE(m.ztl, nct), TAKE(m.ztu, nct), TAKE(m.y_new, nct);
-    TAKE(m.gbt, nct);
+    TAKE(m.gbt, nct), TAKE(m.b, nx * n), TAKE(m.r, nct);
+    TAKE(m.dw0, nw), TAKE(m.dt0, nct), TAKE(m.pi_new0, ng), TAKE(m.y_new0, nct);
     TAKE(m.P, (n + 1) * nx * nx), TAKE(m.p, (n + 1) * nx), TAKE(m.K, n * nv * nx);
     TAKE(m.kk, n * nv), TAKE(m.M, nz * nz), TAKE(m.PJ, nx * nz), TAKE(m.h, nx), TAKE(m.gz, nz);
     TAKE(m.L, nv * nv);
@@ -619,6 +674,7 @@ int rip_solve(void* handle, const double* opts, const double* p, const double* l
          * the costates times the dynamics' curvature make the exact one strongly indefinite) */
         double delta = 0.0;
         int gauss_newton = 0;
+        set_rhs(&d, &m, w, m.t, &m.e, NULL, NULL, NULL);
         int rc = riccati(&d, &m, w, p, 0.0, 0);
         if (rc == 1) {
             delta = delta_last > 0.0 ? fmax(DELTA_MIN, delta_last / 3.0) : DELTA_FIRST;
@@ -643,33 +699,8 @@ int rip_solve(void* handle, const double* opts, const double* p, const double* l
         if (delta > out[4]) out[4] = delta;
         /* fraction to the boundary, primal (w and t) and dual (their bound multipliers) */
         double tau = fmax(0.99, 1.0 - mu);
-        double a_pr = 1.0, a_du = 1.0;
-        for (int i = nx; i < nw; ++i) {
-            double dwi = m.dw[i];
-            if (m.has_l[i]) {
-                if (dwi < 0 && -tau * m.sl[i] / dwi < a_pr) a_pr = -tau * m.sl[i] / dwi;
-                double dz = mu / m.sl[i] - m.zl[i] - m.zl[i] / m.sl[i] * dwi;
-                if (dz < 0 && -tau * m.zl[i] / dz < a_du) a_du = -tau * m.zl[i] / dz;
-            }
-            if (m.has_u[i]) {
-                if (dwi > 0 && tau * m.su[i] / dwi < a_pr) a_pr = tau * m.su[i] / dwi;
-                double dz = mu / m.su[i] - m.zu[i] + m.zu[i] / m.su[i] * dwi;
-                if (dz < 0 && -tau * m.zu[i] / dz < a_du) a_du = -tau * m.zu[i] / dz;
-            }
-        }
-        for (int i = 0; i < nct; ++i) {
-            double dti = m.dt[i];
-            if (m.has_tl[i]) {
-                if (dti < 0 && -tau * m.tl[i] / dti < a_pr) a_pr = -tau * m.tl[i] / dti;
-                double dz = mu / m.tl[i] - m.ztl[i] - m.ztl[i] / m.tl[i] * dti;
-                if (dz < 0 && -tau * m.ztl[i] / dz < a_du) a_du = -tau * m.ztl[i] / dz;
-            }
-            if (m.has_tu[i]) {
-                if (dti > 0 && tau * m.tu[i] / dti < a_pr) a_pr = tau * m.tu[i] / dti;
-                double dz = mu / m.tu[i] - m.ztu[i] + m.ztu[i] / m.tu[i] * dti;
-                if (dz < 0 && -tau * m.ztu[i] / dz < a_du) a_du = -tau * m.ztu[i] / dz;
-            }
-        }
+        double a_pr, a_du;
+        step_to_boundary(&d, &m, mu, tau, &a_pr, &a_du);
         /* backtracking on the l1 merit function of the barrier problem */
         double mult_max = 0.0;
         for (int i = 0; i < ng; ++i) mult_max = fmax(mult_max, fabs(m.pi_new[i]));
@@ -687,7 +718,8 @@ int rip_solve(void* handle, const double* opts, const double* p, const double* l
             for (int i = 0; i < nw; ++i) m.w_t[i] = w[i] + alpha * m.dw[i];
             for (int i = 0; i < nct; ++i) m.t_t[i] = m.t[i] + alpha * m.dt[i];
             for (int i = 0; i < ng; ++i) m.pi_t[i] = m.pi[i] + alpha * (m.pi_new[i] - m.pi[i]);
-            if (evaluate(&m, &d, m.w_t, p, m.pi_t, &m.e_t) == 0) {
+            int evaluated = evaluate(&m, &d, m.w_t, p, m.pi_t, &m.e_t) == 0;
+            if (evaluated) {
                 double phi = merit(&d, &m, &m.e_t, m.w_t, m.t_t, p, lbw, ubw, lbc, ubc, mu, nu_pen);
                 if (isfinite(phi) &&
                     (phi <= phi0 + ETA_ARMIJO * alpha * (slope < 0 ? slope : 0) ||
@@ -695,6 +727,37 @@ int rip_solve(void* handle, const double* opts, const double* p, const double* l
                     accepted = 1;
                     break;
                 }
+            }
+            if (ls == 0 && evaluated) {
+                /* IPOPT's second-order correction of a rejected first trial: the same system
+                 * with the trial point's defects added to the right-hand side (the step the
+                 * constraints' curvature took off the linearisation, the Maratos effect) */
+                memcpy(m.dw0, m.dw, sizeof(double) * (size_t)nw);
+                memcpy(m.dt0, m.dt, sizeof(double) * (size_t)nct);
+                memcpy(m.pi_new0, m.pi_new, sizeof(double) * (size_t)ng);
+                memcpy(m.y_new0, m.y_new, sizeof(double) * (size_t)nct);
+                double a_soc = 0.0, a_du_soc = 0.0;
+                set_rhs(&d, &m, w, m.t, &m.e, m.w_t, m.t_t, &m.e_t);
+                if (riccati(&d, &m, w, p, delta, gauss_newton) == 0) {
+                    step_to_boundary(&d, &m, mu, tau, &a_soc, &a_du_soc);
+                    for (int i = 0; i < nw; ++i) m.w_t[i] = w[i] + a_soc * m.dw[i];
+                    for (int i = 0; i < nct; ++i) m.t_t[i] = m.t[i] + a_soc * m.dt[i];
+                    for (int i = 0; i < ng; ++i)
+                        m.pi_t[i] = m.pi[i] + a_soc * (m.pi_new[i] - m.pi[i]);
+                    if (evaluate(&m, &d, m.w_t, p, m.pi_t, &m.e_t) == 0) {
+                        double phi =
+                            merit(&d, &m, &m.e_t, m.w_t, m.t_t, p, lbw, ubw, lbc, ubc, mu, nu_pen);
+                        if (isfinite(phi) && phi <= phi0 + ETA_ARMIJO * alpha * (slope < 0 ? slope : 0)) {
+                            accepted = 1, ++n_corrections;
+                            alpha = a_soc, a_du = a_du_soc;
+                            break;
+                        }
+                    }
+                }
+                memcpy(m.dw, m.dw0, sizeof(double) * (size_t)nw);
+                memcpy(m.dt, m.dt0, sizeof(double) * (size_t)nct);
+                memcpy(m.pi_new, m.pi_new0, sizeof(double) * (size_t)ng);
+                memcpy(m.y_new, m.y_new0, sizeof(double) * (size_t)nct);
             }
             alpha *= 0.5;
             ++backtracks;
@@ -768,5 +831,6 @@ done:
     out[6] = m.t_eval_s;
     out[7] = m.n_eval;
     out[8] = n_gauss_newton;
+    out[9] = n_corrections;
     return status;
 }

@@ -23,7 +23,7 @@ from __future__ import annotations
 import ctypes
 import time
 import weakref
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -45,7 +45,7 @@ EVAL_NAME = "rip_eval"
 RETRY_STATUSES = frozenset({1, 2, 3, 4})
 _INPUTS = frozenset({"x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0"})
 # rip_interface's answer: the sizes of dims, opts and out, and the interface's version
-INTERFACE = (6, 5, 9, 3)
+INTERFACE = (6, 5, 10, 3)
 
 STATUS_TEXT = {
     0: "Solve_Succeeded",
@@ -55,6 +55,14 @@ STATUS_TEXT = {
     4: "Regularisation_Failed",
     5: "Evaluation_Failed",
 }
+
+
+class NlpCall(Protocol):
+    """A solver called as an nlpsol (the fallback: `solvers.BufferedSolver`)."""
+
+    def __call__(self, **args: Any) -> Mapping[str, Any]: ...
+
+    def stats(self) -> Mapping[str, Any]: ...
 
 
 class RiccatiOcp(Protocol):
@@ -254,11 +262,16 @@ class RiccatiIpSolver:
         ocp: RiccatiOcp,
         options: RiccatiOptions,
         retry: RiccatiOptions | None = None,
+        fallback: NlpCall | None = None,
+        fallback_name: str = "fatrop",
     ) -> None:
         """`retry`: the options of a second, cold attempt (no multipliers, from the same
-        primal start) when a warm-started solve does not converge."""
+        primal start) when a warm-started solve does not converge. `fallback`: another
+        solver of the same NLP (an nlpsol-like callable) for a call that neither attempt
+        converged; its result and statistics are the call's (`stats()["fallback"]`)."""
         layout = ocp.layout
-        self.options, self.retry = options, retry
+        self.options, self.retry, self.fallback = options, retry, fallback
+        self.fallback_name = fallback_name
         self._lib = ctypes.CDLL(str(library.path))
         sizes = (ctypes.c_int * 4)()
         self._lib.rip_interface(sizes)
@@ -302,7 +315,7 @@ class RiccatiIpSolver:
         self._w, self._lam_x = np.zeros(n_w), np.zeros(n_w)
         self._lam_dyn, self._lam_c = np.zeros(n_dyn), np.zeros(n_c)
         self._g_dyn, self._c = np.zeros(n_dyn), np.zeros(n_c)
-        self._out = np.zeros(9)
+        self._out = np.zeros(10)
         arrays = (
             self._opts,
             self._p,
@@ -378,6 +391,23 @@ class RiccatiIpSolver:
             self._opts[:] = self._retry_opts
             status = self._fn(self._handle, *self._ptrs)
             iterations += int(self._out[1])
+        if status in RETRY_STATUSES and self.fallback is not None:
+            rescued = self.fallback(**args)
+            wall_s = time.perf_counter() - t0
+            rescue = dict(self.fallback.stats())
+            self._stats = {
+                **rescue,
+                "return_status": f"{rescue.get('return_status', '')} ({self.fallback_name}, "
+                "after riccati_ip: "
+                f"{STATUS_TEXT.get(status, status)})",
+                "t_wall_total": wall_s,
+                "iter_count": iterations + int(rescue.get("iter_count", 0)),
+                "fallback": self.fallback_name,
+                "riccati_ip_status": STATUS_TEXT.get(status, f"status {status}"),
+                "retried_cold": retried,
+                "warm_start": warm,
+            }
+            return {k: np.asarray(v, dtype=float).ravel() for k, v in rescued.items()}
         wall_s = time.perf_counter() - t0
         out = self._out.tolist()
         self._stats = {
@@ -386,6 +416,7 @@ class RiccatiIpSolver:
             "iter_count": iterations,
             "t_wall_total": wall_s,
             "retried_cold": retried,
+            "fallback": None,
             "mu_final": out[3],
             "regularisation": out[4],
             "backtracks": int(out[5]),
@@ -394,6 +425,7 @@ class RiccatiIpSolver:
             "t_wall_nlp_eval": out[6],
             "n_call_nlp_eval": int(out[7]),
             "gauss_newton_iterations": int(out[8]),
+            "second_order_corrections": int(out[9]),
         }
         if self._path_rows.size:
             g, lam_g_out = np.empty(self.n_g), np.empty(self.n_g)

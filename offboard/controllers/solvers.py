@@ -279,7 +279,7 @@ def build_solver(
     have fatrop's signatures); they are compiled into the library like the others.
     """
     if spec.plugin == "riccati_ip":
-        return _riccati_solver(ocp, spec, opts)
+        return _riccati_solver(ocp, spec, opts, derivatives)
     extra = dict(derivatives or {})
     vm_options = {"expand": True, **({"cache": extra} if extra else {})}
     uncompiled = {**spec.options, **vm_options}
@@ -327,24 +327,38 @@ def build_solver(
     return BuiltSolver(one(spec.options), library, compiled_now, cold)
 
 
-def _riccati_solver(ocp: SolverProblem, spec: SolverSpec, opts: PredictiveOptions) -> BuiltSolver:
+def _riccati_solver(
+    ocp: SolverProblem,
+    spec: SolverSpec,
+    opts: PredictiveOptions,
+    derivatives: Mapping[str, ca.Function] | None = None,
+) -> BuiltSolver:
     """The project's own solver, compiled with the OCP (solver_spec chose it only when a C
-    compiler exists); if compiling fails, fatrop as the default would be, uncompiled."""
+    compiler exists), with fatrop on CasADi's virtual machine as its rescue: a call that it
+    does not converge, warm and then cold, is solved by fatrop from the same start
+    (`riccati_ip.RiccatiIpSolver`'s fallback; docs/controllers.md). If compiling fails,
+    fatrop as the default would be, uncompiled. `derivatives`: as `build_solver`'s, for
+    fatrop."""
     compiler = find_c_compiler()
+    fatrop_opts = replace(opts, solver="fatrop", compiled=False)
     try:
         if compiler is None:
             raise CompileError("no C compiler found")
         library = riccati_ip.build_library(ocp, cache_dir(opts.cache_dir), compiler)
     except (CompileError, OSError) as exc:
         _warn_uncompiled(f"compiling the solver failed ({exc})")
-        fallback = replace(opts, solver="fatrop", compiled=False)
-        return build_solver(ocp, solver_spec(fallback, ocp), fallback)
+        return build_solver(ocp, solver_spec(fatrop_opts, ocp), fatrop_opts, derivatives)
 
+    fatrop = solver_spec(fatrop_opts, ocp)
+    vm = {"expand": True, **({"cache": dict(derivatives)} if derivatives else {})}
+    # the rescue starts as a cold start does (barrier 1e-3): its calls are the hard ones
+    rescue_options = {**(fatrop.cold_options or fatrop.options), **vm}
+    rescue = BufferedSolver(ca.nlpsol("mpc_rescue", "fatrop", ocp.nlp, rescue_options))
     warm = riccati_ip.RiccatiOptions(**spec.options)
     cold = None if spec.cold_options is None else riccati_ip.RiccatiOptions(**spec.cold_options)
     return BuiltSolver(
-        riccati_ip.RiccatiIpSolver(library, ocp, warm, retry=cold),
+        riccati_ip.RiccatiIpSolver(library, ocp, warm, retry=cold, fallback=rescue),
         library.path,
         library.compiled_now,
-        None if cold is None else riccati_ip.RiccatiIpSolver(library, ocp, cold),
+        None if cold is None else riccati_ip.RiccatiIpSolver(library, ocp, cold, fallback=rescue),
     )

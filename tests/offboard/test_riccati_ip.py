@@ -184,3 +184,28 @@ def test_a_warm_start_that_does_not_converge_is_tried_again_cold() -> None:
     alone(**warm)
     assert alone.stats()["return_status"] == "Maximum_Iterations_Exceeded"
     assert not alone.stats()["retried_cold"]
+
+
+def test_a_call_that_neither_attempt_converges_is_rescued_by_the_fallback() -> None:
+    """What riccati_ip does not converge (warm, then cold) is solved by the fallback solver
+    (fatrop in the controllers) from the same start, and the statistics say so."""
+    params = load_params("paper")
+    ocp = build_ocp(ModelKind.SIMPLIFIED, params)
+    args = _planar_problem(ocp, params, STARTS["swing 75 deg"])
+    plan = _solver(ocp)(**args)
+    jumped = _planar_problem(ocp, params, STARTS["5 m step"])
+    warm = {**jumped, "x0": plan["x"], "lam_x0": plan["lam_x"], "lam_g0": plan["lam_g"]}
+    compiler = find_c_compiler()
+    assert compiler is not None
+    library = riccati_ip.build_library(ocp, TEST_CACHE_DIR, compiler)
+    one_step = riccati_ip.RiccatiOptions(max_iter=1)
+    rescue = _ipopt(ocp)
+    solver = riccati_ip.RiccatiIpSolver(
+        library, ocp, one_step, retry=one_step, fallback=rescue, fallback_name="ipopt"
+    )
+    out = solver(**warm)
+    stats = solver.stats()
+    assert stats["success"] and stats["fallback"] == "ipopt" and stats["retried_cold"], stats
+    assert "after riccati_ip: Maximum_Iterations_Exceeded" in stats["return_status"]
+    reference = _ipopt(ocp)(**jumped)
+    assert float(out["f"][0]) == pytest.approx(float(reference["f"]), rel=10 * KKT_TOL)
