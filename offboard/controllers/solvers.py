@@ -334,8 +334,8 @@ def _riccati_solver(
     derivatives: Mapping[str, ca.Function] | None = None,
 ) -> BuiltSolver:
     """The project's own solver, compiled with the OCP (solver_spec chose it only when a C
-    compiler exists), with fatrop on CasADi's virtual machine as its rescue: a call that it
-    does not converge, warm and then cold, is solved by fatrop from the same start
+    compiler exists), with fatrop (compiled) as its rescue: a call that it does not
+    converge, warm and then cold, is solved by fatrop from the same start
     (`riccati_ip.RiccatiIpSolver`'s fallback; docs/controllers.md). If compiling fails,
     fatrop as the default would be, uncompiled. `derivatives`: as `build_solver`'s, for
     fatrop."""
@@ -349,11 +349,13 @@ def _riccati_solver(
         _warn_uncompiled(f"compiling the solver failed ({exc})")
         return build_solver(ocp, solver_spec(fatrop_opts, ocp), fatrop_opts, derivatives)
 
-    fatrop = solver_spec(fatrop_opts, ocp)
-    vm = {"expand": True, **({"cache": dict(derivatives)} if derivatives else {})}
-    # the rescue starts as a cold start does (barrier 1e-3): its calls are the hard ones
-    rescue_options = {**(fatrop.cold_options or fatrop.options), **vm}
-    rescue = BufferedSolver(ca.nlpsol("mpc_rescue", "fatrop", ocp.nlp, rescue_options))
+    # the rescue: fatrop compiled as the previous default was (its library cached beside
+    # riccati_ip's; on CasADi's virtual machine a hard 3-D call took seconds), started as a
+    # cold start is (barrier 1e-3): its calls are the hard ones
+    fatrop_compiled = replace(opts, solver="fatrop")
+    rescue = build_solver(
+        ocp, solver_spec(fatrop_compiled, ocp), fatrop_compiled, derivatives
+    ).for_start(warm=False)
     warm = riccati_ip.RiccatiOptions(**spec.options)
     cold = None if spec.cold_options is None else riccati_ip.RiccatiOptions(**spec.cold_options)
     return BuiltSolver(
