@@ -35,7 +35,7 @@ import numpy as np
 from slung_load_model import FloatArray
 
 from .compile_cache import CompileError, cached_library
-from .stagewise import StageLayout, equal_runs, stage_derivative_functions
+from .stagewise import StageLayout, mapped_stage_derivatives
 
 SOURCE_NAME = "riccati_ip.c"
 EVAL_NAME = "rip_eval"
@@ -183,13 +183,8 @@ def evaluation(
     d = p[layout.d_index[0] : layout.d_index[1]]
     pis = ca.reshape(pi, nx, n)
     f_parts, jac_parts, hess_parts = [], [], []
-    for start, stop in equal_runs(steps):
-        jac_fn, hess_fn = stage_derivative_functions(steps[start], layout)
-        m = stop - start
-        ds = ca.repmat(d, 1, m)
-        f_k, jac_k = jac_fn.map(m)(xs[:, start:stop], us[:, start:stop], ds)
-        # the Lagrangian's dynamics term: -lam' F = pi' F
-        _, hess_k = hess_fn.map(m)(xs[:, start:stop], us[:, start:stop], pis[:, start:stop], ds)
+    # the Lagrangian's dynamics term: -lam' F = pi' F
+    for f_k, jac_k, _, hess_k in mapped_stage_derivatives(steps, layout, xs, us, pis, d):
         f_parts.append(ca.vec(f_k))
         for jac_b in ca.horzsplit(jac_k, nx + nu):  # widened by the slacks' zero columns
             jac_parts.append(ca.vec(ca.horzcat(jac_b, ca.MX(nx, ns)) if ns else jac_b))

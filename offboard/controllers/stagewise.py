@@ -70,6 +70,28 @@ def equal_runs(items: Sequence[ca.Function]) -> list[tuple[int, int]]:
     return runs
 
 
+def mapped_stage_derivatives(
+    steps: Sequence[ca.Function],
+    layout: StageLayout,
+    xs: ca.MX,
+    us: ca.MX,
+    mus: ca.MX,
+    d: ca.MX,
+) -> list[tuple[ca.MX, ca.MX, ca.MX, ca.MX]]:
+    """Per run of equal step functions (`equal_runs`): (F, dF/dz, grad_z mu.F, hess_z mu.F)
+    of its intervals, each a map over the run (the loop in C): the columns of xs, us, mus
+    (nx, nu, nx rows; one column per interval), d held over the horizon."""
+    out = []
+    for start, stop in equal_runs(steps):
+        jac_fn, hess_fn = stage_derivative_functions(steps[start], layout)
+        m = stop - start
+        ds = ca.repmat(d, 1, m)
+        f_k, jac_k = jac_fn.map(m)(xs[:, start:stop], us[:, start:stop], ds)
+        g_k, hess_k = hess_fn.map(m)(xs[:, start:stop], us[:, start:stop], mus[:, start:stop], ds)
+        out.append((f_k, jac_k, g_k, hess_k))
+    return out
+
+
 def stagewise_derivatives(
     nlp: dict[str, ca.SX], steps: Sequence[ca.Function], layout: StageLayout
 ) -> dict[str, ca.Function]:
@@ -101,12 +123,7 @@ def stagewise_derivatives(
         return block if ns == 0 else ca.horzcat(block, ca.MX(rows, ns))
 
     f_parts, jac_blocks, grad_parts, hess_blocks = [], [], [], []
-    for start, stop in equal_runs(steps):
-        jac_fn, hess_fn = stage_derivative_functions(steps[start], layout)
-        m = stop - start
-        ds = ca.repmat(d, 1, m)
-        f_k, jac_k = jac_fn.map(m)(xs[:, start:stop], us[:, start:stop], ds)
-        g_k, hess_k = hess_fn.map(m)(xs[:, start:stop], us[:, start:stop], mu[:, start:stop], ds)
+    for f_k, jac_k, g_k, hess_k in mapped_stage_derivatives(steps, layout, xs, us, mu, d):
         f_parts.append(f_k)
         jac_blocks += [padded(b, nx) for b in ca.horzsplit(jac_k, nx + nu)]
         grad_parts += (

@@ -160,18 +160,25 @@ def test_the_c_source_ships_with_the_package() -> None:
     assert Path(riccati_ip.__file__).with_name(riccati_ip.SOURCE_NAME).is_file()
 
 
-def test_a_warm_start_that_does_not_converge_is_tried_again_cold() -> None:
-    """A warm start far from the new problem's solution (a jump in the state) can jam the
-    small barrier; the solver then starts again cold from the same guess, in the same call."""
+def _jumped_warm_start() -> tuple[
+    Ocp, riccati_ip.Library, dict[str, np.ndarray], dict[str, np.ndarray]
+]:
+    """Table I's OCP, its library, a 5 m step problem, and that problem warm-started from the
+    plan of another (a 75 deg swing): a start far from its solution."""
     params = load_params("paper")
     ocp = build_ocp(ModelKind.SIMPLIFIED, params)
-    first = _planar_problem(ocp, params, STARTS["swing 75 deg"])
-    plan = _solver(ocp)(**first)
+    plan = _solver(ocp)(**_planar_problem(ocp, params, STARTS["swing 75 deg"]))
     jumped = _planar_problem(ocp, params, STARTS["5 m step"])
     warm = {**jumped, "x0": plan["x"], "lam_x0": plan["lam_x"], "lam_g0": plan["lam_g"]}
     compiler = find_c_compiler()
     assert compiler is not None
-    library = riccati_ip.build_library(ocp, TEST_CACHE_DIR, compiler)
+    return ocp, riccati_ip.build_library(ocp, TEST_CACHE_DIR, compiler), jumped, warm
+
+
+def test_a_warm_start_that_does_not_converge_is_tried_again_cold() -> None:
+    """A warm start far from the new problem's solution (a jump in the state) can jam the
+    small barrier; the solver then starts again cold from the same guess, in the same call."""
+    ocp, library, jumped, warm = _jumped_warm_start()
     jammed = riccati_ip.RiccatiOptions(mu_init=1e-7, bound_push=1e-6, max_iter=1)
     solver = riccati_ip.RiccatiIpSolver(library, ocp, jammed, retry=riccati_ip.RiccatiOptions())
     out = solver(**warm)
@@ -189,15 +196,7 @@ def test_a_warm_start_that_does_not_converge_is_tried_again_cold() -> None:
 def test_a_call_that_neither_attempt_converges_is_rescued_by_the_fallback() -> None:
     """What riccati_ip does not converge (warm, then cold) is solved by the fallback solver
     (fatrop in the controllers) from the same start, and the statistics say so."""
-    params = load_params("paper")
-    ocp = build_ocp(ModelKind.SIMPLIFIED, params)
-    args = _planar_problem(ocp, params, STARTS["swing 75 deg"])
-    plan = _solver(ocp)(**args)
-    jumped = _planar_problem(ocp, params, STARTS["5 m step"])
-    warm = {**jumped, "x0": plan["x"], "lam_x0": plan["lam_x"], "lam_g0": plan["lam_g"]}
-    compiler = find_c_compiler()
-    assert compiler is not None
-    library = riccati_ip.build_library(ocp, TEST_CACHE_DIR, compiler)
+    ocp, library, jumped, warm = _jumped_warm_start()
     one_step = riccati_ip.RiccatiOptions(max_iter=1)
     rescue = _ipopt(ocp)
     solver = riccati_ip.RiccatiIpSolver(
