@@ -258,7 +258,7 @@ class RiccatiIpSolver:
         options: RiccatiOptions,
         retry: RiccatiOptions | None = None,
         fallback: NlpCall | None = None,
-        fallback_name: str = "fatrop",
+        fallback_name: str = "ipopt",
     ) -> None:
         """`retry`: the options of a second, cold attempt (no multipliers, from the same
         primal start) when a warm-started solve does not converge. `fallback`: another

@@ -80,6 +80,8 @@ RICCATI_BOUND_PUSH_WARM = 1e-6
 # A warm start that has not converged in this many iterations is jammed (they take 2-5): it is
 # tried again as a cold start (riccati_ip.RiccatiIpSolver's retry).
 RICCATI_MAX_ITER_WARM = 30
+# The iterations of riccati_ip's rescue (IPOPT) for a call it did not converge.
+RESCUE_MAX_ITER = 200
 
 
 def default_mu_init(ocp: SolverProblem) -> float:
@@ -334,8 +336,8 @@ def _riccati_solver(
     derivatives: Mapping[str, ca.Function] | None = None,
 ) -> BuiltSolver:
     """The project's own solver, compiled with the OCP (solver_spec chose it only when a C
-    compiler exists), with fatrop (compiled) as its rescue: a call that it does not
-    converge, warm and then cold, is solved by fatrop from the same start
+    compiler exists), with IPOPT (uncompiled) as its rescue: a call that it does not
+    converge, warm and then cold, is solved by IPOPT from the same start
     (`riccati_ip.RiccatiIpSolver`'s fallback; docs/controllers.md). If compiling fails,
     fatrop as the default would be, uncompiled. `derivatives`: as `build_solver`'s, for
     fatrop."""
@@ -349,18 +351,26 @@ def _riccati_solver(
         _warn_uncompiled(f"compiling the solver failed ({exc})")
         return build_solver(ocp, solver_spec(fatrop_opts, ocp), fatrop_opts, derivatives)
 
-    # the rescue: fatrop compiled as the previous default was (its library cached beside
-    # riccati_ip's; on CasADi's virtual machine a hard 3-D call took seconds), started as a
-    # cold start is (barrier 1e-3): its calls are the hard ones
-    fatrop_compiled = replace(opts, solver="fatrop")
-    rescue = build_solver(
-        ocp, solver_spec(fatrop_compiled, ocp), fatrop_compiled, derivatives
-    ).for_start(warm=False)
+    # The rescue: IPOPT on CasADi's virtual machine (no compilation; 2-12 ms a solve, its
+    # iterations capped). Not fatrop: its calls are the hardest ones, and on those fatrop's
+    # restoration phase can fail to return (a diverging 3-D flight over a 200 ms link hung
+    # with it), where IPOPT's iterations are bounded.
+    rescue_opts = replace(
+        opts,
+        solver="ipopt",
+        compiled=False,
+        max_iter=RESCUE_MAX_ITER if opts.max_iter is None else opts.max_iter,
+    )
+    rescue = build_solver(ocp, solver_spec(rescue_opts, ocp), rescue_opts).function
     warm = riccati_ip.RiccatiOptions(**spec.options)
     cold = None if spec.cold_options is None else riccati_ip.RiccatiOptions(**spec.cold_options)
     return BuiltSolver(
-        riccati_ip.RiccatiIpSolver(library, ocp, warm, retry=cold, fallback=rescue),
+        riccati_ip.RiccatiIpSolver(
+            library, ocp, warm, retry=cold, fallback=rescue, fallback_name="ipopt"
+        ),
         library.path,
         library.compiled_now,
-        None if cold is None else riccati_ip.RiccatiIpSolver(library, ocp, cold, fallback=rescue),
+        None
+        if cold is None
+        else riccati_ip.RiccatiIpSolver(library, ocp, cold, fallback=rescue, fallback_name="ipopt"),
     )

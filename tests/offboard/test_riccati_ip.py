@@ -195,7 +195,7 @@ def test_a_warm_start_that_does_not_converge_is_tried_again_cold() -> None:
 
 def test_a_call_that_neither_attempt_converges_is_rescued_by_the_fallback() -> None:
     """What riccati_ip does not converge (warm, then cold) is solved by the fallback solver
-    (fatrop in the controllers) from the same start, and the statistics say so."""
+    (IPOPT in the controllers) from the same start, and the statistics say so."""
     ocp, library, jumped, warm = _jumped_warm_start()
     one_step = riccati_ip.RiccatiOptions(max_iter=1)
     rescue = _ipopt(ocp)
