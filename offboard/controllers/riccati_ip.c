@@ -416,37 +416,40 @@ static void set_rhs(const rip_dims* d, rip_work* m, const double* w, const doubl
     for (int i = 0; i < d->n * d->nc; ++i) m->r[i] = e->c[i] - t[i] + (e2 ? e2->c[i] - t2[i] : 0.0);
 }
 
+/* One bound of a variable: its slack s > 0 (the distance to the bound), its multiplier z and
+ * the slack's change ds along the step. The bound multiplier's step of the primal-dual system,
+ * dz = mu / s - z - (z / s) ds. */
+static double bound_dz(double s, double z, double ds, double mu) { return mu / s - z - z / s * ds; }
+
+/* Shrink a_pr and a_du to keep the slack and the multiplier a fraction tau inside zero. */
+static void bound_step(double s, double z, double ds, double mu, double tau, double* a_pr,
+                       double* a_du) {
+    if (ds < 0 && -tau * s / ds < *a_pr) *a_pr = -tau * s / ds;
+    double dz = bound_dz(s, z, ds, mu);
+    if (dz < 0 && -tau * z / dz < *a_du) *a_du = -tau * z / dz;
+}
+
+/* The multiplier after the dual step a_du, with the bound's new slack s_new, kept within
+ * IPOPT's kappa_sigma band of mu / s_new. */
+static double bound_update(double s, double z, double ds, double mu, double a_du, double s_new) {
+    z += a_du * bound_dz(s, z, ds, mu);
+    return fmax(fmin(z, KAPPA_SIGMA * mu / s_new), mu / (KAPPA_SIGMA * s_new));
+}
+
 /* The largest primal step in (0, 1] that keeps w and t a fraction tau inside their bounds,
- * and the same for the bound multipliers' step (a_du). */
+ * and the same for the bound multipliers' step (a_du). A lower bound's slack changes by
+ * +dw, an upper bound's by -dw. */
 static void step_to_boundary(const rip_dims* d, const rip_work* m, double mu, double tau,
                              double* a_pr_out, double* a_du_out) {
     int nx = d->nx, nw = d->n * (nx + d->nv) + nx, nct = d->n * d->nc;
     double a_pr = 1.0, a_du = 1.0;
     for (int i = nx; i < nw; ++i) {
-        double dwi = m->dw[i];
-        if (m->has_l[i]) {
-            if (dwi < 0 && -tau * m->sl[i] / dwi < a_pr) a_pr = -tau * m->sl[i] / dwi;
-            double dz = mu / m->sl[i] - m->zl[i] - m->zl[i] / m->sl[i] * dwi;
-            if (dz < 0 && -tau * m->zl[i] / dz < a_du) a_du = -tau * m->zl[i] / dz;
-        }
-        if (m->has_u[i]) {
-            if (dwi > 0 && tau * m->su[i] / dwi < a_pr) a_pr = tau * m->su[i] / dwi;
-            double dz = mu / m->su[i] - m->zu[i] + m->zu[i] / m->su[i] * dwi;
-            if (dz < 0 && -tau * m->zu[i] / dz < a_du) a_du = -tau * m->zu[i] / dz;
-        }
+        if (m->has_l[i]) bound_step(m->sl[i], m->zl[i], m->dw[i], mu, tau, &a_pr, &a_du);
+        if (m->has_u[i]) bound_step(m->su[i], m->zu[i], -m->dw[i], mu, tau, &a_pr, &a_du);
     }
     for (int i = 0; i < nct; ++i) {
-        double dti = m->dt[i];
-        if (m->has_tl[i]) {
-            if (dti < 0 && -tau * m->tl[i] / dti < a_pr) a_pr = -tau * m->tl[i] / dti;
-            double dz = mu / m->tl[i] - m->ztl[i] - m->ztl[i] / m->tl[i] * dti;
-            if (dz < 0 && -tau * m->ztl[i] / dz < a_du) a_du = -tau * m->ztl[i] / dz;
-        }
-        if (m->has_tu[i]) {
-            if (dti > 0 && tau * m->tu[i] / dti < a_pr) a_pr = tau * m->tu[i] / dti;
-            double dz = mu / m->tu[i] - m->ztu[i] + m->ztu[i] / m->tu[i] * dti;
-            if (dz < 0 && -tau * m->ztu[i] / dz < a_du) a_du = -tau * m->ztu[i] / dz;
-        }
+        if (m->has_tl[i]) bound_step(m->tl[i], m->ztl[i], m->dt[i], mu, tau, &a_pr, &a_du);
+        if (m->has_tu[i]) bound_step(m->tu[i], m->ztu[i], -m->dt[i], mu, tau, &a_pr, &a_du);
     }
     *a_pr_out = a_pr, *a_du_out = a_du;
 }
@@ -691,7 +694,6 @@ int rip_solve(void* handle, const double* opts, const double* p, const double* l
                 }
             }
         }
-        (void)gauss_newton;
         if (rc != 0) {
             status = rc == 1 ? RIP_REGULARISATION_FAILED : RIP_NOT_FINITE;
             break;
@@ -769,30 +771,28 @@ int rip_solve(void* handle, const double* opts, const double* p, const double* l
         /* accept: the trial point and its evaluation become the current ones; the bound
          * multipliers take the dual step, kept within IPOPT's kappa_sigma band of mu / s */
         for (int i = nx; i < nw; ++i) {
-            double dwi = m.dw[i];
             if (m.has_l[i]) {
-                m.zl[i] += a_du * (mu / m.sl[i] - m.zl[i] - m.zl[i] / m.sl[i] * dwi);
-                m.sl[i] = m.w_t[i] - lbw[i];
-                m.zl[i] = fmax(fmin(m.zl[i], KAPPA_SIGMA * mu / m.sl[i]), mu / (KAPPA_SIGMA * m.sl[i]));
+                double s_new = m.w_t[i] - lbw[i];
+                m.zl[i] = bound_update(m.sl[i], m.zl[i], m.dw[i], mu, a_du, s_new);
+                m.sl[i] = s_new;
             }
             if (m.has_u[i]) {
-                m.zu[i] += a_du * (mu / m.su[i] - m.zu[i] + m.zu[i] / m.su[i] * dwi);
-                m.su[i] = ubw[i] - m.w_t[i];
-                m.zu[i] = fmax(fmin(m.zu[i], KAPPA_SIGMA * mu / m.su[i]), mu / (KAPPA_SIGMA * m.su[i]));
+                double s_new = ubw[i] - m.w_t[i];
+                m.zu[i] = bound_update(m.su[i], m.zu[i], -m.dw[i], mu, a_du, s_new);
+                m.su[i] = s_new;
             }
         }
         for (int i = 0; i < nct; ++i) {
-            double dti = m.dt[i];
             m.t[i] = m.t_t[i];
             if (m.has_tl[i]) {
-                m.ztl[i] += a_du * (mu / m.tl[i] - m.ztl[i] - m.ztl[i] / m.tl[i] * dti);
-                m.tl[i] = m.t[i] - lbc[i];
-                m.ztl[i] = fmax(fmin(m.ztl[i], KAPPA_SIGMA * mu / m.tl[i]), mu / (KAPPA_SIGMA * m.tl[i]));
+                double s_new = m.t[i] - lbc[i];
+                m.ztl[i] = bound_update(m.tl[i], m.ztl[i], m.dt[i], mu, a_du, s_new);
+                m.tl[i] = s_new;
             }
             if (m.has_tu[i]) {
-                m.ztu[i] += a_du * (mu / m.tu[i] - m.ztu[i] + m.ztu[i] / m.tu[i] * dti);
-                m.tu[i] = ubc[i] - m.t[i];
-                m.ztu[i] = fmax(fmin(m.ztu[i], KAPPA_SIGMA * mu / m.tu[i]), mu / (KAPPA_SIGMA * m.tu[i]));
+                double s_new = ubc[i] - m.t[i];
+                m.ztu[i] = bound_update(m.tu[i], m.ztu[i], -m.dt[i], mu, a_du, s_new);
+                m.tu[i] = s_new;
             }
         }
         memcpy(w, m.w_t, sizeof(double) * (size_t)nw);
