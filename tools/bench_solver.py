@@ -73,7 +73,7 @@ from slung_load_model.layout3d import cable_from_swing, exact_to_angles, state3
 
 CONFIGS: dict[str, dict[str, Any]] = {
     "riccati_ip": {"solver": "riccati_ip"},  # the project's own solver (riccati_ip.py)
-    "fatrop": {"solver": "fatrop"},  # the package default (its barrier: solvers.default_mu_init)
+    "fatrop": {"solver": "fatrop"},  # the default before riccati_ip (solvers.default_mu_init)
     "fatrop_mu1e-3": {"solver": "fatrop", "mu_init": 1e-3},  # the default before issue 13
     "fatrop_mu1e-7": {"solver": "fatrop", "mu_init": 1e-7},
     "fatrop_no_itref": {"solver": "fatrop", "iterative_refinement": False},

@@ -29,9 +29,10 @@ class PredictiveOptions:
     max_iter / tol: override the solver's iteration limit / convergence tolerance.
     cache_dir: override the compiled-code cache directory (else $SLUNG_SOLVER_CACHE, else
     ~/.cache/slung-load-nmpc/solvers).
-    mu_init: fatrop's initial barrier parameter, for every solve (default: 1e-7 for a solve from
-    a plan when the OCP's only inequalities are variable bounds, as in Table I's; 1e-3 for a
-    cold start and with soft state bounds; `solvers.default_mu_init`).
+    mu_init: the interior point's (fatrop's or riccati_ip's) initial barrier parameter, for
+    every solve (fatrop's default: 1e-7 for a solve from a plan when the OCP's only
+    inequalities are variable bounds, as in Table I's; 1e-3 for a cold start and with soft
+    state bounds, `solvers.default_mu_init`; riccati_ip's: 1e-7 from a plan, 1e-3 cold).
     iterative_refinement: fatrop's iterative refinement of each linear solve (default on).
     adapt_cable: estimate the cable length online from the swing (`adaptation.py`) and
     predict with it, the soft x bound scaled with it (nmpc only; default off: the paper's
